@@ -1,0 +1,882 @@
+"""The labrig binary wire protocol: COBS framing, CRC-32, DATA frames and JSON messages.
+
+A frame on the wire is ``COBS(payload) + b"\\x00"`` with ``payload = header | body | crc``;
+see ``docs/protocol.md`` for the byte tables. Decoding is vectorised with numpy: a whole
+buffer of frames is split at its zero bytes, COBS-decoded by walking the code-byte chains of
+all frames in parallel, and the headers and samples are parsed with array operations. The only
+per-frame Python work is one ``zlib.crc32`` call per frame (C code) and the handling of JSON
+messages, which are rare.
+
+Counters
+--------
+Every DATA frame carries the sample counter of its first sample modulo :data:`COUNTER_MODULUS`.
+:class:`StreamDecoder` keeps, per stream, the next expected *unwrapped* counter (a Python int
+that grows without bound), reports lost samples as :class:`Gap` objects and drops frames whose
+counter lies behind the expected one (stale or duplicated frames).
+"""
+from __future__ import annotations
+
+import json
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from labrig.errors import ProtocolError
+
+__all__ = [
+    "PROTOCOL_VERSION",
+    "DATA",
+    "COMMAND",
+    "REPLY",
+    "COUNTER_MODULUS",
+    "HEADER_BYTES",
+    "DATA_PREFIX_BYTES",
+    "CRC_BYTES",
+    "MAX_PAYLOAD_BYTES",
+    "MAX_ENCODED_BYTES",
+    "crc32",
+    "cobs_encode",
+    "cobs_decode",
+    "encode_data_frame",
+    "encode_data_frames",
+    "encode_message",
+    "DataBlock",
+    "Message",
+    "Gap",
+    "DecodeResult",
+    "StreamDecoder",
+]
+
+PROTOCOL_VERSION = 1
+DATA = 1
+COMMAND = 2
+REPLY = 3
+COUNTER_MODULUS = 2**32
+
+HEADER_BYTES = 3  #: version, type, stream_id
+DATA_PREFIX_BYTES = 7  #: first_sample u32, n_samples u16, n_channels u8
+CRC_BYTES = 4
+SEQ_BYTES = 2
+#: Largest payload (header + body + crc) an encoder produces and a decoder accepts, bytes.
+MAX_PAYLOAD_BYTES = 65_536
+#: Largest COBS-encoded frame (without its delimiter) a decoder accepts, bytes.
+MAX_ENCODED_BYTES = MAX_PAYLOAD_BYTES + MAX_PAYLOAD_BYTES // 254 + 1
+
+_DATA_OVERHEAD = HEADER_BYTES + DATA_PREFIX_BYTES + CRC_BYTES  # 14
+_MESSAGE_OVERHEAD = HEADER_BYTES + SEQ_BYTES + CRC_BYTES  # 9
+_HALF_MODULUS = COUNTER_MODULUS // 2
+_MAX_UNWRAPPED = 2**62  # unwrapped counters are held in int64 arrays
+#: code-chain steps walked in parallel before switching to pointer doubling (a 32 x 5 DATA
+#: frame has at most 335 code bytes; typical ones well under 100)
+_WALK_STEPS = 256
+#: fewer unfinished chains than this: finish them by pointer doubling instead of walking
+_DOUBLING_BELOW = 16
+
+
+def crc32(data: bytes) -> int:
+    """CRC-32 (IEEE 802.3, as ``zlib.crc32``) of ``data``, an int in [0, 2**32)."""
+    return zlib.crc32(data) & 0xFFFFFFFF
+
+
+def _exclusive_cumsum(values: np.ndarray) -> np.ndarray:
+    out = np.zeros(len(values), dtype=np.int64)
+    if len(values) > 1:
+        np.cumsum(values[:-1], out=out[1:])
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# COBS, vectorised
+# ---------------------------------------------------------------------------------------------
+
+
+def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
+    """COBS-encode every row of a (n_frames, length) uint8 array, each followed by a 0 delimiter.
+
+    Fast path: a row without a run of 254 non-zero bytes encodes to ``length + 2`` bytes, its code
+    bytes sit where the row has zeros (plus one in front) and each code is the distance to the
+    next zero. Rows with longer runs go through :func:`_cobs_encode_rows_general`.
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8, the encoded frames concatenated, each terminated by ``0x00``.
+    """
+    n_frames, length = rows.shape
+    width = length + 2
+    out = np.empty((n_frames, width), dtype=np.uint8)
+    out[:, 0] = 0
+    out[:, 1 : length + 1] = rows
+    out[:, length + 1] = 0
+    flat = out.ravel()
+    zeros = np.flatnonzero(flat == 0)
+    is_code = (zeros % width) != width - 1  # all zeros but the delimiters become code bytes
+    code_at = zeros[is_code]
+    codes = np.diff(zeros)[is_code[:-1]]  # the last zero is a delimiter
+    too_long = codes > 254
+    if not too_long.any():
+        flat[code_at] = codes
+        return flat
+    slow_rows = np.unique(code_at[too_long] // width)
+    slow = _cobs_encode_rows_general(rows[slow_rows])
+    flat[code_at] = np.minimum(codes, 255)  # the slow rows of flat are replaced below
+    slow_bounds = np.r_[0, np.flatnonzero(slow == 0) + 1]
+    pieces = []
+    done = 0
+    for k, row in enumerate(slow_rows.tolist()):  # one step per slow row, not per byte
+        if row > done:
+            pieces.append(flat[done * width : row * width])
+        pieces.append(slow[slow_bounds[k] : slow_bounds[k + 1]])
+        done = row + 1
+    pieces.append(flat[done * width :])
+    return np.concatenate(pieces)
+
+
+def _cobs_encode_rows_general(rows: np.ndarray) -> np.ndarray:
+    """COBS-encode every row of a (n_frames, length) uint8 array, each followed by a 0 delimiter.
+
+    The encoding follows the common (Wikipedia) convention: a payload that ends in a run of a
+    non-zero multiple of 254 non-zero bytes gets no trailing ``0x01`` code byte.
+
+    Returns
+    -------
+    numpy.ndarray
+        uint8, the encoded frames concatenated, each terminated by ``0x00``.
+    """
+    n_frames, length = rows.shape
+    width = length + 1
+    ext = np.zeros((n_frames, width), dtype=np.uint8)
+    ext[:, :length] = rows
+    flat = ext.ravel()
+    is_zero = flat == 0
+    seg_end = np.flatnonzero(is_zero)  # every segment ends at a zero (the appended one at the latest)
+    seg_start = np.empty_like(seg_end)
+    seg_start[0] = 0
+    seg_start[1:] = seg_end[:-1] + 1
+    seg_len = seg_end - seg_start  # non-zero bytes in the segment
+    final = (seg_end % width) == width - 1
+    full, rest = np.divmod(seg_len, 254)
+    n_codes = full + 1 - (final & (rest == 0) & (full > 0))
+    seg_out_len = seg_len + n_codes + final  # the final segment also carries the delimiter
+    seg_out_start = _exclusive_cumsum(seg_out_len)
+    total = int(seg_out_start[-1] + seg_out_len[-1])
+    out = np.empty(total, dtype=np.uint8)
+    # data bytes
+    nonzero = np.flatnonzero(~is_zero)
+    if nonzero.size:
+        seg_of = np.cumsum(is_zero)[nonzero]  # zeros strictly before a non-zero byte = its segment
+        j = nonzero - seg_start[seg_of]
+        out[seg_out_start[seg_of] + 1 + j + j // 254] = flat[nonzero]
+    # code bytes
+    seg_rep = np.repeat(np.arange(len(seg_end)), n_codes)
+    k = np.arange(len(seg_rep)) - np.repeat(_exclusive_cumsum(n_codes), n_codes)
+    codes = np.where(k < full[seg_rep], 255, rest[seg_rep] + 1)
+    out[seg_out_start[seg_rep] + 255 * k] = codes
+    # delimiters
+    out[seg_out_start[final] + seg_out_len[final] - 1] = 0
+    return out
+
+
+def _chain_doubling(
+    buf: np.ndarray, pos: np.ndarray, ends: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Find the remaining code bytes of chains starting at ``pos`` by pointer doubling.
+
+    Used for frames whose code chain is longer than :data:`_WALK_STEPS` (many zeros in the
+    payload, or garbage). Cost O(S log S) numpy work for S bytes, independent of chain length.
+
+    Returns
+    -------
+    code_pos, code_end : numpy.ndarray
+        Global positions of the code bytes found and the end of their chunk.
+    range_index, range_valid : numpy.ndarray
+        For each input range, whether its chain ends exactly at its end.
+    """
+    lens = ends - pos
+    total = int(lens.sum())
+    range_id = np.repeat(np.arange(len(pos)), lens)
+    local_start = _exclusive_cumsum(lens)
+    local = np.arange(total, dtype=np.int64)
+    glob = np.repeat(pos - local_start, lens) + local
+    step = buf[glob].astype(np.int64)
+    end_of = ends[range_id]
+    jump = np.empty(total + 1, dtype=np.int64)
+    jump[:total] = np.where(glob + step < end_of, local + step, total)
+    jump[total] = total  # sink
+    mark = np.zeros(total + 1, dtype=bool)
+    mark[local_start] = True
+    count = len(pos)
+    for _ in range(int(lens.max()).bit_length() + 1):
+        mark[jump[np.flatnonzero(mark)]] = True
+        new_count = int(np.count_nonzero(mark))
+        if new_count == count:
+            break
+        count = new_count
+        jump = jump[jump]
+    loc = np.flatnonzero(mark[:total])
+    code_pos = glob[loc]
+    code_end = end_of[loc]
+    rid = range_id[loc]
+    is_last = np.ones(len(loc), dtype=bool)
+    is_last[:-1] = rid[1:] != rid[:-1]
+    last = code_pos[is_last]
+    range_valid = last + buf[last] == code_end[is_last]
+    return code_pos, code_end, rid[is_last], range_valid
+
+
+def _cobs_decode_chunks(
+    buf: np.ndarray,
+    starts: np.ndarray,
+    ends: np.ndarray,
+    walk_steps: int = _WALK_STEPS,
+    doubling_below: int = _DOUBLING_BELOW,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COBS-decode many chunks ``buf[starts[i]:ends[i]]`` (no zero bytes inside, length >= 1).
+
+    The code-byte chains of all chunks are walked in parallel, one numpy step per chain position.
+    Chains still unfinished after ``walk_steps`` steps, or once fewer than ``doubling_below``
+    chains are left (when the fixed cost of a numpy step per chain position would dominate),
+    are completed by pointer doubling in O(log length) numpy steps.
+
+    Returns
+    -------
+    valid : numpy.ndarray of bool
+        Per chunk: the code chain ends exactly at the chunk end.
+    decoded : numpy.ndarray of uint8
+        The decoded payloads of the valid chunks, concatenated in order.
+    decoded_len : numpy.ndarray of int64
+        Per chunk: decoded length (0 for invalid chunks).
+    """
+    n = len(starts)
+    valid = np.zeros(n, dtype=bool)
+    code_pos_parts: list[np.ndarray] = []
+    code_end_parts: list[np.ndarray] = []
+    active = np.arange(n)
+    pos = starts.astype(np.int64)
+    act_end = ends.astype(np.int64)
+    for _ in range(walk_steps):
+        if active.size < doubling_below or active.size == 0:
+            break
+        code_pos_parts.append(pos)
+        code_end_parts.append(act_end)
+        nxt = pos + buf[pos]
+        done = nxt >= act_end
+        if done.any():
+            valid[active[done]] = nxt[done] == act_end[done]
+            keep = ~done
+            active, pos, act_end = active[keep], nxt[keep], act_end[keep]
+        else:
+            pos = nxt
+    if active.size:
+        cp, ce, rid, rvalid = _chain_doubling(buf, pos, act_end)
+        code_pos_parts.append(cp)
+        code_end_parts.append(ce)
+        valid[active[rid]] = rvalid
+    code_pos = np.concatenate(code_pos_parts) if code_pos_parts else np.empty(0, np.int64)
+    code_end = np.concatenate(code_end_parts) if code_end_parts else np.empty(0, np.int64)
+    code_val = buf[code_pos]
+    nxt = code_pos + code_val
+    inner = nxt < code_end  # the byte at nxt is the next code byte of the same chunk
+    zero_at = nxt[inner & (code_val != 255)]
+    drop_at = nxt[inner & (code_val == 255)]
+
+    size = int(ends[-1]) if n else 0
+    # keep the bytes after the first code byte of every valid chunk: drop the regions between
+    # them (delimiter + first code byte between back-to-back frames; all of an invalid chunk)
+    v_start = starts[valid]
+    v_end = ends[valid]
+    drop_from = np.r_[0, v_end]
+    drop_to = np.r_[v_start + 1, size]
+    drop_len = drop_to - drop_from
+    keep = np.ones(size, dtype=bool)
+    keep[np.repeat(drop_from - _exclusive_cumsum(drop_len), drop_len) + np.arange(int(drop_len.sum()))] = False
+    keep[drop_at] = False
+    values = buf[:size].copy()
+    values[zero_at] = 0
+    decoded = values[keep]
+    decoded_len = np.where(valid, ends - starts - 1, 0).astype(np.int64)
+    if drop_at.size:
+        chunk_of_drop = np.searchsorted(starts, drop_at, side="right") - 1
+        drops = np.bincount(chunk_of_drop, minlength=n)
+        decoded_len -= np.where(valid, drops, 0)
+    return valid, decoded, decoded_len
+
+
+def cobs_encode(data: bytes) -> bytes:
+    """Consistent Overhead Byte Stuffing of ``data``, without the ``0x00`` frame delimiter.
+
+    Parameters
+    ----------
+    data : bytes
+        Any bytes, zeros included.
+
+    Returns
+    -------
+    bytes
+        ``len(data) + 1 + len(data) // 254`` bytes at most, none of them zero.
+    """
+    raw = np.frombuffer(bytes(data), dtype=np.uint8).reshape(1, -1)
+    return _cobs_encode_rows(raw)[:-1].tobytes()
+
+
+def cobs_decode(data: bytes) -> bytes:
+    """Undo :func:`cobs_encode`. A single trailing ``0x00`` delimiter is allowed and ignored.
+
+    Raises
+    ------
+    labrig.errors.ProtocolError
+        If ``data`` is empty, contains a zero byte or its code-byte chain does not end exactly
+        at its end.
+    """
+    raw = bytes(data)
+    if raw.endswith(b"\x00"):
+        raw = raw[:-1]
+    if not raw:
+        raise ProtocolError("COBS frame is empty; a valid encoding has at least one code byte")
+    if b"\x00" in raw:
+        raise ProtocolError(
+            "COBS frame contains a zero byte; split the stream at 0x00 delimiters before decoding"
+        )
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    valid, decoded, _ = _cobs_decode_chunks(
+        buf, np.array([0], dtype=np.int64), np.array([len(raw)], dtype=np.int64)
+    )
+    if not valid[0]:
+        raise ProtocolError(
+            "COBS frame is truncated or corrupt (code-byte chain overruns its end); drop the frame"
+        )
+    return decoded.tobytes()
+
+
+# ---------------------------------------------------------------------------------------------
+# Encoders
+# ---------------------------------------------------------------------------------------------
+
+
+def _check_u8(name: str, value: int) -> int:
+    value = int(value)
+    if not 0 <= value <= 255:
+        raise ProtocolError(f"{name}={value} does not fit in one byte; use 0..255")
+    return value
+
+
+def _as_samples(samples: np.ndarray) -> np.ndarray:
+    arr = np.asarray(samples)
+    if arr.ndim != 2:
+        raise ProtocolError(
+            f"samples must be a 2-D (n_samples, n_channels) array, got shape {arr.shape}"
+        )
+    if arr.shape[1] < 1 or arr.shape[1] > 255:
+        raise ProtocolError(f"n_channels={arr.shape[1]} is outside 1..255")
+    if arr.dtype != np.uint16:
+        if arr.size and (
+            not np.issubdtype(arr.dtype, np.integer) or arr.min() < 0 or arr.max() > 0xFFFF
+        ):
+            raise ProtocolError("samples must be raw ADC counts in 0..65535 (uint16)")
+        arr = arr.astype(np.uint16)
+    return arr
+
+
+def _data_rows(stream_id: int, counters: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Payload rows (n_frames, length) for frames of equal size; samples (n_frames, n, n_ch)."""
+    n_frames, n_samples, n_channels = samples.shape
+    length = _DATA_OVERHEAD + 2 * n_samples * n_channels
+    rows = np.empty((n_frames, length), dtype=np.uint8)
+    rows[:, 0] = PROTOCOL_VERSION
+    rows[:, 1] = DATA
+    rows[:, 2] = stream_id
+    rows[:, 3:7] = counters.astype("<u4").view(np.uint8).reshape(n_frames, 4)
+    rows[:, 7] = n_samples & 0xFF
+    rows[:, 8] = n_samples >> 8
+    rows[:, 9] = n_channels
+    rows[:, 10 : length - 4] = (
+        np.ascontiguousarray(samples, dtype="<u2").view(np.uint8).reshape(n_frames, -1)
+    )
+    head = rows.tobytes()
+    view = memoryview(head)
+    body = length - CRC_BYTES
+    crcs = np.fromiter(
+        (zlib.crc32(view[i * length : i * length + body]) for i in range(n_frames)),
+        dtype=np.uint32,
+        count=n_frames,
+    )
+    rows[:, body:] = crcs.astype("<u4").view(np.uint8).reshape(n_frames, 4)
+    return rows
+
+
+def encode_data_frame(stream_id: int, first_sample: int, samples: np.ndarray) -> bytes:
+    """One encoded DATA frame, trailing ``0x00`` delimiter included.
+
+    Parameters
+    ----------
+    stream_id : int
+        0..255.
+    first_sample : int
+        Sample counter of ``samples[0]``; sent modulo :data:`COUNTER_MODULUS`.
+    samples : numpy.ndarray
+        (n_samples, n_channels) raw offset-binary ADC counts, uint16; 0 <= n_samples <= 65535,
+        1 <= n_channels <= 255, payload at most :data:`MAX_PAYLOAD_BYTES`.
+    """
+    stream_id = _check_u8("stream_id", stream_id)
+    arr = _as_samples(samples)
+    n_samples, n_channels = arr.shape
+    if n_samples > 0xFFFF or _DATA_OVERHEAD + 2 * arr.size > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            f"{n_samples} x {n_channels} samples do not fit in one frame; "
+            "use encode_data_frames to split them"
+        )
+    counters = np.array([int(first_sample) % COUNTER_MODULUS], dtype=np.uint64)
+    rows = _data_rows(stream_id, counters, arr.reshape(1, n_samples, n_channels))
+    return _cobs_encode_rows(rows).tobytes()
+
+
+def encode_data_frames(
+    stream_id: int, first_sample: int, samples: np.ndarray, samples_per_frame: int = 32
+) -> bytes:
+    """Many consecutive encoded DATA frames of ``samples_per_frame`` samples (the last may be short).
+
+    Vectorised: all full frames are assembled, CRC'd and COBS-encoded as one array.
+
+    Parameters
+    ----------
+    stream_id : int
+        0..255.
+    first_sample : int
+        Sample counter of ``samples[0]``; frame k starts at ``first_sample + k*samples_per_frame``
+        (each sent modulo :data:`COUNTER_MODULUS`).
+    samples : numpy.ndarray
+        (n_samples, n_channels) uint16 raw counts.
+    samples_per_frame : int
+        1..65535 samples per frame.
+
+    Returns
+    -------
+    bytes
+        The frames back to back, each with its ``0x00`` delimiter; ``b""`` for no samples.
+    """
+    stream_id = _check_u8("stream_id", stream_id)
+    arr = _as_samples(samples)
+    spf = int(samples_per_frame)
+    n_samples, n_channels = arr.shape
+    if not 1 <= spf <= 0xFFFF or _DATA_OVERHEAD + 2 * spf * n_channels > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            f"samples_per_frame={spf} with {n_channels} channels does not fit in a frame; "
+            f"keep 2*samples_per_frame*n_channels <= {MAX_PAYLOAD_BYTES - _DATA_OVERHEAD}"
+        )
+    first = int(first_sample)
+    n_full = n_samples // spf
+    parts = []
+    if n_full:
+        counters = (
+            (first % COUNTER_MODULUS) + np.arange(n_full, dtype=np.uint64) * np.uint64(spf)
+        ) % np.uint64(COUNTER_MODULUS)
+        rows = _data_rows(
+            stream_id, counters, arr[: n_full * spf].reshape(n_full, spf, n_channels)
+        )
+        parts.append(_cobs_encode_rows(rows).tobytes())
+    if n_samples > n_full * spf:
+        parts.append(encode_data_frame(stream_id, first + n_full * spf, arr[n_full * spf :]))
+    return b"".join(parts)
+
+
+def encode_message(kind: int, stream_id: int, seq: int, body: dict) -> bytes:
+    """One encoded COMMAND or REPLY frame, trailing ``0x00`` delimiter included.
+
+    Parameters
+    ----------
+    kind : int
+        :data:`COMMAND` or :data:`REPLY`.
+    stream_id : int
+        0..255.
+    seq : int
+        Sequence number, sent modulo 2**16; a reply carries the seq of its command.
+    body : dict
+        JSON-serialisable object, sent as compact UTF-8 JSON.
+    """
+    if kind not in (COMMAND, REPLY):
+        raise ProtocolError(f"message kind {kind} is not COMMAND ({COMMAND}) or REPLY ({REPLY})")
+    if not isinstance(body, dict):
+        raise ProtocolError(f"message body must be a dict (JSON object), got {type(body).__name__}")
+    stream_id = _check_u8("stream_id", stream_id)
+    try:
+        text = json.dumps(body, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ProtocolError(f"message body is not JSON-serialisable: {exc}") from None
+    head = bytes((PROTOCOL_VERSION, kind, stream_id)) + (int(seq) & 0xFFFF).to_bytes(2, "little")
+    content = head + text.encode("utf-8")
+    if len(content) + CRC_BYTES > MAX_PAYLOAD_BYTES:
+        raise ProtocolError(
+            f"message of {len(content)} bytes exceeds MAX_PAYLOAD_BYTES={MAX_PAYLOAD_BYTES}"
+        )
+    payload = content + crc32(content).to_bytes(4, "little")
+    return cobs_encode(payload) + b"\x00"
+
+
+# ---------------------------------------------------------------------------------------------
+# Decoder
+# ---------------------------------------------------------------------------------------------
+
+
+@dataclass
+class DataBlock:
+    """Consecutive samples of one stream.
+
+    Attributes
+    ----------
+    stream_id : int
+    first_sample : int
+        Unwrapped counter of ``samples[0]`` (monotonic, may exceed 2**32).
+    samples : numpy.ndarray
+        (n, n_channels) uint16 raw ADC counts.
+    """
+
+    stream_id: int
+    first_sample: int
+    samples: np.ndarray
+
+
+@dataclass
+class Message:
+    """A decoded COMMAND or REPLY frame; ``kind`` is :data:`COMMAND` or :data:`REPLY`."""
+
+    kind: int
+    stream_id: int
+    seq: int
+    body: dict
+
+
+@dataclass
+class Gap:
+    """``count`` samples of a stream, from unwrapped counter ``first_sample`` on, never arrived."""
+
+    stream_id: int
+    first_sample: int
+    count: int
+
+
+@dataclass
+class DecodeResult:
+    """What one :meth:`StreamDecoder.feed` call produced (counts are for that call only)."""
+
+    blocks: list[DataBlock] = field(default_factory=list)
+    messages: list[Message] = field(default_factory=list)
+    gaps: list[Gap] = field(default_factory=list)
+    corrupt_frames: int = 0
+    bytes_discarded: int = 0
+
+
+def _distinct(values: np.ndarray) -> list[int]:
+    """Sorted distinct values of a non-empty int array (cheap when all are equal)."""
+    if (values == values[0]).all():
+        return [int(values[0])]
+    return np.unique(values).tolist()
+
+
+def _gather_u16(flat: np.ndarray, at: np.ndarray) -> np.ndarray:
+    return flat[at].astype(np.int64) | (flat[at + 1].astype(np.int64) << 8)
+
+
+def _gather_u32(flat: np.ndarray, at: np.ndarray) -> np.ndarray:
+    return _gather_u16(flat, at) | (_gather_u16(flat, at + 2) << 16)
+
+
+class StreamDecoder:
+    """Incremental, vectorised decoder of a labrig byte stream.
+
+    Feed it whatever the transport delivers; it returns the decoded data blocks, messages and
+    gaps. An incomplete trailing frame is kept for the next call. Bad input never raises.
+
+    Attributes (cumulative)
+    -----------------------
+    frames_ok : int
+        Frames that passed all checks and were used (DATA frames not stale, and messages).
+    frames_corrupt : int
+        Non-empty chunks between delimiters that failed COBS, length, header, CRC or JSON checks.
+    frames_stale : int
+        Valid DATA frames dropped because their counter was behind the expected one.
+    bytes_discarded : int
+        Bytes of corrupt frames (delimiter included) and of over-long garbage.
+    samples_ok : int
+        Samples (instants, not channel values) delivered in blocks.
+    samples_lost : int
+        Samples reported in gaps.
+    """
+
+    def __init__(self) -> None:
+        self._pending = bytearray()
+        self._skipping = False  # inside an over-long chunk: discard up to the next delimiter
+        self._expected: dict[int, int] = {}
+        self.frames_ok = 0
+        self.frames_corrupt = 0
+        self.frames_stale = 0
+        self.bytes_discarded = 0
+        self.samples_ok = 0
+        self.samples_lost = 0
+
+    def expect(self, stream_id: int, next_sample: int) -> None:
+        """Set the next expected unwrapped counter of ``stream_id`` (e.g. from the start reply).
+
+        Samples between ``next_sample`` and the first frame received are then reported as a gap.
+        """
+        stream_id = _check_u8("stream_id", stream_id)
+        next_sample = int(next_sample)
+        if not 0 <= next_sample < _MAX_UNWRAPPED:
+            raise ProtocolError(f"next_sample={next_sample} is outside 0..2**62")
+        self._expected[stream_id] = next_sample
+
+    def expected(self, stream_id: int) -> int | None:
+        """The next expected unwrapped counter of ``stream_id``, or None before its first frame."""
+        return self._expected.get(stream_id)
+
+    # -- feeding ---------------------------------------------------------------------------
+
+    def feed(self, data: bytes) -> DecodeResult:
+        """Decode ``data`` (plus any incomplete frame kept from the previous call).
+
+        Parameters
+        ----------
+        data : bytes-like
+            Raw bytes from the transport, in order.
+
+        Returns
+        -------
+        DecodeResult
+            Blocks (consecutive good DATA frames of a stream merged), messages in order, gaps,
+            and this call's count of corrupt frames and discarded bytes.
+        """
+        result = DecodeResult()
+        chunk = bytes(data)
+        if self._skipping:
+            cut = chunk.find(b"\x00")
+            if cut < 0:
+                result.bytes_discarded += len(chunk)
+                self._account(result)
+                return result
+            result.bytes_discarded += cut + 1
+            result.corrupt_frames += 1
+            self._skipping = False
+            chunk = chunk[cut + 1 :]
+        if b"\x00" not in chunk:
+            self._pending += chunk
+            self._check_overlong(result)
+            self._account(result)
+            return result
+        raw = bytes(self._pending) + chunk if self._pending else chunk
+        buf = np.frombuffer(raw, dtype=np.uint8)
+        delims = np.flatnonzero(buf == 0)
+        last = int(delims[-1])
+        self._pending = bytearray(raw[last + 1 :])
+        self._check_overlong(result)
+        self._decode_buffer(buf, delims, result)
+        self._account(result)
+        return result
+
+    def _check_overlong(self, result: DecodeResult) -> None:
+        if len(self._pending) > MAX_ENCODED_BYTES:
+            result.bytes_discarded += len(self._pending)
+            self._pending = bytearray()
+            self._skipping = True
+
+    def _account(self, result: DecodeResult) -> None:
+        self.frames_corrupt += result.corrupt_frames
+        self.bytes_discarded += result.bytes_discarded
+
+    def _decode_buffer(self, buf: np.ndarray, delims: np.ndarray, result: DecodeResult) -> None:
+        starts = np.empty_like(delims)
+        starts[0] = 0
+        starts[1:] = delims[:-1] + 1
+        ends = delims
+        lens = ends - starts
+        nonempty = lens > 0  # an empty chunk is an idle/flush delimiter: legal, not counted
+        n_chunks = len(starts)
+        good = np.zeros(n_chunks, dtype=bool)
+
+        cand = np.flatnonzero(nonempty & (lens <= MAX_ENCODED_BYTES))
+        if cand.size:
+            valid, decoded, dec_len = _cobs_decode_chunks(buf, starts[cand], ends[cand])
+            ci = cand[valid]
+            plen = dec_len[valid]
+            off = _exclusive_cumsum(plen)
+            self._parse_payloads(decoded, ci, off, plen, good, result)
+
+        bad = nonempty & ~good
+        result.corrupt_frames += int(np.count_nonzero(bad))
+        result.bytes_discarded += int(lens[bad].sum() + np.count_nonzero(bad))
+
+    def _parse_payloads(
+        self,
+        flat: np.ndarray,
+        chunk_index: np.ndarray,
+        off: np.ndarray,
+        plen: np.ndarray,
+        good: np.ndarray,
+        result: DecodeResult,
+    ) -> None:
+        # length, version, type, CRC
+        ok = plen >= HEADER_BYTES + CRC_BYTES
+        chunk_index, off, plen = chunk_index[ok], off[ok], plen[ok]
+        if not chunk_index.size:
+            return
+        version = flat[off]
+        kind = flat[off + 1]
+        stream = flat[off + 2].astype(np.int64)
+        ok = (version == PROTOCOL_VERSION) & (
+            ((kind == DATA) & (plen >= _DATA_OVERHEAD))
+            | (((kind == COMMAND) | (kind == REPLY)) & (plen >= _MESSAGE_OVERHEAD))
+        )
+        is_data = ok & (kind == DATA)
+        didx = np.flatnonzero(is_data)
+        n_samp = np.zeros(len(off), dtype=np.int64)
+        n_chan = np.zeros(len(off), dtype=np.int64)
+        if didx.size:
+            n_samp[didx] = _gather_u16(flat, off[didx] + 7)
+            n_chan[didx] = flat[off[didx] + 9]
+            ok[didx] &= (n_chan[didx] >= 1) & (plen[didx] == _DATA_OVERHEAD + 2 * n_samp[didx] * n_chan[didx])
+        check = np.flatnonzero(ok)
+        if check.size:
+            view = memoryview(flat.tobytes()) if flat.size else memoryview(b"")
+            body_end = off[check] + plen[check] - CRC_BYTES
+            computed = np.fromiter(
+                (zlib.crc32(view[a:b]) for a, b in zip(off[check].tolist(), body_end.tolist())),
+                dtype=np.int64,
+                count=check.size,
+            )
+            stored = _gather_u32(flat, body_end)
+            ok[check] &= computed == stored
+        else:
+            view = memoryview(b"")
+
+        # messages (rare): JSON per frame
+        for i in np.flatnonzero(ok & (kind != DATA)).tolist():
+            a = int(off[i])
+            b = a + int(plen[i]) - CRC_BYTES
+            seq = int(flat[a + 3]) | (int(flat[a + 4]) << 8)
+            try:
+                body = json.loads(bytes(view[a + 5 : b]).decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                body = None
+            if not isinstance(body, dict):
+                ok[i] = False
+                continue
+            result.messages.append(Message(int(kind[i]), int(stream[i]), seq, body))
+            self.frames_ok += 1
+        good[chunk_index[ok]] = True
+
+        data_ok = np.flatnonzero(ok & (kind == DATA))
+        if data_ok.size:
+            counter = _gather_u32(flat, off[data_ok] + 3)
+            self._handle_data(
+                flat,
+                chunk_index[data_ok],
+                stream[data_ok],
+                counter,
+                n_samp[data_ok],
+                n_chan[data_ok],
+                off[data_ok],
+                plen[data_ok],
+                result,
+            )
+
+    def _handle_data(
+        self,
+        flat: np.ndarray,
+        chunk_index: np.ndarray,
+        stream: np.ndarray,
+        counter: np.ndarray,
+        n_samp: np.ndarray,
+        n_chan: np.ndarray,
+        off: np.ndarray,
+        plen: np.ndarray,
+        result: DecodeResult,
+    ) -> None:
+        """Counter tracking, gaps, stale frames, block merging and sample extraction."""
+        accepted_parts: list[np.ndarray] = []  # frame indices (into these arrays), stream-major
+        unwrapped = np.zeros(len(stream), dtype=np.int64)
+        runs: list[tuple[int, int, int, int, int]] = []  # (chunk, stream, first_sample, a, b)
+        gaps: list[tuple[int, Gap]] = []
+        n_acc = 0
+        for sid in _distinct(stream):
+            fi = np.flatnonzero(stream == sid)
+            c = counter[fi]
+            n = n_samp[fi]
+            expected = self._expected.get(sid, int(c[0]))
+            d = np.empty(len(fi), dtype=np.int64)
+            d[0] = (int(c[0]) - expected) % COUNTER_MODULUS
+            d[1:] = (c[1:] - c[:-1] - n[:-1]) % COUNTER_MODULUS
+            if np.all(d < _HALF_MODULUS):
+                u = expected + np.cumsum(d + n) - n
+                acc = fi
+                dg = d
+            else:  # stale/duplicate frames present: the straightforward per-frame rule
+                keep = np.zeros(len(fi), dtype=bool)
+                u = np.zeros(len(fi), dtype=np.int64)
+                dg = np.zeros(len(fi), dtype=np.int64)
+                for k, (ck, nk) in enumerate(zip(c.tolist(), n.tolist())):
+                    dk = (ck - expected) % COUNTER_MODULUS
+                    if dk >= _HALF_MODULUS:
+                        continue
+                    keep[k] = True
+                    dg[k] = dk
+                    u[k] = expected + dk
+                    expected = u[k] + nk
+                self.frames_stale += int(len(fi) - np.count_nonzero(keep))
+                acc, u, dg = fi[keep], u[keep], dg[keep]
+            if not acc.size:
+                continue
+            unwrapped[acc] = u
+            self._expected[sid] = int(u[-1] + n_samp[acc[-1]])
+            for k in np.flatnonzero(dg > 0).tolist():
+                gaps.append(
+                    (int(chunk_index[acc[k]]), Gap(sid, int(u[k] - dg[k]), int(dg[k])))
+                )
+            # runs of contiguous frames with equal channel count
+            ch = n_chan[acc]
+            brk = np.flatnonzero((u[1:] != u[:-1] + n_samp[acc[:-1]]) | (ch[1:] != ch[:-1])) + 1
+            bounds = [0, *brk.tolist(), len(acc)]
+            for a, b in zip(bounds[:-1], bounds[1:]):
+                runs.append((int(chunk_index[acc[a]]), sid, int(u[a]), n_acc + a, n_acc + b))
+            accepted_parts.append(acc)
+            n_acc += len(acc)
+        self.frames_ok += n_acc
+
+        if accepted_parts:
+            order = np.concatenate(accepted_parts)
+            values = n_samp[order] * n_chan[order]
+            dst = _exclusive_cumsum(values)
+            out = np.empty(int(values.sum()), dtype=np.uint16)
+            o_plen = plen[order]
+            o_off = off[order]
+            first_value = HEADER_BYTES + DATA_PREFIX_BYTES
+            for length in _distinct(o_plen):  # frames of equal length in one step
+                sel = np.flatnonzero(o_plen == length) if len(o_plen) > 1 else np.zeros(1, np.int64)
+                n_val = (length - _DATA_OVERHEAD) // 2
+                if n_val == 0:
+                    continue
+                at = o_off[sel]
+                if len(at) == 1 or (np.diff(at) == length).all():  # back to back in flat (usual case)
+                    rows = flat[at[0] : at[-1] + length].reshape(len(sel), length)
+                    rows = np.ascontiguousarray(rows[:, first_value : first_value + 2 * n_val])
+                else:  # one gather of whole rows of equal width through a sliding-window view
+                    windows = np.lib.stride_tricks.sliding_window_view(flat, 2 * n_val)
+                    rows = windows[at + first_value]
+                vals = rows.view("<u2").astype(np.uint16, copy=False)
+                d = dst[sel]
+                if d[-1] - d[0] == n_val * (len(sel) - 1):  # destinations contiguous (usual case)
+                    out[d[0] : d[-1] + n_val] = vals.ravel()
+                else:
+                    out[d[:, None] + np.arange(n_val)] = vals
+            runs.sort(key=lambda r: r[0])
+            for _, sid, first, a, b in runs:
+                lo = int(dst[a])
+                hi = int(dst[b - 1] + values[b - 1])
+                if hi == lo:
+                    continue
+                ch = int(n_chan[order[a]])
+                block = out[lo:hi].reshape(-1, ch)
+                result.blocks.append(DataBlock(sid, first, block))
+                self.samples_ok += block.shape[0]
+        gaps.sort(key=lambda g: g[0])
+        for _, gap in gaps:
+            result.gaps.append(gap)
+            self.samples_lost += gap.count
