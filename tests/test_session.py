@@ -1,0 +1,767 @@
+"""Tests of the crash-safe HDF5 session format (labrig.session).
+
+Real HDF5 files, real writer subprocesses killed with SIGKILL, a real tiny tmpfs for disk-full.
+"""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from labrig.errors import DiskFullError, SessionError, SessionFormatError
+from labrig.session import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    SAMPLE_PERIOD_NS,
+    ChannelSpec,
+    SessionReader,
+    SessionWriter,
+    journal_path,
+    lock_path,
+    open_session,
+    recalibrate,
+    recover,
+)
+
+PERIOD_S = SAMPLE_PERIOD_NS / 1e9
+MAX_LOSS_SAMPLES = int(0.5 / PERIOD_S)  # 0.5 s of samples
+
+
+def rig_channels() -> list[ChannelSpec]:
+    return [
+        ChannelSpec("accel", "accel_m_s2", "m/s^2", 0.01, -327.68, sensor="ADXL1002",
+                    calibration={"sensitivity_mV_per_g": 40.0, "offset_counts": 32768}),
+        ChannelSpec("tach", "crank_speed_rpm", "rpm", 0.05, 0.0, sensor="encoder"),
+        ChannelSpec("current", "current_A", "A", 0.001, -32.768, sensor="ACS712"),
+        ChannelSpec("strain_bridge", "strain_bridge_V", "V", 5.0 / 65535, -2.5, sensor="HX711"),
+        ChannelSpec("digital", "digital", "bits", 1.0, 0.0),
+    ]
+
+
+def expected_raw(first: int, n: int, n_channels: int = 5) -> np.ndarray:
+    """Deterministic raw counts: sample index and channel encoded so any misplacement shows."""
+    idx = np.arange(first, first + n, dtype=np.int64)[:, None]
+    ch = np.arange(n_channels, dtype=np.int64)[None, :]
+    return ((idx * 7 + ch * 1000 + (idx // 65536) * 13) % 65536).astype(np.uint16)
+
+
+CONDITIONS = {"speed_rpm": 415.0, "clearance_mm": 0.5, "coupler": "aluminium-4mm"}
+RIG = {"crank_length_m": 0.05, "coupler_length_m": 0.3, "coupler_material": "aluminium",
+       "coupler_thickness_m": 0.004, "clearance_mm": 0.5, "nominal_speed_rpm": 415}
+
+
+def write_session(path: Path, n_blocks: int = 20, block: int = 257, **kw) -> SessionWriter:
+    w = SessionWriter(path, rig_channels(), rig=RIG, conditions=CONDITIONS, operator="alice", notes="round trip",
+                      transport_urls=["sim://accel", "sim://tach"], simulated=True,
+                      devices={"accel": {"model": "sim", "serial": "A1"}}, **kw)
+    with w:
+        for k in range(n_blocks):
+            w.append(w.n_samples, expected_raw(w.n_samples, block))
+    return w
+
+
+# ------------------------------------------------------------------ round trip
+
+
+def test_round_trip_raw_physical_attrs(tmp_path):
+    path = tmp_path / "s.h5"
+    w = write_session(path, n_blocks=20, block=257)
+    n = 20 * 257
+    assert w.n_samples == n
+    assert not journal_path(path).exists() and not lock_path(path).exists()
+    with open_session(path) as r:
+        assert r.format == FORMAT_NAME and r.format_version == FORMAT_VERSION
+        assert r.status == "complete" and r.n_samples == n
+        assert r.sample_period_ns == 244_000 and r.sample_period_s == 0.000244
+        assert r.duration_s == pytest.approx(n * 0.000244)
+        assert r.conditions == CONDITIONS and r.rig == RIG and r.simulated is True
+        assert r.operator == "alice" and r.transport_urls == ["sim://accel", "sim://tach"]
+        assert r.devices == {"accel": {"model": "sim", "serial": "A1"}}
+        assert r.created_utc.endswith("Z")
+        assert r.channels["accel"] == rig_channels()[0]
+        raw = r.read(raw=True)
+        exp = expected_raw(0, n)
+        for i, name in enumerate(r.channels):
+            assert raw[name].dtype == np.uint16
+            np.testing.assert_array_equal(raw[name], exp[:, i])
+        phys = r.read(["accel", "strain_bridge"], start=100, stop=900)
+        assert set(phys) == {"accel", "strain_bridge"}
+        np.testing.assert_allclose(phys["accel"], exp[100:900, 0] * 0.01 - 327.68)
+        np.testing.assert_allclose(phys["strain_bridge"], exp[100:900, 3] * (5.0 / 65535) - 2.5)
+        assert phys["accel"].dtype == np.float64
+    with h5py.File(path, "r") as f:  # the flat attrs for h5dump users
+        assert f.attrs["speed_rpm"] == 415.0 and f.attrs["coupler"] == "aluminium-4mm"
+        assert int(f.attrs["sample_period_ns"]) == 244000 and f.attrs["sample_period_ns"].dtype.kind == "i"
+        assert json.loads(f["channels/accel"].attrs["calibration"])["sensitivity_mV_per_g"] == 40.0
+
+
+def test_dataframe_and_iter_chunks(tmp_path):
+    path = tmp_path / "s.h5"
+    write_session(path, n_blocks=10, block=1000)
+    with open_session(path) as r:
+        df = r.dataframe(start=10, stop=510)
+        assert list(df.columns) == ["t_s", "accel_m_s2", "crank_speed_rpm", "current_A", "strain_bridge_V", "digital"]
+        assert df.attrs["units"]["accel_m_s2"] == "m/s^2" and df.attrs["units"]["t_s"] == "s"
+        assert len(df) == 500 and df.index[0] == 10
+        np.testing.assert_allclose(df["t_s"].to_numpy(), np.arange(10, 510) * 0.000244)
+        np.testing.assert_allclose(df["current_A"].to_numpy(), r.read("current", 10, 510)["current"])
+        full = r.read()
+        for chunk, overlap in [(999, 0), (1024, 100), (4096, 7), (20000, 5)]:
+            pieces: dict[str, list] = {k: [] for k in full}
+            expect_start = 0
+            for start, data in r.iter_chunks(chunk_samples=chunk, overlap=overlap):
+                k_start = expect_start
+                assert start == max(0, k_start - overlap)
+                for name, arr in data.items():
+                    np.testing.assert_array_equal(arr, full[name][start : start + len(arr)])
+                    pieces[name].append(arr[k_start - start :])
+                expect_start = start + len(data["accel"])
+            for name in full:
+                np.testing.assert_array_equal(np.concatenate(pieces[name]), full[name])
+
+
+def test_gaps_filled_and_recorded(tmp_path):
+    path = tmp_path / "s.h5"
+    with SessionWriter(path, rig_channels()) as w:
+        w.append(0, expected_raw(0, 100))
+        w.append(150, expected_raw(150, 50))  # implicit gap 100..149
+        w.add_gap(200, 30, reason="usb stall")
+        w.add_gap(230, 10, reason="usb stall")  # adjacent: merged
+        w.append(240, expected_raw(240, 60))
+        w.add_gap(400, 0)  # 300..399 missing
+        with pytest.raises(SessionError):
+            w.append(350, expected_raw(350, 10))  # overlap
+        with pytest.raises(SessionError):
+            w.append(400, np.zeros((10, 4), np.uint16))  # wrong channel count
+        with pytest.raises(SessionError):
+            w.append(400, np.full((10, 5), 70000))  # out of uint16 range
+        assert w.n_samples == 400
+    with open_session(path) as r:
+        assert r.n_samples == 400
+        np.testing.assert_array_equal(r.gaps, [[100, 50], [200, 40], [300, 100]])
+        assert r.gaps.dtype == np.int64
+        raw = r.read(raw=True)["accel"]
+        assert np.all(raw[100:150] == 0) and np.all(raw[200:240] == 0) and np.all(raw[300:] == 0)
+        np.testing.assert_array_equal(raw[240:300], expected_raw(240, 60)[:, 0])
+        masked = r.read("tach", mask_gaps=True)["tach"]
+        assert np.isnan(masked[100:150]).all() and not np.isnan(masked[:100]).any()
+        assert np.isnan(masked[300:]).all() and not np.isnan(masked[240:300]).any()
+        assert r.info()["gaps"] == [[100, 50], [200, 40], [300, 100]]
+
+
+def test_events_truth_info_and_deferred_attrs(tmp_path):
+    path = tmp_path / "s.h5"
+    truth_t = np.linspace(0, 1, 50)
+    with SessionWriter(path, rig_channels(), event_names=("crank_index", "marker"), simulated=True,
+                       conditions={"speed_rpm": 277, "clearance_mm": 0.0, "coupler": "steel-5mm"}) as w:
+        w.append(0, expected_raw(0, 5000))
+        w.add_events("crank_index", [10, 2000, 4000])
+        w.add_events("crank_index", np.array([4500]))
+        w.add_events("marker", [7])
+        with pytest.raises(SessionError):
+            w.add_events("nope", [1])
+        w.write_truth({"crank_angle_rad": truth_t, "contact": np.arange(50) % 2 == 0}, {"model": "thesis-ch4"})
+        w.set_devices({"tach": {"model": "sim-tach", "firmware": "1.2"}})
+        w.set_attrs(notes="changed later", operator="bob", conditions={"speed_rpm": 280})
+        # live reader: attrs are frozen under SWMR, but the data is visible after flush
+        w.flush()
+        with open_session(path) as live:
+            assert live.status == "recording" and live.n_samples == 5000
+            assert live.truth is None
+    with open_session(path) as r:
+        np.testing.assert_array_equal(r.events(), [10, 2000, 4000, 4500])
+        assert r.events().dtype == np.int64
+        np.testing.assert_array_equal(r.events("marker"), [7])
+        with pytest.raises(SessionError):
+            r.events("nope")
+        np.testing.assert_array_equal(r.truth["crank_angle_rad"], truth_t)
+        assert r.truth["contact"].dtype == bool
+        assert r.truth_attrs == {"model": "thesis-ch4"}
+        assert r.notes == "changed later" and r.operator == "bob"
+        assert r.conditions == {"speed_rpm": 280, "clearance_mm": 0.0, "coupler": "steel-5mm"}
+        assert r.devices["tach"]["firmware"] == "1.2"
+        info = r.info()
+        json.dumps(info)
+        for key in ("format", "format_version", "status", "status_reason", "sample_period_s", "n_samples",
+                    "duration_s", "channels", "gaps", "conditions", "simulated", "created_utc", "operator", "notes",
+                    "transport_urls", "events"):
+            assert key in info, key
+        assert info["events"] == {"crank_index": 4, "marker": 1}
+        assert info["channels"]["accel"] == {**info["channels"]["accel"], "units": "m/s^2",
+                                             "physical_name": "accel_m_s2"}
+        assert info["conditions"]["speed_rpm"] == 280 and info["status"] == "complete"
+    with h5py.File(path, "r") as f:
+        assert f.attrs["speed_rpm"] == 280
+
+
+def test_context_manager_statuses(tmp_path):
+    with pytest.raises(ValueError):
+        with SessionWriter(tmp_path / "f.h5", rig_channels()) as w:
+            w.append(0, expected_raw(0, 10))
+            raise ValueError("sensor exploded")
+    with open_session(tmp_path / "f.h5") as r:
+        assert r.status == "failed" and "sensor exploded" in r.status_reason and r.n_samples == 10
+    with pytest.raises(KeyboardInterrupt):
+        with SessionWriter(tmp_path / "i.h5", rig_channels()) as w:
+            w.append(0, expected_raw(0, 10))
+            raise KeyboardInterrupt
+    with open_session(tmp_path / "i.h5") as r:
+        assert r.status == "interrupted"
+    with pytest.raises(SessionError):
+        SessionWriter(tmp_path / "i.h5", rig_channels())  # refuses to overwrite
+
+
+def test_recalibrate(tmp_path):
+    path = tmp_path / "s.h5"
+    write_session(path, n_blocks=2, block=100)
+    recalibrate(path, "accel", scale=0.02, offset=-1.0, calibration={"sensitivity_mV_per_g": 20.0})
+    with open_session(path) as r:
+        spec = r.channels["accel"]
+        assert spec.scale == 0.02 and spec.offset == -1.0 and spec.calibration == {"sensitivity_mV_per_g": 20.0}
+        np.testing.assert_allclose(r.read("accel")["accel"], expected_raw(0, 200)[:, 0] * 0.02 - 1.0)
+    with pytest.raises(SessionError):
+        recalibrate(path, "nope", scale=1, offset=0)
+
+
+# ------------------------------------------------------------------ other tools
+
+
+def test_plain_h5py_and_pandas_read_without_labrig(tmp_path):
+    path = tmp_path / "s.h5"
+    write_session(path, n_blocks=4, block=500)
+    code = textwrap.dedent(f"""
+        import sys, json, h5py, pandas as pd
+        assert "labrig" not in sys.modules
+        with h5py.File({str(path)!r}, "r") as f:
+            ds = f["channels/accel"]
+            a = ds.attrs
+            df = pd.DataFrame({{a["physical_name"]: ds[:] * a["scale"] + a["offset"]}})
+            df.insert(0, "t_s", df.index * f.attrs["sample_period_s"])
+            print(json.dumps({{"n": len(df), "units": a["units"], "status": f.attrs["status"],
+                               "first": float(df.iloc[1, 1]), "t1": float(df.iloc[1, 0])}}))
+        """)
+    out = subprocess.run([sys.executable, "-I", "-c", code], capture_output=True, text=True, timeout=60,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    assert res == {"n": 2000, "units": "m/s^2", "status": "complete",
+                   "first": pytest.approx(float(expected_raw(1, 1)[0, 0]) * 0.01 - 327.68), "t1": 0.000244}
+
+
+@pytest.mark.skipif(shutil.which("h5dump") is None, reason="h5dump not installed")
+def test_h5dump_prints_session(tmp_path):
+    path = tmp_path / "s.h5"
+    write_session(path, n_blocks=2, block=50)
+    out = subprocess.run(["h5dump", "-A", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "labrig-session" in out.stdout and "accel_m_s2" in out.stdout and "aluminium-4mm" in out.stdout
+    out = subprocess.run(["h5dump", "-d", "/channels/accel", str(path)], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "( 100 )" in out.stdout and str(int(expected_raw(3, 1)[0, 0])) in out.stdout
+
+
+# ------------------------------------------------------------------ bad files
+
+
+def test_bad_files_give_session_format_error(tmp_path):
+    with pytest.raises(SessionFormatError, match="no such"):
+        SessionReader(tmp_path / "missing.h5")
+    (tmp_path / "text.h5").write_text("hello, not hdf5\n" * 100)
+    with pytest.raises(SessionFormatError, match="not an HDF5"):
+        SessionReader(tmp_path / "text.h5")
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f["x"] = np.arange(3)
+    with pytest.raises(SessionFormatError, match="not a labrig session"):
+        SessionReader(tmp_path / "other.h5")
+    good = tmp_path / "good.h5"
+    write_session(good, n_blocks=10, block=1000)
+    data = good.read_bytes()
+    trunc = tmp_path / "trunc.h5"
+    trunc.write_bytes(data[: len(data) // 3])
+    with pytest.raises(SessionFormatError) as ei:
+        SessionReader(trunc)
+    assert "\n" not in str(ei.value) and "recover" not in str(ei.value)
+    journal_path(trunc).write_bytes(b"LRJRNL1\n")  # a journal exists -> suggest recover
+    with pytest.raises(SessionFormatError, match=r"labrig recover"):
+        SessionReader(trunc)
+    assert SessionFormatError.exit_code == 2
+    with pytest.raises(SessionError, match="no journal"):
+        recover(good)
+
+
+# ------------------------------------------------------------------ subprocess writers
+
+WRITER_SCRIPT = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    sys.path.insert(0, {tests_dir!r})
+    from test_session import rig_channels, expected_raw
+    from labrig.session import SessionWriter
+
+    path, n_blocks, block = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    flush_interval = float(sys.argv[4])
+    period = 244e-6
+    w = SessionWriter(path, rig_channels(), conditions={{"speed_rpm": 415}}, simulated=True,
+                      flush_interval_s=flush_interval)
+    print("ready", flush=True)
+    t0 = time.monotonic()
+    next_event = 0
+    for k in range(n_blocks):
+        n = w.n_samples
+        w.append(n, expected_raw(n, block))
+        while next_event < n + block:
+            w.add_events("crank_index", [next_event])
+            next_event += 4098
+        print("n", w.n_samples, flush=True)
+        delay = t0 + (k + 1) * block * period - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+    w.close()
+    print("closed", w.n_samples, flush=True)
+""")
+
+
+class WriterProc:
+    """A writer subprocess whose progress lines are collected by a thread."""
+
+    def __init__(self, script: Path, path: Path, n_blocks: int, block: int = 32, flush_interval: float = 0.25):
+        self.path = path
+        self.total = n_blocks * block
+        self.proc = subprocess.Popen([sys.executable, str(script), str(path), str(n_blocks), str(block),
+                                      str(flush_interval)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)
+        self.reported = 0
+        self.ready = threading.Event()
+        self.closed = False
+        self.thread = threading.Thread(target=self._pump, daemon=True)
+        self.thread.start()
+
+    def _pump(self) -> None:
+        for line in self.proc.stdout:
+            parts = line.split()
+            if not line.endswith("\n") or not parts:
+                continue  # torn by the kill
+            if parts[0] == "ready":
+                self.ready.set()
+            elif parts[0] == "n" and len(parts) == 2:
+                self.reported = int(parts[1])
+            elif parts[0] == "closed":
+                self.closed = True
+        self.ready.set()
+
+    def kill(self) -> None:
+        self.proc.send_signal(signal.SIGKILL)
+
+    def finish(self) -> str:
+        self.proc.wait(timeout=60)
+        self.thread.join(timeout=10)
+        return self.proc.stderr.read()
+
+
+@pytest.fixture
+def writer_script(tmp_path):
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    return script
+
+
+def check_crashed_session(w: WriterProc) -> tuple[str, int]:
+    """Open (directly and/or after recover) a killed writer's session; return (how, loss in samples)."""
+    path = w.path
+    how = "complete"
+    if w.closed:
+        assert not journal_path(path).exists()
+    elif journal_path(path).exists():
+        try:  # directly: must be consistent and say interrupted (or be reported as damaged)
+            with SessionReader(path) as r:
+                if r.status != "complete":
+                    assert r.status == "interrupted", r.status
+                    assert "recover" in r.status_reason
+                n_direct = r.n_samples
+                raw = r.read(raw=True)
+                exp = expected_raw(0, n_direct)
+                for i, name in enumerate(r.channels):
+                    np.testing.assert_array_equal(raw[name], exp[:, i])
+        except SessionFormatError as exc:
+            assert "labrig recover" in str(exc)
+        summary = recover(path)
+        assert summary["n_samples"] >= 0 and not journal_path(path).exists()
+        how = "recovered"
+    else:
+        how = "no-journal"  # killed after the journal was deleted at close: file must be complete
+    with open_session(path) as r:
+        n = r.n_samples
+        if w.closed or how == "no-journal":
+            assert r.status == "complete" and n == w.total
+        else:
+            assert r.status in ("interrupted", "complete"), r.status
+            if r.status == "complete":
+                assert n == w.total
+            else:
+                assert "recovered" in r.status_reason and str(n) in r.status_reason
+        assert n <= w.total
+        loss = w.reported - n
+        assert loss <= MAX_LOSS_SAMPLES, (w.reported, n)
+        raw = r.read(raw=True)
+        exp = expected_raw(0, n)
+        for i, name in enumerate(r.channels):
+            np.testing.assert_array_equal(raw[name], exp[:, i])
+        ev = r.events()
+        np.testing.assert_array_equal(ev, np.arange(0, n, 4098)[: len(ev)])
+        assert len(ev) >= len(np.arange(0, n, 4098)) - 1
+        assert r.conditions["speed_rpm"] == 415
+    return how, loss
+
+
+def run_crash_trials(tmp_path: Path, script: Path, n_trials: int, seed: int, parallel: int = 5) -> list:
+    rng = np.random.default_rng(seed)
+    results = []
+    for batch_start in range(0, n_trials, parallel):
+        batch = []
+        for k in range(batch_start, min(n_trials, batch_start + parallel)):
+            n_blocks = int(rng.integers(40, 110))  # 0.3-0.9 s at 4098 Hz in 32-sample blocks
+            delay = float(rng.uniform(0.02, 0.7))
+            batch.append((WriterProc(script, tmp_path / f"crash{k}.h5", n_blocks), delay))
+        for w, _ in batch:
+            assert w.ready.wait(60), w.finish()
+        t0 = time.monotonic()
+        for w, delay in sorted(batch, key=lambda b: b[1]):
+            time.sleep(max(0.0, t0 + delay - time.monotonic()))
+            w.kill()
+        for w, _ in batch:
+            err = w.finish()
+            assert w.proc.returncode in (-signal.SIGKILL, 0), err
+            results.append(check_crashed_session(w))
+    return results
+
+
+def test_sigkill_crash_trials(tmp_path, writer_script):
+    results = run_crash_trials(tmp_path, writer_script, n_trials=10, seed=1234)
+    assert len(results) == 10
+    hows = [h for h, _ in results]
+    assert hows.count("recovered") >= 5, hows  # most kills must land while recording
+    assert max(loss for _, loss in results) <= MAX_LOSS_SAMPLES
+
+
+@pytest.mark.slow
+def test_sigkill_crash_trials_many(tmp_path, writer_script):
+    results = run_crash_trials(tmp_path, writer_script, n_trials=60, seed=98765)
+    hows = [h for h, _ in results]
+    assert hows.count("recovered") >= 30, hows
+
+
+def test_live_session_readable_from_other_process(tmp_path, writer_script):
+    path = tmp_path / "live.h5"
+    w = WriterProc(writer_script, path, n_blocks=200, block=32, flush_interval=0.05)  # ~1.6 s
+    assert w.ready.wait(60)
+    seen = []
+    r = None
+    try:
+        deadline = time.monotonic() + 30
+        while r is None:
+            try:
+                r = SessionReader(path)
+            except SessionFormatError:
+                assert time.monotonic() < deadline
+                time.sleep(0.05)
+        assert r.status == "recording" and "recording" == r.info()["status"]
+        while w.proc.poll() is None and len(seen) < 8:
+            r.refresh()
+            seen.append(r.n_samples)
+            n = r.n_samples
+            raw = r.read(raw=True, stop=n)
+            exp = expected_raw(0, n)
+            for i, name in enumerate(r.channels):
+                np.testing.assert_array_equal(raw[name], exp[:, i])
+            time.sleep(0.15)
+        assert w.finish() is not None and w.proc.returncode == 0
+        assert len(set(seen)) >= 3 and seen == sorted(seen), seen  # it grew while we watched
+        r.refresh()  # writer gone: reopened with final attrs
+        assert r.status == "complete" and r.n_samples == w.total
+    finally:
+        if r is not None:
+            r.close()
+        if w.proc.poll() is None:
+            w.kill()
+            w.finish()
+
+
+def test_recover_keeps_damaged_original(tmp_path, writer_script):
+    path = tmp_path / "dmg.h5"
+    w = WriterProc(writer_script, path, n_blocks=1000)
+    assert w.ready.wait(60)
+    time.sleep(0.4)
+    w.kill()
+    w.finish()
+    assert journal_path(path).exists() and lock_path(path).exists()
+    with SessionReader(path) as r:  # stale lock, dead writer: interrupted, not recording
+        assert r.status == "interrupted"
+    path.write_bytes(b"\x89HDF\r\n\x1a\n" + b"\x00" * 4000)  # wreck the HDF5 file
+    with pytest.raises(SessionFormatError, match="labrig recover"):
+        SessionReader(path)
+    summary = recover(path)
+    assert summary["status"] == "interrupted" and ".damaged" in summary["recovered_from"]
+    assert Path(str(path) + ".damaged").exists() and not lock_path(path).exists()
+    with open_session(path) as r:
+        assert r.status == "interrupted" and r.n_samples >= w.reported
+        np.testing.assert_array_equal(r.read(raw=True)["digital"], expected_raw(0, r.n_samples)[:, 4])
+
+
+def test_recover_discards_torn_journal_tail(tmp_path):
+    path = tmp_path / "t.h5"
+    w = SessionWriter(path, rig_channels())
+    for k in range(10):
+        w.append(k * 100, expected_raw(k * 100, 100))
+    w.flush()
+    # simulate a crash: drop the writer without close, then tear the last record in half
+    w._file.close()
+    w.journal.close()
+    lock_path(path).unlink()
+    jp = journal_path(path)
+    data = jp.read_bytes()
+    jp.write_bytes(data[:-300])
+    summary = recover(path)
+    assert summary["n_samples"] == 900 and summary["discarded_tail_bytes"] > 0
+    with open_session(path) as r:
+        assert r.status == "interrupted" and "900 samples" in r.status_reason
+        np.testing.assert_array_equal(r.read(raw=True)["tach"], expected_raw(0, 900)[:, 1])
+    # a corrupted byte inside a record stops the replay at that record (CRC)
+    path2 = tmp_path / "c.h5"
+    w = SessionWriter(path2, rig_channels())
+    for k in range(10):
+        w.append(k * 100, expected_raw(k * 100, 100))
+    w.flush()
+    w._file.close()
+    w.journal.close()
+    lock_path(path2).unlink()
+    jp = journal_path(path2)
+    data = bytearray(jp.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    jp.write_bytes(bytes(data))
+    summary = recover(path2)
+    assert 0 < summary["n_samples"] < 1000 and summary["n_samples"] % 100 == 0
+
+
+# ------------------------------------------------------------------ disk full
+
+
+def test_disk_full_injected_in_journal(tmp_path):
+    path = tmp_path / "full.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.0)
+    budget = {"left": 200_000}
+
+    def quota(nbytes: int) -> None:
+        if nbytes > budget["left"]:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        budget["left"] -= nbytes
+
+    w.journal.before_write = quota
+    n_ok = 0
+    with pytest.raises(DiskFullError) as ei:
+        for k in range(1000):
+            w.append(w.n_samples, expected_raw(w.n_samples, 1000))
+            n_ok = w.n_samples
+    msg = str(ei.value)
+    assert str(path) in msg and "free space" in msg and f"labrig recover {path}" in msg and "\n" not in msg
+    assert 0 < n_ok == w.n_samples
+    with pytest.raises(DiskFullError):
+        w.append(w.n_samples, expected_raw(w.n_samples, 10))  # stays broken
+    w.close()  # best effort, does not raise again
+    assert journal_path(path).exists() and not lock_path(path).exists()
+    with open_session(path) as r:
+        assert r.status == "failed" and "disk full" in r.status_reason and r.n_samples == n_ok
+        np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n_ok)[:, 0])
+    summary = recover(path)
+    assert summary["n_samples"] == n_ok
+    with open_session(path) as r:
+        assert r.status == "interrupted" and "failed" in r.status_reason
+        np.testing.assert_array_equal(r.read(raw=True)["current"], expected_raw(0, n_ok)[:, 2])
+
+
+@pytest.fixture
+def tiny_fs(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("needs root to mount a tmpfs")
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount tmpfs here: {res.stderr.decode().strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def fill_until_full(path: Path, journal: bool, reserve_bytes: int) -> tuple[int, str, SessionWriter]:
+    w = SessionWriter(path, rig_channels(), journal=journal, flush_interval_s=0.0)
+    w.reserve_bytes = reserve_bytes
+    n_ok = 0
+    try:
+        for k in range(1000):
+            w.append(w.n_samples, expected_raw(w.n_samples, 4096))
+            n_ok = w.n_samples
+    except DiskFullError as exc:
+        return n_ok, str(exc), w
+    raise AssertionError("the tiny file system never filled up")
+
+
+def check_after_disk_full(path: Path, journal: bool, n_ok: int) -> None:
+    if journal:
+        summary = recover(path)
+        assert summary["n_samples"] >= n_ok
+        with open_session(path) as r:
+            assert r.status == "interrupted" and r.n_samples >= n_ok
+            np.testing.assert_array_equal(r.read(raw=True, stop=n_ok)["accel"], expected_raw(0, n_ok)[:, 0])
+    else:
+        # no journal: what HDF5 had flushed before the failure is still readable
+        with open_session(path) as r:
+            assert r.status in ("failed", "interrupted")
+            n = r.n_samples
+            assert n >= n_ok - 4096
+            np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n)[:, 0])
+
+
+@pytest.mark.parametrize("journal", [True, False])
+def test_disk_full_real_tmpfs_reserve_guard(tiny_fs, journal):
+    """The free-space guard stops the writer before HDF5 itself hits ENOSPC: clean close."""
+    ballast = tiny_fs / "ballast.bin"
+    ballast.write_bytes(b"\x00" * (2 << 20))  # 2 MiB to free later
+    path = tiny_fs / "full.h5"
+    n_ok, msg, w = fill_until_full(path, journal, reserve_bytes=1 << 20)
+    assert str(path) in msg and "labrig recover" in msg and "\n" not in msg
+    assert n_ok > 4096
+    w.close()  # clean, within the reserve
+    with open_session(path) as r:
+        assert r.status == "failed" and "disk full" in r.status_reason
+        assert r.n_samples >= n_ok
+    assert journal_path(path).exists() == journal
+    ballast.unlink()  # "free space"
+    check_after_disk_full(path, journal, n_ok)
+
+
+ENOSPC_SCRIPT = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {tests_dir!r})
+    from test_session import fill_until_full
+    from labrig.errors import DiskFullError
+    from pathlib import Path
+    n_ok, msg, w = fill_until_full(Path(sys.argv[1]), sys.argv[2] == "1", reserve_bytes=0)
+    try:
+        w.close()
+    except DiskFullError:
+        pass
+    print(json.dumps({{"n_ok": n_ok, "msg": msg}}), flush=True)
+""")
+
+
+@pytest.mark.parametrize("journal", [True, False])
+def test_disk_full_real_tmpfs_enospc(tiny_fs, tmp_path, journal):
+    """No reserve: real ENOSPC from the journal / HDF5. Run in a subprocess, because HDF5 may
+    still hold unflushable metadata of the file at interpreter exit."""
+    ballast = tiny_fs / "ballast.bin"
+    ballast.write_bytes(b"\x00" * (2 << 20))
+    path = tiny_fs / "full.h5"
+    script = tmp_path / "enospc.py"
+    script.write_text(ENOSPC_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    out = subprocess.run([sys.executable, str(script), str(path), "1" if journal else "0"], capture_output=True,
+                         text=True, timeout=120)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    assert line, (out.returncode, out.stderr[-2000:])
+    res = json.loads(line[0])
+    assert "disk full" in res["msg"] and str(path) in res["msg"] and "labrig recover" in res["msg"]
+    assert res["n_ok"] > 4096
+    ballast.unlink()
+    check_after_disk_full(path, journal, res["n_ok"])
+
+
+# ------------------------------------------------------------------ property: journal replay == direct write
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+MIXED = [ChannelSpec("a", "a_V", "V", 0.5, 1.0, raw_dtype="int16"),
+         ChannelSpec("b", "b_A", "A", 2.0, 0.0, raw_dtype="uint16"),
+         ChannelSpec("c", "c_bits", "bits", 1.0, 0.0, raw_dtype="uint8")]
+
+ops_strategy = st.lists(
+    st.one_of(
+        st.tuples(st.just("block"), st.integers(0, 40), st.integers(1, 300)),  # (skip ahead, n)
+        st.tuples(st.just("gap"), st.integers(0, 20), st.integers(0, 50)),
+        st.tuples(st.just("events"), st.lists(st.integers(0, 10_000), max_size=5), st.just(0)),
+    ),
+    min_size=1, max_size=25,
+)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=ops_strategy, crash=st.booleans(), seed=st.integers(0, 2**32 - 1))
+def test_property_recover_equals_model(tmp_path_factory, ops, crash, seed):
+    rng = np.random.default_rng(seed)
+    path = tmp_path_factory.mktemp("prop") / "p.h5"
+    model = {"a": [], "b": [], "c": []}
+    gaps: list[list[int]] = []
+    events: list[int] = []
+    n = 0
+
+    def model_gap(first: int, count: int) -> None:
+        nonlocal n
+        if count <= 0:
+            return
+        if gaps and gaps[-1][0] + gaps[-1][1] == first:
+            gaps[-1][1] += count
+        else:
+            gaps.append([first, count])
+        for k in model:
+            model[k].append(np.zeros(count, np.int64))
+        n = first + count
+
+    w = SessionWriter(path, MIXED, flush_interval_s=0.01, chunk_samples=64)
+    for kind, x, y in ops:
+        if kind == "block":
+            blk = np.stack([rng.integers(-32768, 32768, y), rng.integers(0, 65536, y), rng.integers(0, 256, y)], 1)
+            w.append(n + x, blk)
+            model_gap(n, x)
+            for i, k in enumerate(model):
+                model[k].append(blk[:, i])
+            n += y
+        elif kind == "gap":
+            w.add_gap(n + x, y, reason="test")
+            model_gap(n, x + y)
+        else:
+            w.add_events("crank_index", x)
+            events.extend(x)
+        assert w.n_samples == n
+    w.write_truth({"x": np.arange(3.0)}, {"k": "v"})
+    if crash:
+        w.flush()
+        w._file.close()  # the process "dies": no close, journal left behind
+        w.journal.close()
+        lock_path(path).unlink()
+        summary = recover(path)
+        assert summary["n_samples"] == n
+    else:
+        w.close()
+    with open_session(path) as r:
+        assert r.n_samples == n and r.status == ("interrupted" if crash else "complete")
+        raw = r.read(raw=True)
+        for k in model:
+            exp = np.concatenate(model[k]) if model[k] else np.zeros(0, np.int64)
+            np.testing.assert_array_equal(raw[k].astype(np.int64), exp)
+            assert raw[k].dtype == np.dtype(r.channels[k].raw_dtype)
+        np.testing.assert_array_equal(r.gaps, np.asarray(gaps, np.int64).reshape(-1, 2))
+        np.testing.assert_array_equal(r.events(), events)
+        np.testing.assert_array_equal(r.truth["x"], np.arange(3.0))
+        np.testing.assert_allclose(r.read("a")["a"], raw["a"] * 0.5 + 1.0)
