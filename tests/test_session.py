@@ -590,21 +590,6 @@ def test_disk_full_injected_in_journal(tmp_path):
         np.testing.assert_array_equal(r.read(raw=True)["current"], expected_raw(0, n_ok)[:, 2])
 
 
-@pytest.fixture
-def tiny_fs(tmp_path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    if os.geteuid() != 0 or shutil.which("mount") is None:
-        pytest.skip("needs root to mount a tmpfs")
-    res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True)
-    if res.returncode != 0:
-        pytest.skip(f"cannot mount tmpfs here: {res.stderr.decode().strip()}")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
-
-
 def fill_until_full(path: Path, journal: bool, reserve_bytes: int) -> tuple[int, str, SessionWriter]:
     w = SessionWriter(path, rig_channels(), journal=journal, flush_interval_s=0.0)
     w.reserve_bytes = reserve_bytes

@@ -1,0 +1,156 @@
+"""Driver for the rig's DAQ over an injected serial transport.
+
+The transport is anything with pyserial's ``Serial`` interface (``read``, ``write``, ``in_waiting``,
+``close``): a real port, ``socket://``, ``rfc2217://``, ``loop://`` or the simulator's ``sim://``, all
+opened with :func:`open_port`. The driver speaks :mod:`labrig.drivers.protocol`.
+"""
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import serial
+
+import labrig.drivers  # noqa: F401  (registers sim://)
+from labrig.drivers import protocol
+from labrig.drivers.sensors import Sensor, sensors_from_identification
+from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
+
+DEFAULT_READ_TIMEOUT_S = 0.05
+
+
+def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_READ_TIMEOUT_S):
+    """Open a serial port or URL with pyserial (device path, socket://, rfc2217://, loop://, sim://).
+
+    Raises
+    ------
+    DeviceError
+        One line naming the port and what to try (``labrig ports`` lists what is there).
+    """
+    if not url:
+        raise UsageError("no port given: pass --port URL (see `labrig ports`) or --simulate")
+    try:
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
+    except (serial.SerialException, ValueError, OSError) as exc:
+        raise DeviceError(f"cannot open port {url!r}: {exc}; check the cable and the name (`labrig ports` lists ports)") from None
+
+
+class DaqDevice:
+    """One DAQ stream over a transport.
+
+    Parameters
+    ----------
+    transport : pyserial-like object
+    url : str, for messages and session metadata
+    identification : dict, optional
+        For a free-running device that streams without commands (and for ``loop://`` tests): the
+        identification to assume; no identify/start/stop commands are sent then.
+    reply_timeout_s : float
+        How long to wait for a command's reply.
+    """
+
+    def __init__(self, transport, *, url: str = "", identification: dict[str, Any] | None = None,
+                 reply_timeout_s: float = 2.0) -> None:
+        self.transport = transport
+        self.url = url
+        self.passive = identification is not None
+        self.identification: dict[str, Any] | None = identification
+        self.reply_timeout_s = reply_timeout_s
+        self.decoder = protocol.StreamDecoder()
+        self._seq = 0
+        self._pending: list[protocol.DecodeResult] = []
+        self.sensors: dict[str, Sensor] = {}
+        if identification is not None:
+            self.sensors = sensors_from_identification(identification["channels"])
+
+    # --- commands -------------------------------------------------------------------------
+    def command(self, body: dict[str, Any]) -> dict[str, Any]:
+        """Send one command and return its reply body; DeviceError on timeout or an error reply."""
+        if self.passive:
+            raise DeviceError(f"{self.url}: device is free-running (no command channel); cannot send {body.get('cmd')!r}")
+        self._seq = (self._seq + 1) % 65536
+        seq = self._seq
+        self._write(protocol.encode_message(protocol.COMMAND, 0, seq, body))
+        deadline = time.monotonic() + self.reply_timeout_s
+        while time.monotonic() < deadline:
+            result = self._read_decode()
+            reply = None
+            for msg in result.messages:
+                if msg.kind == protocol.REPLY and msg.seq == seq:
+                    reply = msg.body
+            if result.blocks or result.gaps:
+                self._pending.append(result)
+            if reply is not None:
+                if not reply.get("ok", False):
+                    raise DeviceError(f"{self.url}: device refused {body.get('cmd')!r}: {reply.get('error', 'no reason given')}")
+                return reply
+        raise DeviceError(
+            f"{self.url}: no reply to {body.get('cmd')!r} within {self.reply_timeout_s:g} s — is the device "
+            "powered, on this port, and speaking the labrig protocol?"
+        )
+
+    def identify(self) -> dict[str, Any]:
+        """Ask the device who it is; builds the channel sensors from the reply."""
+        if self.passive:
+            return self.identification
+        reply = self.command({"cmd": "identify"})
+        for key in ("channels", "sample_period_ns"):
+            if key not in reply:
+                raise DeviceError(f"{self.url}: identify reply lacks {key!r}; firmware too old for labrig?")
+        if reply.get("protocol") != protocol.PROTOCOL_VERSION:
+            raise DeviceError(f"{self.url}: device speaks protocol {reply.get('protocol')}, labrig speaks {protocol.PROTOCOL_VERSION}")
+        reply.pop("ok", None)
+        self.identification = reply
+        self.sensors = sensors_from_identification(reply["channels"])
+        return reply
+
+    def start(self) -> int:
+        """Start streaming; returns the device counter of the first sample."""
+        if self.passive:
+            return 0
+        self.decoder = protocol.StreamDecoder()
+        self._pending.clear()
+        first = int(self.command({"cmd": "start"}).get("first_sample", 0))
+        return first
+
+    def stop(self) -> None:
+        if self.passive:
+            return
+        try:
+            self.command({"cmd": "stop"})
+        except (DeviceError, DisconnectedError):
+            pass  # stopping a device that went away is not an error of its own
+
+    # --- data -----------------------------------------------------------------------------
+    def read(self) -> protocol.DecodeResult:
+        """Whatever the device sent since the last call (waits up to the transport timeout)."""
+        if self._pending:
+            return self._pending.pop(0)
+        return self._read_decode()
+
+    def _read_decode(self) -> protocol.DecodeResult:
+        try:
+            waiting = self.transport.in_waiting
+            data = self.transport.read(max(1, waiting))
+        except (serial.SerialException, OSError) as exc:
+            raise DisconnectedError(f"{self.url}: port lost ({exc}); check the cable and that the device is powered") from None
+        return self.decoder.feed(data)
+
+    def _write(self, data: bytes) -> None:
+        try:
+            self.transport.write(data)
+        except (serial.SerialException, OSError) as exc:
+            raise DisconnectedError(f"{self.url}: cannot write to port ({exc}); is it still connected?") from None
+
+    def close(self) -> None:
+        try:
+            self.transport.close()
+        except (serial.SerialException, OSError):
+            pass
+
+    @property
+    def channel_names(self) -> list[str]:
+        return [c["name"] for c in (self.identification or {}).get("channels", [])]
+
+
+__all__ = ["DaqDevice", "open_port", "ProtocolError"]

@@ -1,0 +1,94 @@
+"""Serve a simulated rig DAQ on a pseudo-terminal, so tests and users cross a real tty.
+
+``labrig simulate-device`` runs :func:`serve_pty`: it prints the slave path (e.g. ``/dev/pts/5``) on
+the first line of stdout, then plays the device until killed, until ``disconnect_after`` (it then
+closes the pty, like an unplugged cable) or until ``duration_s``.
+"""
+from __future__ import annotations
+
+import errno
+import os
+import select
+import sys
+import termios
+import time
+import tty
+from typing import Callable
+
+from labrig.drivers.simulator import SimConfig, SimulatedDaq
+
+MAX_BACKLOG_BYTES = 1 << 20  # a real device's output FIFO; beyond it the oldest data is lost
+
+
+def open_pty() -> tuple[int, int, str]:
+    """Open a raw pseudo-terminal pair; returns (master fd, slave fd, slave path)."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    attrs = termios.tcgetattr(slave)
+    attrs[3] &= ~termios.ECHO
+    termios.tcsetattr(slave, termios.TCSANOW, attrs)
+    return master, slave, os.ttyname(slave)
+
+
+def serve_pty(config: SimConfig, *, duration_s: float | None = None,
+              announce: Callable[[str], None] | None = None, poll_s: float = 0.002) -> int:
+    """Run the simulated device on a new pty until done; returns the number of samples sent."""
+    master, slave, path = open_pty()
+    (announce or (lambda p: (print(p, flush=True))))(path)
+    device = SimulatedDaq(config)
+    backlog = bytearray()
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    os.set_blocking(master, False)
+    try:
+        while t_end is None or time.monotonic() < t_end:
+            readable, _, _ = select.select([master], [], [], poll_s)
+            if readable:
+                try:
+                    data = os.read(master, 65536)
+                except OSError as exc:
+                    if exc.errno in (errno.EAGAIN, errno.EIO):
+                        data = b""
+                    else:
+                        raise
+                if data:
+                    device.receive(data)
+            try:
+                backlog += device.produce()
+            except Exception:  # disconnect_after reached: behave like an unplugged cable
+                break
+            if device.disconnected:
+                _drain(master, backlog, timeout_s=0.5)
+                break
+            if len(backlog) > MAX_BACKLOG_BYTES:
+                del backlog[: len(backlog) - MAX_BACKLOG_BYTES]
+            while backlog:
+                try:
+                    n = os.write(master, backlog)
+                except BlockingIOError:
+                    break
+                del backlog[:n]
+    finally:
+        os.close(master)
+        os.close(slave)
+    return device.sent_samples
+
+
+def _drain(fd: int, backlog: bytearray, timeout_s: float) -> None:
+    """Write out what is left (the reader may be slow), for at most ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while backlog and time.monotonic() < deadline:
+        _, writable, _ = select.select([], [fd], [], 0.01)
+        if writable:
+            try:
+                del backlog[: os.write(fd, backlog)]
+            except BlockingIOError:
+                pass
+
+
+def main(argv: list[str] | None = None) -> None:  # python -m labrig.drivers.ptysim URL
+    url = (argv or sys.argv[1:] or ["sim://rig"])[0]
+    serve_pty(SimConfig.from_url(url))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,488 @@
+"""Simulated rig DAQ: the mechanism model's physics played through the real wire protocol.
+
+Three layers:
+
+* :class:`SimConfig` — what to simulate (speed, clearance, coupler, seed, pacing, faults); parsed from
+  ``sim://rig?speed=277&clearance=1.0&coupler=steel-5mm&seed=1&rate=max``.
+* :class:`RigSignals` — deterministic signals as a pure function of the sample index: the same
+  index range always yields the same counts (noise comes from a counter-based generator), so the
+  ground truth of any recording can be recomputed exactly.
+* :class:`SimulatedDaq` — the device: takes command bytes, answers them, and produces data frames
+  paced at real time (or as fast as the reader takes), with optional fault injection.
+"""
+from __future__ import annotations
+
+import math
+import time
+import urllib.parse
+from dataclasses import asdict, dataclass, fields
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from labrig.drivers import protocol
+from labrig.drivers.sensors import (
+    Accelerometer,
+    DigitalChannel,
+    MotorCurrentSensor,
+    StrainBridgeAmplifier,
+    Tachometer,
+)
+from labrig.errors import DisconnectedError, UsageError
+
+SAMPLE_PERIOD_NS = 244_000
+SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
+NOISE_BLOCK = 4096  # samples per independently seeded noise block
+COUPLER_NAMES = ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm")
+
+
+@dataclass(frozen=True)
+class MotorDrive:
+    """DC motor, pulley and flywheel that drive the crank (thesis §3.5: MAGMOTOR C/S 40 Z2 500).
+
+    torque_constant_Nm_per_A : Kt of the motor; 24 V at 2700 rpm gives Ke ≈ 0.085 V·s/rad = Kt.
+    no_load_current_A        : current drawn by friction and windage with the mechanism idle.
+    flywheel_kg_m2           : flywheel on the crank shaft (0.026 kg·m²).
+    motor_inertia_kg_m2      : rotor inertia, reflected to the crank by ratio².
+    pulley_ratio             : motor rpm / crank rpm.
+    current_bandwidth_Hz     : how fast the motor current follows the crank's torque demand (flywheel
+                               plus armature L/R); impact spikes above it do not reach the supply.
+    """
+
+    torque_constant_Nm_per_A: float = 0.085
+    no_load_current_A: float = 1.2
+    flywheel_kg_m2: float = 0.026
+    motor_inertia_kg_m2: float = 1.2e-4
+    pulley_ratio: float = 3.0
+    current_bandwidth_Hz: float = 60.0
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Parameters of a simulated rig (the query string of a ``sim://`` URL).
+
+    speed : nominal crank speed (rpm); clearance : diametral clearance of joint B (mm; 0, 0.5, 1.0);
+    coupler : coupler bar name; seed : noise seed; rate : ``"real"`` (pace at 4098 Hz) or ``"max"``;
+    noise : add sensor noise; corrupt : probability per byte of a bit flip; drop : probability per
+    byte of losing it; stall_after / stall : stop sending for ``stall`` s after ``stall_after`` s of
+    device time (the samples of the stall are lost); disconnect_after : close the port after this
+    many seconds of device time; frame : samples per data frame; serial : device serial number.
+    """
+
+    speed: float = 277.0
+    clearance: float = 1.0
+    coupler: str = "steel-5mm"
+    seed: int = 1
+    rate: str = "real"
+    noise: bool = True
+    corrupt: float = 0.0
+    drop: float = 0.0
+    stall_after: float | None = None
+    stall: float = 0.0
+    disconnect_after: float | None = None
+    frame: int = 32
+    serial: str = "SIM-0001"
+    stream: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.speed > 0 and math.isfinite(self.speed)):
+            raise UsageError(f"simulated speed must be a positive number of rpm, got {self.speed}")
+        if self.clearance < 0 or self.clearance > 2.0:
+            raise UsageError(f"simulated clearance must be between 0 and 2 mm (diametral), got {self.clearance}")
+        if self.coupler not in COUPLER_NAMES:
+            raise UsageError(f"unknown coupler {self.coupler!r}; choose one of {', '.join(COUPLER_NAMES)}")
+        if self.rate not in ("real", "max"):
+            raise UsageError(f"rate must be 'real' or 'max', got {self.rate!r}")
+        for name in ("corrupt", "drop"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise UsageError(f"{name} is a probability per byte in [0, 1), got {getattr(self, name)}")
+        if not 1 <= self.frame <= 4096:
+            raise UsageError(f"frame (samples per data frame) must be 1..4096, got {self.frame}")
+
+    @classmethod
+    def from_url(cls, url: str) -> "SimConfig":
+        """Parse ``sim://rig?speed=277&clearance=1.0&...``; UsageError names a bad option."""
+        parts = urllib.parse.urlsplit(url)
+        if parts.scheme != "sim":
+            raise UsageError(f"not a simulator URL (expected sim://rig?...): {url!r}")
+        types = {f.name: f.type for f in fields(cls)}
+        values: dict[str, Any] = {}
+        for key, vals in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
+            if key not in types:
+                raise UsageError(f"unknown simulator option {key!r} in {url!r}; known: {', '.join(types)}")
+            values[key] = _parse_value(key, vals[-1], str(types[key]))
+        return cls(**values)
+
+    def to_url(self) -> str:
+        default = SimConfig()
+        query = {k: v for k, v in asdict(self).items() if v != getattr(default, k) or k in ("speed", "clearance", "coupler", "seed")}
+        return "sim://rig?" + urllib.parse.urlencode({k: _format_value(v) for k, v in query.items()})
+
+    def physics_key(self) -> tuple:
+        return (float(self.speed), float(self.clearance), self.coupler)
+
+
+def _parse_value(key: str, text: str, type_name: str) -> Any:
+    try:
+        if "bool" in type_name:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if "float" in type_name:
+            return None if text.lower() in ("", "none") and "None" in type_name else float(text)
+        if "int" in type_name:
+            return int(text)
+        return text
+    except ValueError:
+        raise UsageError(f"simulator option {key}={text!r} is not a valid {type_name}") from None
+
+
+def _format_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "1" if v else "0"
+    return "none" if v is None else str(v)
+
+
+class RigSignals:
+    """Deterministic sensor signals of the simulated rig as a function of sample index.
+
+    The crank angle follows from the flywheel's energy balance over one revolution of the model's
+    input torque (speed fluctuation), the other channels from the model's steady-state cycle
+    (:func:`labrig.analysis.response.steady_state_cycle`) looked up at the crank angle.
+    """
+
+    #: sensor noise (rms, physical units) — accelerometer, crank rpm, A, V at the amplifier output
+    NOISE = {"accel": 3.0, "tach": 0.4, "current": 0.05, "strain_bridge": 0.004}
+    INDEX_PULSE_S = 0.001
+
+    def __init__(self, config: SimConfig, drive: MotorDrive | None = None) -> None:
+        self.config = config
+        self.drive = drive or MotorDrive(pulley_ratio=Tachometer().pulley_ratio)
+        self.accelerometer = Accelerometer()
+        self.tachometer = Tachometer(pulley_ratio=self.drive.pulley_ratio)
+        self.current_sensor = MotorCurrentSensor()
+        self.bridge = StrainBridgeAmplifier(zero_offset_V=0.021)
+        self.digital = DigitalChannel()
+        self.sensors = (self.accelerometer, self.tachometer, self.current_sensor, self.bridge)
+
+    # --- model ----------------------------------------------------------------------------
+    @cached_property
+    def cycle(self):
+        from labrig.analysis.response import steady_state_cycle
+
+        return steady_state_cycle(self.config.speed, self.config.clearance, self.config.coupler)
+
+    @cached_property
+    def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(θ grid over [0, 2π], time within the revolution at θ, period of one revolution)."""
+        c = self.cycle
+        theta = np.append(c.crank_angle_rad, 2 * np.pi)
+        torque = np.append(c.input_torque_Nm, c.input_torque_Nm[0])
+        d = self.drive
+        inertia = d.flywheel_kg_m2 + d.motor_inertia_kg_m2 * d.pulley_ratio**2
+        omega0 = self.config.speed * 2 * np.pi / 60
+        # ½Jω² = ½Jω0² + ∫(T_mean − T_load)dθ : the flywheel absorbs the load torque's fluctuation
+        work = _cumtrapz(torque.mean() - torque, theta)
+        work -= work.mean()
+        omega = np.sqrt(np.maximum(omega0**2 + 2 * work / inertia, (0.2 * omega0) ** 2))
+        t = _cumtrapz(1.0 / omega, theta)
+        return theta, t, float(t[-1])
+
+    @cached_property
+    def _cycle_tables(self) -> dict[str, np.ndarray]:
+        """Channel values over the crank-angle grid, anti-alias filtered like the DAQ's input stage."""
+        c = self.cycle
+        _, _, period = self._angle_table
+        fs = 1.0 / SAMPLE_PERIOD_S
+        cutoff_harmonic = 0.4 * fs * period  # ~1.6 kHz anti-alias filter, in harmonics of the crank frequency
+        # the flywheel and the motor's electrical time constant keep impact spikes out of the current:
+        # the supply sees the torque demand low-passed to the drive's bandwidth
+        bandwidth_harmonic = self.drive.current_bandwidth_Hz * period
+        current = self.drive.no_load_current_A + _periodic_lowpass(c.input_torque_Nm, bandwidth_harmonic) / (
+            self.drive.pulley_ratio * self.drive.torque_constant_Nm_per_A
+        )
+        from labrig.analysis.strain import BridgeConfig, microstrain_to_volts
+
+        b = self.bridge
+        bridge_cfg = BridgeConfig(bridge=b.bridge, excitation_V=b.excitation_V, gain=b.gain,
+                                  gauge_factor=b.gauge_factor, gauge_resistance_ohm=b.gauge_resistance_ohm,
+                                  lead_resistance_ohm=b.lead_resistance_ohm)
+        return {
+            "accel": _periodic_lowpass(c.follower_accel_m_s2, cutoff_harmonic),
+            "current": current,
+            "strain": c.strain_top_microstrain,
+            "strain_V": microstrain_to_volts(c.strain_top_microstrain, bridge_cfg) + b.zero_offset_V,
+        }
+
+    n_samples = None  # endless
+
+    def prepare(self) -> None:
+        """Build the model (seconds, cached) before the sample clock starts."""
+        self._cycle_tables  # noqa: B018
+
+    @property
+    def revolution_period_s(self) -> float:
+        return self._angle_table[2]
+
+    # --- signals --------------------------------------------------------------------------
+    def crank_angle(self, sample_index: np.ndarray) -> np.ndarray:
+        """Unwrapped crank angle (rad) at the given sample indices (angle 0 at sample 0)."""
+        theta, t_table, period = self._angle_table
+        t = np.asarray(sample_index, dtype=np.float64) * SAMPLE_PERIOD_S
+        rev = np.floor(t / period)
+        return 2 * np.pi * rev + np.interp(t - rev * period, t_table, theta)
+
+    def crank_speed_rpm(self, angle: np.ndarray) -> np.ndarray:
+        theta, t_table, _ = self._angle_table
+        omega = np.gradient(theta, t_table)
+        return np.interp(np.mod(angle, 2 * np.pi), theta, omega) * 60 / (2 * np.pi)
+
+    def time_of_angle(self, angle: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`crank_angle`, in seconds."""
+        theta, t_table, period = self._angle_table
+        angle = np.asarray(angle, dtype=np.float64)
+        rev = np.floor(angle / (2 * np.pi))
+        return rev * period + np.interp(angle - 2 * np.pi * rev, theta, t_table)
+
+    def physical(self, first: int, n: int) -> dict[str, np.ndarray]:
+        """Noise-free physical values of samples ``first .. first+n-1``."""
+        idx = np.arange(first, first + n, dtype=np.int64)
+        angle = self.crank_angle(idx)
+        phase = np.mod(angle, 2 * np.pi)
+        grid = self.cycle.crank_angle_rad
+        tables = self._cycle_tables
+        lookup = {k: np.interp(phase, grid, v, period=2 * np.pi) for k, v in tables.items()}
+        pulse_angle = self.INDEX_PULSE_S * self.config.speed * 2 * np.pi / 60
+        return {
+            "crank_angle_rad": angle,
+            "accel": lookup["accel"],
+            "tach": self.crank_speed_rpm(angle),
+            "current": lookup["current"],
+            "strain_bridge": lookup["strain_V"],
+            "strain_microstrain": lookup["strain"],
+            "index": phase < pulse_angle,
+        }
+
+    def counts(self, first: int, n: int) -> np.ndarray:
+        """Raw counts (n, 5) of samples ``first .. first+n-1``: accel, tach, current, strain_bridge, digital."""
+        phys = self.physical(first, n)
+        out = np.empty((n, 5), dtype=np.uint16)
+        noise = self._noise(first, n) if self.config.noise else None
+        for col, sensor in enumerate(self.sensors):
+            value = phys[sensor.channel]
+            if noise is not None:
+                value = value + self.NOISE[sensor.channel] * noise[:, col]
+            out[:, col] = sensor.to_counts(value)
+        out[:, 4] = phys["index"].astype(np.uint16) << self.digital.index_bit
+        return out
+
+    def _noise(self, first: int, n: int) -> np.ndarray:
+        """Unit-variance Gaussian noise (n, 4), a pure function of the sample index and seed."""
+        if n <= 0:
+            return np.zeros((0, 4))
+        b0, b1 = first // NOISE_BLOCK, (first + n - 1) // NOISE_BLOCK
+        blocks = [
+            np.random.Generator(np.random.Philox(key=self.config.seed, counter=[b, 0, 0, 0])).standard_normal((NOISE_BLOCK, 4))
+            for b in range(b0, b1 + 1)
+        ]
+        start = first - b0 * NOISE_BLOCK
+        return np.concatenate(blocks)[start:start + n]
+
+    def truth(self, n_samples: int, per_sample_limit: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Ground truth of samples 0..n_samples-1: impacts, crank angle, speed, strain.
+
+        Impact truth covers all samples; the per-sample arrays the first ``per_sample_limit`` samples.
+        """
+        period = self.revolution_period_s
+        n_rev = int(np.ceil(n_samples * SAMPLE_PERIOD_S / period)) + 1
+        phases = np.sort(np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi))
+        rev = np.repeat(np.arange(n_rev), phases.size)
+        angles = 2 * np.pi * rev + np.tile(phases, n_rev)
+        t = self.time_of_angle(angles)
+        keep = t < n_samples * SAMPLE_PERIOD_S
+        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64), n_rev)
+        n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
+        phys = self.physical(0, n_per_sample)
+        arrays = {
+            "impact_t_s": t[keep],
+            "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
+            "impact_revolution": rev[keep].astype(np.int64),
+            "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
+            "impact_peak_contact_force_N": peaks[keep],
+            "crank_angle_deg": np.degrees(phys["crank_angle_rad"]).astype(np.float32),
+            "crank_speed_rpm": phys["tach"].astype(np.float32),
+            "accel_m_s2": phys["accel"].astype(np.float32),
+            "strain_microstrain": phys["strain_microstrain"].astype(np.float32),
+            "input_torque_Nm": np.interp(np.mod(phys["crank_angle_rad"], 2 * np.pi), self.cycle.crank_angle_rad,
+                                         self.cycle.input_torque_Nm, period=2 * np.pi).astype(np.float32),
+        }
+        attrs = {
+            "source": "labrig simulated device",
+            "sim_url": self.config.to_url(),
+            "revolution_period_s": period,
+            "impact_angles_per_revolution_deg": np.degrees(phases).tolist(),
+            "units": {"impact_t_s": "s", "crank_angle_deg": "deg", "crank_speed_rpm": "rpm", "accel_m_s2": "m/s^2",
+                      "strain_microstrain": "microstrain", "input_torque_Nm": "N*m",
+                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg"},
+            "model": self.cycle.params,
+            "per_sample_truth_samples": n_per_sample,
+        }
+        return arrays, attrs
+
+    def identification(self) -> dict[str, Any]:
+        channels = [s.describe() for s in self.sensors] + [self.digital.describe()]
+        for ch in channels:
+            ch.pop("scale", None)
+            ch.pop("offset", None)
+        return {
+            "device": "labrig simulated rig DAQ",
+            "kind": "daq",
+            "serial": self.config.serial,
+            "firmware": "sim-1.0",
+            "protocol": protocol.PROTOCOL_VERSION,
+            "sample_period_ns": SAMPLE_PERIOD_NS,
+            "channels": channels,
+            "simulation": {"url": self.config.to_url(), **asdict(self.config)},
+        }
+
+
+def _cumtrapz(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    out = np.zeros_like(x, dtype=np.float64)
+    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
+    return out
+
+
+def _periodic_lowpass(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
+    """Zero-phase low-pass of one period of a periodic signal, raised-cosine roll-off to the cutoff."""
+    spectrum = np.fft.rfft(values)
+    k = np.arange(spectrum.size)
+    start = 0.8 * cutoff_harmonic
+    taper = np.clip((cutoff_harmonic - k) / max(cutoff_harmonic - start, 1e-9), 0.0, 1.0)
+    taper = 0.5 - 0.5 * np.cos(np.pi * taper)
+    return np.fft.irfft(spectrum * taper, n=values.size)
+
+
+class SimulatedDaq:
+    """The simulated device: command bytes in, reply and data bytes out.
+
+    ``source`` supplies the samples: anything with ``counts(first, n) -> (n, n_channels) uint16``,
+    ``identification() -> dict``, ``prepare()`` and ``n_samples`` (None for an endless source); the
+    default is the physics of :class:`RigSignals`. Pacing, framing and fault injection come from
+    ``config``. ``clock`` is injectable (a function returning seconds) so tests can drive time.
+    """
+
+    def __init__(self, config: SimConfig, clock=time.monotonic, source=None) -> None:
+        self.config = config
+        self.signals = source if source is not None else RigSignals(config)
+        self.clock = clock
+        self._decoder = protocol.StreamDecoder()
+        self._out = bytearray()
+        self._running = False
+        self._t0 = 0.0
+        self._next_sample = 0  # next sample to send (device counter, starts at 0 on start)
+        self._counter_base = 0
+        self._period_ns = SAMPLE_PERIOD_NS
+        self._rng = np.random.default_rng(config.seed + 7919)
+        self.disconnected = False
+        self.sent_samples = 0
+
+    # --- commands -------------------------------------------------------------------------
+    def receive(self, data: bytes) -> None:
+        for msg in self._decoder.feed(bytes(data)).messages:
+            if msg.kind == protocol.COMMAND:
+                self._out += protocol.encode_message(protocol.REPLY, self.config.stream, msg.seq, self._answer(msg.body))
+
+    def _answer(self, body: dict) -> dict:
+        cmd = body.get("cmd")
+        if cmd == "identify":
+            self.signals.prepare()  # build the model now, not when the sample clock starts
+            return {"ok": True, **self.signals.identification()}
+        if cmd == "start":
+            self._running = True
+            self.signals.prepare()  # built at identify; a device started blind builds it here
+            self._next_sample = 0
+            self._t0 = self.clock()
+            return {"ok": True, "first_sample": self._counter_base}
+        if cmd == "stop":
+            self._running = False
+            return {"ok": True, "last_sample": self._counter_base + self._next_sample - 1}
+        if cmd == "set_period":
+            period = body.get("period_ns")
+            if period != SAMPLE_PERIOD_NS:
+                return {"ok": False, "error": f"this DAQ samples at {SAMPLE_PERIOD_NS} ns only, not {period}"}
+            return {"ok": True, "period_ns": self._period_ns}
+        return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    # --- data -----------------------------------------------------------------------------
+    def due_samples(self) -> int:
+        """Samples the device has acquired so far (real time) — or a big batch at rate=max."""
+        if not self._running:
+            return self._next_sample
+        if self.config.rate == "max":
+            return self._next_sample + 64 * self.config.frame
+        return int((self.clock() - self._t0) / SAMPLE_PERIOD_S)
+
+    def produce(self) -> bytes:
+        """Bytes the device has sent since the last call (replies first, then whole data frames)."""
+        if self.disconnected:
+            raise DisconnectedError("simulated device disconnected")
+        cfg = self.config
+        out = bytes(self._out)
+        self._out.clear()
+        if not self._running:
+            return out
+        due = self.due_samples()
+        if cfg.disconnect_after is not None and due * SAMPLE_PERIOD_S >= cfg.disconnect_after:
+            self.disconnected = True
+            due = int(cfg.disconnect_after / SAMPLE_PERIOD_S)
+        end = getattr(self.signals, "n_samples", None)
+        if end is not None and due >= end:
+            due = end  # a finite source (a replayed session) sends its last, possibly short, frame
+            n = due - self._next_sample
+        else:
+            n = (due - self._next_sample) // cfg.frame * cfg.frame
+        if n <= 0:
+            return out
+        first = self._next_sample
+        self._next_sample += n
+        data = self._frames(first, n)
+        return out + self._inject_faults(data)
+
+    def _frames(self, first: int, n: int) -> bytes:
+        cfg = self.config
+        counts = self.signals.counts(first, n)
+        keep = np.ones(n, dtype=bool)
+        if cfg.stall_after is not None and cfg.stall > 0:
+            idx = np.arange(first, first + n) * SAMPLE_PERIOD_S
+            keep = ~((idx >= cfg.stall_after) & (idx < cfg.stall_after + cfg.stall))
+        if keep.all():
+            self.sent_samples += n
+            return protocol.encode_data_frames(cfg.stream, self._counter_base + first, counts, cfg.frame)
+        # during a stall the samples are acquired but never sent: they reach the reader as a gap
+        pieces = []
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], keep.view(np.int8), [0]))))
+        for a, b in zip(edges[::2], edges[1::2]):
+            a = int(np.ceil(a / cfg.frame) * cfg.frame)
+            if b > a:
+                self.sent_samples += b - a
+                pieces.append(protocol.encode_data_frames(cfg.stream, self._counter_base + first + a, counts[a:b], cfg.frame))
+        return b"".join(pieces)
+
+    def _inject_faults(self, data: bytes) -> bytes:
+        cfg = self.config
+        if not (cfg.corrupt or cfg.drop) or not data:
+            return data
+        buf = np.frombuffer(data, dtype=np.uint8).copy()
+        if cfg.corrupt:
+            hit = np.flatnonzero(self._rng.random(buf.size) < cfg.corrupt)
+            buf[hit] ^= (1 << self._rng.integers(0, 8, hit.size)).astype(np.uint8)
+        if cfg.drop:
+            buf = buf[self._rng.random(buf.size) >= cfg.drop]
+        return buf.tobytes()
+
+    @property
+    def running(self) -> bool:
+        return self._running

@@ -1,0 +1,471 @@
+"""Acquisition engine: serial streams → one sample clock → a crash-safe session.
+
+A reader thread per stream decodes frames and hands blocks over a bounded queue to the writer
+(the calling thread), so reading is never blocked by disk I/O. A full queue is an *overrun*: the
+blocks are dropped, and recorded and reported as a gap — never silently. Stopping by duration, by
+sample count, by Ctrl-C or by SIGTERM each leaves a complete, closed session.
+
+Library use::
+
+    import labrig
+    result = labrig.acquire(simulate=True, speed_rpm=415, clearance_mm=0.5, duration_s=2.0)
+    print(result.path, result.n_samples, result.gaps)
+"""
+from __future__ import annotations
+
+import queue
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+import labrig
+from labrig.config import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, check_conditions, load_config
+from labrig.drivers.daq import DaqDevice, open_port
+from labrig.drivers.sensors import DigitalChannel, Sensor, sensors_from_identification, warn_health
+from labrig.errors import ConfigError, DeviceError, DiskFullError, LabrigError, UsageError
+from labrig.session import ChannelSpec, SessionWriter
+
+QUEUE_BLOCKS = 1024
+PROGRESS_INTERVAL_S = 0.25
+HEALTH_CHECK_SAMPLES = 1024
+MAX_TRUTH_SAMPLES = 10 * 60 * 4098  # per-sample truth arrays up to 10 min; impact truth always
+
+
+@dataclass
+class Progress:
+    """A snapshot handed to the progress callback (about 4 times a second)."""
+
+    n_samples: int
+    target_samples: int | None
+    elapsed_s: float
+    crank_rpm: float
+    rate_hz: float
+    gaps: int
+    lost_samples: int
+    corrupt_frames: int
+
+
+@dataclass
+class AcquisitionResult:
+    """What a finished acquisition produced."""
+
+    path: Path
+    n_samples: int
+    duration_s: float
+    status: str
+    reason: str
+    gaps: list[tuple[int, int]]
+    corrupt_frames: int
+    overrun_samples: int
+    achieved_rate_hz: float
+    warnings: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "path": str(self.path), "n_samples": self.n_samples, "duration_s": self.duration_s,
+            "status": self.status, "reason": self.reason, "gaps": [list(g) for g in self.gaps],
+            "corrupt_frames": self.corrupt_frames, "overrun_samples": self.overrun_samples,
+            "achieved_rate_hz": self.achieved_rate_hz, "warnings": self.warnings,
+        }
+
+
+class _StreamReader(threading.Thread):
+    """Reads one device and puts (stream, first_index, samples, lost_reason) on the queue."""
+
+    def __init__(self, index: int, device: DaqDevice, first_counter: int, out: queue.Queue, stop: threading.Event) -> None:
+        super().__init__(name=f"labrig-reader-{index}", daemon=True)
+        self.index, self.device, self.first_counter = index, device, first_counter
+        self.out, self.stop_event = out, stop
+        self.error: LabrigError | None = None
+        self.corrupt_frames = 0
+        self.overrun: list[tuple[int, int]] = []
+
+    def run(self) -> None:
+        try:
+            while not self.stop_event.is_set():
+                result = self.device.read()
+                self.corrupt_frames += result.corrupt_frames
+                for block in result.blocks:
+                    first = block.first_sample - self.first_counter
+                    if first < 0:
+                        continue  # frames from before our start command
+                    try:
+                        self.out.put_nowait((self.index, first, block.samples))
+                    except queue.Full:
+                        self.overrun.append((first, len(block.samples)))
+        except LabrigError as exc:
+            self.error = exc
+        finally:
+            self.out.put((self.index, None, None))
+
+
+class _Aligner:
+    """Merges the blocks of several streams onto the one session sample index."""
+
+    def __init__(self, widths: Sequence[int]) -> None:
+        self.widths = list(widths)
+        self.cols = np.cumsum([0] + self.widths)
+        self.blocks: list[list[tuple[int, np.ndarray]]] = [[] for _ in widths]
+        self.end = [0] * len(widths)
+        self.done = [False] * len(widths)
+        self.written = 0
+
+    def push(self, stream: int, first: int, samples: np.ndarray) -> None:
+        self.blocks[stream].append((first, samples))
+        self.end[stream] = max(self.end[stream], first + len(samples))
+
+    def pop(self, final: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
+        """Return (combined raw (n, width), valid mask (n,)) from ``written`` up to what all streams have."""
+        ends = [e for e, d in zip(self.end, self.done) if not d] if not final else self.end
+        ready = min(ends) if ends else max(self.end)
+        ready = max(ready, self.written) if not final else max(self.end)
+        n = ready - self.written
+        if n <= 0:
+            return None
+        out = np.zeros((n, self.cols[-1]), dtype=np.uint16)
+        valid = np.zeros((len(self.widths), n), dtype=bool)
+        for s, blocks in enumerate(self.blocks):
+            keep = []
+            for first, samples in blocks:
+                a, b = max(first, self.written), min(first + len(samples), ready)
+                if b > a:
+                    out[a - self.written:b - self.written, self.cols[s]:self.cols[s + 1]] = samples[a - first:b - first]
+                    valid[s, a - self.written:b - self.written] = True
+                if first + len(samples) > ready:
+                    keep.append((first, samples))
+            self.blocks[s] = keep
+        self.written = ready
+        return out, valid.all(axis=0)
+
+
+def default_session_path(output_dir: str | Path, speed_rpm: float, clearance_mm: float, coupler: str) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
+    return Path(output_dir) / f"{stamp}_{speed_rpm:g}rpm_{clearance_mm:g}mm_{coupler}.h5"
+
+
+class Acquisition:
+    """Record one session from one or more DAQ streams.
+
+    Parameters
+    ----------
+    devices : DaqDevice or list of them (opened; identified here)
+    output : path of the session file (parent folders are created)
+    n_samples : stop after this many samples (None: until :meth:`stop`, Ctrl-C or SIGTERM)
+    config : rig configuration (conditions, mechanism, calibration overrides, operator)
+    progress : optional callback receiving :class:`Progress`
+    handle_signals : stop cleanly on SIGTERM (only from the main thread)
+    """
+
+    def __init__(self, devices: DaqDevice | Sequence[DaqDevice], output: str | Path, *,
+                 n_samples: int | None = None, config: RigConfig | None = None,
+                 progress: Callable[[Progress], None] | None = None, handle_signals: bool = True,
+                 queue_blocks: int = QUEUE_BLOCKS) -> None:
+        self.devices = [devices] if isinstance(devices, DaqDevice) else list(devices)
+        if not self.devices:
+            raise UsageError("an acquisition needs at least one stream")
+        if n_samples is not None and n_samples <= 0:
+            raise UsageError(f"number of samples must be positive, got {n_samples}")
+        self.output = Path(output)
+        self.n_target = n_samples
+        self.config = config or RigConfig()
+        self.progress = progress
+        self.handle_signals = handle_signals
+        self.queue: queue.Queue = queue.Queue(maxsize=queue_blocks)
+        self._stop = threading.Event()
+        self._stop_reason = ""
+        self.warnings: list[str] = []
+        self.gaps: list[tuple[int, int]] = []
+
+    def stop(self, reason: str = "stopped") -> None:
+        """Ask the acquisition to finish (thread-safe, signal-safe)."""
+        if not self._stop.is_set():
+            self._stop_reason = reason
+        self._stop.set()
+
+    # --- setup ----------------------------------------------------------------------------
+    def _channels(self) -> tuple[list[ChannelSpec], list[int], list[dict[str, Sensor]]]:
+        specs: list[ChannelSpec] = []
+        widths, sensors = [], []
+        for dev in self.devices:
+            ident = dev.identify()
+            calibrated = sensors_from_identification(ident["channels"], self.config.calibration)
+            dev.sensors = calibrated
+            sensors.append(calibrated)
+            for ch in ident["channels"]:
+                name = ch["name"]
+                if name in calibrated:
+                    desc = calibrated[name].describe()
+                elif ch.get("sensor") == "DigitalChannel":
+                    desc = DigitalChannel(**{k: v for k, v in ch.get("calibration", {}).items() if k == "index_bit"}).describe()
+                else:
+                    raise DeviceError(f"{dev.url}: channel {name!r} has no sensor labrig knows")
+                if any(s.name == name for s in specs):
+                    raise ConfigError(f"two streams both have a channel named {name!r}; give the devices distinct channel names")
+                specs.append(ChannelSpec(**desc, raw_dtype="uint16"))
+            widths.append(len(ident["channels"]))
+            if ident.get("sample_period_ns", SAMPLE_PERIOD_NS) != SAMPLE_PERIOD_NS:
+                raise DeviceError(f"{dev.url}: device samples every {ident.get('sample_period_ns')} ns, the rig clock is {SAMPLE_PERIOD_NS} ns")
+        return specs, widths, sensors
+
+    def _metadata(self) -> dict[str, Any]:
+        from labrig.analysis.mechanism import default_mechanism
+
+        cfg = self.config
+        mech = default_mechanism(cfg.coupler, **cfg.mechanism)
+        coupler = mech.coupler
+        rig = {
+            "L1_m": mech.L1, "L2_m": mech.L2, "L3_m": mech.L3, "L4_m": mech.L4,
+            "m2_kg": mech.m2, "m3_kg": mech.m3, "m4_kg": mech.m4,
+            "I2_kg_m2": mech.I2, "I3_kg_m2": mech.I3, "I4_kg_m2": mech.I4,
+            "coupler": cfg.coupler,
+            "coupler_material": getattr(coupler, "material", ""),
+            "coupler_thickness_mm": 1000 * getattr(coupler, "thickness_m", float("nan")),
+            "clearance_mm": cfg.clearance_mm, "nominal_speed_rpm": cfg.speed_rpm,
+            "pulley_ratio": 3.0, "flywheel_kg_m2": 0.026,
+            "mechanism_overrides": cfg.mechanism,
+        }
+        return rig
+
+    # --- run ------------------------------------------------------------------------------
+    def run(self) -> AcquisitionResult:
+        specs, widths, sensors = self._channels()
+        idents = {f"stream{i}": dev.identification for i, dev in enumerate(self.devices)}
+        simulated = all("simulation" in (dev.identification or {}) for dev in self.devices)
+        cfg = self.config
+        self.output.parent.mkdir(parents=True, exist_ok=True)
+        writer = SessionWriter(
+            self.output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=self._metadata(),
+            conditions={"speed_rpm": cfg.speed_rpm, "clearance_mm": cfg.clearance_mm, "coupler": cfg.coupler},
+            operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
+            simulated=simulated, devices=idents,
+        )
+        digital_col = next((i for i, s in enumerate(specs) if s.name == "digital"), None)
+        tach_col = next((i for i, s in enumerate(specs) if s.name == "tach"), None)
+        aligner = _Aligner(widths)
+        readers: list[_StreamReader] = []
+        status, reason, error = "complete", "", None
+        previous_word = 0
+        corrupt = 0
+        lost = 0
+        t_start = time.monotonic()
+        last_progress = 0.0
+        crank_rpm = float("nan")
+        health_done = False
+        old_handler = self._install_sigterm()
+        try:
+            for i, dev in enumerate(self.devices):
+                first_counter = dev.start()
+                dev.decoder.expect(0, first_counter)
+                readers.append(_StreamReader(i, dev, first_counter, self.queue, self._stop))
+            t_start = time.monotonic()
+            for r in readers:
+                r.start()
+            alive = len(readers)
+            while alive:
+                try:
+                    stream, first, samples = self.queue.get(timeout=0.1)
+                except queue.Empty:
+                    stream = None
+                if stream is not None:
+                    if first is None:
+                        alive -= 1
+                        aligner.done[stream] = True
+                        if readers[stream].error is not None and error is None:
+                            error = readers[stream].error
+                            self.stop(f"stream {stream} failed: {error}")
+                    else:
+                        aligner.push(stream, first, samples)
+                ready = aligner.pop(final=False)
+                if ready is not None:
+                    first_index = aligner.written - len(ready[0])
+                    raw, valid = ready
+                    if self.n_target is not None:
+                        room = max(0, self.n_target - first_index)
+                        raw, valid = raw[:room], valid[:room]
+                    lost += self._write(writer, first_index, raw, valid, readers)
+                    if digital_col is not None and len(raw):
+                        edges = DigitalChannel().rising_edges(raw[:, digital_col], previous_word)
+                        if edges.size:
+                            writer.add_events("crank_index", first_index + edges)
+                        previous_word = int(raw[-1, digital_col])
+                    if not health_done and valid.sum() >= HEALTH_CHECK_SAMPLES:
+                        health_done = True
+                        self._health(specs, sensors, raw[valid])
+                    if tach_col is not None and len(raw):
+                        crank_rpm = float(specs[tach_col].scale * raw[-256:, tach_col].mean() + specs[tach_col].offset)
+                    if self.n_target is not None and writer.n_samples >= self.n_target:
+                        self.stop("requested number of samples reached")
+                now = time.monotonic()
+                if self.progress and now - last_progress >= PROGRESS_INTERVAL_S:
+                    last_progress = now
+                    corrupt = sum(r.corrupt_frames for r in readers)
+                    self.progress(Progress(writer.n_samples, self.n_target, now - t_start, crank_rpm,
+                                           writer.n_samples / max(now - t_start, 1e-9),
+                                           len(self.gaps), lost, corrupt))
+            # flush what the streams delivered before they stopped
+            ready = aligner.pop(final=True)
+            if ready is not None and (self.n_target is None or writer.n_samples < self.n_target):
+                raw, valid = ready
+                first_index = aligner.written - len(raw)
+                if self.n_target is not None:
+                    room = max(0, self.n_target - first_index)
+                    raw, valid = raw[:room], valid[:room]
+                lost += self._write(writer, first_index, raw, valid, readers)
+        except KeyboardInterrupt:
+            status, reason = "interrupted", f"stopped by Ctrl-C (SIGINT) after {writer.n_samples} samples"
+            self._stop.set()
+        except LabrigError as exc:
+            status, reason, error = "failed", str(exc), exc
+            self._stop.set()
+        finally:
+            self._stop.set()
+            for dev in self.devices:
+                dev.stop()
+            for r in readers:
+                r.join(timeout=2.0)
+            self._restore_sigterm(old_handler)
+        if status == "complete":
+            if error is not None:
+                status, reason = "interrupted", f"{error}"
+            elif self._stop_reason.startswith("SIG"):
+                status, reason = "interrupted", f"stopped by {self._stop_reason} after {writer.n_samples} samples"
+            elif self.n_target is not None and writer.n_samples < self.n_target:
+                status, reason = "interrupted", f"streams ended after {writer.n_samples} of {self.n_target} samples"
+        corrupt = sum(r.corrupt_frames for r in readers)
+        overrun = sum(c for r in readers for _, c in r.overrun)
+        if simulated and len(self.devices) == 1 and writer.n_samples and not isinstance(error, DiskFullError):
+            try:
+                self._truth(writer)
+            except LabrigError as exc:
+                self.warnings.append(f"ground truth not stored: {exc}")
+        gaps = list(self.gaps)
+        try:
+            writer.close(status, reason)
+        except LabrigError:
+            if error is None:
+                raise
+        elapsed = max(time.monotonic() - t_start, 1e-9)
+        result = AcquisitionResult(
+            path=self.output, n_samples=writer.n_samples, duration_s=writer.n_samples * SAMPLE_PERIOD_S,
+            status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,
+            achieved_rate_hz=writer.n_samples / elapsed, warnings=self.warnings,
+        )
+        if error is not None:
+            raise type(error)(f"{error} — the session {self.output} was closed with the {writer.n_samples} samples recorded before") from None
+        return result
+
+    def _write(self, writer: SessionWriter, first_index: int, raw: np.ndarray, valid: np.ndarray,
+               readers: list[_StreamReader]) -> int:
+        """Append a block, turning invalid runs into gaps with a reason; returns samples lost."""
+        if not len(raw):
+            return 0
+        if valid.all():
+            writer.append(first_index, raw)
+            return 0
+        overrun = {first for r in readers for first, _ in r.overrun}
+        edges = np.flatnonzero(np.diff(np.concatenate(([1], valid.view(np.int8), [1]))))
+        lost = 0
+        start = 0
+        for a, b in zip(edges[::2], edges[1::2]):
+            if a > start:
+                writer.append(first_index + start, raw[start:a])
+            reason = "reader queue overrun (writer too slow)" if any(first_index + a <= o < first_index + b for o in overrun) \
+                else "samples lost on the link (corrupt or missing frames)"
+            writer.add_gap(first_index + a, int(b - a), reason)
+            if self.gaps and self.gaps[-1][0] + self.gaps[-1][1] == first_index + a:
+                self.gaps[-1] = (self.gaps[-1][0], self.gaps[-1][1] + int(b - a))
+            else:
+                self.gaps.append((int(first_index + a), int(b - a)))
+            lost += int(b - a)
+            start = b
+        if start < len(raw):
+            writer.append(first_index + start, raw[start:])
+        return lost
+
+    def _health(self, specs: list[ChannelSpec], sensors: list[dict[str, Sensor]], raw: np.ndarray) -> None:
+        names = [s.name for s in specs]
+        for stream_sensors in sensors:
+            for name, sensor in stream_sensors.items():
+                problems = sensor.health_check(raw[:, names.index(name)])
+                self.warnings.extend(problems)
+                warn_health(problems)
+
+    def _truth(self, writer: SessionWriter) -> None:
+        from labrig.drivers.simulator import RigSignals, SimConfig
+
+        sim = self.devices[0].identification["simulation"]
+        signals = RigSignals(SimConfig.from_url(sim["url"]))
+        arrays, attrs = signals.truth(writer.n_samples, per_sample_limit=MAX_TRUTH_SAMPLES)
+        writer.write_truth(arrays, attrs)
+
+    def _install_sigterm(self):
+        if not self.handle_signals or threading.current_thread() is not threading.main_thread():
+            return None
+        return signal.signal(signal.SIGTERM, lambda signum, frame: self.stop("SIGTERM"))
+
+    def _restore_sigterm(self, old) -> None:
+        if old is not None:
+            signal.signal(signal.SIGTERM, old)
+
+
+def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, speed_rpm: float | None = None,
+            clearance_mm: float | None = None, coupler: str | None = None, duration_s: float | None = None,
+            n_samples: int | None = None, output: str | Path | None = None, config: RigConfig | str | Path | None = None,
+            operator: str | None = None, notes: str | None = None, seed: int = 1, rate: str = "real",
+            sim_options: dict[str, Any] | None = None, progress: Callable[[Progress], None] | None = None,
+            handle_signals: bool = True) -> AcquisitionResult:
+    """Record a session: the one-call library API behind ``labrig acquire``.
+
+    Parameters
+    ----------
+    port : serial port(s) or URL(s); None with ``simulate=True`` uses a simulated rig
+    simulate : use the built-in simulated DAQ (``sim://rig?...``) for the given conditions
+    speed_rpm, clearance_mm, coupler : rig conditions (defaults: 277 rpm, 1.0 mm, steel-5mm, or the config's)
+    duration_s / n_samples : when to stop (default 1.0 s = 4098 samples); give at most one
+    output : session file (default: ``sessions/<UTC time>_<conditions>.h5``)
+    config : RigConfig or a TOML path
+    seed, rate, sim_options : simulator noise seed, pacing (``"real"``/``"max"``) and extra sim:// options
+    """
+    cfg = config if isinstance(config, RigConfig) else load_config(config)
+    cfg.speed_rpm = cfg.speed_rpm if speed_rpm is None else speed_rpm
+    cfg.clearance_mm = cfg.clearance_mm if clearance_mm is None else clearance_mm
+    cfg.coupler = cfg.coupler if coupler is None else coupler
+    cfg.operator = cfg.operator if operator is None else operator
+    cfg.notes = cfg.notes if notes is None else notes
+    check_conditions(cfg.speed_rpm, cfg.clearance_mm, cfg.coupler)
+    if duration_s is not None and n_samples is not None:
+        raise UsageError("give either a duration or a number of samples, not both")
+    if duration_s is not None:
+        if not duration_s > 0:
+            raise UsageError(f"duration must be positive seconds, got {duration_s}")
+        n_samples = int(round(duration_s / SAMPLE_PERIOD_S))
+    elif n_samples is None:
+        n_samples = int(round(1.0 / SAMPLE_PERIOD_S))
+    if port is None and not simulate:
+        port = cfg.streams or None
+        simulate = port is None
+    if simulate:
+        from labrig.drivers.simulator import SimConfig
+
+        sim = SimConfig(speed=cfg.speed_rpm, clearance=cfg.clearance_mm, coupler=cfg.coupler, seed=seed, rate=rate,
+                        **(sim_options or {}))
+        urls = [sim.to_url()]
+    else:
+        urls = [port] if isinstance(port, str) else list(port)
+    path = Path(output) if output is not None else default_session_path(cfg.output_dir, cfg.speed_rpm, cfg.clearance_mm, cfg.coupler)
+    devices = [DaqDevice(open_port(url), url=url) for url in urls]
+    try:
+        return Acquisition(devices, path, n_samples=n_samples, config=cfg, progress=progress,
+                           handle_signals=handle_signals).run()
+    finally:
+        for dev in devices:
+            dev.close()
+
+
+__all__ = ["Acquisition", "AcquisitionResult", "Progress", "acquire", "default_session_path", "labrig"]

@@ -1,0 +1,301 @@
+"""The ``labrig`` command line: a thin layer over the library API.
+
+Errors are one line on stderr naming the problem and what to do; exit code 2 for bad usage or
+input, 1 for runtime failures; ``--debug`` (anywhere on the line) shows the traceback instead.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+import traceback
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+from typer.core import TyperGroup
+
+from labrig import __version__
+from labrig.errors import LabrigError, UsageError
+
+
+class LabrigGroup(TyperGroup):
+    """Typer group that turns every error into one line and the right exit code."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):  # noqa: D102
+        args = list(sys.argv[1:] if args is None else args)
+        debug = "--debug" in args or os.environ.get("LABRIG_DEBUG") == "1"
+        args = [a for a in args if a != "--debug"]
+        try:
+            rv = super().main(args=args, prog_name="labrig", complete_var=complete_var,
+                              standalone_mode=False, **extra)
+        except typer.Exit as exc:
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            typer.echo("labrig: aborted", err=True)
+            sys.exit(130)
+        except typer.TyperException as exc:  # bad usage: unknown option, bad value, missing argument
+            if debug:
+                traceback.print_exc()
+            ctx = getattr(exc, "ctx", None)
+            command = ctx.command_path if ctx is not None else "labrig"
+            message = " ".join(exc.format_message().split())
+            typer.echo(f"labrig: error: {message} (see `{command} --help`)", err=True)
+            sys.exit(getattr(exc, "exit_code", 2))
+        except LabrigError as exc:
+            if debug:
+                traceback.print_exc()
+            typer.echo(f"labrig: error: {exc}", err=True)
+            sys.exit(exc.exit_code)
+        except KeyboardInterrupt:
+            typer.echo("labrig: interrupted", err=True)
+            sys.exit(130)
+        except Exception as exc:  # a bug: still one line, but say how to get the traceback
+            if debug:
+                traceback.print_exc()
+            else:
+                typer.echo(f"labrig: internal error: {type(exc).__name__}: {exc} (rerun with --debug and report it)", err=True)
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
+
+
+app = typer.Typer(cls=LabrigGroup, no_args_is_help=True, add_completion=False,
+                  help="labrig — acquisition, analysis and mechanism model for the four-bar clearance-joint rig.",
+                  pretty_exceptions_enable=False, rich_markup_mode=None)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"labrig {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
+          debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors.")) -> None:
+    """labrig — record, analyse and model the four-bar clearance-joint rig."""
+
+
+def _echo_json(data: Any) -> None:
+    typer.echo(json.dumps(data, indent=2, default=_json_default))
+
+
+def _json_default(obj: Any) -> Any:
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+class _ProgressLine:
+    """One live status line on stderr (only when stderr is a terminal, or when forced)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+
+    def __call__(self, p) -> None:
+        if not self.enabled:
+            return
+        frac = p.n_samples / p.target_samples if p.target_samples else 0.0
+        bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
+        total = f"/{p.target_samples * 0.000244:.2f}" if p.target_samples else ""
+        sys.stderr.write(f"\r[{bar}] {p.n_samples * 0.000244:6.2f}{total} s  crank {p.crank_rpm:6.1f} rpm  "
+                         f"{p.rate_hz:6.0f} samples/s  gaps {p.gaps}  lost {p.lost_samples}   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+# --- acquisition ------------------------------------------------------------------------------
+@app.command()
+def acquire(
+    port: Optional[List[str]] = typer.Option(None, "--port", help="Serial port or URL (repeat for several streams): /dev/ttyUSB0, socket://host:port, rfc2217://..., sim://rig?..."),
+    simulate: bool = typer.Option(False, "--simulate", help="Record from the built-in simulated rig (default when no port is given)."),
+    speed: Optional[float] = typer.Option(None, "--speed", help="Crank speed, rpm [277]."),
+    clearance: Optional[float] = typer.Option(None, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter) [1.0]."),
+    coupler: Optional[str] = typer.Option(None, "--coupler", help="steel-5mm | aluminium-4mm | aluminium-3mm | steel-2mm | steel-1.5mm [steel-5mm]."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record [1.0]."),
+    samples: Optional[int] = typer.Option(None, "--samples", help="Number of samples to record (instead of --duration)."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file [sessions/<time>_<conditions>.h5]."),
+    config: Optional[Path] = typer.Option(None, "--config", help="Rig configuration TOML."),
+    operator: Optional[str] = typer.Option(None, "--operator", help="Who ran the rig."),
+    notes: Optional[str] = typer.Option(None, "--notes", help="Free text stored with the session."),
+    seed: int = typer.Option(1, "--seed", help="Simulator noise seed."),
+    fast: bool = typer.Option(False, "--fast", help="Simulator only: run as fast as possible (rate=max) instead of real time."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Live progress line [on when stderr is a terminal]."),
+    as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+) -> None:
+    """Record a session from the rig (or the simulated rig) into an HDF5 file."""
+    from labrig.acquisition import acquire as run_acquire
+
+    if port and simulate:
+        raise UsageError("give either --port or --simulate, not both")
+    bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
+    try:
+        result = run_acquire(port or None, simulate=simulate or not port, speed_rpm=speed, clearance_mm=clearance,
+                             coupler=coupler, duration_s=duration, n_samples=samples, output=output, config=config,
+                             operator=operator, notes=notes, seed=seed, rate="max" if fast else "real", progress=bar)
+    finally:
+        bar.close()
+    if as_json:
+        _echo_json(result.summary())
+    else:
+        typer.echo(f"{result.path}: {result.n_samples} samples ({result.duration_s:.3f} s), status {result.status}"
+                   f"{' (' + result.reason + ')' if result.reason else ''}, {len(result.gaps)} gap(s), "
+                   f"{result.corrupt_frames} corrupt frame(s)")
+        for w in result.warnings:
+            typer.echo(f"warning: {w}", err=True)
+    if result.status != "complete":
+        raise typer.Exit(1)
+
+
+@app.command()
+def info(file: Path = typer.Argument(..., help="Session file."),
+         as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """Describe a session (also while it is being recorded)."""
+    from labrig.session import open_session
+
+    with open_session(file) as session:
+        data = session.info()
+    if as_json:
+        _echo_json(data)
+        return
+    cond = data.get("conditions", {})
+    typer.echo(f"{file}")
+    typer.echo(f"  format      {data['format']} v{data['format_version']}   status {data['status']}"
+               f"{' — ' + data['status_reason'] if data.get('status_reason') else ''}")
+    typer.echo(f"  conditions  {cond.get('speed_rpm')} rpm, clearance {cond.get('clearance_mm')} mm, coupler {cond.get('coupler')}"
+               f"{'  (simulated)' if data.get('simulated') else ''}")
+    typer.echo(f"  samples     {data['n_samples']} x {data['sample_period_s'] * 1e3:.3f} ms = {data['duration_s']:.3f} s")
+    typer.echo("  channels    " + ", ".join(f"{k} [{v['units']}]" for k, v in data["channels"].items()))
+    typer.echo(f"  gaps        {len(data['gaps'])}" + (f"  first {data['gaps'][:3]}" if data["gaps"] else ""))
+    for name, count in data.get("events", {}).items():
+        typer.echo(f"  events      {name}: {count}")
+
+
+@app.command()
+def recover(file: Path = typer.Argument(..., help="Session file whose writer died (its .journal must be beside it).")) -> None:
+    """Rebuild a complete session from its journal after a crash or power loss."""
+    from labrig.session import recover as run_recover
+
+    summary = run_recover(file)
+    typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status {summary.get('status')}")
+
+
+@app.command()
+def ports(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
+    """List serial ports, and the simulator URL scheme."""
+    from serial.tools import list_ports
+
+    found = [{"port": p.device, "description": p.description, "hwid": p.hwid} for p in list_ports.comports()]
+    sim = {"port": "sim://rig?speed=277&clearance=1.0&coupler=steel-5mm&seed=1",
+           "description": "labrig simulated rig DAQ (options: speed, clearance, coupler, seed, rate=real|max, noise, "
+                          "corrupt, drop, stall_after, stall, disconnect_after, frame)"}
+    if as_json:
+        _echo_json({"ports": found, "simulator": sim})
+        return
+    if not found:
+        typer.echo("no serial ports found")
+    for p in found:
+        typer.echo(f"{p['port']:24s} {p['description']}  [{p['hwid']}]")
+    typer.echo(f"{sim['port']}  {sim['description']}")
+
+
+@app.command("simulate-device")
+def simulate_device(
+    speed: float = typer.Option(277.0, "--speed", help="Crank speed, rpm."),
+    clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm."),
+    coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
+    seed: int = typer.Option(1, "--seed"),
+    url: Optional[str] = typer.Option(None, "--url", help="Full sim:// URL with any simulator option (overrides the above)."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Stop serving after this many seconds."),
+) -> None:
+    """Serve a simulated rig DAQ on a pseudo-terminal; prints the tty path on the first line."""
+    from labrig.drivers.ptysim import serve_pty
+    from labrig.drivers.simulator import SimConfig
+
+    cfg = SimConfig.from_url(url) if url else SimConfig(speed=speed, clearance=clearance, coupler=coupler, seed=seed)
+    cfg.physics_key()
+    from labrig.drivers.simulator import RigSignals
+
+    RigSignals(cfg).cycle  # build the model before announcing, so the device answers at once  # noqa: B018
+    serve_pty(cfg, duration_s=duration)
+
+
+def model_simulate(
+    speed: float = typer.Option(277.0, "--speed", help="Crank speed, rpm."),
+    clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter; 0 = ideal joint)."),
+    coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
+    duration: float = typer.Option(1.0, "--duration", help="Simulated seconds."),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="Model session file [sessions/model_<conditions>.h5]."),
+    as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
+) -> None:
+    """Simulate the clearance-joint model and write it as a session (analyse and overlay it like a recording)."""
+    from labrig.model_session import simulate_model_session
+
+    output = output or Path("sessions") / f"model_{speed:g}rpm_{clearance:g}mm_{coupler}.h5"
+    summary = simulate_model_session(output, speed_rpm=speed, clearance_mm=clearance, coupler=coupler,
+                                     duration_s=duration, echo=None if as_json else typer.echo)
+    if as_json:
+        _echo_json(summary)
+
+
+@app.command()
+def export(file: Path = typer.Argument(..., help="Session file."),
+           csv: Path = typer.Option(..., "--csv", help="CSV file to write (physical units, units in the header)."),
+           channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable).")) -> None:
+    """Export a session to CSV in physical units, one column per channel."""
+    from labrig.export import export_csv
+
+    rows = export_csv(file, csv, channels=channel)
+    typer.echo(f"{csv}: {rows} rows")
+
+
+def _mount_subapps() -> None:
+    from labrig.cli_model import model_app
+
+    model_app.command("simulate")(model_simulate)
+    app.add_typer(model_app, name="model", help="Mechanism model: kinematics, forces, impacts, spring optimisation, simulation.")
+
+
+_mount_subapps()
+
+
+@app.command()
+def demo(
+    output_dir: Path = typer.Option(Path("labrig-demo"), "--output-dir", help="Where the session, figures and report go."),
+    duration: float = typer.Option(1.0, "--duration", help="Seconds to record."),
+    fast: bool = typer.Option(False, "--fast", help="Do not pace the simulator at real time."),
+) -> None:
+    """The main job on built-in defaults: a simulated acquisition followed by its analysis summary."""
+    from labrig.demo import run_demo
+
+    run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo)
+
+
+def main() -> None:
+    """Console-script entry point.
+
+    After the command has finished (files closed, journals synced), leave without the interpreter's
+    garbage-collecting teardown: h5py objects collected after a disk-full error can crash HDF5 there
+    (a segfault instead of our exit code).
+    """
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""``labrig demo``: the main job on built-in defaults.
+
+A simulated acquisition (277 rpm, 1 mm clearance, rigid steel-5mm coupler, 1 s = 4098 samples),
+then its analysis: impacts scored against the simulator's truth and compared with the impact
+rule, coupler strain, input torque — printed, plotted and written as an HTML report.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+from labrig.acquisition import acquire
+
+
+def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0, fast: bool = False,
+             echo: Callable[[str], None] = print) -> dict:
+    """Record a simulated session into ``output_dir`` and analyse it; returns the analysis summary."""
+    output_dir = Path(output_dir)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    session_path = output_dir / "demo-session.h5"
+    for stale in (session_path, Path(str(session_path) + ".journal")):
+        stale.unlink(missing_ok=True)
+    echo(f"labrig demo: recording {duration_s:g} s from the simulated rig (277 rpm, clearance 1.0 mm, steel-5mm)...")
+    result = acquire(simulate=True, duration_s=duration_s, output=session_path, rate="max" if fast else "real",
+                     handle_signals=True)
+    echo(f"  session  {result.path}: {result.n_samples} samples at 0.244 ms, status {result.status}, "
+         f"{len(result.gaps)} gap(s), {result.achieved_rate_hz:.0f} samples/s achieved")
+    from labrig.analysis.pipeline import analyse_session, write_outputs
+
+    summary = analyse_session(session_path)
+    for line in summary.text_lines():
+        echo("  " + line)
+    files = write_outputs(session_path, summary, output_dir)
+    for label, path in files.items():
+        echo(f"  {label:8s} {path}")
+    return summary.as_dict()

@@ -1,0 +1,30 @@
+"""Shared fixtures."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+
+import matplotlib
+import pytest
+
+matplotlib.use("Agg")
+
+
+@pytest.fixture
+def tiny_fs(tmp_path, request):
+    """A real, tiny tmpfs (4 MiB unless the test says otherwise via indirect parametrisation)."""
+    size = getattr(request, "param", "4m")
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("needs root to mount a tmpfs")
+    res = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(mnt)], capture_output=True)
+    if res.returncode != 0:
+        pytest.skip(f"cannot mount tmpfs here: {res.stderr.decode().strip()}")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+

@@ -1,0 +1,230 @@
+"""Acquisition end to end: sim://, a real pty from a simulator subprocess, loop://, faults, stops."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import serial
+
+import labrig.drivers  # noqa: F401  (registers sim://)
+from labrig.acquisition import Acquisition, acquire
+from labrig.drivers import protocol
+from labrig.drivers.daq import DaqDevice, open_port
+from labrig.drivers.simulator import RigSignals, SimConfig, SimulatedDaq
+from labrig.errors import DeviceError, DisconnectedError, UsageError
+from labrig.session import open_session
+
+PY = sys.executable
+
+
+def _recorded_counts(path: Path) -> np.ndarray:
+    with open_session(path) as s:
+        raw = s.read(raw=True)
+        return np.column_stack([raw[name] for name in ("accel", "tach", "current", "strain_bridge", "digital")])
+
+
+def test_sim_url_opens_through_pyserial():
+    port = serial.serial_for_url("sim://rig?speed=415&clearance=0.5&coupler=steel-2mm&seed=3&rate=max", timeout=0.05)
+    dev = DaqDevice(port, url="sim://")
+    ident = dev.identify()
+    assert ident["simulation"]["speed"] == 415.0
+    assert [c["name"] for c in ident["channels"]] == ["accel", "tach", "current", "strain_bridge", "digital"]
+    port.close()
+
+
+def test_acquire_sim_max_rate_equals_what_the_simulator_sent(tmp_path):
+    out = tmp_path / "s.h5"
+    result = acquire(simulate=True, n_samples=8192, output=out, rate="max", speed_rpm=277, clearance_mm=1.0)
+    assert result.status == "complete" and result.n_samples == 8192 and result.gaps == []
+    expected = RigSignals(SimConfig(speed=277, clearance=1.0, seed=1)).counts(0, 8192)
+    np.testing.assert_array_equal(_recorded_counts(out), expected)
+    with open_session(out) as s:
+        info = s.info()
+        assert info["simulated"] is True and info["status"] == "complete"
+        assert info["conditions"] == {"speed_rpm": 277, "clearance_mm": 1.0, "coupler": "steel-5mm"}
+        assert s.sample_period_ns == 244_000
+        truth = s.truth
+        assert truth is not None and truth["impact_t_s"].size > 0
+        # crank index events are the rising edges of the digital channel
+        digital = s.read(["digital"], raw=True)["digital"].astype(int)
+        edges = np.flatnonzero(np.diff(np.concatenate(([0], digital))) == 1)
+        np.testing.assert_array_equal(s.events("crank_index"), edges)
+        assert len(edges) >= 3  # 2 s at 277 rpm → 9 revolutions
+
+
+def test_acquire_real_time_paces_at_the_sample_clock(tmp_path):
+    t0 = time.monotonic()
+    result = acquire(simulate=True, duration_s=0.5, output=tmp_path / "rt.h5")
+    elapsed = time.monotonic() - t0
+    assert result.n_samples == round(0.5 / 0.000244)
+    assert elapsed >= 0.45, "real-time simulator must not deliver faster than the sample clock"
+
+
+def test_acquisition_through_a_real_pty(tmp_path):
+    proc = subprocess.Popen([PY, "-m", "labrig", "simulate-device", "--speed", "415", "--clearance", "0.5", "--seed", "4"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        tty = proc.stdout.readline().strip()
+        assert tty.startswith("/dev/"), proc.stderr.read()
+        result = acquire(tty, n_samples=2048, output=tmp_path / "pty.h5", speed_rpm=415, clearance_mm=0.5)
+        assert result.status == "complete" and result.gaps == []
+        expected = RigSignals(SimConfig(speed=415, clearance=0.5, seed=4)).counts(0, 2048)
+        np.testing.assert_array_equal(_recorded_counts(tmp_path / "pty.h5"), expected)
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_acquisition_through_loop_url_free_running_device(tmp_path):
+    """loop:// carries pre-encoded frames from a writer thread to a free-running (passive) DAQ."""
+    sim = RigSignals(SimConfig(seed=9))
+    counts = sim.counts(0, 4096)
+    port = open_port("loop://", timeout=0.02)
+    ident = sim.identification()
+    dev = DaqDevice(port, url="loop://", identification=ident)
+
+    def feed():
+        data = protocol.encode_data_frames(0, 0, counts, 32)
+        for i in range(0, len(data), 2048):
+            port.write(data[i:i + 2048])
+
+    t = threading.Thread(target=feed, daemon=True)
+    t.start()
+    result = Acquisition(dev, tmp_path / "loop.h5", n_samples=4096, handle_signals=False).run()
+    t.join(5)
+    assert result.status == "complete"
+    np.testing.assert_array_equal(_recorded_counts(tmp_path / "loop.h5"), counts)
+
+
+def test_corrupted_link_loses_only_whole_frames_and_says_so(tmp_path):
+    out = tmp_path / "bad.h5"
+    result = acquire(simulate=True, n_samples=16384, output=out, rate="max", sim_options={"corrupt": 2e-4, "drop": 1e-4})
+    assert result.corrupt_frames > 0 and result.gaps, "faults were injected: gaps must be recorded"
+    expected = RigSignals(SimConfig(seed=1)).counts(0, 16384)
+    got = _recorded_counts(out)
+    valid = np.ones(len(got), dtype=bool)
+    for first, count in result.gaps:
+        valid[first:first + count] = False
+    np.testing.assert_array_equal(got[valid], expected[valid])  # never a corrupt sample
+    assert (~valid).sum() < 0.2 * len(got)
+    with open_session(out) as s:
+        np.testing.assert_array_equal(s.gaps, np.array(result.gaps).reshape(-1, 2))
+
+
+def test_stall_becomes_a_gap_of_the_right_size(tmp_path):
+    result = acquire(simulate=True, n_samples=8192, output=tmp_path / "st.h5", rate="max",
+                     sim_options={"stall_after": 0.5, "stall": 0.25, "frame": 32})
+    assert len(result.gaps) == 1
+    first, count = result.gaps[0]
+    assert abs(first * 0.000244 - 0.5) < 32 * 0.000244
+    assert abs(count * 0.000244 - 0.25) < 2 * 32 * 0.000244
+
+
+def test_unplugged_pty_stops_within_a_second_and_keeps_the_data(tmp_path):
+    proc = subprocess.Popen([PY, "-m", "labrig", "simulate-device", "--url", "sim://rig?disconnect_after=1.0&seed=2"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out = tmp_path / "unplug.h5"
+    try:
+        tty = proc.stdout.readline().strip()
+        t0 = time.monotonic()
+        with pytest.raises(DisconnectedError) as err:
+            acquire(tty, duration_s=10.0, output=out)
+        stopped_after = time.monotonic() - t0
+        assert "closed" in str(err.value) and str(out) in str(err.value)
+    finally:
+        proc.kill()
+        proc.wait()
+    assert stopped_after < 1.0 + 1.0 + 0.5  # 1 s of data, then < 1 s to notice (+ start-up)
+    with open_session(out) as s:
+        assert s.status == "interrupted"
+        assert abs(s.n_samples * 0.000244 - 1.0) < 0.05  # everything up to the unplug
+        expected = RigSignals(SimConfig(seed=2)).counts(0, s.n_samples)
+        np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"], expected[:, 0])
+
+
+def test_wrong_port_is_a_clear_device_error():
+    with pytest.raises(DeviceError, match="cannot open port '/dev/does-not-exist'"):
+        open_port("/dev/does-not-exist")
+
+
+def test_bad_simulator_option_is_a_usage_error():
+    with pytest.raises(UsageError, match="unknown simulator option 'sped'"):
+        SimConfig.from_url("sim://rig?sped=3")
+    with pytest.raises(UsageError, match="unknown coupler"):
+        SimConfig(coupler="wood-9mm")
+
+
+def test_silent_device_times_out_with_a_message():
+    port = open_port("loop://", timeout=0.01)
+    dev = DaqDevice(port, url="loop://", reply_timeout_s=0.2)
+    with pytest.raises(DeviceError, match="no reply to 'identify'"):
+        dev.identify()
+
+
+def test_simulator_is_deterministic_per_sample_index():
+    sig = RigSignals(SimConfig(seed=5))
+    whole = sig.counts(0, 10000)
+    parts = np.concatenate([sig.counts(0, 3001), sig.counts(3001, 4095), sig.counts(7096, 2904)])
+    np.testing.assert_array_equal(whole, parts)
+    other = RigSignals(SimConfig(seed=6)).counts(0, 10000)
+    assert not np.array_equal(whole[:, 0], other[:, 0])
+
+
+def test_simulated_device_speaks_the_protocol_with_an_injected_clock():
+    now = [0.0]
+    dev = SimulatedDaq(SimConfig(frame=32), clock=lambda: now[0])
+    dec = protocol.StreamDecoder()
+    dev.receive(protocol.encode_message(protocol.COMMAND, 0, 7, {"cmd": "start"}))
+    first = dec.feed(dev.produce())
+    assert first.messages[0].seq == 7 and first.messages[0].body["ok"]
+    now[0] = 0.1  # 0.1 s → 409 samples due → 12 whole frames
+    got = dec.feed(dev.produce())
+    assert sum(len(b.samples) for b in got.blocks) == 409 // 32 * 32
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_stop_leaves_a_closed_session(tmp_path, sig):
+    out = tmp_path / "sig.h5"
+    proc = subprocess.Popen([PY, "-m", "labrig", "acquire", "--simulate", "--duration", "30", "--output", str(out), "--no-progress"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and not Path(str(out) + ".journal").exists():
+        time.sleep(0.05)
+    time.sleep(0.7)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode != 0
+    with open_session(out) as s:
+        assert s.status == "interrupted", err
+        assert "SIG" in s.status_reason
+        assert s.n_samples > 0.3 / 0.000244
+    assert not Path(str(out) + ".lock").exists()
+
+
+def test_disk_full_during_acquisition_is_one_error_and_keeps_the_data(tiny_fs):
+    """A real 4 MiB file system fills up mid-run: one clear line, exit 1, everything before recoverable."""
+    out = tiny_fs / "full.h5"
+    (tiny_fs / "ballast.bin").write_bytes(b"\0" * (2 << 20))  # 2 MiB to free afterwards
+    proc = subprocess.run([PY, "-m", "labrig", "acquire", "--simulate", "--fast", "--duration", "600",
+                           "--output", str(out), "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    lines = [l for l in proc.stderr.splitlines() if l.strip() and "HealthWarning" not in l and "warn_health" not in l]
+    assert len(lines) == 1 and "disk full" in lines[0] and "labrig recover" in lines[0], proc.stderr
+    (tiny_fs / "ballast.bin").unlink()  # make room, as the message says, then recover
+    from labrig.session import recover
+
+    with open_session(out) as s:
+        n_direct = s.n_samples
+    summary = recover(out)
+    with open_session(out) as s:
+        assert s.n_samples >= n_direct and s.n_samples > 4098
+        expected = RigSignals(SimConfig(seed=1)).counts(0, s.n_samples)
+        np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"], expected[:, 0])
+        assert summary["n_samples"] == s.n_samples
