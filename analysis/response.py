@@ -1,0 +1,209 @@
+"""Steady-state one-revolution response of the rig, for the simulated devices and the overlays.
+
+:func:`steady_state_cycle` returns a :class:`CycleResponse` on a crank-angle grid over [0, 2π):
+
+* clearance 0 -> ideal joint: rigid kinematics and kinetostatics, plus the coupler's periodic modal strain
+  (analysis/flexible.py, ideal_joint_strain);
+* clearance > 0 -> forward dynamics with the journal-in-sleeve joint (analysis/clearance.py) and, for every
+  coupler, ``n_modes`` pinned-pinned bending modes coupled to the chord rotation. The crank turns at constant
+  speed for ``settle_revolutions`` revolutions from the centred-journal state; the next (last) revolution is
+  returned. A clearance response need not be exactly periodic (impact/rebound sequences can be chaotic); the
+  last settled revolution is used as it is and ``params["periodicity_error"]`` reports the relative mismatch
+  of the state between its start and end.
+
+Accelerometer signal: acceleration of the follower point ``sensor_distance_m`` from B toward C along the sensor
+axis n4 = (-sin θ4, cos θ4) — perpendicular to the follower in the mechanism plane, positive in the
+counter-clockwise (increasing θ4) sense; it equals α4 (L4 - d) (the centripetal part is along the follower).
+For the clearance joint it is averaged over one sample period (0.244 ms, centred box-car, computed exactly as
+(L4 - d)[ω4(t + Δ/2) - ω4(t - Δ/2)]/Δ), which models the acquisition's sample-and-hold of an impact lasting
+tens of microseconds; ``params["accel_raw_peak_m_s2"]`` gives the unfiltered peak.
+
+Calls are cached (functools.lru_cache); every returned object is shared — do not modify its arrays.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from labrig.errors import UsageError
+
+from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, impact_events, simulate
+from .contact import ContactLaw
+from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
+from .kinematics import kinematics
+from .kinetostatics import kinetostatics
+from .mechanism import Mechanism, default_mechanism
+
+SAMPLE_PERIOD_S = 0.000244
+DEFAULT_SENSOR_DISTANCE_M = 0.020
+DEFAULT_N_MODES = 2
+
+
+@dataclass
+class CycleResponse:
+    """One steady-state crank revolution (arrays on ``crank_angle_rad``, n >= 3600 points over [0, 2π))."""
+
+    speed_rpm: float
+    clearance_mm: float
+    coupler: str
+    crank_angle_rad: np.ndarray
+    follower_accel_m_s2: np.ndarray
+    input_torque_Nm: np.ndarray
+    strain_top_microstrain: np.ndarray
+    strain_bottom_microstrain: np.ndarray
+    contact_force_N: np.ndarray
+    impact_angles_rad: np.ndarray
+    impact_peak_force_N: np.ndarray
+    params: dict
+
+
+def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coupler: str = "steel-5mm",
+                       mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
+                       sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int = DEFAULT_N_MODES,
+                       law: ContactLaw | None = None) -> CycleResponse:
+    """Steady-state response over one crank revolution.
+
+    Parameters
+    ----------
+    speed_rpm : crank speed (rpm, > 0)
+    clearance_mm : the thesis' clearance = sleeve diameter - journal diameter (mm); radial clearance is half.
+        0 -> ideal joint.
+    coupler : key of mechanism.COUPLERS (ignored when ``mech`` is given with a coupler)
+    mech : mechanism (default ``default_mechanism(coupler)``)
+    settle_revolutions : revolutions simulated before the returned one
+    n_grid : grid points per revolution (>= 3600)
+    sensor_distance_m : accelerometer distance from B toward C (m)
+    n_modes : coupler bending modes (0 = rigid coupler; strain then zero)
+    law : contact law (default ContactLaw())
+    """
+    return _cached_cycle(float(speed_rpm), float(clearance_mm), str(coupler), mech, int(settle_revolutions),
+                         int(n_grid), float(sensor_distance_m), int(n_modes), law or ContactLaw())
+
+
+@functools.lru_cache(maxsize=64)
+def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
+                  law) -> CycleResponse:
+    if speed_rpm <= 0:
+        raise UsageError("speed_rpm must be positive")
+    if clearance_mm < 0:
+        raise UsageError("clearance_mm must be >= 0 (0 = ideal joint)")
+    if n_grid < 3600:
+        raise UsageError("n_grid must be >= 3600")
+    if settle_revolutions < 0:
+        raise UsageError("settle_revolutions must be >= 0")
+    if mech is None:
+        mech = default_mechanism(coupler)
+    cname = mech.coupler.name if mech.coupler is not None else coupler
+    if not 0.0 < sensor_distance_m < mech.L4:
+        raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
+    w2 = speed_rpm * 2 * math.pi / 60.0
+    T = 2 * math.pi / w2
+    grid = np.arange(n_grid) * (2 * math.pi / n_grid)
+    r_sensor = mech.L4 - sensor_distance_m
+    params = {"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "radial_clearance_m": clearance_mm * 0.5e-3,
+              "coupler": cname, "sensor_distance_m": sensor_distance_m, "n_modes": n_modes,
+              "settle_revolutions": settle_revolutions, "L1": mech.L1, "L2": mech.L2, "L3": mech.L3,
+              "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2, "I3": mech.I3,
+              "I4": mech.I4, "gravity": mech.gravity, "sensor_axis": "n4 = (-sin th4, cos th4), ccw positive",
+              "accel_filter": "none (ideal joint)" if clearance_mm == 0 else "0.244 ms centred box-car"}
+    if mech.coupler is not None and n_modes > 0:
+        bm = beam_modes(mech.coupler, mech.L3, n_modes)
+        params["coupler_modes_hz"] = tuple(float(f) for f in bm.frequency_hz)
+        params["euler_load_N"] = float(bm.euler_load_N[0])
+    if clearance_mm == 0.0:
+        kin = kinematics(mech, grid, w2)
+        fr = kinetostatics(mech, grid, w2)
+        accel = kin.alpha4 * r_sensor
+        if mech.coupler is not None and n_modes > 0:
+            st = ideal_joint_strain(mech, speed_rpm, n_modes=n_modes, n_grid=n_grid)
+            top, bot = st.strain_top_microstrain, st.strain_bottom_microstrain
+            params["buckling_ratio"] = st.buckling_ratio
+        else:
+            top = bot = np.zeros(n_grid)
+        params["model"] = "ideal joint: rigid kinematics + kinetostatics + periodic modal strain"
+        params["accel_raw_peak_m_s2"] = float(np.abs(accel).max())
+        return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, fr.T2, top, bot,
+                             np.zeros((n_grid, 2)), np.zeros(0), np.zeros(0), params)
+    joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, journal_radius_m=JOURNAL_RADIUS_M, law=law)
+    nm = n_modes if mech.coupler is not None else 0
+    t_start = settle_revolutions * T
+    tg = t_start + grid / w2
+    half = 0.5 * SAMPLE_PERIOD_S
+    t_all = np.concatenate((tg, tg - half, tg + half))
+    order = np.argsort(t_all, kind="stable")
+    t_sorted = t_all[order]
+    t_end = t_start + T + half
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", BucklingWarning)
+        res = simulate(mech, joint, speed_rpm, t_end, t_out=t_sorted, n_modes=nm)
+    inv = np.empty_like(order)
+    inv[order] = np.arange(order.size)
+    i0, im, ip = inv[:n_grid], inv[n_grid:2 * n_grid], inv[2 * n_grid:]
+    accel = r_sensor * (res.omega4[ip] - res.omega4[im]) / SAMPLE_PERIOD_S
+    raw = res.alpha4[i0] * r_sensor
+    if nm > 0:
+        bm = beam_modes(mech.coupler, mech.L3, nm)
+        top, bot = strain_midspan(res.modal_q[i0], bm)
+        params["buckling_ratio"] = check_buckling(res.axial_compression_N[i0], bm, cname, warn_ratio=1.0)
+    else:
+        top = bot = np.zeros(n_grid)
+    ang, _, pk = impact_events(res, t_min=t_start)
+    keep = ang < 2 * math.pi * (settle_revolutions + 1)
+    ang, pk = np.mod(ang[keep], 2 * math.pi), pk[keep]
+    y_s = np.array([res.theta4[i0[0]], res.omega4[i0[0]]])
+    # state one revolution later from the last grid point extrapolated is not available; compare with the
+    # first point of the revolution against the end of the previous one via the wrap of the grid
+    y_e = np.array([res.theta4[i0[-1]] + res.omega4[i0[-1]] * (T / n_grid), res.omega4[i0[-1]]])
+    scale = np.array([np.ptp(res.theta4[i0]), np.ptp(res.omega4[i0])]) + 1e-30
+    params.update({
+        "model": "clearance joint: DOPRI5 (numba) forward dynamics, modal coupler",
+        "contact_model": law.model, "contact_stiffness_N_per_m_pow_n": joint.stiffness(), "contact_exponent": law.exponent,
+        "restitution": law.restitution, "friction": law.friction, "journal_radius_m": JOURNAL_RADIUS_M,
+        "accel_raw_peak_m_s2": float(np.abs(raw).max()),
+        "contact_force_peak_N": float(pk.max()) if pk.size else 0.0,
+        "periodicity_error": float(np.max(np.abs(y_e - y_s) / scale)),
+        "n_steps": res.stats["n_steps"],
+    })
+    return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, res.input_torque_Nm[i0], top, bot,
+                         res.contact_force_N[i0], ang, pk, params)
+
+
+def comparison_table() -> str:
+    """Model-vs-thesis numbers used in docs/model-dynamics.md (``python -m labrig.analysis.response``)."""
+    from .mechanism import COUPLERS
+
+    lines = ["follower acceleration peak |a| (m/s², 0.244 ms box-car for clearance; raw peak in brackets)",
+             "coupler        clearance   277 rpm          415 rpm          554 rpm"]
+    for cpl in ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm"):
+        for c in (0.0, 0.5, 1.0):
+            row = []
+            for rpm in (277.0, 415.0, 554.0):
+                r = steady_state_cycle(rpm, c, cpl)
+                row.append(f"{np.abs(r.follower_accel_m_s2).max():6.0f} [{r.params['accel_raw_peak_m_s2']:6.0f}]")
+            lines.append(f"{cpl:<14} {c:4.1f} mm   " + "  ".join(row))
+    lines.append("")
+    lines.append("mid-span strain peak |eps| (microstrain), ideal joint / 1 mm clearance")
+    for cpl in COUPLERS:
+        row = []
+        for rpm in (277.0, 415.0, 554.0):
+            a = np.abs(steady_state_cycle(rpm, 0.0, cpl).strain_top_microstrain).max()
+            b = np.abs(steady_state_cycle(rpm, 1.0, cpl).strain_top_microstrain).max()
+            row.append(f"{a:6.0f} / {b:6.0f}")
+        lines.append(f"{cpl:<14} " + "   ".join(row))
+    lines.append("")
+    lines.append("contact force peak over the cycle |Fx|, |Fy| (N), 1 mm clearance")
+    for cpl in ("steel-5mm", "aluminium-3mm", "steel-2mm"):
+        row = []
+        for rpm in (277.0, 415.0, 554.0):
+            f = steady_state_cycle(rpm, 1.0, cpl).contact_force_N
+            row.append(f"{np.abs(f[:, 0]).max():5.0f}, {np.abs(f[:, 1]).max():5.0f}")
+        lines.append(f"{cpl:<14} " + "   ".join(row))
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    print(comparison_table())
