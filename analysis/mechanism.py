@@ -1,0 +1,404 @@
+"""Description of the rig's four-bar mechanism: links, masses, inertias, couplers, spring.
+
+Lengths in metres, masses in kilograms, inertias in kg·m² about each link's own centre of mass.
+Defaults follow the thesis' Table 1 (see docs/model.md for the provenance of every value and
+for the consistency check of the printed inertias).
+
+Public API
+----------
+Mechanism, Coupler, Spring          frozen dataclasses (field names are relied on elsewhere)
+COUPLERS                            the five coupler bars of the rig, by name
+default_mechanism(coupler, **kw)    a Mechanism for one coupler, every value overridable
+parse_params(items)                 "K=V" strings (CLI ``--param``) -> override dict
+load_params_toml(path)              a TOML file -> override dict (same names)
+check_consistency(mech)             physical plausibility warnings (list of one-line strings)
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+from labrig.errors import ModelError, UsageError
+
+
+@dataclass(frozen=True)
+class Coupler:
+    """A coupler bar of the rig (thesis Table 2 plus the rigid steel-5mm reference).
+
+    Attributes
+    ----------
+    name : str            e.g. ``"steel-2mm"``
+    material : str        ``"steel"`` or ``"aluminium"``
+    thickness_m : float   bar thickness in the bending direction (m)
+    width_m : float       bar width (m)
+    mass_kg : float       bar mass (kg)
+    youngs_modulus_Pa : float
+    density_kg_m3 : float
+    damping_ratio : float modal damping ratio of the bending modes (-)
+    """
+
+    name: str
+    material: str
+    thickness_m: float
+    width_m: float
+    mass_kg: float
+    youngs_modulus_Pa: float
+    density_kg_m3: float
+    damping_ratio: float = 0.02
+
+    @property
+    def bar_mass_kg(self) -> float:
+        """Mass of the plain bar ``density * width * thickness * L3`` (L3 = 0.380 m), without end fittings (kg)."""
+        return self.density_kg_m3 * self.width_m * self.thickness_m * DEFAULT_L3
+
+    @property
+    def fittings_mass_kg(self) -> float:
+        """Listed mass minus plain-bar mass: hardware at the joints (journal, sleeve, bolts) (kg)."""
+        return self.mass_kg - self.bar_mass_kg
+
+    @property
+    def second_moment_m4(self) -> float:
+        """Area moment of inertia of the cross-section for in-plane bending, ``w t^3 / 12`` (m^4)."""
+        return self.width_m * self.thickness_m**3 / 12.0
+
+    @property
+    def bending_stiffness_Nm2(self) -> float:
+        """Flexural rigidity E·I (N·m²)."""
+        return self.youngs_modulus_Pa * self.second_moment_m4
+
+
+@dataclass(frozen=True)
+class Spring:
+    """Linear spring between coupler point B3 (b3 from A along AB) and follower point B4 (b4 from C along CB).
+
+    k in N/m, free length s0 in m. The force is ``k (s - s0)`` along B3B4 for any length s (tension
+    when s > s0, compression when s < s0: the thesis' linear law, Eq. 16).
+    """
+
+    b3: float
+    b4: float
+    k: float = 279.0
+    s0: float = 0.110
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """Four-bar linkage O(crank pivot)-A-B-C(follower pivot).
+
+    Link 1 is the ground O->C (length L1 at angle theta1), link 2 the crank O->A, link 3 the coupler
+    A->B, link 4 the follower C->B. Angles are measured counter-clockwise from the x axis (rad).
+    The y axis points up: gravity (``gravity`` = g in m/s², 0 = off) acts along -y.
+    Centres of mass lie on the link lines: rg2 from O along OA, rg3 from A along AB, rg4 from C along CB.
+    ``branch`` is ``"open"`` (sin(theta4 - theta3) > 0, the non-crossed quadrilateral) or ``"crossed"``.
+    """
+
+    L1: float = 0.410
+    L2: float = 0.100
+    L3: float = 0.380
+    L4: float = 0.256
+    theta1: float = 0.0
+    m2: float = 1.0
+    m3: float = 0.284
+    m4: float = 0.106
+    I2: float = 0.0023
+    I3: float = 0.284 * 0.380**2 / 12.0  # uniform bar; the printed 35e-3 cannot be right (docs/model.md)
+    I4: float = 0.106 * 0.256**2 / 12.0  # uniform bar; the printed 6e-3 cannot be right (docs/model.md)
+    rg2: float = 0.0
+    rg3: float = 0.380 / 2.0
+    rg4: float = 0.256 / 2.0
+    branch: str = "open"
+    gravity: float = 0.0
+    spring: Spring | None = None
+    coupler: Coupler | None = None
+
+    def with_params(self, **overrides: float) -> "Mechanism":
+        """Return a copy with some fields replaced."""
+        return replace(self, **overrides)
+
+
+# --------------------------------------------------------------------------------------------------
+# Couplers
+# --------------------------------------------------------------------------------------------------
+DEFAULT_L3 = 0.380
+DENSITY_STEEL_KG_M3 = 7850.0      # carbon steel (AISI 1018/1020), handbook value
+DENSITY_ALUMINIUM_KG_M3 = 2700.0  # 6061-T6, handbook value
+E_STEEL_PA = 207e9                # thesis Table 2: 2.07e5 MPa
+E_ALUMINIUM_PA = 69e9             # thesis Table 2: 6.9e4 MPa
+#: Bar width: 3/4 in. The rigid reference steel-5mm bar, 0.380 m x 5 mm x 19.05 mm of steel, weighs
+#: 7850 * 0.38 * 0.005 * 0.01905 = 0.2843 kg, which is Table 1's m3 = 0.284 kg (docs/model.md).
+BAR_WIDTH_M = 0.01905
+#: Modal damping ratio of the bending modes: a pinned/bolted metal bar is dominated by joint friction
+#: (material loss factors of steel/aluminium are 1e-4..1e-3); 1-3 % is the usual range, 2 % chosen.
+DAMPING_RATIO = 0.02
+
+# Table 2 of the thesis is garbled. Mapping chosen (docs/model.md, "Coupler masses"): with equal width,
+# length and end hardware the mass must rise with the areal density rho*t:
+#   Al-3 (8.1 kg/m²) < Al-4 (10.8) < steel-1.5 (11.8) < steel-2 (15.7)  ->  0.144 < 0.163 < 0.175 < 0.201.
+# This makes the hardware mass (listed minus plain bar) 85..90 g for all four bars; the alternative
+# (Al-4 0.175, steel-1.5 0.163) would give 78..97 g and a 4 mm aluminium bar heavier than a 1.5 mm steel one.
+COUPLER_MASSES_KG: dict[str, float] = {
+    "steel-5mm": 0.284,
+    "aluminium-4mm": 0.163,
+    "aluminium-3mm": 0.144,
+    "steel-2mm": 0.201,
+    "steel-1.5mm": 0.175,
+}
+
+
+def _make_coupler(name: str) -> Coupler:
+    material, thick = name.split("-")
+    thickness_m = float(thick.removesuffix("mm")) * 1e-3
+    steel = material == "steel"
+    return Coupler(
+        name=name,
+        material=material,
+        thickness_m=thickness_m,
+        width_m=BAR_WIDTH_M,
+        mass_kg=COUPLER_MASSES_KG[name],
+        youngs_modulus_Pa=E_STEEL_PA if steel else E_ALUMINIUM_PA,
+        density_kg_m3=DENSITY_STEEL_KG_M3 if steel else DENSITY_ALUMINIUM_KG_M3,
+        damping_ratio=DAMPING_RATIO,
+    )
+
+
+COUPLERS: dict[str, Coupler] = {name: _make_coupler(name) for name in COUPLER_MASSES_KG}
+
+#: Thesis Table 1 inertias as printed (kg·m²); see check_consistency and docs/model.md.
+THESIS_PRINTED_I3 = 35e-3
+THESIS_PRINTED_I4 = 6e-3
+
+#: The spring attachments discussed in thesis section 3.6 (m).
+THESIS_OPTIMUM_SPRING = Spring(b3=0.362, b4=0.031, k=279.0, s0=0.110)
+
+
+def mid_link_spring(mech: "Mechanism | None" = None, k: float = 279.0, s0: float = 0.110) -> Spring:
+    """The thesis' 'spring in the middle of the two links' (curve 2 of Figs 16-17)."""
+    mech = mech or Mechanism()
+    return Spring(b3=mech.L3 / 2.0, b4=mech.L4 / 2.0, k=k, s0=s0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Building a mechanism
+# --------------------------------------------------------------------------------------------------
+_MECH_FLOATS = {f.name for f in fields(Mechanism) if f.type in ("float", float)}
+_COUPLER_FLOATS = {"thickness_m", "width_m", "mass_kg", "youngs_modulus_Pa", "density_kg_m3", "damping_ratio"}
+_SPRING_FLOATS = {"b3", "b4", "k", "s0"}
+_ALIASES = {"g": "gravity", "theta1_deg": "theta1_deg"}
+_BOOLS = {"thesis_printed_inertias"}
+_STRINGS = {"branch", "coupler"}
+KNOWN_PARAMS = sorted(_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS | _STRINGS | {"g", "theta1_deg"})
+BRANCHES = ("open", "crossed")
+
+
+def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism:
+    """The rig's mechanism with the given coupler bar.
+
+    Parameters
+    ----------
+    coupler : str
+        Key of :data:`COUPLERS`. The coupler mass sets m3 and, unless given, I3 = m3 L3²/12 (uniform bar).
+    **overrides
+        Any float field of :class:`Mechanism` (L1..L4, theta1, m2..m4, I2..I4, rg2..rg4, gravity),
+        ``g`` (alias of gravity), ``theta1_deg``, ``branch``; coupler fields (thickness_m, width_m, mass_kg,
+        youngs_modulus_Pa, density_kg_m3, damping_ratio); spring fields b3, b4, k, s0 (b3 and b4 together
+        attach a spring; k/s0 alone modify it); ``thesis_printed_inertias=True`` uses Table 1's printed
+        I3 = 35e-3 and I4 = 6e-3 kg·m² instead of the uniform-bar values. I4 defaults to m4 L4²/12,
+        rg3 to L3/2 and rg4 to L4/2 (after length overrides).
+
+    Raises
+    ------
+    UsageError
+        Unknown coupler, unknown parameter name or bad value.
+    """
+    ov = dict(overrides)
+    if "coupler" in ov:
+        coupler = ov.pop("coupler")
+    if coupler not in COUPLERS:
+        raise UsageError(f"unknown coupler {coupler!r}; choose one of {', '.join(COUPLERS)}")
+    for alias, target in (("g", "gravity"),):
+        if alias in ov:
+            ov[target] = ov.pop(alias)
+    if "theta1_deg" in ov:
+        ov["theta1"] = math.radians(float(ov.pop("theta1_deg")))
+    unknown = set(ov) - (_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS | {"branch", "spring"})
+    if unknown:
+        raise UsageError(f"unknown mechanism parameter(s) {', '.join(sorted(unknown))}; "
+                         f"known: {', '.join(KNOWN_PARAMS)}")
+    cpl = COUPLERS[coupler]
+    cpl_ov = {k: float(ov.pop(k)) for k in list(ov) if k in _COUPLER_FLOATS}
+    if cpl_ov:
+        cpl = replace(cpl, **cpl_ov)
+    printed = bool(ov.pop("thesis_printed_inertias", False))
+    spring_ov = {k: float(ov.pop(k)) for k in list(ov) if k in _SPRING_FLOATS}
+    spring = ov.pop("spring", None)
+    if spring_ov:
+        if spring is None and not {"b3", "b4"} <= spring_ov.keys():
+            raise UsageError("a spring needs both b3 and b4 (attachment distances in m), e.g. b3=0.19 b4=0.128")
+        spring = replace(spring, **spring_ov) if spring is not None else Spring(**spring_ov)
+    branch = ov.pop("branch", "open")
+    if branch not in BRANCHES:
+        raise UsageError(f"branch must be 'open' or 'crossed', not {branch!r}")
+    vals = {k: float(v) for k, v in ov.items()}
+    L3 = vals.get("L3", DEFAULT_L3)
+    L4 = vals.get("L4", Mechanism.L4)
+    m3 = vals.get("m3", cpl.mass_kg)
+    m4 = vals.get("m4", Mechanism.m4)
+    vals.setdefault("m3", m3)
+    vals.setdefault("I3", THESIS_PRINTED_I3 if printed else m3 * L3**2 / 12.0)
+    vals.setdefault("I4", THESIS_PRINTED_I4 if printed else m4 * L4**2 / 12.0)
+    vals.setdefault("rg3", L3 / 2.0)
+    vals.setdefault("rg4", L4 / 2.0)
+    mech = Mechanism(branch=branch, spring=spring, coupler=cpl, **vals)
+    _validate(mech)
+    return mech
+
+
+def _validate(mech: Mechanism) -> None:
+    for name in ("L1", "L2", "L3", "L4"):
+        v = getattr(mech, name)
+        if not (math.isfinite(v) and v > 0):
+            raise UsageError(f"{name} must be a positive length in m, got {v}")
+    for name in ("m2", "m3", "m4", "I2", "I3", "I4"):
+        v = getattr(mech, name)
+        if not (math.isfinite(v) and v >= 0):
+            raise UsageError(f"{name} must be >= 0, got {v}")
+    for name in ("theta1", "rg2", "rg3", "rg4", "gravity"):
+        if not math.isfinite(getattr(mech, name)):
+            raise UsageError(f"{name} must be finite")
+    if mech.spring is not None:
+        s = mech.spring
+        if s.k < 0 or s.s0 < 0 or not all(math.isfinite(x) for x in (s.b3, s.b4, s.k, s.s0)):
+            raise UsageError(f"spring needs finite b3, b4 and k >= 0, s0 >= 0, got {s}")
+
+
+def _convert(name: str, raw: Any) -> Any:
+    key = _ALIASES.get(name, name)
+    if key in _STRINGS:
+        val = str(raw).strip()
+        if key == "branch" and val not in BRANCHES:
+            raise UsageError(f"branch must be 'open' or 'crossed', not {val!r}")
+        if key == "coupler" and val not in COUPLERS:
+            raise UsageError(f"unknown coupler {val!r}; choose one of {', '.join(COUPLERS)}")
+        return val
+    if key in _BOOLS:
+        if isinstance(raw, bool):
+            return raw
+        sval = str(raw).strip().lower()
+        if sval in ("1", "true", "yes", "on"):
+            return True
+        if sval in ("0", "false", "no", "off"):
+            return False
+        raise UsageError(f"{name} must be true or false, not {raw!r}")
+    if isinstance(raw, bool):
+        raise UsageError(f"{name} must be a number, not {raw!r}")
+    try:
+        val = float(raw)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a number, not {raw!r}") from None
+    if not math.isfinite(val):
+        raise UsageError(f"{name} must be finite, not {raw!r}")
+    return val
+
+
+def parse_params(items: list[str] | dict | None) -> dict:
+    """Turn ``["I3=3.4e-3", "g=9.81", "branch=crossed"]`` (or a dict) into overrides for :func:`default_mechanism`.
+
+    ``g`` is an alias of ``gravity``. Values are converted (floats, booleans for
+    ``thesis_printed_inertias``, strings for ``branch``/``coupler``).
+
+    Raises
+    ------
+    UsageError
+        Item without ``=``, unknown name or a value that does not convert.
+    """
+    if items is None:
+        return {}
+    pairs: list[tuple[str, Any]] = []
+    if isinstance(items, dict):
+        pairs = list(items.items())
+    else:
+        for item in items:
+            if "=" not in item:
+                raise UsageError(f"parameter {item!r} must look like NAME=VALUE, e.g. I3=3.4e-3")
+            name, _, value = item.partition("=")
+            pairs.append((name.strip(), value.strip()))
+    out: dict[str, Any] = {}
+    for name, raw in pairs:
+        if name not in KNOWN_PARAMS:
+            raise UsageError(f"unknown parameter {name!r}; known: {', '.join(KNOWN_PARAMS)}")
+        key = _ALIASES.get(name, name)
+        out[key] = _convert(name, raw)
+    return out
+
+
+def load_params_toml(path: str | Path) -> dict:
+    """Read mechanism overrides from a TOML file (flat table, or a ``[mechanism]`` table; same names as --param).
+
+    Raises
+    ------
+    UsageError
+        Missing/unreadable file, bad TOML, unknown name or bad value.
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise UsageError(f"parameter file {p} not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UsageError(f"cannot read parameter file {p}: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"parameter file {p} is not valid TOML: {exc}") from None
+    if "mechanism" in data and isinstance(data["mechanism"], dict):
+        data = data["mechanism"]
+    nested = [k for k, v in data.items() if isinstance(v, dict)]
+    if nested:
+        raise UsageError(f"parameter file {p}: unexpected table(s) {', '.join(nested)}; use NAME = VALUE lines")
+    return parse_params(data)
+
+
+def check_consistency(mech: Mechanism, rel_tol: float = 0.25) -> list[str]:
+    """Physical plausibility warnings for a mechanism (empty list = nothing suspicious).
+
+    Checks each link inertia against the slender uniform bar ``m L²/12`` (a bar of the given mass and
+    length cannot have much more, unless mass is concentrated far from its centre; more than
+    ``m (L/2)²`` — all mass at the ends — is impossible), centres of mass within the link, Grashof
+    crank-rocker type, and the coupler mass against its listed dimensions.
+    """
+    warnings: list[str] = []
+    for i, (m, L, I) in enumerate(((mech.m3, mech.L3, mech.I3), (mech.m4, mech.L4, mech.I4)), start=3):
+        if m <= 0:
+            continue
+        uniform = m * L**2 / 12.0
+        ends = m * L**2 / 4.0
+        if I > ends * (1 + 1e-9):
+            warnings.append(f"I{i}={I:.3g} kg·m² is impossible for a {m:.3g} kg, {L:.3g} m link: even with all mass "
+                            f"at the ends I <= m L²/4 = {ends:.3g} (uniform bar m L²/12 = {uniform:.3g})")
+        elif abs(I - uniform) > rel_tol * uniform:
+            warnings.append(f"I{i}={I:.3g} kg·m² differs by {100 * (I / uniform - 1):+.0f} % from the uniform bar "
+                            f"m L²/12 = {uniform:.3g} for m{i}={m:.3g} kg, L{i}={L:.3g} m")
+    for i, (rg, L) in enumerate(((mech.rg2, mech.L2), (mech.rg3, mech.L3), (mech.rg4, mech.L4)), start=2):
+        if not (-1e-12 <= rg <= L + 1e-12):
+            warnings.append(f"rg{i}={rg:.3g} m lies outside link {i} (0..{L:.3g} m)")
+    lengths = sorted((mech.L1, mech.L2, mech.L3, mech.L4))
+    if lengths[0] + lengths[3] > lengths[1] + lengths[2]:
+        warnings.append("non-Grashof linkage: no link can rotate fully, the crank cannot turn a full revolution")
+    elif min(lengths) != mech.L2:
+        warnings.append("the crank L2 is not the shortest link: not a crank-rocker")
+    c = mech.coupler
+    if c is not None:
+        if abs(mech.m3 - c.mass_kg) > 1e-9:
+            warnings.append(f"m3={mech.m3:.3g} kg differs from the mass of coupler {c.name} ({c.mass_kg:.3g} kg)")
+        if c.fittings_mass_kg < -0.05 * c.mass_kg:
+            warnings.append(f"coupler {c.name}: listed mass {c.mass_kg:.3g} kg is below the plain-bar mass "
+                            f"{c.bar_mass_kg:.3g} kg for width {c.width_m * 1e3:.3g} mm")
+    return warnings
+
+
+__all__ = [
+    "Coupler", "Spring", "Mechanism", "COUPLERS", "COUPLER_MASSES_KG", "THESIS_PRINTED_I3", "THESIS_PRINTED_I4",
+    "THESIS_OPTIMUM_SPRING", "mid_link_spring", "default_mechanism", "parse_params", "load_params_toml",
+    "check_consistency", "KNOWN_PARAMS", "BRANCHES", "ModelError",
+]
