@@ -1,0 +1,216 @@
+"""Throughput and memory of the chunked analysis layer on a synthetic long recording.
+
+Four channels at 4098.36 Hz (acceleration, tachometer speed, motor current, strain-bridge voltage) plus the index
+pulses are generated chunk by chunk into raw float64 files (never the whole record in memory), then analysed
+chunk by chunk:
+
+* crank angle (linear, from the index pulses) + per-revolution cycle table accumulated over the session,
+* impacts (ImpactStream: high-pass, RMS envelope, find_peaks; chunk-exact) annotated with crank angles,
+* strain (tare on the first revolution, volts -> microstrain, per-revolution peaks / vibration),
+* torque from current and speed fluctuation per revolution.
+
+Beside it, in the same run and on the same acceleration chunks, bare ``scipy.signal.find_peaks`` (no
+arguments; with height + distance; with height + prominence + distance + wlen). Reported: median over repeats of samples/s of each, the ratio
+full / bare (target >= 0.5), and peak RSS (target <= 300 MB, independent of the recording length).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_analysis.py              # 1 hour, 3 repeats
+    .venv/bin/python benchmarks/bench_analysis.py --hours 0.1 --repeats 3
+
+No assertions: it prints figures.
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from labrig.analysis.cycles import FS, TWO_PI, crank_angle, crank_angle_at, resample_to_angle
+from labrig.analysis.impacts import ImpactParams, ImpactStream, summarise_impacts, ImpactTable, synthetic_acceleration
+from labrig.analysis.strain import BridgeConfig, microstrain_to_volts, strain_per_revolution, tare, volts_to_microstrain
+from labrig.analysis.torque import crank_torque_from_current, speed_fluctuation_per_revolution, torque_per_revolution
+
+CHANNELS = ("accel", "tach", "current", "strain_bridge")
+SPEED_RPM = 415.0
+FLUCT = 0.02
+KT, I0 = 0.06, 0.8
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: kB
+
+
+def generate(directory: Path, hours: float, chunk_s: float) -> tuple[int, np.ndarray]:
+    """Write the four channels as raw float64 files; return (n_samples, index pulses)."""
+    n_total = int(round(hours * 3600 * FS))
+    n_chunk = int(round(chunk_s * FS))
+    w0 = SPEED_RPM * TWO_PI / 60.0
+    files = {c: open(directory / f"{c}.f64", "wb") for c in CHANNELS}
+    pulses = []
+    cfg = BridgeConfig()
+    rng = np.random.default_rng(99)
+    try:
+        for i, start in enumerate(range(0, n_total, n_chunk)):
+            n = min(n_chunk, n_total - start)
+            t0 = start / FS
+            theta0 = 0.3 + w0 * t0 - FLUCT * (np.cos(w0 * t0) - 1.0)  # continuous across chunks
+            sig = synthetic_acceleration(n / FS, SPEED_RPM, speed_fluctuation=FLUCT, seed=i, sample_offset=start,
+                                         start_angle_rad=theta0, noise_rms_m_s2=5.0)
+            pulses.append(sig.index_samples)
+            th = sig.angle_rad
+            torque = 0.9 + 0.6 * np.sin(th) + 0.2 * np.cos(2 * th)
+            current = torque / (3 * KT) + I0 + rng.normal(0, 0.02, n)
+            strain = 150 * np.sin(th + 0.5) - 40 * np.cos(2 * th) + 10 * np.sin(TWO_PI * 87.0 * np.arange(start, start + n) / FS)
+            v_strain = microstrain_to_volts(strain, cfg, zero_V=0.12) + rng.normal(0, 0.002, n)
+            tach = sig.speed_rpm + rng.normal(0, 1.0, n)
+            for c, x in zip(CHANNELS, (sig.accel_m_s2, tach, current, v_strain)):
+                x.astype(np.float64).tofile(files[c])
+    finally:
+        for f in files.values():
+            f.close()
+    pulses = np.unique(np.concatenate(pulses))
+    return n_total, pulses
+
+
+def read_chunk(directory: Path, channel: str, start: int, n: int) -> np.ndarray:
+    return np.fromfile(directory / f"{channel}.f64", dtype=np.float64, count=n, offset=start * 8)
+
+
+def analyse(directory: Path, n_total: int, pulses: np.ndarray, chunk_s: float) -> dict:
+    """Full chunked analysis; returns timings (analysis only, I/O excluded) and results."""
+    n_chunk = int(round(chunk_s * FS))
+    params = ImpactParams()
+    stream = ImpactStream(FS, params)
+    cfg = BridgeConfig()
+    zero_V = None
+    impacts: list[ImpactTable] = []
+    n_strain_rev = n_torque_rev = 0
+    cyc_sum = cyc_sq = None
+    n_cyc = 0
+    t_analysis = 0.0
+    t_fp_bare = 0.0
+    t_fp_hd = 0.0
+    t_fp_pr = 0.0
+    tail = {c: np.zeros(0) for c in CHANNELS}
+    tail_start = 0
+    n_fp = 0
+    stage = dict.fromkeys(("impacts", "crank angle", "strain", "torque + speed", "cycle table"), 0.0)
+    for start in range(0, n_total, n_chunk):
+        n = min(n_chunk, n_total - start)
+        chunk = {c: read_chunk(directory, c, start, n) for c in CHANNELS}
+        # ---- baseline: bare find_peaks on the same acceleration chunk
+        t = time.perf_counter()
+        pk, _ = signal.find_peaks(chunk["accel"])
+        t_fp_bare += time.perf_counter() - t
+        t = time.perf_counter()
+        pk2, _ = signal.find_peaks(np.abs(chunk["accel"]), height=200.0, distance=41)
+        t_fp_hd += time.perf_counter() - t
+        n_fp += pk.size
+        t = time.perf_counter()
+        signal.find_peaks(np.abs(chunk["accel"]), height=200.0, prominence=100.0, distance=41, wlen=81)
+        t_fp_pr += time.perf_counter() - t
+        # ---- full analysis
+        t = time.perf_counter()
+        # impacts (the stream keeps its own overlap)
+        got = stream.push(chunk["accel"])
+        if len(got):
+            ang, rev = crank_angle_at(got.sample, pulses)
+            got.revolution, got.crank_angle_deg = rev, np.degrees(np.mod(ang, TWO_PI))
+            impacts.append(got)
+        t1 = time.perf_counter()
+        stage["impacts"] += t1 - t
+        # per-revolution channels: carry the samples since the last index pulse into the next chunk
+        buf = {c: np.concatenate((tail[c], chunk[c])) for c in CHANNELS}
+        b0, b1 = tail_start, start + n
+        local = pulses[(pulses >= b0 - 5 * n_chunk) & (pulses <= b1 + 5 * n_chunk)]
+        crank = crank_angle(b1 - b0, local, sample_offset=b0)
+        t2 = time.perf_counter()
+        stage["crank angle"] += t2 - t1
+        if zero_V is None:
+            zero_V = tare(buf["strain_bridge"], crank=crank, sample_offset=b0)
+        strain = volts_to_microstrain(buf["strain_bridge"], cfg, zero_V=zero_V)
+        n_strain_rev += len(strain_per_revolution(strain, crank))
+        t3 = time.perf_counter()
+        stage["strain"] += t3 - t2
+        torque = crank_torque_from_current(buf["current"], kt_Nm_per_A=KT, noload_current_A=I0)
+        n_torque_rev += len(torque_per_revolution(torque, crank, speed_rpm=buf["tach"]))
+        speed_fluctuation_per_revolution(buf["tach"], crank)
+        t4 = time.perf_counter()
+        stage["torque + speed"] += t4 - t3
+        table = resample_to_angle(buf["accel"], crank, n_bins=900)
+        if table.n_revolutions:
+            s, q = table.matrix.sum(0), (table.matrix**2).sum(0)
+            cyc_sum = s if cyc_sum is None else cyc_sum + s
+            cyc_sq = q if cyc_sq is None else cyc_sq + q
+            n_cyc += table.n_revolutions
+        stage["cycle table"] += time.perf_counter() - t4
+        last = pulses[(pulses >= b0) & (pulses < b1)]
+        cut = int(last[-1] - b0) if last.size else 0
+        tail = {c: buf[c][cut:] for c in CHANNELS}
+        tail_start = b0 + cut
+        t_analysis += time.perf_counter() - t
+    t = time.perf_counter()
+    rest = stream.finish()
+    if len(rest):
+        ang, rev = crank_angle_at(rest.sample, pulses)
+        rest.revolution, rest.crank_angle_deg = rev, np.degrees(np.mod(ang, TWO_PI))
+        impacts.append(rest)
+    all_imp = ImpactTable.concatenate(impacts)
+    summary = summarise_impacts(all_imp, n_revolutions=pulses.size - 1)
+    t_analysis += time.perf_counter() - t
+    return {
+        "t_analysis": t_analysis, "t_fp_bare": t_fp_bare, "t_fp_hd": t_fp_hd, "t_fp_pr": t_fp_pr, "n_impacts": len(all_imp),
+        "impacts_per_rev": summary["impacts_per_revolution"], "clusters": summary["cluster_angles_deg"],
+        "stage": stage, "n_strain_rev": n_strain_rev, "n_torque_rev": n_torque_rev, "n_cycle_rev": n_cyc,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--hours", type=float, default=1.0)
+    ap.add_argument("--chunk-s", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--dir", type=Path, default=None, help="where to put the raw channel files (default: a temp dir)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
+        d = Path(tmp)
+        t = time.perf_counter()
+        n_total, pulses = generate(d, args.hours, args.chunk_s)
+        t_gen = time.perf_counter() - t
+        rss_after_gen = peak_rss_mb()
+        print(f"generated {args.hours:g} h = {n_total:,} samples x {len(CHANNELS)} channels "
+              f"({n_total * 8 * len(CHANNELS) / 1e6:.0f} MB on disk) in {t_gen:.1f} s, "
+              f"{pulses.size} index pulses; peak RSS so far {rss_after_gen:.0f} MB")
+        runs = [analyse(d, n_total, pulses, args.chunk_s) for _ in range(args.repeats)]
+    thr_full = [n_total / r["t_analysis"] for r in runs]
+    thr_bare = [n_total / r["t_fp_bare"] for r in runs]
+    thr_hd = [n_total / r["t_fp_hd"] for r in runs]
+    thr_pr = [n_total / r["t_fp_pr"] for r in runs]
+    med = statistics.median
+    r = runs[-1]
+    print(f"full analysis (cycles + impacts + strain + torque): {med(thr_full) / 1e6:7.2f} Msamples/s "
+          f"({n_total / med(thr_full):.2f} s for the record; {med(thr_full) / FS:,.0f} x real time)")
+    print(f"bare find_peaks(accel):                             {med(thr_bare) / 1e6:7.2f} Msamples/s")
+    print(f"find_peaks(|accel|, height, distance):              {med(thr_hd) / 1e6:7.2f} Msamples/s")
+    print(f"find_peaks(|accel|, height, prominence, distance, wlen): {med(thr_pr) / 1e6:4.2f} Msamples/s")
+    print(f"ratio full / bare find_peaks = {med(thr_full) / med(thr_bare):.2f}   (target >= 0.5)")
+    print(f"ratio full / find_peaks(height, distance) = {med(thr_full) / med(thr_hd):.2f}")
+    print(f"ratio full / find_peaks(height, prominence, distance, wlen) = {med(thr_full) / med(thr_pr):.2f}")
+    for name in runs[0]["stage"]:
+        thr = med([n_total / max(rr["stage"][name], 1e-12) for rr in runs])
+        print(f"  stage {name:15s} {thr / 1e6:8.2f} Msamples/s  (ratio to bare find_peaks {thr / med(thr_bare):.3f})")
+    print(f"peak RSS {peak_rss_mb():.0f} MB  (target <= 300 MB)   repeats={args.repeats}, chunk {args.chunk_s:g} s")
+    print(f"results: {r['n_impacts']} impacts, {r['impacts_per_rev']:.3f} per revolution, clusters at "
+          f"{', '.join(f'{a:.1f}' for a in r['clusters'])} deg; strain revs {r['n_strain_rev']}, torque revs "
+          f"{r['n_torque_rev']}, cycle-table revs {r['n_cycle_rev']} of {pulses.size - 1}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,230 @@
+"""Impact detection on realistic synthetic follower accelerations with known impacts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labrig.analysis.cycles import FS, crank_angle, cycle_profile_at, resample_to_angle
+from labrig.analysis.impacts import (
+    ImpactParams,
+    ImpactStream,
+    annotate_impacts,
+    circular_mean_deg,
+    cluster_angles,
+    compare_with_prediction,
+    detect_impacts,
+    detect_impacts_chunked,
+    estimate_noise,
+    robust_sigma,
+    score_impacts,
+    summarise_impacts,
+    synthetic_acceleration,
+)
+
+SPEEDS = (277.0, 415.0, 554.0)
+# clearance 0.5 mm -> smaller impacts than 1 mm (thesis §5.1.3: ~250 vs ~400 m/s^2 at 277 rpm, scaling with speed)
+CLEARANCE_AMPLITUDES = {0.5: (150.0, 500.0), 1.0: (300.0, 1500.0)}
+
+
+@pytest.mark.parametrize("speed_rpm", SPEEDS)
+@pytest.mark.parametrize("clearance_mm", (0.5, 1.0))
+def test_detects_exactly_the_impacts(speed_rpm, clearance_mm):
+    sig = synthetic_acceleration(30.0, speed_rpm, amplitude_range_m_s2=CLEARANCE_AMPLITUDES[clearance_mm],
+                                 noise_rms_m_s2=8.0, seed=int(speed_rpm * 10 + clearance_mm * 2))
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples)
+    table = detect_impacts(sig.accel_m_s2, crank=crank)
+    score = score_impacts(table.t_s, sig.impact_t_s, tolerance_s=0.003)
+    assert score["n_true"] > 200
+    assert score["precision"] >= 0.99 and score["recall"] >= 0.99, score
+    # the impact time is within ~1 ms of the burst onset (the first ringing maxima)
+    assert score["mean_abs_dt_s"] < 0.001
+    # crank angles of matched impacts agree with the true ones (index pulses quantised to one sample)
+    d, t = score["pairs"][:, 0], score["pairs"][:, 1]
+    err = (table.crank_angle_deg[d] - sig.impact_angle_deg[t] + 180) % 360 - 180
+    deg_per_sample = speed_rpm * 6.0 / FS
+    assert np.median(np.abs(err)) < 3 * deg_per_sample + 0.5
+    # the reported raw peak is the |acceleration| maximum near the impact: at least the burst's sampled size
+    assert np.all(table.peak_m_s2[d] >= 0.3 * sig.impact_amplitude_m_s2[t])
+    assert np.all(table.peak_m_s2[d] <= sig.impact_amplitude_m_s2[t] + np.abs(sig.baseline_m_s2).max() + 60)
+
+
+@pytest.mark.parametrize("speed_rpm", SPEEDS)
+def test_ideal_joint_gives_no_impacts(speed_rpm):
+    sig = synthetic_acceleration(60.0, speed_rpm, clearance=False, noise_rms_m_s2=6.0, seed=int(speed_rpm))
+    table = detect_impacts(sig.accel_m_s2)
+    n_rev = sig.index_samples.size
+    assert n_rev > 250
+    assert len(table) <= n_rev / 100  # target: <= 1 per 10 revolutions; expected 0
+
+
+def test_heavy_tailed_noise_few_false_impacts():
+    """Laplace noise (kurtosis 6): the MAD alone would underestimate its RMS by 27 % and set thresholds too low."""
+    sig = synthetic_acceleration(60.0, 277.0, clearance=False, noise_rms_m_s2=0.0, seed=17)
+    rng = np.random.default_rng(17)
+    accel = sig.accel_m_s2 + rng.laplace(0.0, 6.0 / np.sqrt(2), sig.accel_m_s2.size)
+    n_rev = sig.index_samples.size
+    assert len(detect_impacts(accel)) <= n_rev / 20  # measured ~0.006 per revolution
+
+
+def test_ideal_joint_large_baseline_no_impacts():
+    """A strong smooth curve (5x the thesis value) still leaves no false impacts: the high-pass removes it."""
+    sig = synthetic_acceleration(30.0, 554.0, clearance=False, noise_rms_m_s2=2.0, baseline_peak_277_m_s2=500.0, seed=3)
+    assert np.abs(sig.baseline_m_s2).max() > 1500
+    assert len(detect_impacts(sig.accel_m_s2)) == 0
+
+
+def test_detector_can_fail_on_tiny_impacts():
+    """Impacts buried in noise are not found: the score reflects it (guards against a vacuous scorer)."""
+    sig = synthetic_acceleration(20.0, 415.0, amplitude_range_m_s2=(5.0, 10.0), noise_rms_m_s2=10.0, seed=9)
+    table = detect_impacts(sig.accel_m_s2)
+    assert score_impacts(table.t_s, sig.impact_t_s)["recall"] < 0.2
+
+
+def test_speed_variation_ramp_and_fluctuation():
+    """Speed ramps 277 -> ~440 rpm with 5 % fluctuation per revolution; impacts still found and angles right."""
+    sig = synthetic_acceleration(40.0, 277.0, speed_ramp=0.6, speed_fluctuation=0.05, noise_rms_m_s2=5.0,
+                                 amplitude_range_m_s2=(150.0, 800.0), seed=21)
+    assert sig.speed_rpm.max() / sig.speed_rpm.min() > 1.5
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples, speed_rpm=sig.speed_rpm)
+    table = detect_impacts(sig.accel_m_s2, crank=crank)
+    score = score_impacts(table.t_s, sig.impact_t_s)
+    assert score["precision"] >= 0.99 and score["recall"] >= 0.99
+    summary = summarise_impacts(table)
+    assert len(summary["clusters"]) == 2
+    np.testing.assert_allclose(sorted(summary["cluster_angles_deg"]), [95.0, 250.0], atol=1.5)
+
+
+def test_summary_impacts_per_revolution_and_cluster_angles():
+    sig = synthetic_acceleration(30.0, 415.0, impact_angles_deg=(350.0, 170.0), angle_jitter_deg=3.0, seed=5,
+                                 impact_probability=0.75)
+    # speed-weighted angle: the 2 % speed fluctuation per revolution would bias a linear angle by ~2 deg
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples, speed_rpm=sig.speed_rpm)
+    table = detect_impacts(sig.accel_m_s2, crank=crank)
+    full = (table.revolution >= 0) & (table.revolution < crank.index_samples.size - 1)
+    n_rev = crank.index_samples.size - 1
+    summary = summarise_impacts(table.take(full), n_revolutions=n_rev)
+    true_in = (sig.impact_t_s * FS >= crank.index_samples[0]) & (sig.impact_t_s * FS < crank.index_samples[-1])
+    assert summary["impacts_per_revolution"] == pytest.approx(true_in.sum() / n_rev, abs=0.02)
+    assert summary["impacts_per_revolution"] == pytest.approx(1.5, abs=0.15)
+    # the cluster at 350 deg wraps around 0: a plain mean would give ~180. Detected times lag the burst
+    # onset by ~0.35 ms (first ringing maximum) = ~0.9 deg at 415 rpm; standard error of the mean ~0.3 deg.
+    np.testing.assert_allclose(sorted(summary["cluster_angles_deg"]), [170.9, 350.9], atol=1.0)
+    counts = table.per_revolution_counts(np.arange(n_rev))
+    assert counts.sum() == full.sum() and counts.max() <= 2
+    assert summary["peak_m_s2"]["max"] >= summary["peak_m_s2"]["median"] > 0
+
+
+def test_compare_with_prediction_offsets():
+    rng = np.random.default_rng(0)
+    angles = np.concatenate((rng.normal(100, 2, 200), rng.normal(358, 2, 150))) % 360
+    df = compare_with_prediction(angles, [95.0, 5.0])
+    np.testing.assert_allclose(df["offset_deg"], [5.0, -7.0], atol=0.6)
+    assert list(df["cluster_n"]) == [200, 150]
+
+
+def test_circular_mean_and_clusters():
+    assert circular_mean_deg([350, 10]) == pytest.approx(0.0, abs=1e-9) or circular_mean_deg([350, 10]) == pytest.approx(360.0)
+    centres, labels = cluster_angles(np.array([10, 12, 8, 200, 202, 198]))
+    np.testing.assert_allclose(centres, [10, 200], atol=1e-6)
+    assert list(labels) == [0, 0, 0, 1, 1, 1]
+
+
+def test_robust_noise_estimate_ignores_impacts():
+    sig = synthetic_acceleration(20.0, 554.0, noise_rms_m_s2=5.0, quantum_m_s2=0.0, seed=2)
+    noise = estimate_noise(sig.accel_m_s2)
+    # high-pass at 300 Hz keeps (1 - 300/2049) of white noise power
+    assert noise == pytest.approx(5.0 * np.sqrt(1 - 300 / (FS / 2)), rel=0.1)
+    assert np.std(sig.accel_m_s2) > 10 * noise  # a plain std would be useless
+    assert robust_sigma(np.random.default_rng(1).normal(0, 3, 100_000)) == pytest.approx(3, rel=0.02)
+
+
+def test_baseline_subtraction_path_without_highpass():
+    """Cycle-median baseline subtraction (no high-pass) also finds the impacts."""
+    sig = synthetic_acceleration(30.0, 415.0, noise_rms_m_s2=4.0, seed=8)
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples)
+    table_cyc = resample_to_angle(sig.accel_m_s2, crank, n_bins=900)
+    baseline = cycle_profile_at(table_cyc.median, crank.angle_rad)
+    params = ImpactParams(highpass_hz=None)
+    table = detect_impacts(sig.accel_m_s2, crank=crank, baseline=baseline, params=params)
+    score = score_impacts(table.t_s, sig.impact_t_s)
+    assert score["precision"] >= 0.97 and score["recall"] >= 0.97, score
+    # with the model baseline (the exact ideal-joint curve) as well
+    table = detect_impacts(sig.accel_m_s2, baseline=sig.baseline_m_s2, params=params)
+    score = score_impacts(table.t_s, sig.impact_t_s)
+    assert score["precision"] >= 0.99 and score["recall"] >= 0.99, score
+
+
+@pytest.mark.parametrize("chunk_size", (4_000, 37_123, 100_000))
+def test_chunked_equals_in_memory(chunk_size):
+    sig = synthetic_acceleration(40.0, 554.0, noise_rms_m_s2=6.0, seed=13)
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples)
+    whole = detect_impacts(sig.accel_m_s2, crank=crank)
+    chunked = detect_impacts_chunked(sig.accel_m_s2, chunk_size=chunk_size, crank=crank)
+    assert len(whole) > 500
+    np.testing.assert_array_equal(chunked.sample, whole.sample)
+    np.testing.assert_array_equal(chunked.revolution, whole.revolution)
+    np.testing.assert_allclose(chunked.peak_m_s2, whole.peak_m_s2, rtol=0, atol=0)
+    np.testing.assert_allclose(chunked.prominence_m_s2, whole.prominence_m_s2, rtol=1e-9)
+    np.testing.assert_allclose(chunked.crank_angle_deg, whole.crank_angle_deg, rtol=1e-12)
+    assert chunked.noise_m_s2 == whole.noise_m_s2
+
+
+def test_stream_with_offset_and_baseline_chunks():
+    """ImpactStream with an absolute sample offset, baseline chunks and a fixed noise level."""
+    offset = 1_000_000
+    sig = synthetic_acceleration(20.0, 277.0, noise_rms_m_s2=3.0, seed=4, sample_offset=offset)
+    params = ImpactParams(noise_m_s2=3.0, highpass_hz=200.0)
+    whole = detect_impacts(sig.accel_m_s2, baseline=sig.baseline_m_s2, params=params, sample_offset=offset)
+    stream = ImpactStream(params=params, sample_offset=offset)
+    parts = []
+    for i in range(0, sig.accel_m_s2.size, 9_999):
+        parts.append(stream.push(sig.accel_m_s2[i:i + 9_999], sig.baseline_m_s2[i:i + 9_999]))
+    parts.append(stream.finish())
+    got = np.concatenate([p.sample for p in parts])
+    np.testing.assert_array_equal(got, whole.sample)
+    assert whole.sample.min() >= offset
+    score = score_impacts(whole.t_s, sig.impact_t_s)
+    assert score["recall"] >= 0.99 and score["precision"] >= 0.99
+    # annotate afterwards with a crank angle that carries the same offset
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples, sample_offset=offset)
+    ann = annotate_impacts(whole, crank)
+    assert np.all(np.isfinite(ann.crank_angle_deg))
+
+
+def test_score_impacts_matching():
+    s = score_impacts([1.0, 2.0, 2.001, 5.0], [1.001, 2.0005, 3.0])
+    assert s["matched"] == 2 and s["n_detected"] == 4 and s["n_true"] == 3
+    assert s["precision"] == pytest.approx(0.5) and s["recall"] == pytest.approx(2 / 3)
+    assert score_impacts([], [])["f1"] == 0.0 or score_impacts([], [])["recall"] == 1.0
+    assert score_impacts([1.0], [1.0 + 0.004])["matched"] == 0
+
+
+def test_records_and_frame():
+    sig = synthetic_acceleration(5.0, 415.0, seed=1)
+    table = detect_impacts(sig.accel_m_s2)
+    rec = table.to_records()
+    assert rec.shape == (len(table),) and "crank_angle_deg" in rec.dtype.names
+    assert np.all(table.revolution == -1) and np.all(np.isnan(table.crank_angle_deg))
+
+
+def test_acceleration_plot_with_impacts(tmp_path):
+    import matplotlib.image as mpimg
+
+    from labrig.analysis.plots import plot_acceleration
+
+    sig = synthetic_acceleration(3.0, 415.0, seed=1)
+    crank = crank_angle(sig.accel_m_s2.size, sig.index_samples)
+    table = detect_impacts(sig.accel_m_s2, crank=crank)
+    for x_axis in ("time", "crank_angle"):
+        path = tmp_path / f"accel_{x_axis}.png"
+        fig = plot_acceleration(sig.accel_m_s2, impacts=table, crank=crank, x_axis=x_axis,
+                                predicted_angles_deg=[95.0, 250.0], path=path, dpi=80)
+        ax = fig.axes[0]
+        assert "m/s" in ax.get_ylabel() and ax.get_xlabel() in ("time (s)", "crank angle (deg)")
+        assert path.stat().st_size > 5_000
+        img = mpimg.imread(path)
+        assert 300 < img.shape[0] < 2000 and 400 < img.shape[1] < 3000
+    for ext in ("svg", "pdf"):
+        path = tmp_path / f"accel.{ext}"
+        plot_acceleration(sig.accel_m_s2, impacts=table, path=path)
+        assert path.stat().st_size > 1_000
