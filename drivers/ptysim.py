@@ -31,11 +31,15 @@ def open_pty() -> tuple[int, int, str]:
 
 
 def serve_pty(config: SimConfig, *, duration_s: float | None = None,
-              announce: Callable[[str], None] | None = None, poll_s: float = 0.002) -> int:
-    """Run the simulated device on a new pty until done; returns the number of samples sent."""
+              announce: Callable[[str], None] | None = None, poll_s: float = 0.002, source=None) -> int:
+    """Run the simulated device on a new pty until done; returns the number of samples sent.
+
+    ``source`` replaces the simulated physics (see :class:`~labrig.drivers.simulator.SimulatedDaq`),
+    e.g. a replayed session.
+    """
     master, slave, path = open_pty()
     (announce or (lambda p: (print(p, flush=True))))(path)
-    device = SimulatedDaq(config)
+    device = SimulatedDaq(config, source=source)
     backlog = bytearray()
     t_end = None if duration_s is None else time.monotonic() + duration_s
     os.set_blocking(master, False)

@@ -228,3 +228,25 @@ def test_disk_full_during_acquisition_is_one_error_and_keeps_the_data(tiny_fs):
         expected = RigSignals(SimConfig(seed=1)).counts(0, s.n_samples)
         np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"], expected[:, 0])
         assert summary["n_samples"] == s.n_samples
+
+
+def test_overrun_is_recorded_as_a_gap_never_silent(tmp_path):
+    """A writer that cannot keep up (one-block queue, max-rate device): dropped blocks become gaps with a reason."""
+    out = tmp_path / "overrun.h5"
+    url = SimConfig(rate="max", seed=3).to_url()
+    dev = DaqDevice(open_port(url), url=url)
+    acq = Acquisition(dev, out, n_samples=300_000, handle_signals=False, queue_blocks=1)
+    result = acq.run()
+    assert result.overrun_samples > 0, "a one-block queue at max rate must overrun"
+    assert result.gaps, "overrun must show up as gaps"
+    with open_session(out) as s:
+        reasons = list(s.gap_reasons)
+        assert any("overrun" in r for r in reasons), reasons
+        lost = int(s.gaps[:, 1].sum())
+        # every sample is either recorded exactly or inside a gap
+        expected = RigSignals(SimConfig(seed=3)).counts(0, s.n_samples)
+        valid = np.ones(s.n_samples, dtype=bool)
+        for first, count in s.gaps:
+            valid[first:first + count] = False
+        np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"][valid], expected[valid, 0])
+    assert lost >= result.overrun_samples

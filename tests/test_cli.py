@@ -107,3 +107,29 @@ def test_as_subprocess_exit_codes(tmp_path):
     assert ok.returncode == 0 and ok.stdout.startswith("labrig ")
     bad = subprocess.run([sys.executable, "-m", "labrig", "info", str(tmp_path / "missing.h5")], capture_output=True, text=True)
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_info_on_a_live_session(tmp_path):
+    """`labrig info` reads a session while another process records it (SWMR)."""
+    import time
+
+    out = tmp_path / "live.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "4", "-o", str(out),
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 20
+        while not Path(str(out) + ".journal").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        seen = []
+        for _ in range(2):
+            time.sleep(0.8)
+            r = subprocess.run([sys.executable, "-m", "labrig", "info", str(out), "--json"], capture_output=True, text=True)
+            assert r.returncode == 0, r.stderr
+            data = json.loads(r.stdout)
+            assert data["status"] == "recording"
+            seen.append(data["n_samples"])
+        assert seen[1] > seen[0] > 0
+    finally:
+        proc.wait(timeout=30)
+    r = subprocess.run([sys.executable, "-m", "labrig", "info", str(out), "--json"], capture_output=True, text=True)
+    assert json.loads(r.stdout)["status"] == "complete"
