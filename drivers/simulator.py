@@ -29,12 +29,12 @@ from labrig.drivers.sensors import (
     StrainBridgeAmplifier,
     Tachometer,
 )
+from labrig.analysis.mechanism import COUPLERS
 from labrig.errors import DisconnectedError, UsageError
 
 SAMPLE_PERIOD_NS = 244_000
 SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
 NOISE_BLOCK = 4096  # samples per independently seeded noise block
-COUPLER_NAMES = ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm")
 
 
 @dataclass(frozen=True)
@@ -90,8 +90,8 @@ class SimConfig:
             raise UsageError(f"simulated speed must be a positive number of rpm, got {self.speed}")
         if self.clearance < 0 or self.clearance > 2.0:
             raise UsageError(f"simulated clearance must be between 0 and 2 mm (diametral), got {self.clearance}")
-        if self.coupler not in COUPLER_NAMES:
-            raise UsageError(f"unknown coupler {self.coupler!r}; choose one of {', '.join(COUPLER_NAMES)}")
+        if self.coupler not in COUPLERS:
+            raise UsageError(f"unknown coupler {self.coupler!r}; choose one of {', '.join(COUPLERS)}")
         if self.rate not in ("real", "max"):
             raise UsageError(f"rate must be 'real' or 'max', got {self.rate!r}")
         for name in ("corrupt", "drop"):

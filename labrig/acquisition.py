@@ -25,9 +25,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 import labrig
-from labrig.config import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, check_conditions, load_config
+from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, check_conditions, load_config
 from labrig.drivers.daq import DaqDevice, open_port
-from labrig.drivers.sensors import DigitalChannel, Sensor, sensors_from_identification, warn_health
+from labrig.drivers.sensors import PULLEY_RATIO, DigitalChannel, Sensor, sensors_from_identification, warn_health
 from labrig.errors import ConfigError, DeviceError, DiskFullError, LabrigError, UsageError
 from labrig.session import ChannelSpec, SessionWriter
 
@@ -181,6 +181,7 @@ class Acquisition:
         self._stop_reason = ""
         self.warnings: list[str] = []
         self.gaps: list[tuple[int, int]] = []
+        self.digital: DigitalChannel | None = None
 
     def stop(self, reason: str = "stopped") -> None:
         """Ask the acquisition to finish (thread-safe, signal-safe)."""
@@ -194,7 +195,8 @@ class Acquisition:
         widths, sensors = [], []
         for dev in self.devices:
             ident = dev.identify()
-            calibrated = sensors_from_identification(ident["channels"], self.config.calibration)
+            calibrated = sensors_from_identification(ident["channels"], self.config.calibration,
+                                                     check_unknown_overrides=False)
             dev.sensors = calibrated
             sensors.append(calibrated)
             for ch in ident["channels"]:
@@ -202,7 +204,9 @@ class Acquisition:
                 if name in calibrated:
                     desc = calibrated[name].describe()
                 elif ch.get("sensor") == "DigitalChannel":
-                    desc = DigitalChannel(**{k: v for k, v in ch.get("calibration", {}).items() if k == "index_bit"}).describe()
+                    digital = DigitalChannel(**{k: v for k, v in ch.get("calibration", {}).items() if k == "index_bit"})
+                    self.digital = self.digital or digital
+                    desc = digital.describe()
                 else:
                     raise DeviceError(f"{dev.url}: channel {name!r} has no sensor labrig knows")
                 if any(s.name == name for s in specs):
@@ -211,9 +215,13 @@ class Acquisition:
             widths.append(len(ident["channels"]))
             if ident.get("sample_period_ns", SAMPLE_PERIOD_NS) != SAMPLE_PERIOD_NS:
                 raise DeviceError(f"{dev.url}: device samples every {ident.get('sample_period_ns')} ns, the rig clock is {SAMPLE_PERIOD_NS} ns")
+        unknown = set(self.config.calibration) - {s.name for s in specs}
+        if unknown:
+            raise ConfigError(f"{self.config.source}: [calibration] names channel(s) {sorted(unknown)} that no device has; "
+                              f"the devices have {[s.name for s in specs]}")
         return specs, widths, sensors
 
-    def _metadata(self) -> dict[str, Any]:
+    def _metadata(self, sensors: list[dict[str, Sensor]]) -> dict[str, Any]:
         from labrig.analysis.mechanism import default_mechanism
 
         cfg = self.config
@@ -227,7 +235,9 @@ class Acquisition:
             "coupler_material": getattr(coupler, "material", ""),
             "coupler_thickness_mm": 1000 * getattr(coupler, "thickness_m", float("nan")),
             "clearance_mm": cfg.clearance_mm, "nominal_speed_rpm": cfg.speed_rpm,
-            "pulley_ratio": 3.0, "flywheel_kg_m2": 0.026,
+            "pulley_ratio": next((getattr(x, "pulley_ratio") for group in sensors for x in group.values()
+                                  if hasattr(x, "pulley_ratio")), PULLEY_RATIO),
+            "flywheel_kg_m2": 0.026,
             "mechanism_overrides": cfg.mechanism,
         }
         return rig
@@ -240,7 +250,7 @@ class Acquisition:
         cfg = self.config
         self.output.parent.mkdir(parents=True, exist_ok=True)
         writer = SessionWriter(
-            self.output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=self._metadata(),
+            self.output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=self._metadata(sensors),
             conditions={"speed_rpm": cfg.speed_rpm, "clearance_mm": cfg.clearance_mm, "coupler": cfg.coupler},
             operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
             simulated=simulated, devices=idents,
@@ -290,7 +300,7 @@ class Acquisition:
                         raw, valid = raw[:room], valid[:room]
                     lost += self._write(writer, first_index, raw, valid, readers)
                     if digital_col is not None and len(raw):
-                        edges = DigitalChannel().rising_edges(raw[:, digital_col], previous_word)
+                        edges = self.digital.rising_edges(raw[:, digital_col], previous_word)
                         if edges.size:
                             writer.add_events("crank_index", first_index + edges)
                         previous_word = int(raw[-1, digital_col])
@@ -392,7 +402,7 @@ class Acquisition:
         names = [s.name for s in specs]
         for stream_sensors in sensors:
             for name, sensor in stream_sensors.items():
-                problems = sensor.health_check(raw[:, names.index(name)])
+                problems = sensor.health_check(raw[:, names.index(name)], name=name)
                 self.warnings.extend(problems)
                 warn_health(problems)
 
@@ -446,7 +456,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
             raise UsageError(f"duration must be positive seconds, got {duration_s}")
         n_samples = int(round(duration_s / SAMPLE_PERIOD_S))
     elif n_samples is None:
-        n_samples = int(round(1.0 / SAMPLE_PERIOD_S))
+        n_samples = int(round(DEFAULT_DURATION_S / SAMPLE_PERIOD_S))
     if port is None and not simulate:
         port = cfg.streams or None
         simulate = port is None

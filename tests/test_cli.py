@@ -120,15 +120,19 @@ def test_info_on_a_live_session(tmp_path):
         deadline = time.monotonic() + 20
         while not Path(str(out) + ".journal").exists() and time.monotonic() < deadline:
             time.sleep(0.05)
-        seen = []
-        for _ in range(2):
-            time.sleep(0.8)
+        def live_info() -> dict:
             r = subprocess.run([sys.executable, "-m", "labrig", "info", str(out), "--json"], capture_output=True, text=True)
             assert r.returncode == 0, r.stderr
             data = json.loads(r.stdout)
             assert data["status"] == "recording"
-            seen.append(data["n_samples"])
-        assert seen[1] > seen[0] > 0
+            return data
+
+        first = live_info()
+        while first["n_samples"] == 0 and time.monotonic() < deadline:  # the first HDF5 flush may take a moment
+            first = live_info()
+        time.sleep(0.6)
+        second = live_info()
+        assert second["n_samples"] > first["n_samples"] > 0
     finally:
         proc.wait(timeout=30)
     r = subprocess.run([sys.executable, "-m", "labrig", "info", str(out), "--json"], capture_output=True, text=True)
