@@ -1,11 +1,12 @@
 """Sensor drivers, wire protocol, transports and simulated devices (installed as ``labrig.drivers``).
 
-Importing this package registers the ``sim://`` URL scheme with pyserial
+Importing this package registers the ``sim://`` and ``replay://`` URL schemes with pyserial
 (``serial.protocol_handler_packages``), so a simulated rig opens like any other port.
 """
 from __future__ import annotations
 
 import serial
 
-if "labrig.drivers" not in serial.protocol_handler_packages:
-    serial.protocol_handler_packages.append("labrig.drivers")
+for _package in ("labrig.drivers", "labrig"):  # sim:// here, replay:// (labrig.protocol_replay) in labrig
+    if _package not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append(_package)

@@ -17,6 +17,8 @@ from labrig.drivers.sensors import Sensor, sensors_from_identification
 from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
 
 DEFAULT_READ_TIMEOUT_S = 0.05
+STREAM_BATCH_S = 0.05  # while streaming, let frames collect: ~20 decodes/s instead of one per frame (CPU)
+STREAM_BATCH_BYTES = 16_384
 
 
 def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_READ_TIMEOUT_S):
@@ -59,6 +61,7 @@ class DaqDevice:
         self.decoder = protocol.StreamDecoder()
         self._seq = 0
         self._pending: list[protocol.DecodeResult] = []
+        self._streaming = self.passive
         self.sensors: dict[str, Sensor] = {}
         if identification is not None:
             self.sensors = sensors_from_identification(identification["channels"])
@@ -111,9 +114,11 @@ class DaqDevice:
         self.decoder = protocol.StreamDecoder()
         self._pending.clear()
         first = int(self.command({"cmd": "start"}).get("first_sample", 0))
+        self._streaming = True
         return first
 
     def stop(self) -> None:
+        self._streaming = False
         if self.passive:
             return
         try:
@@ -131,6 +136,11 @@ class DaqDevice:
     def _read_decode(self) -> protocol.DecodeResult:
         try:
             waiting = self.transport.in_waiting
+            if self._streaming and waiting < STREAM_BATCH_BYTES:
+                # let a batch of frames collect before decoding (only what is waiting is read, so
+                # nothing already received is lost if the port then goes away)
+                time.sleep(STREAM_BATCH_S)
+                waiting = self.transport.in_waiting
             data = self.transport.read(max(1, waiting))
         except (serial.SerialException, OSError) as exc:
             raise DisconnectedError(f"{self.url}: port lost ({exc}); check the cable and that the device is powered") from None

@@ -31,15 +31,16 @@ def open_pty() -> tuple[int, int, str]:
 
 
 def serve_pty(config: SimConfig, *, duration_s: float | None = None,
-              announce: Callable[[str], None] | None = None, poll_s: float = 0.002, source=None) -> int:
+              announce: Callable[[str], None] | None = None, poll_s: float = 0.002, source=None,
+              device: SimulatedDaq | None = None) -> int:
     """Run the simulated device on a new pty until done; returns the number of samples sent.
 
-    ``source`` replaces the simulated physics (see :class:`~labrig.drivers.simulator.SimulatedDaq`),
-    e.g. a replayed session.
+    ``source`` replaces the simulated physics (see :class:`~labrig.drivers.simulator.SimulatedDaq`);
+    ``device`` replaces the whole device (e.g. a replay device that skips recorded gaps).
     """
     master, slave, path = open_pty()
     (announce or (lambda p: (print(p, flush=True))))(path)
-    device = SimulatedDaq(config, source=source)
+    device = device if device is not None else SimulatedDaq(config, source=source)
     backlog = bytearray()
     t_end = None if duration_s is None else time.monotonic() + duration_s
     os.set_blocking(master, False)
@@ -57,7 +58,9 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
                 if data:
                     device.receive(data)
             try:
-                backlog += device.produce()
+                # at rate=max the device waits for the reader instead of overflowing its FIFO
+                if config.rate != "max" or len(backlog) < MAX_BACKLOG_BYTES // 16:
+                    backlog += device.produce()
             except Exception:  # disconnect_after reached: behave like an unplugged cable
                 break
             if device.disconnected:

@@ -235,10 +235,13 @@ class RigSignals:
         rev = np.floor(t / period)
         return 2 * np.pi * rev + np.interp(t - rev * period, t_table, theta)
 
-    def crank_speed_rpm(self, angle: np.ndarray) -> np.ndarray:
+    @cached_property
+    def _speed_table_rpm(self) -> np.ndarray:
         theta, t_table, _ = self._angle_table
-        omega = np.gradient(theta, t_table)
-        return np.interp(np.mod(angle, 2 * np.pi), theta, omega) * 60 / (2 * np.pi)
+        return np.gradient(theta, t_table) * 60 / (2 * np.pi)
+
+    def crank_speed_rpm(self, angle: np.ndarray) -> np.ndarray:
+        return np.interp(np.mod(angle, 2 * np.pi), self._angle_table[0], self._speed_table_rpm)
 
     def time_of_angle(self, angle: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`crank_angle`, in seconds."""
@@ -284,12 +287,19 @@ class RigSignals:
         if n <= 0:
             return np.zeros((0, 4))
         b0, b1 = first // NOISE_BLOCK, (first + n - 1) // NOISE_BLOCK
-        blocks = [
-            np.random.Generator(np.random.Philox(key=self.config.seed, counter=[b, 0, 0, 0])).standard_normal((NOISE_BLOCK, 4))
-            for b in range(b0, b1 + 1)
-        ]
+        blocks = [self._noise_block(b) for b in range(b0, b1 + 1)]
         start = first - b0 * NOISE_BLOCK
-        return np.concatenate(blocks)[start:start + n]
+        return np.concatenate(blocks)[start:start + n] if len(blocks) > 1 else blocks[0][start:start + n]
+
+    def _noise_block(self, block: int) -> np.ndarray:
+        """One block of noise; the last one is kept, since a real-time device reads a block 128 times."""
+        cached = getattr(self, "_last_noise", None)
+        if cached is not None and cached[0] == block:
+            return cached[1]
+        rng = np.random.Generator(np.random.Philox(key=self.config.seed, counter=[block, 0, 0, 0]))
+        values = rng.standard_normal((NOISE_BLOCK, 4))
+        self._last_noise = (block, values)
+        return values
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Ground truth of samples 0..n_samples-1: impacts, crank angle, speed, strain.
@@ -305,20 +315,26 @@ class RigSignals:
         keep = t < n_samples * SAMPLE_PERIOD_S
         peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64), n_rev)
         n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
-        phys = self.physical(0, n_per_sample)
         arrays = {
             "impact_t_s": t[keep],
             "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
             "impact_revolution": rev[keep].astype(np.int64),
             "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
             "impact_peak_contact_force_N": peaks[keep],
-            "crank_angle_deg": np.degrees(phys["crank_angle_rad"]).astype(np.float32),
-            "crank_speed_rpm": phys["tach"].astype(np.float32),
-            "accel_m_s2": phys["accel"].astype(np.float32),
-            "strain_microstrain": phys["strain_microstrain"].astype(np.float32),
-            "input_torque_Nm": np.interp(np.mod(phys["crank_angle_rad"], 2 * np.pi), self.cycle.crank_angle_rad,
-                                         self.cycle.input_torque_Nm, period=2 * np.pi).astype(np.float32),
         }
+        per_sample = ("crank_angle_deg", "crank_speed_rpm", "accel_m_s2", "strain_microstrain", "input_torque_Nm")
+        for name in per_sample:
+            arrays[name] = np.empty(n_per_sample, dtype=np.float32)
+        step = 1 << 18  # bounded float64 temporaries, whatever the session length
+        for a in range(0, n_per_sample, step):
+            b = min(a + step, n_per_sample)
+            phys = self.physical(a, b - a)
+            arrays["crank_angle_deg"][a:b] = np.degrees(phys["crank_angle_rad"])
+            arrays["crank_speed_rpm"][a:b] = phys["tach"]
+            arrays["accel_m_s2"][a:b] = phys["accel"]
+            arrays["strain_microstrain"][a:b] = phys["strain_microstrain"]
+            arrays["input_torque_Nm"][a:b] = np.interp(np.mod(phys["crank_angle_rad"], 2 * np.pi), self.cycle.crank_angle_rad,
+                                                       self.cycle.input_torque_Nm, period=2 * np.pi)
         attrs = {
             "source": "labrig simulated device",
             "sim_url": self.config.to_url(),

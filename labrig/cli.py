@@ -262,6 +262,9 @@ def _mount_subapps() -> None:
     from labrig.cli_model import model_app
 
     model_app.command("simulate")(model_simulate)
+    from labrig.replay import replay_command
+
+    app.command("replay")(replay_command)
     app.add_typer(model_app, name="model", help="Mechanism model: kinematics, forces, impacts, spring optimisation, simulation.")
 
 

@@ -1,0 +1,41 @@
+"""pyserial URL handler for ``replay://`` — a recorded session played back as a serial port.
+
+``serial.serial_for_url("replay:///abs/path/session.h5?rate=max&loop=0")`` (once
+:mod:`labrig.replay` is imported, which registers the package ``labrig`` in
+``serial.protocol_handler_packages``) returns an object with the ordinary pyserial API whose other
+end is a :class:`labrig.replay.ReplayDaq`: the simulated device of ``sim://`` fed from the session.
+Options: ``rate=real|max``, ``loop=0|1`` and the simulator's device options (``frame``, ``corrupt``,
+``drop``, ``stall_after``, ``stall``, ``disconnect_after``, ``seed``, ``stream``).
+
+Everything but opening and closing is :class:`labrig.drivers.protocol_sim.Serial`.
+"""
+from __future__ import annotations
+
+from serial.serialutil import SerialException
+
+from labrig.drivers import protocol_sim
+from labrig.errors import LabrigError
+from labrig.replay import ReplayDaq, open_replay_device
+
+
+class Serial(protocol_sim.Serial):
+    """In-process serial port whose peer replays a recorded session."""
+
+    device: ReplayDaq | None
+
+    def open(self) -> None:
+        if self.is_open:
+            raise SerialException("Port is already open.")
+        if self._port is None:
+            raise SerialException("Port must be configured before it can be used.")
+        try:
+            self.device = open_replay_device(self.port)
+        except LabrigError as exc:
+            raise SerialException(str(exc)) from exc
+        self.is_open = True
+
+    def close(self) -> None:
+        device, self.device = self.device, None
+        super().close()
+        if device is not None:
+            device.close()  # the session file
