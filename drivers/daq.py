@@ -17,7 +17,7 @@ from labrig.drivers.sensors import Sensor, sensors_from_identification
 from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
 
 DEFAULT_READ_TIMEOUT_S = 0.05
-STREAM_BATCH_S = 0.05  # while streaming, let frames collect: ~20 decodes/s instead of one per frame (CPU)
+STREAM_BATCH_S = 0.1  # while streaming, let frames collect: ~10 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
 
 

@@ -33,6 +33,7 @@ from labrig.session import ChannelSpec, SessionWriter
 
 QUEUE_BLOCKS = 1024
 PROGRESS_INTERVAL_S = 0.25
+FLUSH_INTERVAL_S = 0.5  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
 HEALTH_CHECK_SAMPLES = 1024
 MAX_TRUTH_SAMPLES = 10 * 60 * 4098  # per-sample truth arrays up to 10 min; impact truth always
 
@@ -253,7 +254,7 @@ class Acquisition:
             self.output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=self._metadata(sensors),
             conditions={"speed_rpm": cfg.speed_rpm, "clearance_mm": cfg.clearance_mm, "coupler": cfg.coupler},
             operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
-            simulated=simulated, devices=idents,
+            simulated=simulated, devices=idents, flush_interval_s=FLUSH_INTERVAL_S,
         )
         digital_col = next((i for i, s in enumerate(specs) if s.name == "digital"), None)
         tach_col = next((i for i, s in enumerate(specs) if s.name == "tach"), None)
