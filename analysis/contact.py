@@ -20,6 +20,10 @@ It is the Hertz sphere law applied to the journal/sleeve pair, as commonly done 
 literature; :func:`cylinder_linear_stiffness` gives the alternative line-contact (cylinder, length ℓ)
 linearised law  F ≈ (π/4) E* ℓ δ  for comparison.
 
+Parameter sets: ``ContactLaw()`` is the bare literature law (Flores, eq. 21, e = 0.5, frictionless);
+:func:`rig_contact_law` is the rig's law used by ``steady_state_cycle`` (the same with dry friction
+mu = ``RIG_FRICTION`` = 0.33, calibrated on one measured point; docs/model-dynamics.md §7).
+
 All scalar kernels are numba-compiled so that they can be inlined in the joint's right-hand side.
 """
 from __future__ import annotations
@@ -72,6 +76,22 @@ class ContactLaw:
             return MODEL_NAMES[self.model]
         except KeyError:
             raise ValueError(f"unknown contact model {self.model!r}; use one of {sorted(MODEL_NAMES)}") from None
+
+
+#: Contact law of the rig's joint B as used by :func:`labrig.analysis.response.steady_state_cycle` by default
+#: (docs/model-dynamics.md §2 and §7): Flores hysteresis, thesis eq. 21 stiffness, e = 0.5, and dry Coulomb
+#: friction mu = 0.33 -- the one calibrated parameter, fitted on a single point (steel-5mm, 277 rpm, "1 mm":
+#: measured peak ~400 m/s^2 through the DAQ's anti-alias filter) and inside the handbook range 0.3-0.4 of a dry
+#: steel pin in a steel sleeve. ``ContactLaw()`` stays the bare, frictionless literature law.
+RIG_FRICTION = 0.33
+
+
+def rig_contact_law(**changes) -> ContactLaw:
+    """The rig's calibrated contact law (see ``RIG_FRICTION``); keyword arguments override fields, e.g.
+    ``rig_contact_law(stiffness=...)`` for another stiffness (``stiffness=None`` is thesis eq. 21)."""
+    kw = dict(model="flores", stiffness=None, exponent=1.5, restitution=0.5, friction=RIG_FRICTION)
+    kw.update(changes)
+    return ContactLaw(**kw)
 
 
 def compliance_h(youngs_modulus_Pa: float, poisson: float) -> float:

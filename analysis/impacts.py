@@ -44,6 +44,10 @@ class ImpactParams:
     ----------
     highpass_hz : float or None
         Corner of the zero-phase Butterworth high-pass (Hz); ``None`` skips filtering (then give a baseline).
+        700 Hz: above the coupler's bending modes (steel-5mm 81 / 323 Hz, the flexible couplers lower), which
+        ring for tens of ms after an impact and while the journal stays in contact (at 300 Hz the second mode
+        passed and made bursts at 20-80 deg crank in simulated 415/554 rpm sessions); the impact itself is a
+        contact shorter than one sample, i.e. broadband up to the DAQ's ~1.6 kHz anti-alias corner.
     filter_order : int
         Butterworth order (applied forwards and backwards by sosfiltfilt: effective order doubles).
     envelope_s : float
@@ -68,9 +72,18 @@ class ImpactParams:
         Length of the noise calibration window (s) at the start of the signal.
     peak_window_s : float
         Half-width of the window in which the raw peak ``peak_m_s2`` is searched (s).
+    locate : {"onset", "peak"}
+        Where an impact is placed. ``"onset"`` (default): the start of the ringing burst — walking back from
+        the envelope maximum to where the envelope last rose through ``max(height, onset_fraction * peak)``,
+        then the first sample there with |hp| above that level. A clearance impact is a contact onset
+        followed within a few ms by rebounds / a growing follower ringing whose maximum comes later (at
+        415 rpm, 0.5 mm the envelope maximum lags the first contact by 6.6 ms in the simulator), so the
+        onset is the physical impact instant. ``"peak"``: the largest |hp| at the envelope maximum.
+    onset_fraction : float
+        Level of the onset search as a fraction of the envelope peak (see ``locate``).
     """
 
-    highpass_hz: float | None = 300.0
+    highpass_hz: float | None = 700.0
     filter_order: int = 4
     envelope_s: float = 0.00125
     threshold_sigma: float = 4.0
@@ -82,6 +95,8 @@ class ImpactParams:
     noise_m_s2: float | None = None
     noise_window_s: float = 10.0
     peak_window_s: float = 0.002
+    locate: str = "onset"
+    onset_fraction: float = 0.5
 
     def context_samples(self, fs: float) -> int:
         """Samples of context each side of a sample on which its detection depends (for chunk overlap)."""
@@ -226,18 +241,52 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float) -
         offs = np.arange(-half - 1, half + 2)
         cand = np.clip(peaks[:, None] + offs[None, :], 0, mag.size - 1)
         peaks_fine = cand[np.arange(peaks.size), np.argmax(mag[cand], axis=1)]
+        if params.locate == "onset":
+            peaks_fine = _burst_onsets(env, mag, peaks, props["peak_heights"], height, distance, half, params)
+        elif params.locate != "peak":
+            raise AnalysisError(f"ImpactParams.locate must be 'onset' or 'peak', got {params.locate!r}")
     else:
         peaks_fine = peaks
-    return peaks_fine, props["prominences"], props["peak_heights"]
+    return peaks_fine, props["prominences"], props["peak_heights"], peaks
 
 
-def _raw_peaks(accel: np.ndarray, local_idx: np.ndarray, fs: float, params: ImpactParams) -> np.ndarray:
-    """max |accel| within +-peak_window_s of each index (vectorised)."""
+def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height: float,
+                  distance: int, half: int, params: ImpactParams) -> np.ndarray:
+    """Start of each ringing burst: walk back from the envelope peak (at most ``distance`` samples, never past
+    the previous peak) to the last sample below ``max(height, onset_fraction * peak)``; the onset is the first
+    sample from there (minus the envelope half-window) whose |hp| exceeds that level (vectorised)."""
+    level = np.maximum(height, params.onset_fraction * heights)
+    back = np.arange(distance, -1, -1)  # offsets p - distance .. p
+    idx = peaks[:, None] - back[None, :]
+    prev = np.concatenate(([-1], peaks[:-1]))
+    valid = (idx > prev[:, None]) & (idx >= 0)
+    below = (env[np.clip(idx, 0, env.size - 1)] < level[:, None]) & valid
+    # last "below" position before the peak (column index), else the first valid column
+    has = below.any(axis=1)
+    last_below = np.where(has, below.shape[1] - 1 - np.argmax(below[:, ::-1], axis=1), np.argmax(valid, axis=1) - 1)
+    rise = peaks - back[np.clip(last_below + 1, 0, back.size - 1)]  # first sample at/above the level
+    start = np.maximum(np.maximum(rise - half - 1, prev + 1), 0)
+    win = np.arange(2 * half + 3)
+    cand = np.minimum(start[:, None] + win[None, :], peaks[:, None])
+    above = mag[cand] > level[:, None]
+    first = np.where(above.any(axis=1), cand[np.arange(peaks.size), np.argmax(above, axis=1)], rise)
+    return first.astype(np.int64)
+
+
+def _raw_peaks(accel: np.ndarray, local_idx: np.ndarray, fs: float, params: ImpactParams,
+               env_peak_idx: np.ndarray | None = None) -> np.ndarray:
+    """max |accel| from ``peak_window_s`` before each impact sample to ``peak_window_s`` after its envelope
+    peak (the whole burst; vectorised)."""
     if local_idx.size == 0:
         return np.zeros(0)
     w = max(int(round(params.peak_window_s * fs)), 0)
-    offs = np.arange(-w, w + 1)
-    cand = np.clip(local_idx[:, None] + offs[None, :], 0, accel.size - 1)
+    hi_idx = local_idx if env_peak_idx is None else np.maximum(env_peak_idx, local_idx)
+    span = int((hi_idx - local_idx).max()) + 2 * w + 1
+    offs = np.arange(span)
+    lo = local_idx - w
+    cand = lo[:, None] + offs[None, :]
+    ok = cand <= (hi_idx + w)[:, None]
+    cand = np.clip(np.where(ok, cand, local_idx[:, None]), 0, accel.size - 1)
     return np.abs(accel[cand]).max(axis=1)
 
 
@@ -296,13 +345,13 @@ def detect_impacts(
         return ImpactTable.empty(fs)
     noise = params.noise_m_s2 if params.noise_m_s2 is not None else estimate_noise(accel, fs, params, baseline=baseline)
     x = accel - baseline if baseline is not None else accel
-    idx, prom, env = _detect_core(x, fs, params, noise)
+    idx, prom, env, env_pk = _detect_core(x, fs, params, noise)
     table = ImpactTable(
         t_s=(idx + sample_offset) / fs,
         sample=(idx + sample_offset).astype(np.int64),
         revolution=np.full(idx.size, -1, dtype=np.int64),
         crank_angle_deg=np.full(idx.size, np.nan),
-        peak_m_s2=_raw_peaks(accel, idx, fs, params),
+        peak_m_s2=_raw_peaks(accel, idx, fs, params, env_pk),
         prominence_m_s2=prom,
         envelope_m_s2=env,
         noise_m_s2=float(noise),
@@ -389,16 +438,16 @@ class ImpactStream:
             return ImpactTable.empty(self.fs, float(self.noise))
         params = replace(self.params, noise_m_s2=float(self.noise))
         x = self._buf - self._base if self._base is not None else self._buf
-        idx, prom, env = _detect_core(x, self.fs, params, float(self.noise))
+        idx, prom, env, env_pk = _detect_core(x, self.fs, params, float(self.noise))
         absolute = idx + self._buf_start
         keep = (absolute >= self._emitted) & (absolute < emit_end)
-        idx, prom, env, absolute = idx[keep], prom[keep], env[keep], absolute[keep]
+        idx, prom, env, env_pk, absolute = idx[keep], prom[keep], env[keep], env_pk[keep], absolute[keep]
         table = ImpactTable(
             t_s=absolute / self.fs,
             sample=absolute.astype(np.int64),
             revolution=np.full(idx.size, -1, dtype=np.int64),
             crank_angle_deg=np.full(idx.size, np.nan),
-            peak_m_s2=_raw_peaks(self._buf, idx, self.fs, params),
+            peak_m_s2=_raw_peaks(self._buf, idx, self.fs, params, env_pk),
             prominence_m_s2=prom,
             envelope_m_s2=env,
             noise_m_s2=float(self.noise),

@@ -16,7 +16,16 @@ axis n4 = (-sin θ4, cos θ4) — perpendicular to the follower in the mechanism
 counter-clockwise (increasing θ4) sense; it equals α4 (L4 - d) (the centripetal part is along the follower).
 For the clearance joint it is averaged over one sample period (0.244 ms, centred box-car, computed exactly as
 (L4 - d)[ω4(t + Δ/2) - ω4(t - Δ/2)]/Δ), which models the acquisition's sample-and-hold of an impact lasting
-tens of microseconds; ``params["accel_raw_peak_m_s2"]`` gives the unfiltered peak.
+tens of microseconds; ``params["accel_raw_peak_m_s2"]`` gives the unfiltered peak. :func:`daq_view` adds the
+DAQ's ~1.6 kHz anti-alias low-pass (what drivers/simulator.py records); compare that with measured peaks.
+
+Contact law: by default the rig's calibrated law (:func:`~labrig.analysis.contact.rig_contact_law`: Flores,
+eq. 21 stiffness, e = 0.5, dry friction mu = 0.33); ``law=ContactLaw()`` gives the bare frictionless law.
+
+Impacts (``impact_angles_rad``, ``impact_peak_force_N``): the impacts the recorded signal shows, i.e. the spikes
+of daq_view(accel) over the smooth ideal-joint curve of at least VISIBLE_EXCESS_FRACTION x that curve's peak,
+grouped over IMPACT_MERGE_RAD and dated at their first contact onset (:func:`visible_impacts`). The simulator
+scores impact detectors against this list.
 
 Calls are cached (functools.lru_cache); every returned object is shared — do not modify its arrays.
 """
@@ -31,8 +40,8 @@ import numpy as np
 
 from labrig.errors import UsageError
 
-from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, impact_events, simulate
-from .contact import ContactLaw
+from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
+from .contact import ContactLaw, rig_contact_law
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
@@ -41,6 +50,16 @@ from .mechanism import Mechanism, default_mechanism
 SAMPLE_PERIOD_S = 0.000244
 DEFAULT_SENSOR_DISTANCE_M = 0.020
 DEFAULT_N_MODES = 2
+#: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
+#: at least this fraction of that curve's own peak |a| (docs/model-dynamics.md §5, "Impacts")
+VISIBLE_EXCESS_FRACTION = 1.0
+#: spikes within this crank rotation after an impact's first spike are its rebounds and ringing (one impact)
+IMPACT_MERGE_RAD = math.radians(10.0)
+#: contact onsets up to this crank rotation after an impact's last spike still belong to it (grid, box-car)
+IMPACT_LEAD_RAD = math.radians(1.0)
+#: ... and from this time before its first spike: the recorded peak (DAQ filter, rebound in persistent
+#: contact) comes up to ~0.8 ms after the first contact onset
+IMPACT_CAUSE_LEAD_S = 1.5e-3
 
 
 @dataclass
@@ -78,10 +97,11 @@ def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coup
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
     n_modes : coupler bending modes (0 = rigid coupler; strain then zero)
-    law : contact law (default ContactLaw())
+    law : contact law (default :func:`~labrig.analysis.contact.rig_contact_law`, the calibrated rig law;
+        ``ContactLaw()`` is the bare frictionless literature law)
     """
     return _cached_cycle(float(speed_rpm), float(clearance_mm), str(coupler), mech, int(settle_revolutions),
-                         int(n_grid), float(sensor_distance_m), int(n_modes), law or ContactLaw())
+                         int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law())
 
 
 @functools.lru_cache(maxsize=64)
@@ -151,9 +171,13 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         params["buckling_ratio"] = check_buckling(res.axial_compression_N[i0], bm, cname, warn_ratio=1.0)
     else:
         top = bot = np.zeros(n_grid)
-    ang, _, pk = impact_events(res, t_min=t_start)
-    keep = ang < 2 * math.pi * (settle_revolutions + 1)
-    ang, pk = np.mod(ang[keep], 2 * math.pi), pk[keep]
+    # impacts as the recorded signal shows them: spikes of the DAQ view over the smooth ideal-joint curve
+    accel_ideal = kinematics(mech, grid, w2).alpha4 * r_sensor
+    threshold = VISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
+    ang, pk, excess = visible_impacts(daq_view(accel, speed_rpm), daq_view(accel_ideal, speed_rpm), threshold,
+                                      (res.onset_t_s - t_start) * w2, res.onset_peak_force_N,
+                                      res.normal_force_N[i0],
+                                      cause_lead_rad=max(3 * IMPACT_LEAD_RAD, w2 * IMPACT_CAUSE_LEAD_S))
     y_s = np.array([res.theta4[i0[0]], res.omega4[i0[0]]])
     # state one revolution later from the last grid point extrapolated is not available; compare with the
     # first point of the revolution against the end of the previous one via the wrap of the grid
@@ -165,6 +189,11 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         "restitution": law.restitution, "friction": law.friction, "journal_radius_m": JOURNAL_RADIUS_M,
         "accel_raw_peak_m_s2": float(np.abs(raw).max()),
         "contact_force_peak_N": float(pk.max()) if pk.size else 0.0,
+        "impact_rule": f"spikes of daq_view(follower_accel_m_s2) over the ideal-joint curve >= "
+                       f"{VISIBLE_EXCESS_FRACTION:g} x its peak |a|, grouped over {math.degrees(IMPACT_MERGE_RAD):g}"
+                       f" deg, dated at their first contact onset (from {IMPACT_CAUSE_LEAD_S * 1e3:g} ms before)",
+        "impact_visibility_threshold_m_s2": threshold,
+        "impact_excess_m_s2": tuple(float(x) for x in excess),
         "periodicity_error": float(np.max(np.abs(y_e - y_s) / scale)),
         "n_steps": res.stats["n_steps"],
     })
@@ -172,18 +201,133 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
                          res.contact_force_N[i0], ang, pk, params)
 
 
+def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float, onset_angle_rad: np.ndarray,
+                    onset_peak_force_N: np.ndarray, normal_force_N: np.ndarray,
+                    merge_rad: float = IMPACT_MERGE_RAD, lead_rad: float = IMPACT_LEAD_RAD,
+                    cause_lead_rad: float = 3 * IMPACT_LEAD_RAD):
+    """Impacts of one steady revolution as the accelerometer shows them: the spikes of the acceleration signal.
+
+    ``accel``, ``accel_ideal`` and ``normal_force_N`` are the clearance and ideal-joint signals and the contact
+    normal force on the crank grid theta = 2 pi i / n of a (periodic) revolution; ``onset_angle_rad`` are the
+    crank angles of the contact onsets relative to the start of that revolution (a few before it may be
+    negative) and ``onset_peak_force_N`` their peak normal forces.
+
+    1. Spikes: local maxima of the excess |accel - accel_ideal| that reach ``threshold``.
+    2. Spikes within ``merge_rad`` of crank rotation after the first spike of a group are its rebounds and
+       ringing: one impact per group (groups wrap round the revolution).
+    3. Cause: the contact onsets from ``cause_lead_rad`` before the group's first spike (the recorded peak
+       lags the first contact by up to ~0.8 ms: DAQ filter, rebound into persistent contact) to ``lead_rad``
+       after its last one. The impact's angle is that of the first of them (the rebounds follow it) and its
+       force their largest peak normal force. A group without an onset is a transfer in permanent contact
+       (the normal force dips but stays positive); its angle is that of its first spike and its force the
+       largest grid value of the normal force in the window.
+
+    No flight-angle or approach-speed threshold is used: what counts is the spike in the signal.
+    Returns (angle, rad in [0, 2 pi); peak normal force, N; excess, m/s^2), one entry per impact, by angle.
+    """
+    n = accel.size
+    dth = 2 * math.pi / n
+    theta = np.arange(n) * dth
+    x = np.abs(np.asarray(accel) - np.asarray(accel_ideal))
+    xl, xr = np.roll(x, 1), np.roll(x, -1)
+    spikes = np.flatnonzero((x >= threshold) & (x >= xl) & (x > xr))
+    if spikes.size == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    a = theta[spikes]
+    gaps = np.diff(np.append(a, a[0] + 2 * math.pi))
+    first = (int(np.argmax(gaps)) + 1) % a.size           # start after the largest gap: no group straddles it
+    order = np.roll(np.arange(a.size), -first)
+    a_unw = np.unwrap(a[order], period=2 * math.pi) if a.size > 1 else a[order]
+    a_unw = a_unw - 2 * math.pi * math.floor(a_unw[0] / (2 * math.pi))
+    groups = []
+    for k, ang in zip(order, a_unw):
+        if groups and ang - groups[-1][0] <= merge_rad:
+            groups[-1][1] = ang
+            groups[-1][2].append(k)
+        else:
+            groups.append([ang, ang, [k]])
+    th_on = np.asarray(onset_angle_rad, dtype=float)
+    pk_on = np.asarray(onset_peak_force_N, dtype=float)
+    fn = np.asarray(normal_force_N, dtype=float)
+    angles, peaks, excess = [], [], []
+    for a0, a1, members in groups:
+        best = int(spikes[max(members, key=lambda k: x[spikes[k]])])
+        cand_t, cand_f = [], []
+        for shift in (-2 * math.pi, 0.0, 2 * math.pi):
+            sel = (th_on + shift >= a0 - cause_lead_rad) & (th_on + shift <= a1 + lead_rad)
+            cand_t.extend(th_on[sel] + shift)
+            cand_f.extend(pk_on[sel])
+        if cand_t:
+            ang, force = min(cand_t), float(max(cand_f))
+        else:
+            ang = a0
+            i0, i1 = int(math.floor((a0 - cause_lead_rad) / dth)), int(math.ceil(a1 / dth))
+            force = float(fn[np.arange(i0, i1 + 1) % n].max())
+        angles.append(math.fmod(ang + 4 * math.pi, 2 * math.pi))
+        peaks.append(force)
+        excess.append(float(x[best]))
+    order = np.argsort(angles)
+    return np.asarray(angles)[order], np.asarray(peaks)[order], np.asarray(excess)[order]
+
+
+#: thesis §5.1.3 / §5.1.5, steel-5mm coupler, peak follower acceleration (m/s²) by (clearance mm, rpm)
+THESIS_ACCEL_STEEL5 = {(0.0, 277.0): 100.0, (0.0, 415.0): 250.0, (0.0, 554.0): 500.0, (0.5, 277.0): 250.0,
+                       (0.5, 415.0): 600.0, (1.0, 277.0): 400.0, (1.0, 415.0): 1000.0, (1.0, 554.0): 1500.0}
+#: the single point the rig contact law (contact.RIG_FRICTION) was calibrated on
+CALIBRATION_POINT = (1.0, 277.0)
+
+
+def daq_view(accel: np.ndarray, speed_rpm: float, sample_period_s: float = SAMPLE_PERIOD_S) -> np.ndarray:
+    """``follower_accel_m_s2`` as the acquisition records it: the DAQ's anti-alias low-pass at 0.4 fs
+    (~1.6 kHz at 4098 Hz; zero-phase, raised-cosine roll-off from 0.8 of the cutoff), applied to the periodic
+    revolution at constant speed — the same filter drivers/simulator.py applies. Use it to compare with
+    measured peaks."""
+    period = 60.0 / speed_rpm
+    cutoff = 0.4 / sample_period_s * period                   # in harmonics of the crank frequency
+    spec = np.fft.rfft(accel)
+    k = np.arange(spec.size)
+    taper = np.clip((cutoff - k) / (0.2 * cutoff), 0.0, 1.0)
+    return np.fft.irfft(spec * (0.5 - 0.5 * np.cos(np.pi * taper)), n=accel.size)
+
+
+def thesis_table(law: ContactLaw | None = None) -> str:
+    """Steel-5mm peak follower acceleration, model (as recorded: box-car + DAQ anti-alias) vs thesis."""
+    lw = law or rig_contact_law()
+    k = "eq. 21" if lw.stiffness is None else f"{lw.stiffness:.3g}"
+    lines = [f"steel-5mm peak |a| (m/s²) through the DAQ anti-alias filter, model / thesis (ratio); contact law "
+             f"{lw.model}, K {k}, n {lw.exponent:g}, e {lw.restitution:g}, mu {lw.friction:g}",
+             "clearance   277 rpm               415 rpm               554 rpm"]
+    for c in (0.0, 0.5, 1.0):
+        row = []
+        for rpm in (277.0, 415.0, 554.0):
+            r = steady_state_cycle(rpm, c, "steel-5mm", law=law)
+            a = np.abs(daq_view(r.follower_accel_m_s2, rpm) if c else r.follower_accel_m_s2).max()
+            ref = THESIS_ACCEL_STEEL5.get((c, rpm))
+            cell = f"{a:5.0f} / {ref:5.0f} ({a / ref:4.2f})" if ref else f"{a:5.0f} /     –       "
+            row.append(cell + ("*" if (c, rpm) == CALIBRATION_POINT else " "))
+        lines.append(f"{c:4.1f} mm     " + "  ".join(row))
+    lines.append("(* calibration point; impacts per revolution: "
+                 + ", ".join(f"{rpm:g}/{c:g}: "
+                             f"{steady_state_cycle(rpm, c, 'steel-5mm', law=law).impact_angles_rad.size}"
+                             for c in (0.5, 1.0) for rpm in (277.0, 415.0, 554.0)) + ")")
+    return "\n".join(lines)
+
+
 def comparison_table() -> str:
     """Model-vs-thesis numbers used in docs/model-dynamics.md (``python -m labrig.analysis.response``)."""
     from .mechanism import COUPLERS
 
-    lines = ["follower acceleration peak |a| (m/s², 0.244 ms box-car for clearance; raw peak in brackets)",
+    lines = [thesis_table(), "",
+             "follower acceleration peak |a| (m/s²): through the DAQ anti-alias filter "
+             "(box-car only in brackets)",
              "coupler        clearance   277 rpm          415 rpm          554 rpm"]
     for cpl in ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm"):
         for c in (0.0, 0.5, 1.0):
             row = []
             for rpm in (277.0, 415.0, 554.0):
                 r = steady_state_cycle(rpm, c, cpl)
-                row.append(f"{np.abs(r.follower_accel_m_s2).max():6.0f} [{r.params['accel_raw_peak_m_s2']:6.0f}]")
+                d = daq_view(r.follower_accel_m_s2, rpm) if c else r.follower_accel_m_s2
+                row.append(f"{np.abs(d).max():6.0f} [{np.abs(r.follower_accel_m_s2).max():6.0f}]")
             lines.append(f"{cpl:<14} {c:4.1f} mm   " + "  ".join(row))
     lines.append("")
     lines.append("mid-span strain peak |eps| (microstrain), ideal joint / 1 mm clearance")

@@ -13,10 +13,17 @@ Beside it, in the same run and on the same acceleration chunks, bare ``scipy.sig
 arguments; with height + distance; with height + prominence + distance + wlen). Reported: median over repeats of samples/s of each, the ratio
 full / bare (target >= 0.5), and peak RSS (target <= 300 MB, independent of the recording length).
 
+Session mode (``--session FILE``): the session-aware pipeline (``labrig.analysis.pipeline.analyse_session``,
+HDF5 reading included) on a real session file, beside a read-only pass and bare ``find_peaks`` on the same
+acceleration chunks; reports throughput and peak RSS (run it in its own process: RSS is the process maximum).
+``--make-session`` records the file first with the simulated rig (``acquire(simulate=True, rate="max",
+duration_s=3600 * hours)``; a 1-hour session takes about a minute).
+
 Usage::
 
     .venv/bin/python benchmarks/bench_analysis.py              # 1 hour, 3 repeats
     .venv/bin/python benchmarks/bench_analysis.py --hours 0.1 --repeats 3
+    .venv/bin/python benchmarks/bench_analysis.py --session /tmp/hour.h5 --make-session --hours 1 --repeats 1
 
 No assertions: it prints figures.
 """
@@ -172,13 +179,66 @@ def analyse(directory: Path, n_total: int, pulses: np.ndarray, chunk_s: float) -
     }
 
 
+def bench_session(path: Path, repeats: int, chunk_samples: int) -> None:
+    """Pipeline throughput and peak RSS on a real session file."""
+    from labrig.analysis.pipeline import PipelineParams, analyse_session
+    from labrig.session import open_session
+
+    with open_session(path) as s:
+        n = s.n_samples
+        t_read, t_fp = [], []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            fp = 0.0
+            for lo in range(0, n, chunk_samples):
+                a = s.read("accel", lo, min(lo + chunk_samples, n))["accel"]
+                t = time.perf_counter()
+                signal.find_peaks(a)
+                fp += time.perf_counter() - t
+            t_read.append(time.perf_counter() - t0 - fp)
+            t_fp.append(fp)
+    rss0 = peak_rss_mb()
+    t_full, t_fast = [], []
+    res = None
+    for _ in range(repeats):
+        t = time.perf_counter()
+        res = analyse_session(path, chunk_samples=chunk_samples, params=PipelineParams(model_comparison=False))
+        t_full.append(time.perf_counter() - t)
+    med = statistics.median
+    print(f"session {path}: {n:,} samples ({n * 0.000244 / 3600:.2f} h), {res.crank['n_revolutions']} revolutions, "
+          f"chunk {chunk_samples:,} samples, repeats {repeats}")
+    print(f"  read accel only (HDF5 -> float64):        {n / med(t_read) / 1e6:7.2f} Msamples/s")
+    print(f"  bare find_peaks(accel) on the same chunks: {n / med(t_fp) / 1e6:7.2f} Msamples/s")
+    print(f"  analyse_session (4 channels, I/O incl.):   {n / med(t_full) / 1e6:7.2f} Msamples/s "
+          f"({med(t_full):.1f} s; {n / med(t_full) * 0.000244:,.0f} x real time)")
+    print(f"  ratio analyse_session / bare find_peaks = {med(t_fp) / med(t_full):.3f}   (target >= 0.5)")
+    print(f"  peak RSS {peak_rss_mb():.0f} MB (after the read pass: {rss0:.0f} MB)")
+    s = res.impact_summary
+    print(f"  results: {s['n_impacts']} impacts, {s['impacts_per_revolution']:.3f}/rev at "
+          f"{', '.join(f'{a:.1f}' for a in s['cluster_angles_deg'])} deg; score {res.score and {k: round(res.score[k], 3) for k in ('precision', 'recall')}}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--session", type=Path, default=None, help="benchmark analyse_session on this session file")
+    ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
+    ap.add_argument("--chunk-samples", type=int, default=1 << 20)
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dir", type=Path, default=None, help="where to put the raw channel files (default: a temp dir)")
     args = ap.parse_args()
+    if args.session is not None:
+        if args.make_session:
+            from labrig.acquisition import acquire
+
+            t = time.perf_counter()
+            args.session.unlink(missing_ok=True)
+            acquire(simulate=True, rate="max", duration_s=3600 * args.hours, speed_rpm=SPEED_RPM, clearance_mm=1.0,
+                    output=args.session)
+            print(f"recorded {args.session} in {time.perf_counter() - t:.0f} s")
+        bench_session(args.session, args.repeats, args.chunk_samples)
+        return
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         d = Path(tmp)
         t = time.perf_counter()

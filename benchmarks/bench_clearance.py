@@ -13,6 +13,7 @@ import statistics
 import time
 
 from labrig.analysis.clearance import ClearanceJoint, simulate
+from labrig.analysis.contact import ContactLaw
 from labrig.analysis.mechanism import default_mechanism
 
 
@@ -25,9 +26,11 @@ def main() -> None:
     ap.add_argument("--duration-s", type=float, default=1.0)
     ap.add_argument("--modes", type=int, default=0, help="coupler bending modes (0 = rigid coupler)")
     ap.add_argument("--coupler", default="steel-5mm")
+    ap.add_argument("--friction", type=float, default=0.0,
+                    help="Coulomb mu (0 = bare law, as in docs §3; the rig law of steady_state_cycle uses 0.33)")
     a = ap.parse_args()
     mech = default_mechanism(a.coupler)
-    joint = ClearanceJoint(0.5e-3)
+    joint = ClearanceJoint(0.5e-3, law=ContactLaw(friction=a.friction))
 
     t0 = time.perf_counter()
     simulate(mech, joint, a.speed_rpm, 1e-3, n_modes=a.modes)
@@ -46,8 +49,8 @@ def main() -> None:
         ivp.append(time.perf_counter() - t0)
     med = statistics.median(walls) / a.duration_s
     med_ivp = statistics.median(ivp) / a.duration_s
-    print(f"clearance joint, {a.coupler} (modes={a.modes}), c=0.5 mm radial, {a.speed_rpm:g} rpm, "
-          f"{a.duration_s:g} s simulated")
+    print(f"clearance joint, {a.coupler} (modes={a.modes}), c=0.5 mm radial, mu={a.friction:g}, "
+          f"{a.speed_rpm:g} rpm, {a.duration_s:g} s simulated")
     print(f"  numba first call (compile or cache load + 1 ms run): {first:.3f} s")
     print(f"  numba DOPRI5       : {med:.4f} s wall per simulated s (median of {a.repeats}; {steps} steps, "
           f"{r.onset_t_s.size} contact onsets)")

@@ -6,7 +6,9 @@ closes the pty, like an unplugged cable) or until ``duration_s``.
 """
 from __future__ import annotations
 
+import array
 import errno
+import fcntl
 import os
 import select
 import sys
@@ -44,6 +46,7 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
     backlog = bytearray()
     t_end = None if duration_s is None else time.monotonic() + duration_s
     os.set_blocking(master, False)
+    disconnected = False
     try:
         while t_end is None or time.monotonic() < t_end:
             readable, _, _ = select.select([master], [], [], poll_s)
@@ -65,6 +68,8 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
                 break
             if device.disconnected:
                 _drain(master, backlog, timeout_s=0.5)
+                _wait_until_read(slave, timeout_s=0.5)  # then the cable goes: what was sent has arrived
+                disconnected = True
                 break
             if len(backlog) > MAX_BACKLOG_BYTES:
                 del backlog[: len(backlog) - MAX_BACKLOG_BYTES]
@@ -77,6 +82,8 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
     finally:
         os.close(master)
         os.close(slave)
+        if disconnected:
+            print("disconnected", flush=True)  # lets a test time how fast the reader notices
     return device.sent_samples
 
 
@@ -90,6 +97,20 @@ def _drain(fd: int, backlog: bytearray, timeout_s: float) -> None:
                 del backlog[: os.write(fd, backlog)]
             except BlockingIOError:
                 pass
+
+
+def _wait_until_read(slave: int, timeout_s: float) -> None:
+    """Wait until the reader has taken what is queued on the tty (FIONREAD on the slave side)."""
+    deadline = time.monotonic() + timeout_s
+    buf = array.array("i", [0])
+    while time.monotonic() < deadline:
+        try:
+            fcntl.ioctl(slave, termios.FIONREAD, buf, True)
+        except OSError:
+            return
+        if buf[0] == 0:
+            return
+        time.sleep(0.005)
 
 
 def main(argv: list[str] | None = None) -> None:  # python -m labrig.drivers.ptysim URL

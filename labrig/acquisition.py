@@ -246,6 +246,7 @@ class Acquisition:
     # --- run ------------------------------------------------------------------------------
     def run(self) -> AcquisitionResult:
         specs, widths, sensors = self._channels()
+        self._truth_thread = self._prepare_truth()
         idents = {f"stream{i}": dev.identification for i, dev in enumerate(self.devices)}
         simulated = all("simulation" in (dev.identification or {}) for dev in self.devices)
         cfg = self.config
@@ -264,7 +265,7 @@ class Acquisition:
         previous_word = 0
         corrupt = 0
         lost = 0
-        t_start = time.monotonic()
+        t_start = t_last_block = time.monotonic()
         last_progress = 0.0
         crank_rpm = float("nan")
         health_done = False
@@ -274,7 +275,7 @@ class Acquisition:
                 first_counter = dev.start()
                 dev.decoder.expect(0, first_counter)
                 readers.append(_StreamReader(i, dev, first_counter, self.queue, self._stop))
-            t_start = time.monotonic()
+            t_start = t_last_block = time.monotonic()
             for r in readers:
                 r.start()
             alive = len(readers)
@@ -300,6 +301,7 @@ class Acquisition:
                         room = max(0, self.n_target - first_index)
                         raw, valid = raw[:room], valid[:room]
                     lost += self._write(writer, first_index, raw, valid, readers)
+                    t_last_block = time.monotonic()
                     if digital_col is not None and len(raw):
                         edges = self.digital.rising_edges(raw[:, digital_col], previous_word)
                         if edges.size:
@@ -349,8 +351,9 @@ class Acquisition:
             elif self.n_target is not None and writer.n_samples < self.n_target:
                 status, reason = "interrupted", f"streams ended after {writer.n_samples} of {self.n_target} samples"
         corrupt = sum(r.corrupt_frames for r in readers)
-        overrun = sum(c for r in readers for _, c in r.overrun)
-        if simulated and len(self.devices) == 1 and writer.n_samples and not isinstance(error, DiskFullError):
+        # blocks dropped after the last recorded sample are not part of the session
+        overrun = sum(max(0, min(c, writer.n_samples - f)) for r in readers for f, c in r.overrun)
+        if getattr(self, "_truth_signals", None) is not None and writer.n_samples and not isinstance(error, DiskFullError):
             try:
                 self._truth(writer)
             except LabrigError as exc:
@@ -361,7 +364,7 @@ class Acquisition:
         except LabrigError:
             if error is None:
                 raise
-        elapsed = max(time.monotonic() - t_start, 1e-9)
+        elapsed = max(t_last_block - t_start, 1e-9)  # streaming time: start command to the last block
         result = AcquisitionResult(
             path=self.output, n_samples=writer.n_samples, duration_s=writer.n_samples * SAMPLE_PERIOD_S,
             status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,
@@ -407,12 +410,22 @@ class Acquisition:
                 self.warnings.extend(problems)
                 warn_health(problems)
 
-    def _truth(self, writer: SessionWriter) -> None:
+    def _prepare_truth(self) -> threading.Thread | None:
+        """Build the simulator's model for the ground truth in the background while recording
+        (the device may run in another process), so closing the session stays quick."""
+        if len(self.devices) != 1 or "simulation" not in (self.devices[0].identification or {}):
+            return None
         from labrig.drivers.simulator import RigSignals, SimConfig
 
-        sim = self.devices[0].identification["simulation"]
-        signals = RigSignals(SimConfig.from_url(sim["url"]))
-        arrays, attrs = signals.truth(writer.n_samples, per_sample_limit=MAX_TRUTH_SAMPLES)
+        self._truth_signals = RigSignals(SimConfig.from_url(self.devices[0].identification["simulation"]["url"]))
+        thread = threading.Thread(target=self._truth_signals.prepare, name="labrig-truth-model", daemon=True)
+        thread.start()
+        return thread
+
+    def _truth(self, writer: SessionWriter) -> None:
+        if self._truth_thread is not None:
+            self._truth_thread.join()
+        arrays, attrs = self._truth_signals.truth(writer.n_samples, per_sample_limit=MAX_TRUTH_SAMPLES)
         writer.write_truth(arrays, attrs)
 
     def _install_sigterm(self):

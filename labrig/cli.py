@@ -265,6 +265,10 @@ def _mount_subapps() -> None:
     from labrig.replay import replay_command
 
     app.command("replay")(replay_command)
+    from labrig.cli_analyze import analyze_app, report_command
+
+    app.add_typer(analyze_app, name="analyze", help="Analyse sessions: impacts, strain, measured-vs-model overlays, campaign comparison.")
+    app.command("report")(report_command)
     app.add_typer(model_app, name="model", help="Mechanism model: kinematics, forces, impacts, spring optimisation, simulation.")
 
 

@@ -131,20 +131,29 @@ def test_unplugged_pty_stops_within_a_second_and_keeps_the_data(tmp_path):
     proc = subprocess.Popen([PY, "-m", "labrig", "simulate-device", "--url", "sim://rig?disconnect_after=1.0&seed=2"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     out = tmp_path / "unplug.h5"
+    unplugged_at: list[float] = []
     try:
         tty = proc.stdout.readline().strip()
-        t0 = time.monotonic()
+
+        def watch() -> None:  # the simulator prints "disconnected" the moment it closes the pty
+            if proc.stdout.readline().strip() == "disconnected":
+                unplugged_at.append(time.monotonic())
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
         with pytest.raises(DisconnectedError) as err:
             acquire(tty, duration_s=10.0, output=out)
-        stopped_after = time.monotonic() - t0
+        raised_at = time.monotonic()
         assert "closed" in str(err.value) and str(out) in str(err.value)
+        watcher.join(5)
     finally:
         proc.kill()
         proc.wait()
-    assert stopped_after < 1.0 + 1.0 + 0.5  # 1 s of data, then < 1 s to notice (+ start-up)
+    assert unplugged_at, "the simulator did not report its disconnect"
+    assert raised_at - unplugged_at[0] < 1.0, "acquisition must stop within 1 s of the unplug"
     with open_session(out) as s:
         assert s.status == "interrupted"
-        assert abs(s.n_samples * 0.000244 - 1.0) < 0.05  # everything up to the unplug
+        assert abs(s.n_samples * 0.000244 - 1.0) < 32 * 0.000244  # everything the device sent before the unplug
         expected = RigSignals(SimConfig(seed=2)).counts(0, s.n_samples)
         np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"], expected[:, 0])
 
@@ -235,7 +244,9 @@ def test_overrun_is_recorded_as_a_gap_never_silent(tmp_path):
     out = tmp_path / "overrun.h5"
     url = SimConfig(rate="max", seed=3).to_url()
     dev = DaqDevice(open_port(url), url=url)
-    acq = Acquisition(dev, out, n_samples=300_000, handle_signals=False, queue_blocks=1)
+    # a writer thread held up (here by a slow progress consumer, as by a slow disk) while the device streams
+    acq = Acquisition(dev, out, n_samples=300_000, handle_signals=False, queue_blocks=1,
+                      progress=lambda p: time.sleep(0.3))
     result = acq.run()
     assert result.overrun_samples > 0, "a one-block queue at max rate must overrun"
     assert result.gaps, "overrun must show up as gaps"

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from labrig.analysis.clearance import ClearanceJoint, Drive, impact_events, simulate
-from labrig.analysis.contact import ContactLaw
+from labrig.analysis.contact import ContactLaw, rig_contact_law
 from labrig.analysis.kinematics import kinematics
 from labrig.analysis.kinetostatics import kinetostatics, predicted_impact_angles
 from labrig.analysis.mechanism import default_mechanism
@@ -241,3 +241,150 @@ def test_dc_motor_flywheel_drive():
     b = simulate(MECH, joint, rpm, 0.3)
     assert np.max(np.abs(a.theta4 - b.theta4)) < 1e-3
     assert a.onset_peak_force_N.max() == pytest.approx(b.onset_peak_force_N.max(), rel=0.01)
+
+
+# ---------------------------------------------------------------- impacts as the accelerometer shows them
+GRID = [(rpm, c) for rpm in (277.0, 415.0, 554.0) for c in (0.5, 1.0)]
+
+
+def _lowpass_0p4fs(a, rpm):
+    # the DAQ's anti-alias filter, written out independently of response.daq_view: brick wall at 0.4 fs
+    spec = np.fft.rfft(a)
+    k = np.arange(spec.size)
+    spec[k > 0.4 / 0.000244 * 60.0 / rpm] = 0.0
+    return np.fft.irfft(spec, n=a.size)
+
+
+def _spikes(x, height):
+    """(index, value) of the local maxima of the periodic signal x reaching ``height``."""
+    from scipy.signal import find_peaks
+
+    n = x.size
+    idx, _ = find_peaks(np.concatenate((x[-5:], x, x[:5])), height=height)
+    idx = idx - 5
+    idx = np.unique(idx[(idx >= 0) & (idx < n)])
+    return idx, x[idx]
+
+
+def _peak_mismatches(angles_rad, accel, ideal, grid_rad, lo=0.8, hi=1.2):
+    """Listed impacts without a spike >= lo x threshold and spikes >= hi x threshold without a listed impact;
+    threshold = peak |a| of the ideal-joint curve, a spike = local maximum of |a - a_ideal|; an impact owns the
+    spikes from 2 deg before to 16 deg after its angle (its onset; the recorded peak lags it by <= 1.5 ms,
+    5 deg at 554 rpm, and its rebounds follow within 10 deg)."""
+    thr = np.abs(ideal).max()
+    x = np.abs(accel - ideal)
+    idx, val = _spikes(x, lo * thr)
+    rel = np.degrees(np.angle(np.exp(1j * (grid_rad[idx][:, None] - np.asarray(angles_rad)[None, :]))))
+    owned = (rel > -2.0) & (rel < 16.0)                       # (spike, impact)
+    missing = [a for j, a in enumerate(angles_rad) if not owned[:, j].any()]
+    unlisted = [grid_rad[i] for i, v, o in zip(idx, val, owned) if v >= hi * thr and not o.any()]
+    return missing, unlisted
+
+
+@pytest.mark.parametrize("coupler", ["steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm"])
+def test_listed_impacts_are_the_acceleration_peaks(coupler):
+    counts = {}
+    n_dropped_checked = 0
+    for rpm, c in GRID:
+        cyc = steady_state_cycle(rpm, c, coupler)
+        ideal = steady_state_cycle(rpm, 0.0, coupler).follower_accel_m_s2
+        th = cyc.crank_angle_rad
+        ang = cyc.impact_angles_rad
+        assert ang.size == cyc.impact_peak_force_N.size >= 1
+        recorded = (_lowpass_0p4fs(cyc.follower_accel_m_s2, rpm), _lowpass_0p4fs(ideal, rpm))
+        for acc, ref in ((cyc.follower_accel_m_s2, ideal), recorded):      # as returned, as recorded
+            missing, unlisted = _peak_mismatches(ang, acc, ref, th)
+            assert not missing, f"{rpm} rpm {c} mm: listed impacts without a peak at {np.degrees(missing)}"
+            assert not unlisted, f"{rpm} rpm {c} mm: peaks without an entry at {np.degrees(unlisted)}"
+            # the check is not vacuous: a bogus entry half a revolution away, or a dropped clear one, is caught
+            assert _peak_mismatches(np.append(ang, ang[0] + np.pi), acc, ref, th)[0]
+            excess = np.asarray(cyc.params["impact_excess_m_s2"])
+            k = int(np.argmax(excess))
+            if excess[k] >= 1.3 * cyc.params["impact_visibility_threshold_m_s2"]:
+                assert _peak_mismatches(np.delete(ang, k), acc, ref, th)[1]
+                n_dropped_checked += 1
+        counts[rpm, c] = ang.size
+        # every impact follows the fast M_A reversal near 325 deg (the journal's flight takes 10-25 deg)
+        rel = np.degrees(np.mod(ang - math.radians(325.5), 2 * np.pi))
+        assert np.all(rel < 30.0), (rpm, c, np.degrees(ang))
+    assert n_dropped_checked >= 2 * 3                       # both signal views, at least 3 of the 6 points
+    if coupler == "steel-5mm":
+        assert set(counts.values()) == {1}                  # one visible impact per revolution (docs §6)
+
+
+def test_bare_frictionless_law_rattles():
+    # mu = 0 leaves the journal's orbit round the sleeve undamped: the rebound chain after the 345 deg impact
+    # rattles on through the next 100 deg of crank, giving several visible spikes that are still listed
+    cyc = steady_state_cycle(554.0, 0.5, "steel-5mm", law=ContactLaw())
+    ideal = steady_state_cycle(554.0, 0.0, "steel-5mm").follower_accel_m_s2
+    assert cyc.impact_angles_rad.size >= 3
+    assert _peak_mismatches(cyc.impact_angles_rad, cyc.follower_accel_m_s2, ideal, cyc.crank_angle_rad) == ([], [])
+
+
+def test_slow_moment_reversal_is_a_sliding_transfer():
+    # at the M_A sign change near 58 deg R34 turns slowly and keeps >= 2.6 N (277 rpm): with the rig's dry
+    # friction the journal slides round the sleeve and stays in contact; at 325.5 deg R34 nearly vanishes and
+    # turns 130 deg within 4 deg of crank: the journal is ejected and hits the far side
+    rpm = 277.0
+    th = np.radians(np.arange(0.0, 360.0, 0.5))
+    f = kinetostatics(MECH, th, rpm * 2 * np.pi / 60)
+    mag = np.hypot(f.R43[:, 0], f.R43[:, 1])
+    assert mag[(th > math.radians(40)) & (th < math.radians(90))].min() > 2.0
+    assert mag[(th > math.radians(315)) & (th < math.radians(335))].min() < 0.5
+    res = simulate(MECH, ClearanceJoint(0.5e-3, law=rig_contact_law()), rpm, 4 * _rev(rpm))
+    rev = np.mod(res.theta2, 2 * np.pi)
+    late = res.t_s > 2 * _rev(rpm)
+    band = late & (rev > math.radians(20)) & (rev < math.radians(150))
+    assert np.all(res.phase[band] != 0)                     # never in free flight through the 58 deg reversal
+    flight = late & (rev > math.radians(326)) & (rev < math.radians(345))
+    assert np.mean(res.phase[flight] == 0) > 0.5            # mostly in flight after the 325.5 deg reversal
+
+
+def test_rig_law_calibration_and_validation():
+    from labrig.analysis.contact import RIG_FRICTION, hertz_stiffness_eq21
+    from labrig.analysis.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
+
+    assert steady_state_cycle(277, 1.0).params["friction"] == RIG_FRICTION
+    # eq. 21 is the rig law's stiffness
+    assert steady_state_cycle(277, 1.0).params["contact_stiffness_N_per_m_pow_n"] == pytest.approx(
+        hertz_stiffness_eq21(3.5e-3, 4.0e-3))
+    ratio = {}
+    for (c, rpm), ref in THESIS_ACCEL_STEEL5.items():
+        if c == 0.0:
+            continue
+        a = np.abs(daq_view(steady_state_cycle(rpm, c).follower_accel_m_s2, rpm)).max()
+        ratio[c, rpm] = a / ref
+    assert ratio[CALIBRATION_POINT] == pytest.approx(1.0, abs=0.1)
+    others = [r for k, r in ratio.items() if k != CALIBRATION_POINT]
+    assert len(others) == 4 and all(0.5 < r < 2.0 for r in others), ratio
+    # the bare frictionless law misses the calibration point by > 2x (the pre-calibration state)
+    bare = np.abs(daq_view(steady_state_cycle(277, 1.0, law=ContactLaw()).follower_accel_m_s2, 277)).max()
+    assert bare / THESIS_ACCEL_STEEL5[CALIBRATION_POINT] > 2.0
+    # daq_view is the recorded signal: it low-passes (harmonic 500 of 277 rpm = 2.3 kHz is removed, 923 Hz kept)
+    th = np.arange(3600) * 2 * np.pi / 3600
+    assert np.abs(daq_view(np.sin(500 * th), 277)).max() < 1e-9
+    assert np.allclose(daq_view(np.sin(200 * th), 277), np.sin(200 * th), atol=1e-9)
+
+
+def test_calibrated_peak_is_converged_in_the_tolerances():
+    # the calibration target (recorded peak at 277 rpm / 1 mm, rig law) changes < 0.1 % when the local error
+    # tolerances are halved or the step limit quartered; the same box-car + DAQ processing as steady_state_cycle
+    from labrig.analysis.response import SAMPLE_PERIOD_S, daq_view
+
+    rpm, T = 277.0, _rev(277.0)
+    grid = np.arange(3600) * 2 * np.pi / 3600
+    tg = 3 * T + grid / (2 * np.pi / T)
+    h = SAMPLE_PERIOD_S / 2
+    t_all = np.concatenate((tg - h, tg + h))
+    order = np.argsort(t_all)
+    peaks = []
+    for kw in ({}, dict(rtol=5e-8, atol_angle=5e-11, atol_rate=5e-7), dict(hmax=5e-5)):
+        res = simulate(MECH, ClearanceJoint(0.5e-3, law=rig_contact_law()), rpm, 4 * T + h, t_out=t_all[order],
+                       n_modes=2, **kw)
+        w = np.empty(t_all.size)
+        w[order] = res.omega4
+        acc = (MECH.L4 - 0.020) * (w[3600:] - w[:3600]) / SAMPLE_PERIOD_S
+        peaks.append(np.abs(daq_view(acc, rpm)).max())
+    assert peaks[0] == pytest.approx(np.abs(daq_view(steady_state_cycle(rpm, 1.0).follower_accel_m_s2, rpm)).max(),
+                                     rel=1e-6)
+    assert max(abs(p - peaks[0]) for p in peaks) < 1e-3 * peaks[0]

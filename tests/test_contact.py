@@ -4,8 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from labrig.analysis.contact import (ContactLaw, cylinder_linear_stiffness, friction_force, hertz_stiffness_eq21,
-                                     normal_force, normal_force_array, single_impact, step_function)
+from labrig.analysis.contact import (RIG_FRICTION, ContactLaw, cylinder_linear_stiffness, friction_force,
+                                     hertz_stiffness_eq21, normal_force, normal_force_array, rig_contact_law,
+                                     single_impact, step_function)
 
 
 def test_eq21_stiffness_by_hand():
@@ -102,3 +103,13 @@ def test_friction_regularised_coulomb():
 def test_unknown_model_rejected():
     with pytest.raises(ValueError):
         ContactLaw(model="bogus").model_id
+
+
+def test_rig_contact_law_is_the_bare_law_with_dry_friction():
+    rig = rig_contact_law()
+    assert 0.3 <= RIG_FRICTION <= 0.4 and rig.friction == RIG_FRICTION      # dry steel on steel
+    assert rig.stiffness is None and rig.model == "flores" and rig.restitution == 0.5   # eq. 21, unchanged
+    assert ContactLaw().friction == 0.0                                      # the bare law stays frictionless
+    assert rig == ContactLaw(friction=RIG_FRICTION)
+    soft = rig_contact_law(stiffness=1e9, exponent=1.0)
+    assert soft.stiffness == 1e9 and soft.exponent == 1.0 and soft.friction == RIG_FRICTION

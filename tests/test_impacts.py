@@ -106,9 +106,10 @@ def test_summary_impacts_per_revolution_and_cluster_angles():
     true_in = (sig.impact_t_s * FS >= crank.index_samples[0]) & (sig.impact_t_s * FS < crank.index_samples[-1])
     assert summary["impacts_per_revolution"] == pytest.approx(true_in.sum() / n_rev, abs=0.02)
     assert summary["impacts_per_revolution"] == pytest.approx(1.5, abs=0.15)
-    # the cluster at 350 deg wraps around 0: a plain mean would give ~180. Detected times lag the burst
-    # onset by ~0.35 ms (first ringing maximum) = ~0.9 deg at 415 rpm; standard error of the mean ~0.3 deg.
-    np.testing.assert_allclose(sorted(summary["cluster_angles_deg"]), [170.9, 350.9], atol=1.0)
+    # the cluster at 350 deg wraps around 0: a plain mean would give ~180. Impacts are placed at the burst
+    # onset (ImpactParams.locate="onset"), within a sample (0.6 deg at 415 rpm) of the true instant; standard
+    # error of the mean ~0.3 deg. (Placed at the first ringing maximum they lagged by ~0.9 deg.)
+    np.testing.assert_allclose(sorted(summary["cluster_angles_deg"]), [170.0, 350.0], atol=0.8)
     counts = table.per_revolution_counts(np.arange(n_rev))
     assert counts.sum() == full.sum() and counts.max() <= 2
     assert summary["peak_m_s2"]["max"] >= summary["peak_m_s2"]["median"] > 0
@@ -132,8 +133,9 @@ def test_circular_mean_and_clusters():
 def test_robust_noise_estimate_ignores_impacts():
     sig = synthetic_acceleration(20.0, 554.0, noise_rms_m_s2=5.0, quantum_m_s2=0.0, seed=2)
     noise = estimate_noise(sig.accel_m_s2)
-    # high-pass at 300 Hz keeps (1 - 300/2049) of white noise power
-    assert noise == pytest.approx(5.0 * np.sqrt(1 - 300 / (FS / 2)), rel=0.1)
+    # the high-pass (ImpactParams().highpass_hz, 700 Hz) keeps (1 - f_c/2049) of white noise power
+    f_c = ImpactParams().highpass_hz
+    assert noise == pytest.approx(5.0 * np.sqrt(1 - f_c / (FS / 2)), rel=0.1)
     assert np.std(sig.accel_m_s2) > 10 * noise  # a plain std would be useless
     assert robust_sigma(np.random.default_rng(1).normal(0, 3, 100_000)) == pytest.approx(3, rel=0.02)
 

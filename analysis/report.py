@@ -1,0 +1,115 @@
+"""One self-contained HTML report (figures embedded as base64 PNG) for one session or a campaign.
+
+``write_report(paths_or_analyses, output_html)``: per session the conditions, data quality (gaps,
+saturation, index pulses), impacts (+ score against the truth, predicted vs detected angles), strain, torque and
+the overlay figure; with several sessions also the campaign table and comparison grids.
+"""
+from __future__ import annotations
+
+import base64
+import html
+import io
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from labrig import __version__
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    return f'<img alt="figure" src="data:image/png;base64,{base64.b64encode(buf.getvalue()).decode()}">'
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return "—" if not np.isfinite(v) else f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def _table(rows: list[tuple]) -> str:
+    return "<table>" + "".join("<tr><th>" + html.escape(str(k)) + "</th><td>" + _fmt(v) + "</td></tr>"
+                               for k, v in rows) + "</table>"
+
+
+def _session_section(a, reader=None) -> str:
+    from labrig.analysis.overlay import plot_overlay
+    from labrig.errors import LabrigError
+
+    c = a.conditions
+    q = a.quality
+    s = a.impact_summary
+    parts = [f"<h2>{html.escape(Path(a.path).name)}</h2>"]
+    parts.append("<h3>Conditions</h3>" + _table([
+        ("speed (rpm)", c.get("speed_rpm")), ("clearance (mm)", c.get("clearance_mm")), ("coupler", c.get("coupler")),
+        ("simulated", a.simulated), ("duration (s)", a.duration_s), ("revolutions", a.crank.get("n_revolutions")),
+        ("mean speed (rpm)", a.crank.get("mean_speed_rpm")), ("crank angle", a.crank.get("angle"))]))
+    parts.append("<h3>Data quality</h3>" + _table(
+        [("status", q.get("status")), ("gaps", f"{q['n_gaps']} ({q['gap_samples']} samples, {q['gap_fraction']:.3%})"),
+         ("index pulses missed / doubled", f"{q['index_pulses_missed']} / {q['index_pulses_spurious']}"),
+         ("impacts dropped near gaps", q["impacts_dropped_near_gaps"])]
+        + [(f"saturation {k}", f"{v:.3%}") for k, v in q["saturation_fraction"].items()]))
+    rows = [("impacts", s.get("n_impacts")), ("impacts per revolution", s.get("impacts_per_revolution")),
+            ("peak |a| median / max (m/s²)", f"{_fmt(s['peak_m_s2']['median'])} / {_fmt(s['peak_m_s2']['max'])}"),
+            ("peak |a| of the signal (m/s²)", s.get("peak_accel_m_s2")),
+            ("detected angle clusters (deg)", ", ".join(f"{x:.1f}" for x in s.get("cluster_angles_deg", [])) or "none"),
+            ("impact rule angles (deg)", ", ".join(f"{x:.1f}" for x in a.predictions.get("impact_rule_deg", [])) or "none"),
+            ("clearance model angles (deg)", ", ".join(f"{x:.1f}" for x in (a.predictions.get("model_deg") or [])) or "none")]
+    if a.predictions.get("truth_deg") is not None:
+        rows.append(("truth angles (deg)", ", ".join(f"{x:.1f}" for x in a.predictions.get("truth_deg", [])) or "none"))
+    if a.score is not None:
+        rows += [("precision", a.score["precision"]), ("recall", a.score["recall"]),
+                 ("matched / true / detected", f"{a.score['matched']} / {a.score['n_true']} / {a.score['n_detected']}")]
+    parts.append("<h3>Impacts</h3>" + _table(rows))
+    if a.strain.get("source"):
+        st = a.strain
+        b = st.get("bridge") or {}
+        parts.append("<h3>Strain</h3>" + _table([
+            ("source", st["source"]), ("peak tension (µε)", st["peak_tension_microstrain"]),
+            ("peak compression (µε)", st["peak_compression_microstrain"]),
+            ("dominant frequency (Hz)", st.get("dominant_frequency_Hz")), ("bridge", b.get("type")),
+            ("zero (V)", b.get("zero_V")), ("gain, GF, excitation", f"{b.get('gain')}, {b.get('gauge_factor')}, {b.get('excitation_V')}")]))
+    if a.torque.get("source"):
+        t = a.torque
+        parts.append("<h3>Torque and speed</h3>" + _table([
+            ("source", t["source"]), ("peak (N·m)", t["peak_Nm"]), ("min (N·m)", t["min_Nm"]), ("mean (N·m)", t["mean_Nm"]),
+            ("constants", t.get("constants")), ("speed fluctuation (mean)", a.speed.get("mean_fluctuation"))]))
+    try:
+        parts.append("<h3>Measured vs model</h3>" + _png(plot_overlay(a)))
+    except LabrigError as exc:
+        parts.append(f"<p>overlay not drawn: {html.escape(str(exc))}</p>")
+    return "\n".join(parts)
+
+
+def write_report(paths_or_analyses: Sequence, output_html: str | Path, **analyse_kw) -> Path:
+    """Write one self-contained HTML report; returns its path."""
+    from labrig.analysis.campaign import campaign_table, expand_paths, plot_clearance_grid, \
+        plot_coupler_comparison, plot_strain_grid
+    from labrig.analysis.pipeline import analyse_session
+
+    items = list(paths_or_analyses)
+    analyses = [x for x in items if hasattr(x, "impact_summary")]
+    if len(analyses) != len(items):
+        analyses = [analyse_session(p, **analyse_kw) for p in expand_paths(items)]
+    body = [f"<h1>labrig analysis report</h1><p>{len(analyses)} session(s), labrig {html.escape(__version__)}</p>"]
+    if len(analyses) > 1:
+        df = campaign_table(analyses)
+        body.append("<h2>Campaign</h2>" + df.to_html(index=False, float_format=lambda v: f"{v:.4g}", na_rep="—"))
+        for fn in (plot_clearance_grid, plot_coupler_comparison, plot_strain_grid):
+            fig = fn(analyses)
+            if fig is not None:
+                body.append(_png(fig))
+    body += [_session_section(a) for a in analyses]
+    style = ("body{font-family:sans-serif;max-width:1100px;margin:auto}table{border-collapse:collapse;margin:0.5em 0}"
+             "th,td{border:1px solid #ccc;padding:2px 8px;text-align:left;font-size:small}img{max-width:100%}")
+    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>labrig report</title><style>{style}</style>"
+           f"</head><body>{''.join(body)}</body></html>")
+    out = Path(output_html)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(doc, encoding="utf-8")
+    return out
+
+
+__all__ = ["write_report"]
