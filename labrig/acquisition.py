@@ -194,6 +194,7 @@ class Acquisition:
     def _channels(self) -> tuple[list[ChannelSpec], list[int], list[dict[str, Sensor]]]:
         specs: list[ChannelSpec] = []
         widths, sensors = [], []
+        self._sensor_columns: list[tuple[int, str, Sensor]] = []  # (session column, channel name, sensor)
         for dev in self.devices:
             ident = dev.identify()
             calibrated = sensors_from_identification(ident["channels"], self.config.calibration,
@@ -211,7 +212,13 @@ class Acquisition:
                 else:
                     raise DeviceError(f"{dev.url}: channel {name!r} has no sensor labrig knows")
                 if any(s.name == name for s in specs):
-                    raise ConfigError(f"two streams both have a channel named {name!r}; give the devices distinct channel names")
+                    # a second DAQ with the same channel layout: its channels get a stream prefix (s2_accel, ...)
+                    prefix = f"s{len(widths) + 1}_"
+                    desc = {**desc, "name": prefix + name, "physical_name": prefix + desc["physical_name"]}
+                    if any(s.name == desc["name"] for s in specs):
+                        raise ConfigError(f"stream {len(widths) + 1} repeats channel {name!r}; give the devices distinct channel names")
+                if name in calibrated:
+                    self._sensor_columns.append((len(specs), desc["name"], calibrated[name]))
                 specs.append(ChannelSpec(**desc, raw_dtype="uint16"))
             widths.append(len(ident["channels"]))
             if ident.get("sample_period_ns", SAMPLE_PERIOD_NS) != SAMPLE_PERIOD_NS:
@@ -309,7 +316,7 @@ class Acquisition:
                         previous_word = int(raw[-1, digital_col])
                     if not health_done and valid.sum() >= HEALTH_CHECK_SAMPLES:
                         health_done = True
-                        self._health(specs, sensors, raw[valid])
+                        self._health(raw[valid])
                     if tach_col is not None and len(raw):
                         crank_rpm = float(specs[tach_col].scale * raw[-256:, tach_col].mean() + specs[tach_col].offset)
                     if self.n_target is not None and writer.n_samples >= self.n_target:
@@ -402,13 +409,12 @@ class Acquisition:
             writer.append(first_index + start, raw[start:])
         return lost
 
-    def _health(self, specs: list[ChannelSpec], sensors: list[dict[str, Sensor]], raw: np.ndarray) -> None:
-        names = [s.name for s in specs]
-        for stream_sensors in sensors:
-            for name, sensor in stream_sensors.items():
-                problems = sensor.health_check(raw[:, names.index(name)], name=name)
-                self.warnings.extend(problems)
-                warn_health(problems)
+    def _health(self, raw: np.ndarray) -> None:
+        """Start-up health checks on the first valid samples (warn, or DeviceError to refuse)."""
+        for column, name, sensor in self._sensor_columns:
+            problems = sensor.health_check(raw[:, column], name=name)
+            self.warnings.extend(problems)
+            warn_health(problems)
 
     def _prepare_truth(self) -> threading.Thread | None:
         """Build the simulator's model for the ground truth in the background while recording

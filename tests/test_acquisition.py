@@ -261,3 +261,21 @@ def test_overrun_is_recorded_as_a_gap_never_silent(tmp_path):
             valid[first:first + count] = False
         np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"][valid], expected[valid, 0])
     assert lost >= result.overrun_samples
+
+
+def test_two_streams_share_one_sample_index(tmp_path):
+    """Two DAQs (here two simulated rigs with different seeds) land on one sample clock, side by side."""
+    urls = [SimConfig(rate="max", seed=11).to_url(), SimConfig(rate="max", seed=12, frame=50).to_url()]
+    devices = [DaqDevice(open_port(u), url=u) for u in urls]
+    out = tmp_path / "two.h5"
+    result = Acquisition(devices, out, n_samples=6000, handle_signals=False).run()
+    assert result.status == "complete" and result.n_samples == 6000 and result.gaps == []
+    with open_session(out) as s:
+        assert list(s.channels)[:5] == ["accel", "tach", "current", "strain_bridge", "digital"]
+        assert "s2_accel" in s.channels and s.channels["s2_accel"].physical_name == "s2_accel_m_s2"
+        raw = s.read(raw=True)
+        np.testing.assert_array_equal(raw["accel"], RigSignals(SimConfig(seed=11)).counts(0, 6000)[:, 0])
+        np.testing.assert_array_equal(raw["s2_accel"], RigSignals(SimConfig(seed=12)).counts(0, 6000)[:, 0])
+        assert s.transport_urls == urls
+    for d in devices:
+        d.close()
