@@ -47,7 +47,9 @@ import h5py
 import numpy as np
 import psutil
 
-from labrig.acquisition import acquire
+from labrig.acquisition import Acquisition, acquire
+from labrig.drivers import protocol
+from labrig.drivers.daq import DaqDevice
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.replay import replay_to
 from labrig.session import ChannelSpec, SessionWriter
@@ -150,6 +152,22 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     rate_rep = n * N_CHANNELS / statistics.median(rep)
     print(f"   replay_to(rate=max) end to end        {rate_rep:12.3e} ch-samples/s  ({statistics.median(rep) * 1e3:7.1f} ms)"
           f"   ratio {rate_rep / rate_bare:5.3f}   (no physics, no truth)")
+    # labrig's own share: the device's bytes made beforehand (hardware costs the host nothing), then
+    # transport read -> decoder -> reader thread -> queue -> writer (journal + HDF5) -> closed session
+    wire = protocol.encode_data_frames(0, 0, data, 32)
+    ident = {k: v for k, v in RigSignals(SimConfig()).identification().items() if k != "simulation"}
+    pre = []
+    for r in range(repeats):
+        dev = DaqDevice(_BytesLink(wire), url="bytes://", identification=ident)
+        t0 = time.perf_counter()
+        res = Acquisition(dev, tmp / f"pre{r}.h5", n_samples=n, handle_signals=False).run()
+        pre.append(time.perf_counter() - t0)
+        if res.gaps or res.n_samples != n:
+            print(f"   note: pre-encoded run {r}: {res.n_samples} samples, gaps {res.gaps[:3]}")
+        (tmp / f"pre{r}.h5").unlink(missing_ok=True)
+    rate_pre = n * N_CHANNELS / statistics.median(pre)
+    print(f"   device bytes pre-encoded -> session   {rate_pre:12.3e} ch-samples/s  ({statistics.median(pre) * 1e3:7.1f} ms)"
+          f"   ratio {rate_pre / rate_bare:5.3f}   (labrig's share: decode + threads + journal + HDF5)")
     sig = RigSignals(SimConfig())
     sig.prepare()
     sig.counts(0, BLOCK)
@@ -164,6 +182,30 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
           f"                 ratio {rate_sim / rate_bare:5.3f} = ceiling for sim:// ingest")
     print(f"   target ratio >= 0.40; real time is {4098 * N_CHANNELS:.3e} ch-samples/s "
           f"(end to end = {rate_e2e / (4098 * N_CHANNELS):.0f} x real time)")
+
+
+class _BytesLink:
+    """A transport over bytes already received (pyserial's read / in_waiting / write / close)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data, self.pos, self.timeout = memoryview(data), 0, 0.0
+
+    @property
+    def in_waiting(self) -> int:
+        return min(len(self.data) - self.pos, 1 << 16)
+
+    def read(self, size: int = 1) -> bytes:
+        out = bytes(self.data[self.pos:self.pos + size])
+        self.pos += len(out)
+        if not out:
+            time.sleep(0.001)
+        return out
+
+    def write(self, data: bytes) -> int:
+        return len(data)
+
+    def close(self) -> None:
+        pass
 
 
 def _plain_session(path: Path, data: np.ndarray) -> None:
