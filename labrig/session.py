@@ -453,6 +453,7 @@ class SessionWriter:
         self._h5_n = 0  # samples already in the HDF5 datasets
         self._pending: list[np.ndarray] = []
         self._pending_n = 0
+        self._pending_events: dict[str, list[np.ndarray]] = {}
         self._gap_reasons: list = []
         self._gaps_last: list[int] | None = None  # last gap row [first, count] (for merging)
         self._extra_attrs: dict = {}
@@ -570,6 +571,8 @@ class SessionWriter:
             raise SessionError(f"cannot write {what} of session {self.path}: {_one_line(exc)}") from exc
 
     def _write_pending(self) -> None:
+        if self._pending_events:
+            self._write_pending_events()
         if not self._pending:
             return
         block = self._pending[0] if len(self._pending) == 1 else np.concatenate(self._pending, axis=1)
@@ -747,6 +750,14 @@ class SessionWriter:
                 return
             enc = name.encode()
             self._journal(b"EVNT", struct.pack("<H", len(enc)) + enc + idx.tobytes())
+            # HDF5 gets the events with the next batch of samples (journal first, as for samples)
+            self._pending_events.setdefault(name, []).append(idx)
+            self._maybe_flush()
+
+    def _write_pending_events(self) -> None:
+        pending, self._pending_events = self._pending_events, {}
+        for name, parts in pending.items():
+            idx = np.concatenate(parts)
             ds = self._ev_ds[name]
 
             def do() -> None:
@@ -755,7 +766,6 @@ class SessionWriter:
                 ds[k:] = idx
 
             self._h5_call(do, f"events {name}")
-            self._maybe_flush()
 
     def write_truth(self, arrays: dict[str, np.ndarray], attrs: dict | None = None) -> None:
         """Ground truth (simulated sessions): named arrays + attrs, stored in ``/truth`` at close."""
