@@ -1,6 +1,6 @@
 """Four-bar with a clearance (journal-in-sleeve) joint at B: forward dynamics with contact.
 
-Model (docs/model-dynamics.md gives the derivation)
+Model (docs/model.md gives the derivation)
 --------------------------------------------------
 The crank is driven at a prescribed constant speed, theta2(t) = theta2_0 + omega2 t (or, with ``drive=Drive()``,
 by a DC motor through the belt with the flywheel; theta2, omega2 are then states). With joint B opened the

@@ -22,7 +22,7 @@ linearised law  F ≈ (π/4) E* ℓ δ  for comparison.
 
 Parameter sets: ``ContactLaw()`` is the bare literature law (Flores, eq. 21, e = 0.5, frictionless);
 :func:`rig_contact_law` is the rig's law used by ``steady_state_cycle`` (the same with dry friction
-mu = ``RIG_FRICTION`` = 0.33, calibrated on one measured point; docs/model-dynamics.md §7).
+mu = ``RIG_FRICTION`` = 0.33, calibrated on one measured point; docs/model.md §D7).
 
 All scalar kernels are numba-compiled so that they can be inlined in the joint's right-hand side.
 """
@@ -79,7 +79,7 @@ class ContactLaw:
 
 
 #: Contact law of the rig's joint B as used by :func:`labrig.analysis.response.steady_state_cycle` by default
-#: (docs/model-dynamics.md §2 and §7): Flores hysteresis, thesis eq. 21 stiffness, e = 0.5, and dry Coulomb
+#: (docs/model.md §D2 and §7): Flores hysteresis, thesis eq. 21 stiffness, e = 0.5, and dry Coulomb
 #: friction mu = 0.33 -- the one calibrated parameter, fitted on a single point (steel-5mm, 277 rpm, "1 mm":
 #: measured peak ~400 m/s^2 through the DAQ's anti-alias filter) and inside the handbook range 0.3-0.4 of a dry
 #: steel pin in a steel sleeve. ``ContactLaw()`` stays the bare, frictionless literature law.

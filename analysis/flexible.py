@@ -1,6 +1,6 @@
 """Flexible coupler: Euler-Bernoulli beam, pinned-pinned bending modes in the coupler chord frame.
 
-Model (docs/model-dynamics.md, "Flexible coupler")
+Model (docs/model.md, "Flexible coupler")
 -------------------------------------------------
 The coupler A->B (length L, bending stiffness EI = E b t³/12, mass per length ρA = m3/L) deflects
 w(x, t) = Σ_k q_k(t) sin(kπx/L) transversely to its chord (the chord frame keeps w(0) = w(L) = 0, so the pin

@@ -51,7 +51,7 @@ SAMPLE_PERIOD_S = 0.000244
 DEFAULT_SENSOR_DISTANCE_M = 0.020
 DEFAULT_N_MODES = 2
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
-#: at least this fraction of that curve's own peak |a| (docs/model-dynamics.md §5, "Impacts")
+#: at least this fraction of that curve's own peak |a| (docs/model.md §D5, "Impacts")
 VISIBLE_EXCESS_FRACTION = 1.0
 #: spikes within this crank rotation after an impact's first spike are its rebounds and ringing (one impact)
 IMPACT_MERGE_RAD = math.radians(10.0)
@@ -314,7 +314,7 @@ def thesis_table(law: ContactLaw | None = None) -> str:
 
 
 def comparison_table() -> str:
-    """Model-vs-thesis numbers used in docs/model-dynamics.md (``python -m labrig.analysis.response``)."""
+    """Model-vs-thesis numbers used in docs/model.md (``python -m labrig.analysis.response``)."""
     from .mechanism import COUPLERS
 
     lines = [thesis_table(), "",
