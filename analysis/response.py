@@ -277,17 +277,22 @@ THESIS_ACCEL_STEEL5 = {(0.0, 277.0): 100.0, (0.0, 415.0): 250.0, (0.0, 554.0): 5
 CALIBRATION_POINT = (1.0, 277.0)
 
 
+def lowpass_periodic(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
+    """Zero-phase low-pass of one period of a periodic signal: harmonics above ``cutoff_harmonic`` removed,
+    raised-cosine roll-off from 0.8 of it. The DAQ's anti-alias stage as the simulator and the model apply it."""
+    spec = np.fft.rfft(values)
+    k = np.arange(spec.size)
+    taper = np.clip((cutoff_harmonic - k) / max(0.2 * cutoff_harmonic, 1e-9), 0.0, 1.0)
+    return np.fft.irfft(spec * (0.5 - 0.5 * np.cos(np.pi * taper)), n=np.shape(values)[0])
+
+
 def daq_view(accel: np.ndarray, speed_rpm: float, sample_period_s: float = SAMPLE_PERIOD_S) -> np.ndarray:
     """``follower_accel_m_s2`` as the acquisition records it: the DAQ's anti-alias low-pass at 0.4 fs
     (~1.6 kHz at 4098 Hz; zero-phase, raised-cosine roll-off from 0.8 of the cutoff), applied to the periodic
     revolution at constant speed — the same filter drivers/simulator.py applies. Use it to compare with
     measured peaks."""
     period = 60.0 / speed_rpm
-    cutoff = 0.4 / sample_period_s * period                   # in harmonics of the crank frequency
-    spec = np.fft.rfft(accel)
-    k = np.arange(spec.size)
-    taper = np.clip((cutoff - k) / (0.2 * cutoff), 0.0, 1.0)
-    return np.fft.irfft(spec * (0.5 - 0.5 * np.cos(np.pi * taper)), n=accel.size)
+    return lowpass_periodic(accel, 0.4 / sample_period_s * period)  # cutoff in harmonics of the crank frequency
 
 
 def thesis_table(law: ContactLaw | None = None) -> str:

@@ -30,6 +30,7 @@ from labrig.drivers.sensors import (
     Tachometer,
 )
 from labrig.analysis.mechanism import COUPLERS
+from labrig.analysis.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
 
 SAMPLE_PERIOD_NS = 244_000
@@ -201,7 +202,7 @@ class RigSignals:
         # the flywheel and the motor's electrical time constant keep impact spikes out of the current:
         # the supply sees the torque demand low-passed to the drive's bandwidth
         bandwidth_harmonic = self.drive.current_bandwidth_Hz * period
-        current = self.drive.no_load_current_A + _periodic_lowpass(c.input_torque_Nm, bandwidth_harmonic) / (
+        current = self.drive.no_load_current_A + lowpass_periodic(c.input_torque_Nm, bandwidth_harmonic) / (
             self.drive.pulley_ratio * self.drive.torque_constant_Nm_per_A
         )
         from labrig.analysis.strain import BridgeConfig, microstrain_to_volts
@@ -211,7 +212,7 @@ class RigSignals:
                                   gauge_factor=b.gauge_factor, gauge_resistance_ohm=b.gauge_resistance_ohm,
                                   lead_resistance_ohm=b.lead_resistance_ohm)
         return {
-            "accel": _periodic_lowpass(c.follower_accel_m_s2, cutoff_harmonic),
+            "accel": lowpass_periodic(c.follower_accel_m_s2, cutoff_harmonic),
             "current": current,
             "strain": c.strain_top_microstrain,
             "strain_V": microstrain_to_volts(c.strain_top_microstrain, bridge_cfg) + b.zero_offset_V,
@@ -369,16 +370,6 @@ def _cumtrapz(y: np.ndarray, x: np.ndarray) -> np.ndarray:
     out = np.zeros_like(x, dtype=np.float64)
     out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
     return out
-
-
-def _periodic_lowpass(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
-    """Zero-phase low-pass of one period of a periodic signal, raised-cosine roll-off to the cutoff."""
-    spectrum = np.fft.rfft(values)
-    k = np.arange(spectrum.size)
-    start = 0.8 * cutoff_harmonic
-    taper = np.clip((cutoff_harmonic - k) / max(cutoff_harmonic - start, 1e-9), 0.0, 1.0)
-    taper = 0.5 - 0.5 * np.cos(np.pi * taper)
-    return np.fft.irfft(spectrum * taper, n=values.size)
 
 
 class SimulatedDaq:

@@ -42,6 +42,8 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
                            echo: Callable[[str], None] | None = None) -> dict:
     """Integrate the model for ``duration_s`` and write it as a session; returns a summary dict."""
     from labrig.analysis.clearance import ClearanceJoint, impact_events, simulate
+    from labrig.analysis.contact import rig_contact_law
+    from labrig.analysis.response import lowpass_periodic
     from labrig.analysis.flexible import BucklingWarning, beam_modes, strain_midspan
     from labrig.analysis.kinematics import kinematics
     from labrig.analysis.mechanism import default_mechanism
@@ -77,7 +79,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
         }
         model = "ideal joint: rigid kinematics + kinetostatics + periodic modal strain"
     else:
-        joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3)
+        joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, law=rig_contact_law())
         # output on a half-sample grid: a sampled accelerometer sees the acceleration averaged over its
         # sample period (as in labrig.analysis.response), i.e. the change of velocity across the period
         t_half = np.arange(2 * n + 1) * (0.5 * SAMPLE_PERIOD_S)
@@ -91,6 +93,8 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
         accel = np.empty(n)
         accel[1:] = (v_sensor[3:2 * n:2] - v_sensor[1:2 * n - 2:2]) / SAMPLE_PERIOD_S
         accel[0] = full.alpha4[0] * r_sensor
+        # and behind the DAQ's anti-alias filter (0.4 fs), like a recording (the record wraps at its ends)
+        accel = lowpass_periodic(accel, 0.4 * n)
         top, bottom = strain_midspan(res.modal_q[at], modes) if modes is not None else (np.zeros(n), np.zeros(n))
         values = {
             "accel": accel,
@@ -102,7 +106,8 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
             "phase": res.phase[at],
         }
         impacts_t = impact_events(res)[1]
-        model = f"clearance joint ({res.stats.get('method')}), {N_MODES} coupler modes"
+        model = (f"clearance joint ({res.stats.get('method')}, rig contact law, friction {joint.law.friction}), "
+                 f"{N_MODES} coupler modes; accel box-car + 0.4 fs anti-alias like the DAQ")
     specs = [ChannelSpec(name=name, physical_name=phys, units=units, scale=scale, offset=0.0, raw_dtype="int32",
                          sensor="model", calibration={"scale_per_count": scale, "source": "labrig model"})
              for name, phys, units, scale in MODEL_CHANNELS]
