@@ -28,10 +28,14 @@ class Serial(SerialBase):
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
         try:
-            self.device = SimulatedDaq(SimConfig.from_url(self.port))
+            self.device = self._make_device(self.port)
         except LabrigError as exc:
             raise SerialException(str(exc)) from exc
         self.is_open = True
+
+    def _make_device(self, url: str):
+        """The device at the other end of the link (subclasses: other sources, e.g. replay://)."""
+        return SimulatedDaq(SimConfig.from_url(url))
 
     def close(self) -> None:
         self.is_open = False

@@ -67,6 +67,13 @@ class AcquisitionResult:
     achieved_rate_hz: float
     warnings: list[str] = field(default_factory=list)
 
+    def describe(self, source: str = "") -> str:
+        """One line for people: path, samples, status, gaps, corrupt frames."""
+        origin = f" replayed from {source}" if source else ""
+        return (f"{self.path}: {self.n_samples} samples ({self.duration_s:.3f} s){origin}, status {self.status}"
+                f"{' (' + self.reason + ')' if self.reason else ''}, {len(self.gaps)} gap(s), "
+                f"{self.corrupt_frames} corrupt frame(s)")
+
     def summary(self) -> dict[str, Any]:
         return {
             "path": str(self.path), "n_samples": self.n_samples, "duration_s": self.duration_s,

@@ -147,9 +147,7 @@ def acquire(
     if as_json:
         _echo_json(result.summary())
     else:
-        typer.echo(f"{result.path}: {result.n_samples} samples ({result.duration_s:.3f} s), status {result.status}"
-                   f"{' (' + result.reason + ')' if result.reason else ''}, {len(result.gaps)} gap(s), "
-                   f"{result.corrupt_frames} corrupt frame(s)")
+        typer.echo(result.describe())
         for w in result.warnings:
             typer.echo(f"warning: {w}", err=True)
     if result.status != "complete":

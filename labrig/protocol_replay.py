@@ -7,14 +7,11 @@ end is a :class:`labrig.replay.ReplayDaq`: the simulated device of ``sim://`` fe
 Options: ``rate=real|max``, ``loop=0|1`` and the simulator's device options (``frame``, ``corrupt``,
 ``drop``, ``stall_after``, ``stall``, ``disconnect_after``, ``seed``, ``stream``).
 
-Everything but opening and closing is :class:`labrig.drivers.protocol_sim.Serial`.
+Everything but making the device and closing is :class:`labrig.drivers.protocol_sim.Serial`.
 """
 from __future__ import annotations
 
-from serial.serialutil import SerialException
-
 from labrig.drivers import protocol_sim
-from labrig.errors import LabrigError
 from labrig.replay import ReplayDaq, open_replay_device
 
 
@@ -23,16 +20,8 @@ class Serial(protocol_sim.Serial):
 
     device: ReplayDaq | None
 
-    def open(self) -> None:
-        if self.is_open:
-            raise SerialException("Port is already open.")
-        if self._port is None:
-            raise SerialException("Port must be configured before it can be used.")
-        try:
-            self.device = open_replay_device(self.port)
-        except LabrigError as exc:
-            raise SerialException(str(exc)) from exc
-        self.is_open = True
+    def _make_device(self, url: str) -> ReplayDaq:
+        return open_replay_device(url)
 
     def close(self) -> None:
         device, self.device = self.device, None

@@ -401,9 +401,7 @@ def replay_command(
 
         typer.echo(json.dumps(result.summary(), indent=2, default=str))
     else:
-        typer.echo(f"{result.path}: {result.n_samples} samples ({result.duration_s:.3f} s) replayed from {file}, "
-                   f"status {result.status}{' (' + result.reason + ')' if result.reason else ''}, "
-                   f"{len(result.gaps)} gap(s), {result.corrupt_frames} corrupt frame(s)")
+        typer.echo(result.describe(source=str(file)))
         for w in result.warnings:
             typer.echo(f"warning: {w}", err=True)
     if result.status != "complete":
