@@ -17,8 +17,9 @@ from labrig.drivers.sensors import Sensor, sensors_from_identification
 from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
 
 DEFAULT_READ_TIMEOUT_S = 0.05
-STREAM_BATCH_S = 0.1  # while streaming, let frames collect: ~10 decodes/s instead of one per frame (CPU)
+STREAM_BATCH_S = 0.2  # while streaming, let frames collect: ~5 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
+MAX_READ_BYTES = 1 << 20
 
 
 def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_READ_TIMEOUT_S):
@@ -62,6 +63,7 @@ class DaqDevice:
         self._seq = 0
         self._pending: list[protocol.DecodeResult] = []
         self._streaming = self.passive
+        self._lost_port: Exception | None = None
         self.sensors: dict[str, Sensor] = {}
         if identification is not None:
             self.sensors = sensors_from_identification(identification["channels"])
@@ -131,19 +133,31 @@ class DaqDevice:
         """Whatever the device sent since the last call (waits up to the transport timeout)."""
         if self._pending:
             return self._pending.pop(0)
+        if self._lost_port is not None:
+            raise DisconnectedError(f"{self.url}: port lost ({self._lost_port}); check the cable and that the device is powered")
         return self._read_decode()
 
     def _read_decode(self) -> protocol.DecodeResult:
+        chunks: list[bytes] = []
         try:
-            waiting = self.transport.in_waiting
-            if self._streaming and waiting < STREAM_BATCH_BYTES:
-                # let a batch of frames collect before decoding (only what is waiting is read, so
-                # nothing already received is lost if the port then goes away)
-                time.sleep(STREAM_BATCH_S)
+            if self._streaming and self.transport.in_waiting < STREAM_BATCH_BYTES:
+                time.sleep(STREAM_BATCH_S)  # let a batch of frames collect: one decode per batch
+            # take everything waiting (a tty hands it over a few KiB at a time); only what is waiting is
+            # read, so nothing already received is lost if the port then goes away
+            total = 0
+            while total < MAX_READ_BYTES:
                 waiting = self.transport.in_waiting
-            data = self.transport.read(max(1, waiting))
+                if not waiting:
+                    break
+                chunks.append(self.transport.read(waiting))
+                total += len(chunks[-1])
+            if not chunks:
+                chunks.append(self.transport.read(1))  # nothing there: wait up to the port timeout
         except (serial.SerialException, OSError) as exc:
-            raise DisconnectedError(f"{self.url}: port lost ({exc}); check the cable and that the device is powered") from None
+            if not chunks:
+                raise DisconnectedError(f"{self.url}: port lost ({exc}); check the cable and that the device is powered") from None
+            self._lost_port = exc  # deliver what arrived first; report the loss on the next read
+        data = b"".join(chunks)
         return self.decoder.feed(data)
 
     def _write(self, data: bytes) -> None:

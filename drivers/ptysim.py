@@ -67,8 +67,8 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
             except Exception:  # disconnect_after reached: behave like an unplugged cable
                 break
             if device.disconnected:
-                _drain(master, backlog, timeout_s=0.5)
-                _wait_until_read(slave, timeout_s=0.5)  # then the cable goes: what was sent has arrived
+                _drain(master, backlog, timeout_s=1.0)
+                _wait_until_read(slave, timeout_s=1.0)  # then the cable goes: what was sent has arrived
                 disconnected = True
                 break
             if len(backlog) > MAX_BACKLOG_BYTES:
@@ -99,17 +99,24 @@ def _drain(fd: int, backlog: bytearray, timeout_s: float) -> None:
                 pass
 
 
-def _wait_until_read(slave: int, timeout_s: float) -> None:
-    """Wait until the reader has taken what is queued on the tty (FIONREAD on the slave side)."""
+def _wait_until_read(slave: int, timeout_s: float, quiet_s: float = 0.05) -> None:
+    """Wait until the reader has taken what is queued on the tty: FIONREAD on the slave side stays 0
+    for ``quiet_s`` (the kernel refills the read buffer from its flip buffer right after each read)."""
     deadline = time.monotonic() + timeout_s
     buf = array.array("i", [0])
+    empty_since = None
     while time.monotonic() < deadline:
         try:
             fcntl.ioctl(slave, termios.FIONREAD, buf, True)
         except OSError:
             return
+        now = time.monotonic()
         if buf[0] == 0:
-            return
+            empty_since = empty_since or now
+            if now - empty_since >= quiet_s:
+                return
+        else:
+            empty_since = None
         time.sleep(0.005)
 
 
