@@ -11,7 +11,10 @@ Method (docs/analysis.md):
    loud bursts (> 5 sigma) masked out (bursts can cover ~20 % of the samples at 554 rpm); raised to the RMS
    of the samples away from loud ones if that is larger (heavy-tailed noise);
 5. ``scipy.signal.find_peaks`` on the envelope with height and prominence >= k * sigma and a refractory
-   distance (one ringing burst = one impact).
+   distance (one ringing burst = one impact);
+6. with the ideal-joint peak acceleration (``ImpactParams.ideal_peak_m_s2``; the pipeline gives it): only
+   bursts whose excess over the baseline reaches ``min_excess_fraction`` x that peak (an impact is a transient
+   on the rigid-body acceleration scale, not any ripple above the noise). Without it: step 5 alone.
 
 Streaming: :class:`ImpactStream` / :func:`detect_impacts_chunked` process a long signal in chunks with an
 overlap and give the same impacts as :func:`detect_impacts` on the whole array, because every step depends
@@ -33,7 +36,8 @@ from labrig.errors import AnalysisError
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4): MAD of a normal distribution -> standard deviation
 
-IMPACT_COLUMNS = ("t_s", "sample", "revolution", "crank_angle_deg", "peak_m_s2", "prominence_m_s2", "envelope_m_s2")
+IMPACT_COLUMNS = ("t_s", "sample", "revolution", "crank_angle_deg", "peak_m_s2", "prominence_m_s2", "envelope_m_s2",
+                  "excess_m_s2")
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,20 @@ class ImpactParams:
         onset is the physical impact instant. ``"peak"``: the largest |hp| at the envelope maximum.
     onset_fraction : float
         Level of the onset search as a fraction of the envelope peak (see ``locate``).
+    ideal_peak_m_s2 : float or None
+        Peak |a| of the ideal-joint (rigid-body) sensor-axis acceleration for the session's conditions (m/s^2),
+        the scale of the impact definition (an impact is a spike that stands out of the ideal-joint curve by a
+        sizeable fraction of that curve's own peak; ``response.visible_impacts`` uses 1.0 x). ``None``
+        (default, no model): no such test, only the noise thresholds above — every transient 4 sigma above
+        the noise counts, including small deterministic ripple (stick-slip of the journal in the sleeve).
+    min_excess_fraction : float
+        With ``ideal_peak_m_s2``: a detection is kept only if its excess — max |residual| over the burst, from
+        ``peak_window_s`` before the onset to ``peak_window_s`` after the envelope peak — reaches
+        ``max(threshold_sigma * sigma, min_excess_fraction * ideal_peak_m_s2)``. The residual is
+        ``accel - baseline`` when a baseline (the ideal-joint curve at the crank angle) is given — the same
+        quantity the impact definition measures — else the high-passed signal, which keeps only the part of a
+        spike above ``highpass_hz`` and so under-reads slow spikes (give the baseline where a model exists).
+        0.85: see docs/analysis.md §2 (physical argument and sensitivity scan).
     """
 
     highpass_hz: float | None = 700.0
@@ -97,6 +115,8 @@ class ImpactParams:
     peak_window_s: float = 0.002
     locate: str = "onset"
     onset_fraction: float = 0.5
+    ideal_peak_m_s2: float | None = None
+    min_excess_fraction: float = 0.85
 
     def context_samples(self, fs: float) -> int:
         """Samples of context each side of a sample on which its detection depends (for chunk overlap)."""
@@ -109,7 +129,8 @@ class ImpactTable:
 
     ``t_s`` (s, absolute sample / fs), ``sample`` (absolute index), ``revolution`` (-1 if no crank angle),
     ``crank_angle_deg`` (0..360, NaN if no crank angle), ``peak_m_s2`` (max |raw acceleration| near the
-    impact), ``prominence_m_s2`` (envelope prominence above the high-passed baseline), ``envelope_m_s2``.
+    impact), ``prominence_m_s2`` (envelope prominence above the high-passed baseline), ``envelope_m_s2``,
+    ``excess_m_s2`` (max |accel - baseline| over the burst, or max |high-passed| without a baseline).
     Also: ``noise_m_s2`` (sigma used), ``n_samples`` and ``sample_offset`` of the analysed signal.
     """
 
@@ -120,6 +141,7 @@ class ImpactTable:
     peak_m_s2: np.ndarray
     prominence_m_s2: np.ndarray
     envelope_m_s2: np.ndarray
+    excess_m_s2: np.ndarray
     noise_m_s2: float = float("nan")
     fs: float = FS
 
@@ -139,7 +161,7 @@ class ImpactTable:
     def empty(cls, fs: float = FS, noise_m_s2: float = float("nan")) -> "ImpactTable":
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.int64)
-        return cls(z, zi, zi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), noise_m_s2, fs)
+        return cls(z, zi, zi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), noise_m_s2, fs)
 
     @classmethod
     def concatenate(cls, tables: list["ImpactTable"]) -> "ImpactTable":
@@ -213,13 +235,20 @@ def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams 
     return sigma
 
 
-def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float) -> tuple[np.ndarray, ...]:
-    """Impacts of an in-memory residual signal ``x`` (baseline already removed): local indices and values."""
+def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
+                 raw_residual: bool = False) -> tuple[np.ndarray, ...]:
+    """Impacts of an in-memory residual signal ``x`` (baseline already removed): local indices and values.
+
+    ``raw_residual``: ``x`` is ``accel - baseline`` (the excess is measured on it, else on the high-pass)."""
     hp = highpass(x, fs, params)
     mag = np.abs(hp)
     env_n = max(int(round(params.envelope_s * fs)), 1)
     # RMS envelope (short-time energy detector): sums the burst energy over ~1 ms, noise averages down
-    env = np.sqrt(ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")) if env_n > 1 else mag
+    if env_n > 1:
+        env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
+        np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
+    else:
+        env = mag
     height = max(params.threshold_sigma * noise, params.min_height_m_s2)
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
@@ -247,7 +276,14 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float) -
             raise AnalysisError(f"ImpactParams.locate must be 'onset' or 'peak', got {params.locate!r}")
     else:
         peaks_fine = peaks
-    return peaks_fine, props["prominences"], props["peak_heights"], peaks
+    prom, heights = props["prominences"], props["peak_heights"]
+    excess = _raw_peaks(x if raw_residual else hp, peaks_fine, fs, params, peaks)
+    if params.ideal_peak_m_s2 is not None and peaks.size:
+        # an impact is a transient on the scale of the rigid-body acceleration, not any ripple above the noise
+        floor = max(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        big = excess >= floor
+        peaks_fine, prom, heights, peaks, excess = peaks_fine[big], prom[big], heights[big], peaks[big], excess[big]
+    return peaks_fine, prom, heights, peaks, excess
 
 
 def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height: float,
@@ -345,7 +381,7 @@ def detect_impacts(
         return ImpactTable.empty(fs)
     noise = params.noise_m_s2 if params.noise_m_s2 is not None else estimate_noise(accel, fs, params, baseline=baseline)
     x = accel - baseline if baseline is not None else accel
-    idx, prom, env, env_pk = _detect_core(x, fs, params, noise)
+    idx, prom, env, env_pk, excess = _detect_core(x, fs, params, noise, raw_residual=baseline is not None)
     table = ImpactTable(
         t_s=(idx + sample_offset) / fs,
         sample=(idx + sample_offset).astype(np.int64),
@@ -354,6 +390,7 @@ def detect_impacts(
         peak_m_s2=_raw_peaks(accel, idx, fs, params, env_pk),
         prominence_m_s2=prom,
         envelope_m_s2=env,
+        excess_m_s2=excess,
         noise_m_s2=float(noise),
         fs=float(fs),
     )
@@ -438,10 +475,12 @@ class ImpactStream:
             return ImpactTable.empty(self.fs, float(self.noise))
         params = replace(self.params, noise_m_s2=float(self.noise))
         x = self._buf - self._base if self._base is not None else self._buf
-        idx, prom, env, env_pk = _detect_core(x, self.fs, params, float(self.noise))
+        idx, prom, env, env_pk, excess = _detect_core(x, self.fs, params, float(self.noise),
+                                                      raw_residual=self._base is not None)
         absolute = idx + self._buf_start
         keep = (absolute >= self._emitted) & (absolute < emit_end)
         idx, prom, env, env_pk, absolute = idx[keep], prom[keep], env[keep], env_pk[keep], absolute[keep]
+        excess = excess[keep]
         table = ImpactTable(
             t_s=absolute / self.fs,
             sample=absolute.astype(np.int64),
@@ -450,6 +489,7 @@ class ImpactStream:
             peak_m_s2=_raw_peaks(self._buf, idx, self.fs, params, env_pk),
             prominence_m_s2=prom,
             envelope_m_s2=env,
+            excess_m_s2=excess,
             noise_m_s2=float(self.noise),
             fs=self.fs,
         )

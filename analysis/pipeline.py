@@ -7,8 +7,9 @@
 
 * crank angle from the index pulses (repaired: missed / doubled pulses reported), speed-weighted with the
   tachometer between pulses;
-* impacts (:class:`labrig.analysis.impacts.ImpactStream`, chunk-exact) with revolution and crank angle, per
-  revolution counts and the session summary (impacts per revolution, angle clusters, peak statistics);
+* impacts (:class:`labrig.analysis.impacts.ImpactStream`, chunk-exact; with the session's speed and coupler
+  the ideal-joint acceleration at the crank angle is the baseline and its peak the impact scale) with
+  revolution and crank angle, per revolution counts and the session summary (impacts per revolution, angle clusters, peak statistics);
 * strain: bridge volts -> microstrain with the channel's recorded calibration, tare on the first revolution's
   mean (or the recorded zero offset, or a given voltage); model sessions' ``strain`` is microstrain already;
 * crank torque from the motor current (Kt, pulley ratio, no-load current; defaults = the simulator's
@@ -88,6 +89,13 @@ class PipelineParams:
     cycle_profiles : bool
         Accumulate the cycle-average curves over crank angle (needed by the overlay and campaign figures;
         about a quarter of the pipeline's time).
+    ideal_joint_baseline : bool
+        With the session's speed and coupler known: subtract the ideal-joint (rigid-body) sensor-axis
+        acceleration ``steady_state_cycle(speed, 0, coupler).follower_accel_m_s2`` at the crank angle (linear
+        between the index pulses) before impact detection, and set ``impacts.ideal_peak_m_s2`` to its peak
+        |a| (unless given), so an impact is a spike above that curve of at least
+        ``impacts.min_excess_fraction`` x its peak (docs/analysis.md §2). Off, or without conditions: the
+        noise thresholds only.
     """
 
     impacts: ImpactParams = field(default_factory=ImpactParams)
@@ -105,6 +113,7 @@ class PipelineParams:
     model_comparison: bool = True
     keep_revolutions: int = 12
     cycle_profiles: bool = True
+    ideal_joint_baseline: bool = True
 
 
 # ----------------------------------------------------------------------------------------------- helpers
@@ -323,7 +332,7 @@ def _open(path_or_reader):
     return open_session(path_or_reader), True
 
 
-def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 20, params: PipelineParams | None = None
+def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 18, params: PipelineParams | None = None
                     ) -> SessionAnalysis:
     """Analyse a session in chunks (see the module docstring).
 
@@ -331,7 +340,8 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 20, params: Pip
     ----------
     path_or_reader : str, Path or SessionReader-like
     chunk_samples : int
-        Samples read per chunk (bounds memory; the result does not depend on it).
+        Samples read per chunk (bounds memory; the result does not depend on it). Default 2**18 (64 s):
+        faster and leaner than 2**20 on a 1 h session (docs/analysis.md §6).
     params : PipelineParams
 
     Returns
@@ -390,7 +400,30 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     names = ["accel"] + [n for n in (speed_name, strain_name, torque_name) if n]
     rails = {n: _rails(channels[n]) for n in names}
 
-    stream = ImpactStream(fs, p.impacts)
+    ideal = _ideal_joint_curve(dict(reader.conditions or {})) if p.ideal_joint_baseline else None
+    impact_params = p.impacts
+    if ideal is not None and impact_params.ideal_peak_m_s2 is None:
+        impact_params = replace(impact_params, ideal_peak_m_s2=ideal[2])
+        p = replace(p, impacts=impact_params)  # the result records the scale used
+        n_grid = ideal[1].size
+        ideal_ext = np.append(ideal[1], ideal[1][0])  # one period on grid positions 0..n (uniform grid)
+        ideal_pos = np.arange(n_grid + 1, dtype=float)
+        pulses_f = pulses.astype(float)
+        pulse_pos = n_grid * np.arange(pulses.size, dtype=float)
+
+        def ideal_at(lo: int, hi: int) -> np.ndarray:
+            """Ideal-joint curve at samples lo..hi-1: the crank angle linear between the index pulses (the
+            values of ``crank_angle_at``, extrapolated with the first / last interval; chunk-independent),
+            computed in place (two chunk-sized temporaries)."""
+            pos = np.arange(lo, hi, dtype=float)
+            head, tail = pos < pulses_f[0], pos > pulses_f[-1]
+            ext_head = pulse_pos[0] - (pulses_f[0] - pos[head]) * (n_grid / (pulses_f[1] - pulses_f[0]))
+            ext_tail = pulse_pos[-1] + (pos[tail] - pulses_f[-1]) * (n_grid / (pulses_f[-1] - pulses_f[-2]))
+            pos = np.interp(pos, pulses_f, pulse_pos)
+            pos[head], pos[tail] = ext_head, ext_tail
+            np.mod(pos, n_grid, out=pos)
+            return np.interp(pos, ideal_pos, ideal_ext)
+    stream = ImpactStream(fs, impact_params)
     impact_parts: list[ImpactTable] = []
     pending: list[ImpactTable] = []
     sat_counts = dict.fromkeys(names, 0)
@@ -515,7 +548,10 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         if gmask.any():
             accel = accel.copy()
             accel[gmask] = 0.0  # zero-filled raw counts would read as -1 g... bursts; impacts near gaps dropped below
-        got = stream.push(accel)
+        if ideal is not None:
+            got = stream.push(accel, ideal_at(lo, hi))
+        else:
+            got = stream.push(accel)
         if len(got):
             pending.append(got)
         buf = {n: np.concatenate((buf[n], data[n] if n != "accel" else accel)) for n in names}
@@ -649,6 +685,33 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         revolutions_accel=np.asarray(kept_rev) if kept_rev else np.zeros((0, p.n_bins)), params=p,
         truth_impacts=truth_impacts,
     )
+
+
+#: accelerometer position: distance from B toward C on the follower (= response.DEFAULT_SENSOR_DISTANCE_M)
+SENSOR_DISTANCE_M = 0.020
+
+
+def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(crank grid, ideal-joint sensor-axis acceleration, its peak |a|) for the conditions, or None.
+
+    The rigid-body acceleration of the follower point ``SENSOR_DISTANCE_M`` from B along the sensor axis n4,
+    alpha4 (L4 - d) at constant crank speed — the same curve as ``steady_state_cycle(speed, 0, coupler)
+    .follower_accel_m_s2`` (test_pipeline), computed from the kinematics alone (importing the clearance model
+    would load numba: +100 MB peak RSS)."""
+    speed, coupler = conditions.get("speed_rpm"), conditions.get("coupler")
+    if speed is None or coupler is None:
+        return None
+    try:
+        from labrig.analysis.kinematics import kinematics
+        from labrig.analysis.mechanism import default_mechanism
+
+        mech = default_mechanism(str(coupler))
+        grid = np.arange(n_grid) * (TWO_PI / n_grid)
+        a = kinematics(mech, grid, float(speed) * TWO_PI / 60.0).alpha4 * (mech.L4 - SENSOR_DISTANCE_M)
+    except (LabrigError, ValueError, KeyError, TypeError):
+        return None
+    a = np.asarray(a, dtype=float)
+    return grid, a, float(np.abs(a).max())
 
 
 def _impact_truth(reader) -> dict | None:

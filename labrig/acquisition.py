@@ -283,6 +283,7 @@ class Acquisition:
         last_progress = 0.0
         crank_rpm = float("nan")
         health_done = False
+        health_samples: list[np.ndarray] = []
         old_handler = self._install_sigterm()
         try:
             for i, dev in enumerate(self.devices):
@@ -314,6 +315,11 @@ class Acquisition:
                     if self.n_target is not None:
                         room = max(0, self.n_target - first_index)
                         raw, valid = raw[:room], valid[:room]
+                    if not health_done:  # on the first HEALTH_CHECK_SAMPLES valid samples, before they are written
+                        health_samples.append(raw[valid])
+                        if sum(len(h) for h in health_samples) >= HEALTH_CHECK_SAMPLES:
+                            health_done = True
+                            self._health(np.concatenate(health_samples)[:HEALTH_CHECK_SAMPLES])
                     lost += self._write(writer, first_index, raw, valid, readers)
                     t_last_block = time.monotonic()
                     if digital_col is not None and len(raw):
@@ -321,9 +327,6 @@ class Acquisition:
                         if edges.size:
                             writer.add_events("crank_index", first_index + edges)
                         previous_word = int(raw[-1, digital_col])
-                    if not health_done and valid.sum() >= HEALTH_CHECK_SAMPLES:
-                        health_done = True
-                        self._health(raw[valid])
                     if tach_col is not None and len(raw):
                         crank_rpm = float(specs[tach_col].scale * raw[-256:, tach_col].mean() + specs[tach_col].offset)
                     if self.n_target is not None and writer.n_samples >= self.n_target:

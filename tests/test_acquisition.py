@@ -279,3 +279,25 @@ def test_two_streams_share_one_sample_index(tmp_path):
         assert s.transport_urls == urls
     for d in devices:
         d.close()
+
+
+def test_health_check_runs_at_real_time_pace_too(tmp_path):
+    """At real time a read brings ~800 samples; the start-up check still sees its 1024 and refuses a dead input."""
+    class DeadAccelerometer(RigSignals):
+        def counts(self, first, n):
+            out = super().counts(first, n)
+            out[:, 0] = 32768
+            return out
+
+    url = "sim://rig?seed=1&rate=real"
+    port = open_port(url)
+    cfg = SimConfig.from_url(url)
+    port.device = SimulatedDaq(cfg, source=DeadAccelerometer(cfg))
+    device = DaqDevice(port, url=url)
+    try:
+        with pytest.raises(DeviceError, match="accel"):
+            Acquisition(device, tmp_path / "dead.h5", n_samples=3 * 4098, handle_signals=False).run()
+    finally:
+        device.close()
+    with open_session(tmp_path / "dead.h5") as s:
+        assert s.status == "failed" and s.n_samples < 2 * 1024

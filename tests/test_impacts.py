@@ -230,3 +230,55 @@ def test_acceleration_plot_with_impacts(tmp_path):
         path = tmp_path / f"accel.{ext}"
         plot_acceleration(sig.accel_m_s2, impacts=table, path=path)
         assert path.stat().st_size > 1_000
+
+
+def _impacts_with_ripple(speed_rpm: float, seed: int):
+    """Impacts (2-6 x the baseline peak (a decaying sinusoid peaks, sampled, at ~0.5-0.8 x its amplitude) 100 m/s^2 x (speed/277)^2) at 95/250 deg plus a
+    deterministic once-per-revolution ringing ripple of 20-40 m/s^2 at 30/170 deg (journal stick-slip scale):
+    real signal far above the noise (4 sigma ~ 12 m/s^2), but far below the rigid-body acceleration scale."""
+    bp = 100.0 * (speed_rpm / 277.0) ** 2  # the synthetic baseline's peak (speed^2 scaling)
+    sig = synthetic_acceleration(30.0, speed_rpm, noise_rms_m_s2=3.0, amplitude_range_m_s2=(2.0 * bp, 6.0 * bp),
+                                 seed=seed)
+    ripple = synthetic_acceleration(30.0, speed_rpm, impact_angles_deg=(30.0, 170.0), angle_jitter_deg=0.5,
+                                    amplitude_range_m_s2=(20.0, 40.0), noise_rms_m_s2=0.0, quantum_m_s2=0.0,
+                                    seed=seed + 1)
+    accel = sig.accel_m_s2 + ripple.accel_m_s2 - ripple.baseline_m_s2  # same crank motion, same baseline shape
+    return sig, ripple, accel
+
+
+@pytest.mark.parametrize("speed_rpm", (277.0, 554.0))
+def test_ideal_peak_scale_rejects_ripple_but_keeps_impacts(speed_rpm):
+    sig, ripple, accel = _impacts_with_ripple(speed_rpm, seed=int(speed_rpm) + 40)
+    ideal_peak = float(np.abs(sig.baseline_m_s2).max())  # the synthetic ideal-joint curve's own peak
+    assert ripple.impact_t_s.size > 200
+    # noise thresholds only (no model): the ripple bursts count as impacts too -> precision ~ 0.5
+    plain = detect_impacts(accel)
+    s_plain = score_impacts(plain.t_s, sig.impact_t_s)
+    assert s_plain["recall"] >= 0.99 and s_plain["precision"] < 0.6, s_plain
+    assert score_impacts(plain.t_s, ripple.impact_t_s)["recall"] >= 0.8  # most ripple bursts (measured 0.92 at 277 rpm)
+    # with the ideal-joint scale and baseline (as the pipeline does): only the impacts
+    params = ImpactParams(ideal_peak_m_s2=ideal_peak)
+    table = detect_impacts(accel, baseline=sig.baseline_m_s2, params=params)
+    score = score_impacts(table.t_s, sig.impact_t_s)
+    assert score["precision"] >= 0.99 and score["recall"] >= 0.99, score
+    assert np.all(table.excess_m_s2 >= params.min_excess_fraction * ideal_peak)
+    # the excess measured on the raw residual is the burst's size (its amplitude, sampled)
+    d, t = score["pairs"][:, 0], score["pairs"][:, 1]
+    assert np.all(table.excess_m_s2[d] <= sig.impact_amplitude_m_s2[t] + 20.0)
+    assert np.median(table.excess_m_s2[d] / sig.impact_amplitude_m_s2[t]) > 0.7
+    # without a baseline the excess is read on the high-passed signal (fallback): same decision here (fast bursts)
+    hp_only = detect_impacts(accel, params=params)
+    assert score_impacts(hp_only.t_s, sig.impact_t_s)["precision"] >= 0.99
+    # a scale far above the impacts removes them all: the test is not vacuous
+    assert len(detect_impacts(accel, baseline=sig.baseline_m_s2,
+                              params=ImpactParams(ideal_peak_m_s2=20.0 * ideal_peak))) == 0
+
+
+def test_ideal_peak_chunked_equals_in_memory():
+    sig, _, accel = _impacts_with_ripple(415.0, seed=77)
+    params = ImpactParams(ideal_peak_m_s2=float(np.abs(sig.baseline_m_s2).max()))
+    whole = detect_impacts(accel, baseline=sig.baseline_m_s2, params=params)
+    chunked = detect_impacts_chunked(accel, chunk_size=23_456, baselines=sig.baseline_m_s2, params=params)
+    assert len(whole) > 300
+    np.testing.assert_array_equal(chunked.sample, whole.sample)
+    np.testing.assert_allclose(chunked.excess_m_s2, whole.excess_m_s2, rtol=0, atol=1e-9)

@@ -20,7 +20,7 @@ FS = 1 / 0.000244
 
 
 def _record(directory, speed, clearance, coupler="steel-5mm", n=None, seed=1):
-    path = directory / f"s_{coupler}_{speed}_{clearance}.h5"
+    path = directory / f"s_{coupler}_{speed}_{clearance}_{n}_{seed}.h5"
     acquire(simulate=True, rate="max", n_samples=n or int(8 * FS), speed_rpm=speed, clearance_mm=clearance,
             coupler=coupler, output=path, seed=seed)
     return path
@@ -34,6 +34,12 @@ def sessions(tmp_path_factory):
         "277_0.5": _record(d, 277, 0.5),
         "277_1.0": _record(d, 277, 1.0, n=int(6 * FS)),
         "415_0": _record(d, 415, 0.0),
+        # representative subset of the slow grid (12 s each; the 8 s sessions above serve the other tests)
+        "s277_0.5": _record(d, 277, 0.5, n=int(12 * FS), seed=3),
+        "s277_1.0": _record(d, 277, 1.0, n=int(12 * FS), seed=3),
+        "s554_0.5": _record(d, 554, 0.5, n=int(12 * FS), seed=3),
+        "s554_1.0": _record(d, 554, 1.0, n=int(12 * FS), seed=3),
+        "s554_0": _record(d, 554, 0.0, n=int(12 * FS), seed=3),
         "dir": d,
     }
 
@@ -72,10 +78,11 @@ def test_chunk_size_is_validated(sessions):
 
 
 # ---------------------------------------------------------------------------------------------- impacts
-@pytest.mark.parametrize("key", ["554_0.5", "277_0.5"])
+@pytest.mark.parametrize("key", ["554_0.5", "277_0.5", "s277_0.5", "s277_1.0", "s554_0.5", "s554_1.0"])
 def test_impacts_scored_against_truth(analysed, key):
-    """Representative subset of the target grid (aluminium-3mm 554 rpm 0.5 mm, steel-5mm 277 rpm 0.5 mm);
-    the whole grid is test_grid_scores (slow)."""
+    """Representative subset of the target grid (aluminium-3mm 554 rpm 0.5 mm; steel-5mm 277 and 554 rpm at
+    0.5 and 1 mm, where the stick-slip ripple made the noise-only detector's precision 0.5-0.8); the whole grid
+    is test_grid_scores (slow)."""
     a = analysed[key]
     assert a.score is not None
     assert a.score["precision"] >= 0.95 and a.score["recall"] >= 0.95, a.score
@@ -87,13 +94,40 @@ def test_impacts_scored_against_truth(analysed, key):
     assert min(abs(o) for o in off) < 8.0
 
 
-def test_ideal_joint_has_almost_no_false_impacts(analysed):
-    a = analysed["415_0"]
+@pytest.mark.parametrize("key", ["415_0", "s554_0"])
+def test_ideal_joint_has_almost_no_false_impacts(analysed, key):
+    a = analysed[key]
     n_rev = a.crank["n_revolutions"]
     assert n_rev > 40
     assert len(a.impacts) <= n_rev / 10
     assert a.predictions["model_deg"] == []
     assert len(a.predictions["impact_rule_deg"]) >= 2  # the rule always predicts sign changes of M_A
+
+
+def test_ripple_is_signal_but_not_an_impact(analysed, sessions):
+    """Without the ideal-joint scale (noise thresholds only) the journal's stick-slip ripple is detected too:
+    the precision target fails; with it (the default) every detection stands out of the ideal-joint curve by
+    at least min_excess_fraction x its peak."""
+    a = analysed["s554_1.0"]
+    peak = a.params.impacts.ideal_peak_m_s2
+    assert peak == pytest.approx(481.0, rel=0.02)  # steel-5mm, 554 rpm: alpha4 (L4 - 20 mm) peak
+    assert np.all(a.impacts.excess_m_s2 >= a.params.impacts.min_excess_fraction * peak)
+    plain = analyse_session(sessions["s554_1.0"], params=PipelineParams(ideal_joint_baseline=False))
+    assert plain.params.impacts.ideal_peak_m_s2 is None
+    assert plain.score["recall"] >= 0.95 and plain.score["precision"] < 0.8, plain.score
+
+
+def test_ideal_joint_curve_is_the_models():
+    from labrig.analysis.pipeline import _ideal_joint_curve
+    from labrig.analysis.response import steady_state_cycle
+
+    for coupler, speed in (("steel-5mm", 277.0), ("aluminium-3mm", 554.0)):
+        grid, a, peak = _ideal_joint_curve({"speed_rpm": speed, "coupler": coupler})
+        cyc = steady_state_cycle(speed, 0.0, coupler)
+        np.testing.assert_allclose(grid, cyc.crank_angle_rad, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a, cyc.follower_accel_m_s2, rtol=1e-9, atol=1e-9)
+        assert peak == pytest.approx(np.abs(cyc.follower_accel_m_s2).max())
+    assert _ideal_joint_curve({"speed_rpm": 277.0}) is None
 
 
 def test_impacts_annotated_with_revolution_and_angle(analysed, sessions):
@@ -255,18 +289,19 @@ def test_overlay_axes_and_model_text(analysed):
 def test_campaign_table_and_grids(analysed, tmp_path):
     from labrig.analysis.campaign import campaign_table, plot_clearance_grid, plot_coupler_comparison, plot_strain_grid
 
-    df = campaign_table(list(analysed.values()))
+    base = [analysed[k] for k in ("554_0.5", "277_0.5", "277_1.0", "415_0")]
+    df = campaign_table(base)
     assert len(df) == 4 and list(df["coupler"]) == ["aluminium-3mm"] + ["steel-5mm"] * 3
     assert list(df["clearance_mm"][1:]) == [0.0, 0.5, 1.0]
     row = df[df["speed_rpm"] == 554].iloc[0]
     assert row["impacts_per_revolution"] == pytest.approx(1.0, abs=0.05)
     assert row["peak_accel_m_s2"] > df[df["speed_rpm"] == 415].iloc[0]["peak_accel_m_s2"]
     assert (df["peak_torque_Nm"] > 0).all() and (df["peak_strain_microstrain"] > 0).all()
-    assert plot_clearance_grid(list(analysed.values()), path=tmp_path / "g.png") is not None
+    assert plot_clearance_grid(base, path=tmp_path / "g.png") is not None
     assert (tmp_path / "g.png").stat().st_size > 10_000
-    assert plot_coupler_comparison(list(analysed.values())) is None  # no flexible coupler at 1 mm
-    assert plot_coupler_comparison(list(analysed.values()), clearance_mm=0.5) is None  # no rigid one at 554 rpm 0.5 mm
-    assert plot_strain_grid(list(analysed.values())) is not None
+    assert plot_coupler_comparison(base) is None  # no flexible coupler at 1 mm
+    assert plot_coupler_comparison(base, clearance_mm=0.5) is None  # no rigid one at 554 rpm 0.5 mm
+    assert plot_strain_grid(base) is not None
 
 
 # ---------------------------------------------------------------------------------------------- full grid (slow)
