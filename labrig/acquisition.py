@@ -280,6 +280,7 @@ class Acquisition:
         corrupt = 0
         lost = 0
         t_start = t_last_block = time.monotonic()
+        first_block: tuple[float, int] | None = None  # (arrival time, samples so far) of the first block
         last_progress = 0.0
         crank_rpm = float("nan")
         health_done = False
@@ -322,6 +323,9 @@ class Acquisition:
                             self._health(np.concatenate(health_samples)[:HEALTH_CHECK_SAMPLES])
                     lost += self._write(writer, first_index, raw, valid, readers)
                     t_last_block = time.monotonic()
+                    received = aligner.written  # before trimming to the requested count
+                    if first_block is None:
+                        first_block = (t_last_block, received)
                     if digital_col is not None and len(raw):
                         edges = self.digital.rising_edges(raw[:, digital_col], previous_word)
                         if edges.size:
@@ -381,11 +385,15 @@ class Acquisition:
         except LabrigError:
             if error is None:
                 raise
-        elapsed = max(t_last_block - t_start, 1e-9)  # streaming time: start command to the last block
+        # the device's sample rate as received: samples after the first block over the time they took to arrive
+        if first_block is not None and t_last_block > first_block[0]:
+            achieved = (received - first_block[1]) / (t_last_block - first_block[0])
+        else:
+            achieved = writer.n_samples / max(t_last_block - t_start, 1e-9)
         result = AcquisitionResult(
             path=self.output, n_samples=writer.n_samples, duration_s=writer.n_samples * SAMPLE_PERIOD_S,
             status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,
-            achieved_rate_hz=writer.n_samples / elapsed, warnings=self.warnings,
+            achieved_rate_hz=achieved, warnings=self.warnings,
         )
         if error is not None:
             raise type(error)(f"{error} — the session {self.output} was closed with the {writer.n_samples} samples recorded before") from None
