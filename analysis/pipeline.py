@@ -332,7 +332,7 @@ def _open(path_or_reader):
     return open_session(path_or_reader), True
 
 
-def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 18, params: PipelineParams | None = None
+def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None
                     ) -> SessionAnalysis:
     """Analyse a session in chunks (see the module docstring).
 
@@ -340,8 +340,8 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 18, params: Pip
     ----------
     path_or_reader : str, Path or SessionReader-like
     chunk_samples : int
-        Samples read per chunk (bounds memory; the result does not depend on it). Default 2**18 (64 s):
-        faster and leaner than 2**20 on a 1 h session (docs/analysis.md §6).
+        Samples read per chunk (bounds memory; the result does not depend on it). Default 2**17 (32 s):
+        on a 1 h session 266 MB peak RSS at the same speed as 2**18 (301-313 MB) and 2**20 (453 MB).
     params : PipelineParams
 
     Returns

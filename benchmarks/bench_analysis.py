@@ -222,7 +222,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--session", type=Path, default=None, help="benchmark analyse_session on this session file")
     ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
-    ap.add_argument("--chunk-samples", type=int, default=1 << 18)  # analyse_session's default
+    ap.add_argument("--chunk-samples", type=int, default=1 << 17)  # analyse_session's default
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
