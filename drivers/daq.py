@@ -17,7 +17,7 @@ from labrig.drivers.sensors import Sensor, sensors_from_identification
 from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
 
 DEFAULT_READ_TIMEOUT_S = 0.05
-STREAM_BATCH_S = 0.2  # while streaming, let frames collect: ~5 decodes/s instead of one per frame (CPU)
+STREAM_BATCH_S = 0.4  # while streaming, let frames collect: ~2.5 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
 MAX_READ_BYTES = 1 << 20
 

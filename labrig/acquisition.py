@@ -33,7 +33,7 @@ from labrig.session import ChannelSpec, SessionWriter
 
 QUEUE_BLOCKS = 1024
 PROGRESS_INTERVAL_S = 0.25
-FLUSH_INTERVAL_S = 0.5  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
+FLUSH_INTERVAL_S = 0.9  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
 HEALTH_CHECK_SAMPLES = 1024
 MAX_TRUTH_SAMPLES = 10 * 60 * 4098  # per-sample truth arrays up to 10 min; impact truth always
 

@@ -130,7 +130,9 @@ def test_info_on_a_live_session(tmp_path):
         first = live_info()
         while first["n_samples"] == 0 and time.monotonic() < deadline:  # the first HDF5 flush may take a moment
             first = live_info()
-        time.sleep(0.6)
+        from labrig.acquisition import FLUSH_INTERVAL_S
+
+        time.sleep(FLUSH_INTERVAL_S + 0.4)  # a live reader sees what the writer flushed (at least once a second)
         second = live_info()
         assert second["n_samples"] > first["n_samples"] > 0
     finally:
