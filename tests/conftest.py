@@ -28,3 +28,20 @@ def tiny_fs(tmp_path, request):
         subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+
+
+def dead_accelerometer_device(url: str):
+    """A simulated DAQ (``url``) whose accelerometer input is open: it reads 0 V, to the count."""
+    from labrig.drivers.daq import DaqDevice, open_port
+    from labrig.drivers.simulator import RigSignals, SimConfig, SimulatedDaq
+
+    class Unplugged(RigSignals):
+        def counts(self, first, n):
+            out = super().counts(first, n)
+            out[:, 0] = 32768
+            return out
+
+    port = open_port(url)
+    cfg = SimConfig.from_url(url)
+    port.device = SimulatedDaq(cfg, source=Unplugged(cfg))
+    return DaqDevice(port, url=url)

@@ -150,6 +150,7 @@ def test_unplugged_pty_stops_within_a_second_and_keeps_the_data(tmp_path):
         proc.kill()
         proc.wait()
     assert unplugged_at, "the simulator did not report its disconnect"
+    print(f"stopped {raised_at - unplugged_at[0]:.3f} s after the unplug")
     assert raised_at - unplugged_at[0] < 1.0, "acquisition must stop within 1 s of the unplug"
     with open_session(out) as s:
         assert s.status == "interrupted"
@@ -283,17 +284,9 @@ def test_two_streams_share_one_sample_index(tmp_path):
 
 def test_health_check_runs_at_real_time_pace_too(tmp_path):
     """At real time a read brings ~800 samples; the start-up check still sees its 1024 and refuses a dead input."""
-    class DeadAccelerometer(RigSignals):
-        def counts(self, first, n):
-            out = super().counts(first, n)
-            out[:, 0] = 32768
-            return out
+    from conftest import dead_accelerometer_device
 
-    url = "sim://rig?seed=1&rate=real"
-    port = open_port(url)
-    cfg = SimConfig.from_url(url)
-    port.device = SimulatedDaq(cfg, source=DeadAccelerometer(cfg))
-    device = DaqDevice(port, url=url)
+    device = dead_accelerometer_device("sim://rig?seed=1&rate=real")
     try:
         with pytest.raises(DeviceError, match="accel"):
             Acquisition(device, tmp_path / "dead.h5", n_samples=3 * 4098, handle_signals=False).run()

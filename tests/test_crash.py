@@ -20,7 +20,7 @@ from labrig.session import open_session, recover
 FS = 1 / 0.000244
 
 
-def _kill_trial(tmp_path: Path, trial: int, delay_s: float) -> None:
+def _check_kill_trial(tmp_path: Path, trial: int, delay_s: float) -> None:
     out = tmp_path / f"crash{trial}.h5"
     journal = Path(str(out) + ".journal")
     proc = subprocess.Popen([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "60",
@@ -59,10 +59,10 @@ def _kill_trial(tmp_path: Path, trial: int, delay_s: float) -> None:
 
 @pytest.mark.parametrize("trial", range(10))
 def test_sigkill_at_random_moment(tmp_path, trial):
-    _kill_trial(tmp_path, trial, random.Random(trial).uniform(0.05, 1.2))
+    _check_kill_trial(tmp_path, trial, random.Random(trial).uniform(0.05, 1.2))
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("trial", range(10, 50))
 def test_sigkill_at_random_moment_many(tmp_path, trial):
-    _kill_trial(tmp_path, trial, random.Random(trial).uniform(0.0, 3.0))
+    _check_kill_trial(tmp_path, trial, random.Random(trial).uniform(0.0, 3.0))

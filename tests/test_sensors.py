@@ -288,22 +288,12 @@ def test_the_simulated_rig_is_healthy_at_all_speeds():
 
 def test_acquisition_refuses_a_dead_accelerometer(tmp_path):
     """End to end: the simulated DAQ with its accelerometer unplugged; the session is closed as failed."""
+    from conftest import dead_accelerometer_device
+
     from labrig.acquisition import Acquisition
-    from labrig.drivers.daq import DaqDevice, open_port
-    from labrig.drivers.simulator import SimulatedDaq
     from labrig.session import open_session
 
-    class Unplugged(RigSignals):
-        def counts(self, first, n):
-            out = super().counts(first, n)
-            out[:, 0] = 32768  # an open input reads 0 V, to the count
-            return out
-
-    url = "sim://rig?seed=1&rate=max"
-    port = open_port(url)
-    cfg = SimConfig.from_url(url)
-    port.device = SimulatedDaq(cfg, source=Unplugged(cfg))
-    device = DaqDevice(port, url=url)
+    device = dead_accelerometer_device("sim://rig?seed=1&rate=max")
     out = tmp_path / "dead.h5"
     try:
         with pytest.raises(DeviceError, match="accel: channel reads a constant 32768 counts"):
