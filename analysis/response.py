@@ -214,7 +214,9 @@ def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float
 
     1. Spikes: local maxima of the excess |accel - accel_ideal| that reach ``threshold``.
     2. Spikes within ``merge_rad`` of crank rotation after the first spike of a group are its rebounds and
-       ringing: one impact per group (groups wrap round the revolution).
+       ringing: one impact per group (groups wrap round the revolution). The window counts from the group's
+       first contact onset when that comes later than its first spike (the anti-alias filter's pre-ringing
+       precedes the contact), so a burst is not split by its own pre-echo.
     3. Cause: the contact onsets from ``cause_lead_rad`` before the group's first spike (the recorded peak
        lags the first contact by up to ~0.8 ms: DAQ filter, rebound into persistent contact) to ``lead_rad``
        after its last one. The impact's angle is that of the first of them (the rebounds follow it) and its
@@ -249,6 +251,24 @@ def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float
     th_on = np.asarray(onset_angle_rad, dtype=float)
     pk_on = np.asarray(onset_peak_force_N, dtype=float)
     fn = np.asarray(normal_force_N, dtype=float)
+
+    def first_onset(a0: float, a1: float) -> float | None:
+        cand = [t + shift for shift in (-2 * math.pi, 0.0, 2 * math.pi)
+                for t in th_on if a0 - cause_lead_rad <= t + shift <= a1 + lead_rad]
+        return min(cand) if cand else None
+
+    # a burst starts at its contact, not at the filter's pre-ringing before it: a group whose first spike
+    # lies within merge_rad of the previous group's first contact onset is more ringing of that impact
+    merged = []
+    for g in groups:
+        if merged:
+            on = first_onset(merged[-1][0], merged[-1][1])
+            if on is not None and g[0] - on <= merge_rad:
+                merged[-1][1] = g[1]
+                merged[-1][2].extend(g[2])
+                continue
+        merged.append(g)
+    groups = merged
     angles, peaks, excess = [], [], []
     for a0, a1, members in groups:
         best = int(spikes[max(members, key=lambda k: x[spikes[k]])])
