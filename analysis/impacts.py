@@ -252,11 +252,14 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
     height = max(params.threshold_sigma * noise, params.min_height_m_s2)
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
+    scaled = params.ideal_peak_m_s2 is not None
     peaks, props = signal.find_peaks(
         env,
         height=height,
         prominence=max(params.prominence_sigma * noise, params.min_height_m_s2),
-        distance=distance,
+        # with a rigid-body scale the refractory is applied after the excess test (below), so that a ripple
+        # that is no impact cannot suppress a soft impact next to it
+        distance=None if scaled else distance,
         wlen=wlen,
         width=max(params.min_width_s * fs, 0.0) if params.min_width_s > 0 else None,
         rel_height=0.5,
@@ -264,6 +267,30 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
     rel = props["prominences"] >= params.min_relative_prominence * props["peak_heights"]
     peaks = peaks[rel]
     props = {k: v[rel] for k, v in props.items()}
+    slow = np.zeros(0, dtype=np.intp)  # impacts seen in the residual itself, with too little energy above the high-pass
+    if scaled:
+        floor = max(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        if peaks.size:
+            big = _raw_peaks(x if raw_residual else hp, peaks, fs, params, peaks) >= floor
+            peaks, props = peaks[big], {k: v[big] for k, v in props.items()}
+        if raw_residual:
+            # a soft impact (flexible coupler, small clearance) rises above the rigid-body curve by the same
+            # scale but mostly below the high-pass corner: take residual peaks at that scale as impacts too
+            rp = signal.find_peaks(np.abs(x), height=floor, distance=distance)[0]
+            if peaks.size:
+                rp = rp[np.min(np.abs(rp[:, None] - peaks[None, :]), axis=1) > distance]
+            if rp.size:
+                slow = rp
+                prom_rp = signal.peak_prominences(np.abs(x), rp, wlen=wlen)[0]
+                order = np.argsort(np.concatenate((peaks, rp)), kind="stable")
+                props = {"peak_heights": np.concatenate((props["peak_heights"], env[rp]))[order],
+                         "prominences": np.concatenate((props["prominences"], prom_rp))[order]}
+                peaks = np.concatenate((peaks, rp))[order]
+        if peaks.size > 1:  # the refractory among the impacts: find_peaks' distance rule on the survivors only
+            sparse = np.zeros_like(env)
+            sparse[peaks] = np.maximum(props["peak_heights"], 1e-12)
+            keep = np.isin(peaks, signal.find_peaks(sparse, distance=distance)[0])
+            peaks, props = peaks[keep], {k: v[keep] for k, v in props.items()}
     # the sample of the impact: the largest |hp| inside the envelope window around the envelope peak
     if peaks.size:
         half = env_n // 2
@@ -276,6 +303,9 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
             raise AnalysisError(f"ImpactParams.locate must be 'onset' or 'peak', got {params.locate!r}")
     else:
         peaks_fine = peaks
+    if slow.size and peaks.size:
+        is_slow = np.isin(peaks, slow)
+        peaks_fine = np.where(is_slow, peaks, peaks_fine)  # a slow spike is dated at its own peak
     prom, heights = props["prominences"], props["peak_heights"]
     excess = _raw_peaks(x if raw_residual else hp, peaks_fine, fs, params, peaks)
     if params.ideal_peak_m_s2 is not None and peaks.size:

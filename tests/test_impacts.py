@@ -282,3 +282,23 @@ def test_ideal_peak_chunked_equals_in_memory():
     assert len(whole) > 300
     np.testing.assert_array_equal(chunked.sample, whole.sample)
     np.testing.assert_allclose(chunked.excess_m_s2, whole.excess_m_s2, rtol=0, atol=1e-9)
+
+
+def test_soft_impact_below_the_highpass_is_found_with_the_rigid_body_scale():
+    """A slow excess (3 ms wide, 1.2 x the ideal peak) has almost no energy above the high-pass corner; with the
+    ideal-joint baseline and scale it is an impact all the same, and nothing else is."""
+    rng = np.random.default_rng(4)
+    n = int(4 * FS)
+    t = np.arange(n) / FS
+    ideal_peak = 120.0
+    baseline = ideal_peak * np.sin(2 * np.pi * 4.6 * t)  # a rigid-body curve (277 rpm crank frequency)
+    times = np.arange(0.2, 3.8, 0.217)
+    bumps = sum(1.2 * ideal_peak * np.exp(-0.5 * ((t - tc) / 0.0015) ** 2) for tc in times)
+    ripple = 0.4 * ideal_peak * np.sin(2 * np.pi * 60 * t)  # slow model mismatch below the impact scale
+    accel = baseline + bumps + ripple + 2.5 * rng.standard_normal(n)
+    found = detect_impacts(accel, FS, baseline=baseline, params=ImpactParams(ideal_peak_m_s2=ideal_peak))
+    score = score_impacts(found.t_s, times, tolerance_s=0.003)
+    assert score["recall"] == 1.0 and score["precision"] == 1.0, score
+    blind = detect_impacts(accel, FS, baseline=baseline)  # noise thresholds on the high-passed signal only
+    assert score_impacts(blind.t_s, times, tolerance_s=0.003)["recall"] < 0.5 or \
+        score_impacts(blind.t_s, times, tolerance_s=0.003)["precision"] < 0.5

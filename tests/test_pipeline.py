@@ -305,10 +305,7 @@ def test_campaign_table_and_grids(analysed, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------- full grid (slow)
-_KNOWN_MISS = {("steel-2mm", 277, 0.5): "slow, softened impact (excess 1.16 x the ideal peak) carries too little energy "
-                                       "above the 700 Hz high-pass for the candidate stage: recall 0.36 (open, see docs/analysis.md)"}
-GRID = [pytest.param(c, s, cl, marks=pytest.mark.xfail(strict=True, reason=_KNOWN_MISS[(c, s, cl)]))
-        if (c, s, cl) in _KNOWN_MISS else (c, s, cl)
+GRID = [(c, s, cl)
         for c in ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm")
         for s in (277, 415, 554) for cl in (0.0, 0.5, 1.0)]
 
