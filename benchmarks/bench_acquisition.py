@@ -96,6 +96,23 @@ def bare_h5py(path: Path, data: np.ndarray, block: int = BLOCK) -> float:
     return time.perf_counter() - t0
 
 
+def bare_h5py_per_channel(path: Path, data: np.ndarray, block: int = BLOCK) -> float:
+    """The session's layout (one resizable 1-D dataset per channel), bare: the same blocks, no journal."""
+    t0 = time.perf_counter()
+    with h5py.File(path, "w", libver=("v110", "v110")) as f:
+        dss = [f.create_dataset(f"c{k}", shape=(0,), maxshape=(None,), chunks=(CHUNK,), dtype=np.uint16)
+               for k in range(N_CHANNELS)]
+        n = 0
+        for i in range(0, len(data), block):
+            b = data[i:i + block]
+            for k, ds in enumerate(dss):
+                ds.resize((n + len(b),))
+                ds[n:n + len(b)] = b[:, k]
+            n += len(b)
+        f.flush()
+    return time.perf_counter() - t0
+
+
 def one_acquire(path: Path, n: int) -> tuple[float, tuple[float, float, int, float], object]:
     tl = _Timeline()
     t0 = time.perf_counter()
@@ -119,9 +136,16 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
             print(f"   note: run {r}: {result.n_samples} samples, gaps {result.gaps[:3]}, overrun {result.overrun_samples}")
         for p in (tmp / f"bare{r}.h5", tmp / f"acq{r}.h5"):
             p.unlink(missing_ok=True)
+    per_channel = []
+    for r in range(repeats):
+        per_channel.append(bare_h5py_per_channel(tmp / f"barepc{r}.h5", data))
+        (tmp / f"barepc{r}.h5").unlink(missing_ok=True)
     rate_bare = n * N_CHANNELS / statistics.median(bare)
+    rate_pc = n * N_CHANNELS / statistics.median(per_channel)
     rate_e2e = n * N_CHANNELS / statistics.median(e2e)
     print(f"   bare h5py, {BLOCK}-sample blocks          {rate_bare:12.3e} ch-samples/s  ({statistics.median(bare) * 1e3:7.1f} ms)")
+    print(f"   bare h5py, session layout (1-D per channel) {rate_pc:12.3e} ch-samples/s  "
+          f"({statistics.median(per_channel) * 1e3:7.1f} ms)   ratio {rate_pc / rate_bare:5.3f}")
     print(f"   acquire() end to end                  {rate_e2e:12.3e} ch-samples/s  ({statistics.median(e2e) * 1e3:7.1f} ms)"
           f"   ratio {rate_e2e / rate_bare:5.3f}")
     if len(stream) < repeats:  # runs too short for two progress reports (0.25 s apart): measure on 10x the data

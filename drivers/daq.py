@@ -6,6 +6,7 @@ opened with :func:`open_port`. The driver speaks :mod:`labrig.drivers.protocol`.
 """
 from __future__ import annotations
 
+import threading
 import time
 from typing import Any
 
@@ -17,7 +18,7 @@ from labrig.drivers.sensors import Sensor, sensors_from_identification
 from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
 
 DEFAULT_READ_TIMEOUT_S = 0.05
-STREAM_BATCH_S = 0.4  # while streaming, let frames collect: ~2.5 decodes/s instead of one per frame (CPU)
+STREAM_BATCH_S = 0.25  # while streaming, let frames collect: ~4 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
 MAX_READ_BYTES = 1 << 20
 
@@ -64,6 +65,7 @@ class DaqDevice:
         self._pending: list[protocol.DecodeResult] = []
         self._streaming = self.passive
         self._lost_port: Exception | None = None
+        self._wake = threading.Event()
         self.sensors: dict[str, Sensor] = {}
         if identification is not None:
             self.sensors = sensors_from_identification(identification["channels"])
@@ -119,6 +121,10 @@ class DaqDevice:
         self._streaming = True
         return first
 
+    def interrupt(self) -> None:
+        """Cut a batch wait short (thread-safe): a reader blocked in :meth:`read` returns promptly."""
+        self._wake.set()
+
     def stop(self) -> None:
         self._streaming = False
         if self.passive:
@@ -141,7 +147,7 @@ class DaqDevice:
         chunks: list[bytes] = []
         try:
             if self._streaming and self.transport.in_waiting < STREAM_BATCH_BYTES:
-                time.sleep(STREAM_BATCH_S)  # let a batch of frames collect: one decode per batch
+                self._wake.wait(STREAM_BATCH_S)  # let a batch of frames collect: one decode per batch
             # take everything waiting (a tty hands it over a few KiB at a time); only what is waiting is
             # read, so nothing already received is lost if the port then goes away
             total = 0

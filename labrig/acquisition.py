@@ -196,6 +196,8 @@ class Acquisition:
         if not self._stop.is_set():
             self._stop_reason = reason
         self._stop.set()
+        for dev in self.devices:
+            dev.interrupt()
 
     # --- setup ----------------------------------------------------------------------------
     def _channels(self) -> tuple[list[ChannelSpec], list[int], list[dict[str, Sensor]]]:

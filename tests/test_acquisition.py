@@ -246,7 +246,7 @@ def test_overrun_is_recorded_as_a_gap_never_silent(tmp_path):
     url = SimConfig(rate="max", seed=3).to_url()
     dev = DaqDevice(open_port(url), url=url)
     # a writer thread held up (here by a slow progress consumer, as by a slow disk) while the device streams
-    acq = Acquisition(dev, out, n_samples=300_000, handle_signals=False, queue_blocks=1,
+    acq = Acquisition(dev, out, n_samples=1_500_000, handle_signals=False, queue_blocks=1,
                       progress=lambda p: time.sleep(0.3))
     result = acq.run()
     assert result.overrun_samples > 0, "a one-block queue at max rate must overrun"
