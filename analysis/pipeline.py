@@ -571,10 +571,12 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     impacts.noise_m_s2 = float(stream.noise) if stream.noise is not None else float("nan")
     impacts.fs = fs
     n_dropped = 0
-    if gaps.size and len(impacts):
+    # the record's two ends cut bursts like gaps do (a burst ringing at sample 0 began before the record)
+    edges = np.concatenate((np.asarray(gaps, dtype=np.int64).reshape(-1, 2), [[0, 0], [n_total, 0]]))
+    if len(impacts):
         guard = int(round(p.gap_guard_s * fs))
         near = np.zeros(len(impacts), dtype=bool)
-        for first, count in gaps:  # loop over gaps
+        for first, count in edges:  # loop over gaps and the two ends
             near |= (impacts.sample >= first - guard) & (impacts.sample < first + count + guard)
         n_dropped = int(near.sum())
         impacts = impacts.take(~near)
@@ -662,17 +664,18 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     truth_impacts = None
     if truth is not None and "impact_t_s" in truth:
         true_t = np.asarray(truth["impact_t_s"], dtype=float)
-        # only the truth the analysed (gap-free) samples can show
-        if gaps.size:
-            gs = true_t * fs
-            keep = np.ones(true_t.size, dtype=bool)
-            guard = p.gap_guard_s * fs
-            for first, count in gaps:
-                keep &= ~((gs >= first - guard) & (gs < first + count + guard))
-            true_t = true_t[keep]
+        # only the truth the analysed samples can show (away from gaps and the record's ends)
+        gs = true_t * fs
+        keep = np.ones(true_t.size, dtype=bool)
+        guard = p.gap_guard_s * fs
+        for first, count in edges:
+            keep &= ~((gs >= first - guard) & (gs < first + count + guard))
+        true_t = true_t[keep]
         score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s)
-        truth_impacts = {"t_s": true_t,
-                         "crank_angle_deg": np.asarray(truth.get("impact_crank_angle_deg", np.full(true_t.size, np.nan)))}
+        true_ang = truth.get("impact_crank_angle_deg")
+        true_ang = np.asarray(true_ang, dtype=float)[keep] if true_ang is not None and len(true_ang) == keep.size \
+            else np.full(true_t.size, np.nan)
+        truth_impacts = {"t_s": true_t, "crank_angle_deg": true_ang}
         tr_ang = truth.get("impact_crank_angle_deg")
         predictions["truth_deg"] = sorted({round(float(a), 1) for a in np.mod(tr_ang, 360.0)})[:16] if tr_ang is not None and len(tr_ang) else []
 
