@@ -79,7 +79,8 @@ class PipelineParams:
     speed_weighted_angle : bool
         Use the tachometer between index pulses (falls back to linear where the speed is not positive).
     gap_guard_s : float
-        Impacts within this time of a gap are dropped (the zero-filled gap samples ring the high-pass).
+        Impacts (detected and true) within this time of a gap or of the record's first or last sample are
+        dropped: zero-filled gap samples ring the high-pass, and a burst cut by an edge cannot be dated.
     score_tolerance_s : float
         Matching tolerance against the truth (s).
     model_comparison : bool
