@@ -50,6 +50,18 @@ def _signed_peaks(a: np.ndarray, local_idx: np.ndarray, half_width: int) -> np.n
     return a[cand[np.arange(cand.shape[0]), np.argmax(np.abs(a[cand]), axis=1)]]
 
 
+def _finish(fig, ax, title: str | None, path, dpi: int):
+    """Grid, legend and title of a single-axes figure (``ax`` None: leave the axes alone); save if asked."""
+    if ax is not None:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small")
+        if title:
+            ax.set_title(title)
+    if path is not None:
+        save_figure(fig, path, dpi=dpi)
+    return fig
+
+
 def plot_acceleration(
     accel_m_s2: np.ndarray,
     *,
@@ -114,13 +126,7 @@ def plot_acceleration(
     else:
         raise UsageError(f"x_axis must be 'time' or 'crank_angle', got {x_axis!r}")
     ax.set_ylabel("follower acceleration (m/s²)")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small")
-    if title:
-        ax.set_title(title)
-    if path is not None:
-        save_figure(fig, path, dpi=dpi)
-    return fig
+    return _finish(fig, ax, title, path, dpi)
 
 
 def plot_cycle_average(
@@ -149,13 +155,7 @@ def plot_cycle_average(
     ax.set_xlabel("crank angle (deg)")
     ax.set_ylabel(ylabel)
     ax.set_xlim(0, 360)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="upper right", fontsize="small")
-    if title:
-        ax.set_title(title)
-    if path is not None:
-        save_figure(fig, path, dpi=dpi)
-    return fig
+    return _finish(fig, ax, title, path, dpi)
 
 
 def plot_strain_per_revolution(
@@ -188,6 +188,4 @@ def plot_strain_per_revolution(
     axes[-1].set_xlabel("revolution")
     if title:
         axes[0].set_title(title)
-    if path is not None:
-        save_figure(fig, path, dpi=dpi)
-    return fig
+    return _finish(fig, None, None, path, dpi)

@@ -12,7 +12,6 @@ Figures are medians of repeats.
 from __future__ import annotations
 
 import argparse
-import statistics
 import time
 
 import numpy as np
@@ -22,15 +21,9 @@ from labrig.analysis.kinematics import crank_grid, kinematics, rpm_to_rad_s
 from labrig.analysis.kinetostatics import assemble_matrix, forces_from_kinematics, kinetostatics
 from labrig.analysis.mechanism import Spring, default_mechanism
 from labrig.analysis.spring import optimise_spring
+from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 
-def median_time(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def naive_loop(mech, th, w):

@@ -15,27 +15,18 @@ The printed ratio is decoder time / baseline time (lower is better). No assertio
 from __future__ import annotations
 
 import argparse
-import statistics
-import time
 import zlib
-from collections.abc import Callable
 
 import numpy as np
 
 from labrig.drivers.protocol import StreamDecoder, encode_data_frame, encode_data_frames
+from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 SAMPLE_RATE_HZ = 4098
 N_CHANNELS = 5
 SAMPLES_PER_FRAME = 32
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def make_samples(n_samples: int) -> np.ndarray:

@@ -101,6 +101,21 @@ def _save(fig, plot: Path) -> None:
         raise UsageError(f"cannot write plot {plot}: {exc}") from None
 
 
+def _finish(fig, ax, title: str, plot: Path, impact_deg=None) -> None:
+    """Grid, legends (and predicted impacts), title; save by extension and close."""
+    import matplotlib.pyplot as plt
+
+    for a in ax:
+        if impact_deg is not None:
+            _mark_impacts(a, impact_deg)
+        a.grid(True, alpha=0.3)
+        a.legend(loc="best", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    _save(fig, plot)
+    plt.close(fig)
+
+
 def _figure(nrows: int):
     import matplotlib
     matplotlib.use("Agg")
@@ -148,13 +163,7 @@ def kinematics_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, p
         ax[2].plot(deg, amag, label=f"|a| follower point {point_mm:g} mm from B")
         ax[2].set_ylabel("acceleration (m/s²)")
         ax[2].set_xlabel("crank angle θ2 (deg)")
-        for a in ax:
-            a.grid(True, alpha=0.3)
-            a.legend(loc="best", fontsize=8)
-        fig.suptitle(f"Rigid four-bar kinematics at {speed:g} rpm")
-        fig.tight_layout()
-        _save(fig, plot)
-        plt.close(fig)
+        _finish(fig, ax, f"Rigid four-bar kinematics at {speed:g} rpm", plot)
 
 
 def _forces(mech, speed, step_deg):
@@ -199,15 +208,9 @@ def forces_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, param
         ax[1].axhline(0.0, color="k", lw=0.6)
         ax[1].set_ylabel("moment about A (N·m)")
         ax[1].set_xlabel("crank angle θ2 (deg)")
-        for a in ax:
-            _mark_impacts(a, zdeg)
-            a.grid(True, alpha=0.3)
-            a.legend(loc="best", fontsize=8)
-        fig.suptitle(f"Rigid four-bar kinetostatics at {speed:g} rpm"
-                     + ("" if mech.spring is None else f", spring b3={mech.spring.b3:g} m b4={mech.spring.b4:g} m"))
-        fig.tight_layout()
-        _save(fig, plot)
-        plt.close(fig)
+        _finish(fig, ax, f"Rigid four-bar kinetostatics at {speed:g} rpm"
+                + ("" if mech.spring is None else f", spring b3={mech.spring.b3:g} m b4={mech.spring.b4:g} m"),
+                plot, impact_deg=zdeg)
 
 
 @model_app.command("impacts")
@@ -317,13 +320,7 @@ def spring_optimise_cmd(speed: float = SpeedOpt, seed: int = typer.Option(0, "--
         ax[1].set_ylabel("M_A (N·m)")
         ax[1].axhline(0.0, color="k", lw=0.6)
         ax[1].set_xlabel("crank angle θ2 (deg)")
-        for a in ax:
-            a.grid(True, alpha=0.3)
-            a.legend(loc="best", fontsize=8)
-        fig.suptitle(f"Spring cases at {speed:g} rpm")
-        fig.tight_layout()
-        _save(fig, plot)
-        plt.close(fig)
+        _finish(fig, ax, f"Spring cases at {speed:g} rpm", plot)
 
 
 __all__ = ["model_app", "build_mechanism"]
