@@ -693,7 +693,7 @@ def _mechanical_energy(mech, p, T, Y, n_modes):
         w2 = p[P_W2]
         th2 = p[P_TH20] + w2 * T
         j_crank = p[P_J2]
-    L2, L3, L4 = mech.L2, mech.L3, mech.L4
+    L2 = mech.L2
     th3, th4, w3, w4 = Y[:, 0], Y[:, 1], Y[:, 2], Y[:, 3]
     vA = L2 * w2 * np.stack((-np.sin(th2), np.cos(th2)), axis=1) if np.ndim(w2) == 0 else \
         L2 * w2[:, None] * np.stack((-np.sin(th2), np.cos(th2)), axis=1)

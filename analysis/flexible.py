@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from labrig.errors import ModelError, UsageError
+from labrig.errors import UsageError
 
 from .mechanism import Coupler, Mechanism
 

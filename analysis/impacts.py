@@ -23,7 +23,7 @@ on data within ``overlap_s`` of a sample only and the noise level is taken from 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from typing import Iterable, Iterator
 

@@ -198,7 +198,7 @@ def bench_session(path: Path, repeats: int, chunk_samples: int) -> None:
             t_read.append(time.perf_counter() - t0 - fp)
             t_fp.append(fp)
     rss0 = peak_rss_mb()
-    t_full, t_fast = [], []
+    t_full = []
     res = None
     for _ in range(repeats):
         t = time.perf_counter()

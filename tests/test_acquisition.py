@@ -1,7 +1,6 @@
 """Acquisition end to end: sim://, a real pty from a simulator subprocess, loop://, faults, stops."""
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys

@@ -5,7 +5,6 @@ import json
 import math
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from labrig.analysis.kinematics import follower_point, kinematics

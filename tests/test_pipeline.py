@@ -14,7 +14,7 @@ from labrig.acquisition import acquire
 from labrig.analysis.cycles import resample_to_angle, crank_angle
 from labrig.analysis.pipeline import PipelineParams, analyse_session, write_outputs
 from labrig.errors import AnalysisError, SessionFormatError, UsageError
-from labrig.session import ChannelSpec, SessionWriter, open_session
+from labrig.session import SessionWriter, open_session
 
 FS = 1 / 0.000244
 
