@@ -1,11 +1,11 @@
 """The labrig binary wire protocol: COBS framing, CRC-32, DATA frames and JSON messages.
 
 A frame on the wire is ``COBS(payload) + b"\\x00"`` with ``payload = header | body | crc``;
-see ``docs/protocol.md`` for the byte tables. Decoding is vectorised with numpy: a whole
-buffer of frames is split at its zero bytes, COBS-decoded by walking the code-byte chains of
-all frames in parallel, and the headers and samples are parsed with array operations. The only
-per-frame Python work is one ``zlib.crc32`` call per frame (C code) and the handling of JSON
-messages, which are rare.
+see ``docs/protocol.md`` for the byte tables. Decoding works on whole buffers: the buffer is
+split at its zero bytes with numpy, all its frames are COBS-decoded in one compiled pass
+(:mod:`labrig.drivers._cobskernel`; byte stuffing is serial within a frame), and the headers and
+samples are parsed with array operations. The only per-frame Python work is one ``zlib.crc32``
+call per frame (C code) and the handling of JSON messages, which are rare.
 
 Counters
 --------
@@ -67,11 +67,6 @@ _DATA_OVERHEAD = HEADER_BYTES + DATA_PREFIX_BYTES + CRC_BYTES  # 14
 _MESSAGE_OVERHEAD = HEADER_BYTES + SEQ_BYTES + CRC_BYTES  # 9
 _HALF_MODULUS = COUNTER_MODULUS // 2
 _MAX_UNWRAPPED = 2**62  # unwrapped counters are held in int64 arrays
-#: code-chain steps walked in parallel before switching to pointer doubling (a 32 x 5 DATA
-#: frame has at most 335 code bytes; typical ones well under 100)
-_WALK_STEPS = 256
-#: fewer unfinished chains than this: finish them by pointer doubling instead of walking
-_DOUBLING_BELOW = 16
 
 
 def crc32(data: bytes) -> int:
@@ -87,157 +82,34 @@ def _exclusive_cumsum(values: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# COBS, vectorised
+# COBS (compiled loops in _cobskernel)
 # ---------------------------------------------------------------------------------------------
+
+
+def _kernels():
+    from labrig.drivers import _cobskernel
+
+    return _cobskernel
 
 
 def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
     """COBS-encode every row of a (n_frames, length) uint8 array, each followed by a 0 delimiter.
 
-    Fast path: a row without a run of 254 non-zero bytes encodes to ``length + 2`` bytes, its code
-    bytes sit where the row has zeros (plus one in front) and each code is the distance to the
-    next zero. Rows with longer runs go through :func:`_cobs_encode_rows_general`.
-
     Returns
     -------
     numpy.ndarray
         uint8, the encoded frames concatenated, each terminated by ``0x00``.
     """
+    rows = np.ascontiguousarray(rows, dtype=np.uint8)
     n_frames, length = rows.shape
-    width = length + 2
-    out = np.empty((n_frames, width), dtype=np.uint8)
-    out[:, 0] = 0
-    out[:, 1 : length + 1] = rows
-    out[:, length + 1] = 0
-    flat = out.ravel()
-    zeros = np.flatnonzero(flat == 0)
-    is_code = (zeros % width) != width - 1  # all zeros but the delimiters become code bytes
-    code_at = zeros[is_code]
-    codes = np.diff(zeros)[is_code[:-1]]  # the last zero is a delimiter
-    too_long = codes > 254
-    if not too_long.any():
-        flat[code_at] = codes
-        return flat
-    slow_rows = np.unique(code_at[too_long] // width)
-    slow = _cobs_encode_rows_general(rows[slow_rows])
-    flat[code_at] = np.minimum(codes, 255)  # the slow rows of flat are replaced below
-    slow_bounds = np.r_[0, np.flatnonzero(slow == 0) + 1]
-    pieces = []
-    done = 0
-    for k, row in enumerate(slow_rows.tolist()):  # one step per slow row, not per byte
-        if row > done:
-            pieces.append(flat[done * width : row * width])
-        pieces.append(slow[slow_bounds[k] : slow_bounds[k + 1]])
-        done = row + 1
-    pieces.append(flat[done * width :])
-    return np.concatenate(pieces)
-
-
-def _cobs_encode_rows_general(rows: np.ndarray) -> np.ndarray:
-    """COBS-encode every row of a (n_frames, length) uint8 array, each followed by a 0 delimiter.
-
-    The encoding follows the common (Wikipedia) convention: a payload that ends in a run of a
-    non-zero multiple of 254 non-zero bytes gets no trailing ``0x01`` code byte.
-
-    Returns
-    -------
-    numpy.ndarray
-        uint8, the encoded frames concatenated, each terminated by ``0x00``.
-    """
-    n_frames, length = rows.shape
-    width = length + 1
-    ext = np.zeros((n_frames, width), dtype=np.uint8)
-    ext[:, :length] = rows
-    flat = ext.ravel()
-    is_zero = flat == 0
-    seg_end = np.flatnonzero(is_zero)  # every segment ends at a zero (the appended one at the latest)
-    seg_start = np.empty_like(seg_end)
-    seg_start[0] = 0
-    seg_start[1:] = seg_end[:-1] + 1
-    seg_len = seg_end - seg_start  # non-zero bytes in the segment
-    final = (seg_end % width) == width - 1
-    full, rest = np.divmod(seg_len, 254)
-    n_codes = full + 1 - (final & (rest == 0) & (full > 0))
-    seg_out_len = seg_len + n_codes + final  # the final segment also carries the delimiter
-    seg_out_start = _exclusive_cumsum(seg_out_len)
-    total = int(seg_out_start[-1] + seg_out_len[-1])
-    out = np.empty(total, dtype=np.uint8)
-    # data bytes
-    nonzero = np.flatnonzero(~is_zero)
-    if nonzero.size:
-        seg_of = np.cumsum(is_zero)[nonzero]  # zeros strictly before a non-zero byte = its segment
-        j = nonzero - seg_start[seg_of]
-        out[seg_out_start[seg_of] + 1 + j + j // 254] = flat[nonzero]
-    # code bytes
-    seg_rep = np.repeat(np.arange(len(seg_end)), n_codes)
-    k = np.arange(len(seg_rep)) - np.repeat(_exclusive_cumsum(n_codes), n_codes)
-    codes = np.where(k < full[seg_rep], 255, rest[seg_rep] + 1)
-    out[seg_out_start[seg_rep] + 255 * k] = codes
-    # delimiters
-    out[seg_out_start[final] + seg_out_len[final] - 1] = 0
-    return out
-
-
-def _chain_doubling(
-    buf: np.ndarray, pos: np.ndarray, ends: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Find the remaining code bytes of chains starting at ``pos`` by pointer doubling.
-
-    Used for frames whose code chain is longer than :data:`_WALK_STEPS` (many zeros in the
-    payload, or garbage). Cost O(S log S) numpy work for S bytes, independent of chain length.
-
-    Returns
-    -------
-    code_pos, code_end : numpy.ndarray
-        Global positions of the code bytes found and the end of their chunk.
-    range_index, range_valid : numpy.ndarray
-        For each input range, whether its chain ends exactly at its end.
-    """
-    lens = ends - pos
-    total = int(lens.sum())
-    range_id = np.repeat(np.arange(len(pos)), lens)
-    local_start = _exclusive_cumsum(lens)
-    local = np.arange(total, dtype=np.int64)
-    glob = np.repeat(pos - local_start, lens) + local
-    step = buf[glob].astype(np.int64)
-    end_of = ends[range_id]
-    jump = np.empty(total + 1, dtype=np.int64)
-    jump[:total] = np.where(glob + step < end_of, local + step, total)
-    jump[total] = total  # sink
-    mark = np.zeros(total + 1, dtype=bool)
-    mark[local_start] = True
-    count = len(pos)
-    for _ in range(int(lens.max()).bit_length() + 1):
-        mark[jump[np.flatnonzero(mark)]] = True
-        new_count = int(np.count_nonzero(mark))
-        if new_count == count:
-            break
-        count = new_count
-        jump = jump[jump]
-    loc = np.flatnonzero(mark[:total])
-    code_pos = glob[loc]
-    code_end = end_of[loc]
-    rid = range_id[loc]
-    is_last = np.ones(len(loc), dtype=bool)
-    is_last[:-1] = rid[1:] != rid[:-1]
-    last = code_pos[is_last]
-    range_valid = last + buf[last] == code_end[is_last]
-    return code_pos, code_end, rid[is_last], range_valid
+    out = np.empty(n_frames * (length + length // 254 + 2), dtype=np.uint8)
+    return out[: _kernels().encode_rows(rows, out)]
 
 
 def _cobs_decode_chunks(
-    buf: np.ndarray,
-    starts: np.ndarray,
-    ends: np.ndarray,
-    walk_steps: int = _WALK_STEPS,
-    doubling_below: int = _DOUBLING_BELOW,
+    buf: np.ndarray, starts: np.ndarray, ends: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """COBS-decode many chunks ``buf[starts[i]:ends[i]]`` (no zero bytes inside, length >= 1).
-
-    The code-byte chains of all chunks are walked in parallel, one numpy step per chain position.
-    Chains still unfinished after ``walk_steps`` steps, or once fewer than ``doubling_below``
-    chains are left (when the fixed cost of a numpy step per chain position would dominate),
-    are completed by pointer doubling in O(log length) numpy steps.
 
     Returns
     -------
@@ -248,59 +120,14 @@ def _cobs_decode_chunks(
     decoded_len : numpy.ndarray of int64
         Per chunk: decoded length (0 for invalid chunks).
     """
+    starts = np.ascontiguousarray(starts, dtype=np.int64)
+    ends = np.ascontiguousarray(ends, dtype=np.int64)
     n = len(starts)
     valid = np.zeros(n, dtype=bool)
-    code_pos_parts: list[np.ndarray] = []
-    code_end_parts: list[np.ndarray] = []
-    active = np.arange(n)
-    pos = starts.astype(np.int64)
-    act_end = ends.astype(np.int64)
-    for _ in range(walk_steps):
-        if active.size < doubling_below or active.size == 0:
-            break
-        code_pos_parts.append(pos)
-        code_end_parts.append(act_end)
-        nxt = pos + buf[pos]
-        done = nxt >= act_end
-        if done.any():
-            valid[active[done]] = nxt[done] == act_end[done]
-            keep = ~done
-            active, pos, act_end = active[keep], nxt[keep], act_end[keep]
-        else:
-            pos = nxt
-    if active.size:
-        cp, ce, rid, rvalid = _chain_doubling(buf, pos, act_end)
-        code_pos_parts.append(cp)
-        code_end_parts.append(ce)
-        valid[active[rid]] = rvalid
-    code_pos = np.concatenate(code_pos_parts) if code_pos_parts else np.empty(0, np.int64)
-    code_end = np.concatenate(code_end_parts) if code_end_parts else np.empty(0, np.int64)
-    code_val = buf[code_pos]
-    nxt = code_pos + code_val
-    inner = nxt < code_end  # the byte at nxt is the next code byte of the same chunk
-    zero_at = nxt[inner & (code_val != 255)]
-    drop_at = nxt[inner & (code_val == 255)]
-
-    size = int(ends[-1]) if n else 0
-    # keep the bytes after the first code byte of every valid chunk: drop the regions between
-    # them (delimiter + first code byte between back-to-back frames; all of an invalid chunk)
-    v_start = starts[valid]
-    v_end = ends[valid]
-    drop_from = np.r_[0, v_end]
-    drop_to = np.r_[v_start + 1, size]
-    drop_len = drop_to - drop_from
-    keep = np.ones(size, dtype=bool)
-    keep[np.repeat(drop_from - _exclusive_cumsum(drop_len), drop_len) + np.arange(int(drop_len.sum()))] = False
-    keep[drop_at] = False
-    values = buf[:size].copy()
-    values[zero_at] = 0
-    decoded = values[keep]
-    decoded_len = np.where(valid, ends - starts - 1, 0).astype(np.int64)
-    if drop_at.size:
-        chunk_of_drop = np.searchsorted(starts, drop_at, side="right") - 1
-        drops = np.bincount(chunk_of_drop, minlength=n)
-        decoded_len -= np.where(valid, drops, 0)
-    return valid, decoded, decoded_len
+    decoded_len = np.zeros(n, dtype=np.int64)
+    decoded = np.empty(int((ends - starts).sum()) if n else 0, dtype=np.uint8)
+    used = _kernels().decode_chunks(buf, starts, ends, valid, decoded, decoded_len)
+    return valid, decoded[:used], decoded_len
 
 
 def cobs_encode(data: bytes) -> bytes:

@@ -155,12 +155,15 @@ class Adc:
         return (np.asarray(counts, dtype=np.float64) - self.zero_count) * self.volts_per_count
 
     def volts_to_counts(self, volts: np.ndarray) -> np.ndarray:
-        """Quantise volts to the nearest count, clipping at the rails (uint16).
+        """Quantise volts to the nearest count, clipping at the rails (uint16); see :meth:`quantise`."""
+        return self.quantise(np.asarray(volts, dtype=np.float64) / self.volts_per_count + self.zero_count)
+
+    def quantise(self, ideal_counts: np.ndarray) -> np.ndarray:
+        """Round ideal (real-valued) counts to the nearest count, clipping at the rails (uint16).
 
         Raises ValueError for NaN (an ADC cannot deliver it; it would otherwise become an arbitrary count).
         """
-        volts = np.asarray(volts, dtype=np.float64)
-        counts = np.rint(volts / self.volts_per_count) + self.zero_count
+        counts = np.rint(np.asarray(ideal_counts, dtype=np.float64))
         if np.isnan(counts).any():
             raise ValueError("cannot quantise NaN volts to ADC counts")
         return np.clip(counts, 0, self.max_count).astype(np.uint16)
@@ -211,10 +214,16 @@ class Sensor:
         """Raw counts → physical units (vectorised, float64)."""
         return self.scale * np.asarray(counts, dtype=np.float64) + self.offset
 
+    def counts_affine(self) -> tuple[float, float]:
+        """(gain, offset) with ideal counts = gain * physical + offset, before rounding and clipping."""
+        a, b = self._volts_scale_offset()
+        gain = 1.0 / (a * self.adc.volts_per_count)
+        return gain, self.adc.zero_count - b * gain
+
     def to_counts(self, physical: np.ndarray) -> np.ndarray:
         """Physical units → quantised, clipped counts (what the ADC would deliver)."""
-        a, b = self._volts_scale_offset()
-        return self.adc.volts_to_counts((np.asarray(physical, dtype=np.float64) - b) / a)
+        gain, offset = self.counts_affine()
+        return self.adc.quantise(gain * np.asarray(physical, dtype=np.float64) + offset)
 
     def volts(self, counts: np.ndarray) -> np.ndarray:
         """Raw counts → sensor output voltage at the ADC input (V)."""

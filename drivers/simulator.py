@@ -12,6 +12,7 @@ Three layers:
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 import urllib.parse
@@ -35,7 +36,6 @@ from labrig.errors import DisconnectedError, UsageError
 
 SAMPLE_PERIOD_NS = 244_000
 SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
-NOISE_BLOCK = 4096  # samples per independently seeded noise block
 
 
 @dataclass(frozen=True)
@@ -228,79 +228,81 @@ class RigSignals:
     def revolution_period_s(self) -> float:
         return self._angle_table[2]
 
-    # --- signals --------------------------------------------------------------------------
-    def crank_angle(self, sample_index: np.ndarray) -> np.ndarray:
-        """Unwrapped crank angle (rad) at the given sample indices (angle 0 at sample 0)."""
+    #: columns of :attr:`_time_table`, i.e. of :meth:`physical` (column 0 must stay the crank angle)
+    COLUMNS = ("crank_angle_rad", "accel", "tach", "current", "strain_bridge", "strain_microstrain", "input_torque_Nm")
+
+    @cached_property
+    def _time_table(self) -> np.ndarray:
+        """Every signal over one revolution on a uniform grid of time within it, ((m + 1), 7) float64.
+
+        Columns :attr:`COLUMNS`: crank angle in the revolution (rad), follower acceleration (m/s²),
+        crank speed (rpm), motor current (A), bridge amplifier output (V), coupler strain (µε), input
+        torque (N·m). ``m`` = 16 rows per sample period rounded up to a power of two (4096 … 2**21),
+        so looking a sample up adds well under 1 % of a 1.6 kHz component to the crank-angle grid's
+        own interpolation (that grid has ~4 points per sample at 277 rpm).
+        """
         theta, t_table, period = self._angle_table
-        t = np.asarray(sample_index, dtype=np.float64) * SAMPLE_PERIOD_S
-        rev = np.floor(t / period)
-        return 2 * np.pi * rev + np.interp(t - rev * period, t_table, theta)
+        m = 1 << max(12, min(21, math.ceil(math.log2(16 * period / SAMPLE_PERIOD_S))))
+        angle = np.interp(np.linspace(0.0, period, m + 1), t_table, theta)
+        grid = self.cycle.crank_angle_rad
+        tables = self._cycle_tables
+        out = np.empty((m + 1, len(self.COLUMNS)))
+        out[:, 0] = angle
+        out[:, 2] = np.interp(angle, theta, self._speed_table_rpm)
+        for col, values in ((1, tables["accel"]), (3, tables["current"]), (4, tables["strain_V"]),
+                            (5, tables["strain"]), (6, self.cycle.input_torque_Nm)):
+            out[:, col] = np.interp(angle, grid, values, period=2 * np.pi)
+        return out
 
     @cached_property
     def _speed_table_rpm(self) -> np.ndarray:
         theta, t_table, _ = self._angle_table
         return np.gradient(theta, t_table) * 60 / (2 * np.pi)
 
-    def crank_speed_rpm(self, angle: np.ndarray) -> np.ndarray:
-        return np.interp(np.mod(angle, 2 * np.pi), self._angle_table[0], self._speed_table_rpm)
-
     def time_of_angle(self, angle: np.ndarray) -> np.ndarray:
-        """Inverse of :meth:`crank_angle`, in seconds."""
+        """Time (s) at which the unwrapped crank angle (rad; 0 at sample 0) is reached."""
         theta, t_table, period = self._angle_table
         angle = np.asarray(angle, dtype=np.float64)
         rev = np.floor(angle / (2 * np.pi))
         return rev * period + np.interp(angle - 2 * np.pi * rev, theta, t_table)
 
+    @property
+    def _pulse_angle_rad(self) -> float:
+        return self.INDEX_PULSE_S * self.config.speed * 2 * np.pi / 60
+
     def physical(self, first: int, n: int) -> dict[str, np.ndarray]:
-        """Noise-free physical values of samples ``first .. first+n-1``."""
-        idx = np.arange(first, first + n, dtype=np.int64)
-        angle = self.crank_angle(idx)
-        phase = np.mod(angle, 2 * np.pi)
-        grid = self.cycle.crank_angle_rad
-        tables = self._cycle_tables
-        lookup = {k: np.interp(phase, grid, v, period=2 * np.pi) for k, v in tables.items()}
-        pulse_angle = self.INDEX_PULSE_S * self.config.speed * 2 * np.pi / 60
-        return {
-            "crank_angle_rad": angle,
-            "accel": lookup["accel"],
-            "tach": self.crank_speed_rpm(angle),
-            "current": lookup["current"],
-            "strain_bridge": lookup["strain_V"],
-            "strain_microstrain": lookup["strain"],
-            "index": phase < pulse_angle,
-        }
+        """Noise-free physical values of samples ``first .. first+n-1`` (keys :attr:`COLUMNS` and ``index``).
+
+        ``crank_angle_rad`` is unwrapped (0 at sample 0); ``index`` is the crank index pulse (bool).
+        """
+        kernel = _kernels()
+        out = np.empty((max(n, 0), len(self.COLUMNS)))
+        kernel.lookup(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, self._time_table, out)
+        values = dict(zip(self.COLUMNS, out.T))
+        values["index"] = np.mod(values["crank_angle_rad"], 2 * np.pi) < self._pulse_angle_rad
+        return values
+
+    @cached_property
+    def _quantiser(self) -> tuple:
+        """Kernel arguments for :meth:`counts` that depend on the sensors and the seed only."""
+        kernel = _kernels()
+        gains, offsets = zip(*(s.counts_affine() for s in self.sensors))
+        noise = [self.NOISE[s.channel] if self.config.noise else 0.0 for s in self.sensors]
+        key = np.uint64(kernel.splitmix64(np.uint64(self.config.seed % 2**64)))  # np.uint64: a Python int dispatches slowly
+        return (np.array([self.COLUMNS.index(s.channel) for s in self.sensors], dtype=np.int64),
+                np.array(gains), np.array(offsets), np.array([float(s.adc.max_count) for s in self.sensors]),
+                np.array(noise), _normal_table(), key)
 
     def counts(self, first: int, n: int) -> np.ndarray:
-        """Raw counts (n, 5) of samples ``first .. first+n-1``: accel, tach, current, strain_bridge, digital."""
-        phys = self.physical(first, n)
-        out = np.empty((n, 5), dtype=np.uint16)
-        noise = self._noise(first, n) if self.config.noise else None
-        for col, sensor in enumerate(self.sensors):
-            value = phys[sensor.channel]
-            if noise is not None:
-                value = value + self.NOISE[sensor.channel] * noise[:, col]
-            out[:, col] = sensor.to_counts(value)
-        out[:, 4] = phys["index"].astype(np.uint16) << self.digital.index_bit
+        """Raw counts (n, 5) of samples ``first .. first+n-1``: accel, tach, current, strain_bridge, digital.
+
+        Each analog channel is its physical value plus Gaussian sensor noise (:attr:`NOISE` rms; a pure
+        function of the seed and the sample index), through the sensor's calibration and the ADC.
+        """
+        out = np.empty((max(n, 0), len(self.sensors) + 1), dtype=np.uint16)
+        _kernels().counts(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, self._time_table,
+                          *self._quantiser, self._pulse_angle_rad, 1 << self.digital.index_bit, out)
         return out
-
-    def _noise(self, first: int, n: int) -> np.ndarray:
-        """Unit-variance Gaussian noise (n, 4), a pure function of the sample index and seed."""
-        if n <= 0:
-            return np.zeros((0, 4))
-        b0, b1 = first // NOISE_BLOCK, (first + n - 1) // NOISE_BLOCK
-        blocks = [self._noise_block(b) for b in range(b0, b1 + 1)]
-        start = first - b0 * NOISE_BLOCK
-        return np.concatenate(blocks)[start:start + n] if len(blocks) > 1 else blocks[0][start:start + n]
-
-    def _noise_block(self, block: int) -> np.ndarray:
-        """One block of noise; the last one is kept, since a real-time device reads a block 128 times."""
-        cached = getattr(self, "_last_noise", None)
-        if cached is not None and cached[0] == block:
-            return cached[1]
-        rng = np.random.Generator(np.random.Philox(key=self.config.seed, counter=[block, 0, 0, 0]))
-        values = rng.standard_normal((NOISE_BLOCK, 4))
-        self._last_noise = (block, values)
-        return values
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Ground truth of samples 0..n_samples-1: impacts, crank angle, speed, strain.
@@ -334,8 +336,7 @@ class RigSignals:
             arrays["crank_speed_rpm"][a:b] = phys["tach"]
             arrays["accel_m_s2"][a:b] = phys["accel"]
             arrays["strain_microstrain"][a:b] = phys["strain_microstrain"]
-            arrays["input_torque_Nm"][a:b] = np.interp(np.mod(phys["crank_angle_rad"], 2 * np.pi), self.cycle.crank_angle_rad,
-                                                       self.cycle.input_torque_Nm, period=2 * np.pi)
+            arrays["input_torque_Nm"][a:b] = phys["input_torque_Nm"]
         attrs = {
             "source": "labrig simulated device",
             "sim_url": self.config.to_url(),
@@ -364,6 +365,18 @@ class RigSignals:
             "channels": channels,
             "simulation": {"url": self.config.to_url(), **asdict(self.config)},
         }
+
+
+def _kernels():
+    """The compiled simulator loops (numba, compiled on first use and cached on disk)."""
+    from labrig.drivers import _simkernel
+
+    return _simkernel
+
+
+@functools.cache
+def _normal_table() -> np.ndarray:
+    return _kernels().normal_quantile_table()
 
 
 def _cumtrapz(y: np.ndarray, x: np.ndarray) -> np.ndarray:

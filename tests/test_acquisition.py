@@ -186,6 +186,45 @@ def test_simulator_is_deterministic_per_sample_index():
     assert not np.array_equal(whole[:, 0], other[:, 0])
 
 
+def test_simulator_noise_is_white_gaussian_with_the_stated_rms():
+    n = 400_000
+    noisy, clean = RigSignals(SimConfig(seed=9)), RigSignals(SimConfig(seed=9, noise=False))
+    raw_noisy, raw_clean = noisy.counts(0, n), clean.counts(0, n)
+    resid = np.column_stack([s.to_physical(raw_noisy[:, j]) - s.to_physical(raw_clean[:, j])
+                             for j, s in enumerate(noisy.sensors)])
+    for j, s in enumerate(noisy.sensors):
+        rms = RigSignals.NOISE[s.channel]
+        # quantisation adds lsb²/6 (difference of two roundings) to the variance
+        expected = np.sqrt(rms**2 + s.scale**2 / 6)
+        assert resid[:, j].std() == pytest.approx(expected, rel=0.01), s.channel
+    z = resid[:, 0] / resid[:, 0].std()  # accelerometer: noise much larger than one count
+    assert np.mean(z**4) == pytest.approx(3.0, abs=0.06)  # Gaussian kurtosis
+    assert np.mean(np.abs(z) > 3) == pytest.approx(0.0027, rel=0.15)
+    for lag in (1, 2, 16, 4096):
+        assert abs(np.corrcoef(z[:-lag], z[lag:])[0, 1]) < 0.01, lag
+    cross = np.corrcoef(resid[:, [0, 2, 3]].T)  # tach noise (0.4 rpm) is below a count: skip it
+    assert np.abs(cross - np.eye(3)).max() < 0.01
+
+
+@pytest.mark.parametrize("speed", [60.0, 277.0, 554.0])
+def test_simulator_time_table_matches_the_model_cycle(speed):
+    """Sample values looked up in the per-revolution time table == the model cycle interpolated directly."""
+    sig = RigSignals(SimConfig(speed=speed, clearance=1.0))
+    n = int(3 * sig.revolution_period_s / 244e-6)
+    phys = sig.physical(12_345, n)
+    theta, t_table, period = sig._angle_table
+    t = np.arange(12_345, 12_345 + n) * 244e-6
+    phase = np.interp(np.mod(t, period), t_table, theta)
+    np.testing.assert_allclose(np.mod(phys["crank_angle_rad"], 2 * np.pi), phase, atol=1e-6)
+    grid, tables = sig.cycle.crank_angle_rad, sig._cycle_tables
+    direct = np.interp(phase, grid, tables["accel"], period=2 * np.pi)
+    peak = np.abs(direct).max()
+    assert np.abs(phys["accel"] - direct).max() < 2e-3 * peak  # measured 5e-4
+    assert np.sqrt(np.mean((phys["accel"] - direct) ** 2)) < 1e-4 * peak  # measured 2e-5
+    strain = np.interp(phase, grid, tables["strain"], period=2 * np.pi)
+    np.testing.assert_allclose(phys["strain_microstrain"], strain, atol=2e-3 * np.abs(strain).max())
+
+
 def test_simulated_device_speaks_the_protocol_with_an_injected_clock():
     now = [0.0]
     dev = SimulatedDaq(SimConfig(frame=32), clock=lambda: now[0])

@@ -269,7 +269,6 @@ def test_cobs_encode_rows_agrees_with_reference(n_rows: int, length: int, seed: 
     rows[rng.random(rows.shape) < p_zero] = 0  # mixes rows with and without 254-byte runs
     expected = b"".join(ref_cobs_encode(r.tobytes()) + b"\x00" for r in rows)
     assert P._cobs_encode_rows(rows).tobytes() == expected
-    assert P._cobs_encode_rows_general(rows).tobytes() == expected
 
 
 @pytest.mark.parametrize("bad", [b"", b"\x00", b"\x05\x01\x02", b"\x02\x00\x01", b"\x03\x01\x01\x05"])
@@ -280,18 +279,15 @@ def test_cobs_decode_rejects_bad_input(bad: bytes) -> None:
 
 
 @SETTINGS
-@given(st.lists(st.binary(min_size=1, max_size=300).map(lambda b: b.replace(b"\x00", b"\x01")), min_size=1, max_size=12),
-       st.sampled_from([(0, 0), (1, 0), (3, 0), (1000, 0), (1000, 5), (256, 16)]))
-def test_parallel_chain_walk_and_doubling_agree_with_reference(chunks: list[bytes], steps) -> None:
-    walk_steps, doubling_below = steps
-    # arbitrary zero-free chunks (mostly invalid COBS) and valid encodings of zero-heavy data
-    chunks = chunks + [cobs_encode(b"\x00" * len(c) + c) for c in chunks]
+@given(st.lists(st.binary(min_size=1, max_size=700).map(lambda b: b.replace(b"\x00", b"\x01")), min_size=1, max_size=12))
+def test_cobs_decode_chunks_agrees_with_reference(chunks: list[bytes]) -> None:
+    # arbitrary zero-free chunks (mostly invalid COBS), valid encodings of zero-heavy data and of
+    # runs longer than 254 bytes
+    chunks = chunks + [cobs_encode(b"\x00" * len(c) + c) for c in chunks] + [cobs_encode(c * 3) for c in chunks]
     buf = np.frombuffer(b"\x00".join(chunks) + b"\x00", dtype=np.uint8)
     ends = np.flatnonzero(buf == 0)
     starts = np.r_[0, ends[:-1] + 1]
-    valid, decoded, dec_len = P._cobs_decode_chunks(
-        buf, starts, ends, walk_steps=walk_steps, doubling_below=doubling_below
-    )
+    valid, decoded, dec_len = P._cobs_decode_chunks(buf, starts, ends)
     expected = [ref_cobs_decode(c) for c in chunks]
     assert valid.tolist() == [e is not None for e in expected]
     assert decoded.tobytes() == b"".join(e for e in expected if e is not None)
