@@ -4,15 +4,17 @@ Run: ``.venv/bin/python benchmarks/bench_acquisition.py [--only ingest,cpu,memor
 
 * **ingest** — ``labrig.acquisition.acquire(simulate=True, rate="max")`` (simulator → wire bytes →
   StreamDecoder → aligner → SessionWriter with journal, SWMR and ground truth), ``--seconds`` of
-  data (default 60 s = 245 880 samples x 5 channels), beside bare h5py appending the same data in
+  data (default 600 s = 2 459 016 samples x 5 channels), beside bare h5py appending the same data in
   the same blocks (2048 samples = the simulator's rate=max batch, uint16, one resizable chunked
   (n, 5) dataset, chunks of 4096 samples) in the same run. Median of ``--repeats``; channel-samples
   per second; target ratio acquisition / bare h5py >= 0.40. Printed: end to end (the whole
   ``acquire()`` call: open, identify, stream, ground truth, close); the streaming phase alone
-  (first to last progress report, no setup, truth or close; on 10x the data when 60 s is too short
-  for two reports); the same chain without the simulator's physics and without ground truth
+  (first to last progress report, no setup, truth or close; on 10x the data when the run is too
+  short for two reports) — the ingest rate proper; the same chain without the simulator's physics and without ground truth
   (``labrig.replay.replay_to`` of a plain session over ``replay://``); and the simulator's physics
   alone (``RigSignals.counts`` in the device's 2048-sample blocks), the ceiling for sim:// ingest.
+  For transparency also bare h5py in 65 536-sample blocks (the size labrig's writer coalesces
+  to before it calls h5py): a stricter reference than the device's blocks.
 * **cpu** — CPU time / wall time of the acquiring process while it records at real time
   (4098 Hz, 5 channels) for ``--cpu-seconds`` (default 10 s), median of 3, measured between the
   first and the last progress report (the streaming phase) and for the whole call. Two set-ups:
@@ -139,6 +141,11 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     for r in range(repeats):
         per_channel.append(bare_h5py_per_channel(tmp / f"barepc{r}.h5", data))
         (tmp / f"barepc{r}.h5").unlink(missing_ok=True)
+    coalesced = []
+    for r in range(repeats):
+        coalesced.append(bare_h5py(tmp / f"barec{r}.h5", data, block=1 << 16))
+        (tmp / f"barec{r}.h5").unlink(missing_ok=True)
+    rate_coalesced = n * N_CHANNELS / statistics.median(coalesced)
     rate_bare = n * N_CHANNELS / statistics.median(bare)
     rate_pc = n * N_CHANNELS / statistics.median(per_channel)
     rate_e2e = n * N_CHANNELS / statistics.median(e2e)
@@ -147,6 +154,8 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
           f"({statistics.median(per_channel) * 1e3:7.1f} ms)   ratio {rate_pc / rate_bare:5.3f}")
     print(f"   acquire() end to end                  {rate_e2e:12.3e} ch-samples/s  ({statistics.median(e2e) * 1e3:7.1f} ms)"
           f"   ratio {rate_e2e / rate_bare:5.3f}")
+    print(f"   bare h5py, 65536-sample blocks (labrig's HDF5 write size) {rate_coalesced:12.3e} ch-samples/s  "
+          f"({statistics.median(coalesced) * 1e3:7.1f} ms)   ratio {rate_coalesced / rate_bare:5.3f}")
     if len(stream) < repeats:  # runs too short for two progress reports (0.25 s apart): measure on 10x the data
         stream = []
         for r in range(repeats):
@@ -160,7 +169,7 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     if stream:
         rate_stream = statistics.median(stream) * N_CHANNELS
         print(f"   acquire() {label:<27} {rate_stream:12.3e} ch-samples/s"
-              f"                 ratio {rate_stream / rate_bare:5.3f}")
+              f"                 ratio {rate_stream / rate_bare:5.3f}  ({rate_stream / rate_coalesced:5.3f} of 65536-sample blocks)")
     # the same chain without the simulator's physics and without ground truth: replay:// of a plain session
     plain = tmp / "plain.h5"
     _plain_session(plain, data)
@@ -438,7 +447,7 @@ def bench_profile(seconds: float, cpu_seconds: float, tmp: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", default="ingest,cpu,memory", help="comma list of ingest, cpu, memory")
-    ap.add_argument("--seconds", type=float, default=60.0, help="seconds of data per ingest run [60]")
+    ap.add_argument("--seconds", type=float, default=600.0, help="seconds of data per ingest run [600]")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--cpu-seconds", type=float, default=10.0, help="seconds per real-time CPU run [10]")
     ap.add_argument("--memory-minutes", type=float, default=10.0, help="minutes of data for the memory run [10]")

@@ -87,7 +87,7 @@ def main() -> None:
     rows = [
         ("decode, one feed of everything", median_time(decode_one_feed, args.repeats)),
         (f"decode, feeds of {args.read_size} bytes", median_time(decode_chunked, args.repeats)),
-        ("encode_data_frames (vectorised)", median_time(encode_all, args.repeats)),
+        ("encode_data_frames (compiled)", median_time(encode_all, args.repeats)),
         ("encode_data_frame per frame (loop)", median_time(encode_per_frame, max(3, args.repeats // 2))),
     ]
     print(f"{'':40s} {'time':>10s} {'Mch-samples/s':>14s} {'x crc32':>9s} {'x copy':>9s}")

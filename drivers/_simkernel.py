@@ -40,8 +40,8 @@ def splitmix64(x):
 def _table_position(sample, dt, period, m):
     """(revolution, row, fraction) of a sample in a table of ``m`` intervals over one revolution."""
     t = sample * dt
-    rev = math.floor(t / period)
-    u = (t - rev * period) * (m / period)
+    rev = math.floor(t * (1.0 / period))
+    u = (t - rev * period) * (m * (1.0 / period))
     k = int(u)
     if k >= m:
         k = m - 1
@@ -52,47 +52,47 @@ def _table_position(sample, dt, period, m):
 
 @njit(cache=True, nogil=True)
 def lookup(first, n, dt, period, table, out):
-    """``out[i, c]`` = column ``c`` of ``table`` ((m + 1, n_cols), one revolution) at sample ``first + i``.
+    """``out[i, c]`` = row ``c`` of ``table`` ((n_cols, m + 1), one revolution) at sample ``first + i``.
 
-    Column 0 must be the crank angle within the revolution (rad); it is returned unwrapped.
+    Row 0 must be the crank angle within the revolution (rad); it is returned unwrapped.
     """
-    m = table.shape[0] - 1
+    m = table.shape[1] - 1
     two_pi = 2.0 * math.pi
     for i in range(n):
         rev, k, f = _table_position(first + i, dt, period, m)
-        for c in range(table.shape[1]):
-            out[i, c] = table[k, c] + f * (table[k + 1, c] - table[k, c])
+        for c in range(table.shape[0]):
+            row = table[c]
+            out[i, c] = row[k] + f * (row[k + 1] - row[k])
         out[i, 0] += two_pi * rev
 
 
 @njit(cache=True, nogil=True)
-def counts(first, n, dt, period, table, columns, gain, offset, max_count, noise_rms, noise_table, key,
+def counts(first, n, dt, period, angle, analog, gain, offset, max_count, noise_rms, noise_table, key,
            pulse_angle, index_value, out):
-    """Raw ADC counts of samples ``first .. first+n-1`` into ``out`` ((n, len(columns) + 1) uint16).
+    """Raw ADC counts of samples ``first .. first+n-1`` into ``out`` ((n, n_analog + 1) uint16).
 
-    Analog channel ``j`` is column ``columns[j]`` of ``table`` plus ``noise_rms[j]`` times a unit
-    normal, quantised as ``floor(value * gain[j] + offset[j] + ½)`` and clipped to ``0..max_count[j]``;
-    the last column is ``index_value`` while the crank angle (column 0) is below ``pulse_angle``.
+    Analog channel ``j`` is row ``analog[j]`` ((n_analog, m + 1), one revolution) plus
+    ``noise_rms[j]`` times a unit normal, quantised as ``floor(value * gain[j] + offset[j] + ½)``
+    and clipped to ``0..max_count[j]``; the last column is ``index_value`` while the crank angle
+    (``angle``, (m + 1,)) is below ``pulse_angle``.
     """
-    m = table.shape[0] - 1
-    n_analog = columns.shape[0]
+    m = angle.shape[0] - 1
+    n_analog = analog.shape[0]
     mask = np.uint64((1 << 16) - 1)
     for i in range(n):
         sample = first + i
         _, k, f = _table_position(sample, dt, period, m)
         h = splitmix64(np.uint64(sample) ^ key)
         for j in range(n_analog):
-            c = columns[j]
-            v = table[k, c] + f * (table[k + 1, c] - table[k, c])
-            if j < 4:
-                v += noise_rms[j] * noise_table[np.int64((h >> np.uint64(16 * j)) & mask)]
-            else:
-                v += noise_rms[j] * noise_table[np.int64(splitmix64(h + np.uint64(j)) & mask)]
-            x = math.floor(v * gain[j] + offset[j] + 0.5)
+            if j > 0 and j % 4 == 0:  # four 16-bit draws per hash
+                h = splitmix64(h)
+            row = analog[j]
+            v = row[k] + f * (row[k + 1] - row[k])
+            v += noise_rms[j] * noise_table[np.int64((h >> np.uint64(16 * (j % 4))) & mask)]
+            x = v * gain[j] + offset[j] + 0.5
             if x < 0.0:
                 x = 0.0
             elif x > max_count[j]:
                 x = max_count[j]
-            out[i, j] = np.uint16(x)
-        angle = table[k, 0] + f * (table[k + 1, 0] - table[k, 0])
-        out[i, n_analog] = index_value if angle < pulse_angle else 0
+            out[i, j] = np.uint16(int(x))  # x >= 0: truncation is floor
+        out[i, n_analog] = index_value if angle[k] + f * (angle[k + 1] - angle[k]) < pulse_angle else 0

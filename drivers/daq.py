@@ -20,6 +20,7 @@ from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageEr
 DEFAULT_READ_TIMEOUT_S = 0.05
 STREAM_BATCH_S = 0.25  # while streaming, let frames collect: ~4 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
+STREAM_POLL_S = 0.01  # how often a batch wait looks whether the batch is there (a fast device fills it sooner)
 MAX_READ_BYTES = 1 << 20
 
 
@@ -146,8 +147,13 @@ class DaqDevice:
     def _read_decode(self) -> protocol.DecodeResult:
         chunks: list[bytes] = []
         try:
-            if self._streaming and self.transport.in_waiting < STREAM_BATCH_BYTES:
-                self._wake.wait(STREAM_BATCH_S)  # let a batch of frames collect: one decode per batch
+            if self._streaming:  # let a batch of frames collect: one decode per batch, not per frame
+                deadline = time.monotonic() + STREAM_BATCH_S
+                while self.transport.in_waiting < STREAM_BATCH_BYTES and not self._wake.is_set():
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        break
+                    self._wake.wait(min(remaining, STREAM_POLL_S))
             # take everything waiting (a tty hands it over a few KiB at a time); only what is waiting is
             # read, so nothing already received is lost if the port then goes away
             total = 0

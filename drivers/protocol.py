@@ -2,10 +2,10 @@
 
 A frame on the wire is ``COBS(payload) + b"\\x00"`` with ``payload = header | body | crc``;
 see ``docs/protocol.md`` for the byte tables. Decoding works on whole buffers: the buffer is
-split at its zero bytes with numpy, all its frames are COBS-decoded in one compiled pass
-(:mod:`labrig.drivers._cobskernel`; byte stuffing is serial within a frame), and the headers and
-samples are parsed with array operations. The only per-frame Python work is one ``zlib.crc32``
-call per frame (C code) and the handling of JSON messages, which are rare.
+split at its zero bytes with numpy, all its frames are COBS-decoded and CRC-checked in one
+compiled pass (:mod:`labrig.drivers._cobskernel`; byte stuffing is serial within a frame), and the
+headers and samples are parsed with array operations. The only per-frame Python work is the
+handling of JSON messages, which are rare.
 
 Counters
 --------
@@ -106,9 +106,23 @@ def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
     return out[: _kernels().encode_rows(rows, out)]
 
 
+def _encode_frames(stream_id: int, first_sample: int, samples: np.ndarray, samples_per_frame: int) -> bytes:
+    """DATA frames of ``samples_per_frame`` samples (the last may be short; none: one empty frame)."""
+    kernel = _kernels()
+    samples = np.ascontiguousarray(samples, dtype=np.uint16)
+    n, n_channels = samples.shape
+    n_frames = max(1, -(-n // samples_per_frame))
+    payload = _DATA_OVERHEAD + 2 * samples_per_frame * n_channels
+    out = np.empty(n_frames * (payload + payload // 254 + 2), dtype=np.uint8)
+    header = np.array([PROTOCOL_VERSION, DATA, stream_id], dtype=np.uint8)
+    used = kernel.encode_data_frames(samples, samples_per_frame, header, int(first_sample) % COUNTER_MODULUS, out,
+                                     kernel.CRC_TABLES)
+    return out[:used].tobytes()
+
+
 def _cobs_decode_chunks(
     buf: np.ndarray, starts: np.ndarray, ends: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """COBS-decode many chunks ``buf[starts[i]:ends[i]]`` (no zero bytes inside, length >= 1).
 
     Returns
@@ -119,15 +133,19 @@ def _cobs_decode_chunks(
         The decoded payloads of the valid chunks, concatenated in order.
     decoded_len : numpy.ndarray of int64
         Per chunk: decoded length (0 for invalid chunks).
+    crc_ok : numpy.ndarray of bool
+        Per chunk: valid, and the last 4 decoded bytes are the CRC-32 (little-endian) of the rest.
     """
+    kernel = _kernels()
     starts = np.ascontiguousarray(starts, dtype=np.int64)
     ends = np.ascontiguousarray(ends, dtype=np.int64)
     n = len(starts)
     valid = np.zeros(n, dtype=bool)
+    crc_ok = np.zeros(n, dtype=bool)
     decoded_len = np.zeros(n, dtype=np.int64)
     decoded = np.empty(int((ends - starts).sum()) if n else 0, dtype=np.uint8)
-    used = _kernels().decode_chunks(buf, starts, ends, valid, decoded, decoded_len)
-    return valid, decoded[:used], decoded_len
+    used = kernel.decode_chunks(buf, starts, ends, valid, decoded, decoded_len, crc_ok, kernel.CRC_TABLES)
+    return valid, decoded[:used], decoded_len, crc_ok
 
 
 def cobs_encode(data: bytes) -> bytes:
@@ -166,7 +184,7 @@ def cobs_decode(data: bytes) -> bytes:
             "COBS frame contains a zero byte; split the stream at 0x00 delimiters before decoding"
         )
     buf = np.frombuffer(raw, dtype=np.uint8)
-    valid, decoded, _ = _cobs_decode_chunks(
+    valid, decoded, _, _ = _cobs_decode_chunks(
         buf, np.array([0], dtype=np.int64), np.array([len(raw)], dtype=np.int64)
     )
     if not valid[0]:
@@ -205,33 +223,6 @@ def _as_samples(samples: np.ndarray) -> np.ndarray:
     return arr
 
 
-def _data_rows(stream_id: int, counters: np.ndarray, samples: np.ndarray) -> np.ndarray:
-    """Payload rows (n_frames, length) for frames of equal size; samples (n_frames, n, n_ch)."""
-    n_frames, n_samples, n_channels = samples.shape
-    length = _DATA_OVERHEAD + 2 * n_samples * n_channels
-    rows = np.empty((n_frames, length), dtype=np.uint8)
-    rows[:, 0] = PROTOCOL_VERSION
-    rows[:, 1] = DATA
-    rows[:, 2] = stream_id
-    rows[:, 3:7] = counters.astype("<u4").view(np.uint8).reshape(n_frames, 4)
-    rows[:, 7] = n_samples & 0xFF
-    rows[:, 8] = n_samples >> 8
-    rows[:, 9] = n_channels
-    rows[:, 10 : length - 4] = (
-        np.ascontiguousarray(samples, dtype="<u2").view(np.uint8).reshape(n_frames, -1)
-    )
-    head = rows.tobytes()
-    view = memoryview(head)
-    body = length - CRC_BYTES
-    crcs = np.fromiter(
-        (zlib.crc32(view[i * length : i * length + body]) for i in range(n_frames)),
-        dtype=np.uint32,
-        count=n_frames,
-    )
-    rows[:, body:] = crcs.astype("<u4").view(np.uint8).reshape(n_frames, 4)
-    return rows
-
-
 def encode_data_frame(stream_id: int, first_sample: int, samples: np.ndarray) -> bytes:
     """One encoded DATA frame, trailing ``0x00`` delimiter included.
 
@@ -253,9 +244,7 @@ def encode_data_frame(stream_id: int, first_sample: int, samples: np.ndarray) ->
             f"{n_samples} x {n_channels} samples do not fit in one frame; "
             "use encode_data_frames to split them"
         )
-    counters = np.array([int(first_sample) % COUNTER_MODULUS], dtype=np.uint64)
-    rows = _data_rows(stream_id, counters, arr.reshape(1, n_samples, n_channels))
-    return _cobs_encode_rows(rows).tobytes()
+    return _encode_frames(stream_id, first_sample, arr, max(n_samples, 1))
 
 
 def encode_data_frames(
@@ -263,7 +252,7 @@ def encode_data_frames(
 ) -> bytes:
     """Many consecutive encoded DATA frames of ``samples_per_frame`` samples (the last may be short).
 
-    Vectorised: all full frames are assembled, CRC'd and COBS-encoded as one array.
+    One compiled pass assembles, CRCs and COBS-encodes all frames.
 
     Parameters
     ----------
@@ -291,20 +280,9 @@ def encode_data_frames(
             f"samples_per_frame={spf} with {n_channels} channels does not fit in a frame; "
             f"keep 2*samples_per_frame*n_channels <= {MAX_PAYLOAD_BYTES - _DATA_OVERHEAD}"
         )
-    first = int(first_sample)
-    n_full = n_samples // spf
-    parts = []
-    if n_full:
-        counters = (
-            (first % COUNTER_MODULUS) + np.arange(n_full, dtype=np.uint64) * np.uint64(spf)
-        ) % np.uint64(COUNTER_MODULUS)
-        rows = _data_rows(
-            stream_id, counters, arr[: n_full * spf].reshape(n_full, spf, n_channels)
-        )
-        parts.append(_cobs_encode_rows(rows).tobytes())
-    if n_samples > n_full * spf:
-        parts.append(encode_data_frame(stream_id, first + n_full * spf, arr[n_full * spf :]))
-    return b"".join(parts)
+    if n_samples == 0:
+        return b""
+    return _encode_frames(stream_id, first_sample, arr, spf)
 
 
 def encode_message(kind: int, stream_id: int, seq: int, body: dict) -> bytes:
@@ -521,11 +499,11 @@ class StreamDecoder:
 
         cand = np.flatnonzero(nonempty & (lens <= MAX_ENCODED_BYTES))
         if cand.size:
-            valid, decoded, dec_len = _cobs_decode_chunks(buf, starts[cand], ends[cand])
+            valid, decoded, dec_len, crc_ok = _cobs_decode_chunks(buf, starts[cand], ends[cand])
             ci = cand[valid]
             plen = dec_len[valid]
             off = _exclusive_cumsum(plen)
-            self._parse_payloads(decoded, ci, off, plen, good, result)
+            self._parse_payloads(decoded, ci, off, plen, crc_ok[valid], good, result)
 
         bad = nonempty & ~good
         result.corrupt_frames += int(np.count_nonzero(bad))
@@ -537,11 +515,12 @@ class StreamDecoder:
         chunk_index: np.ndarray,
         off: np.ndarray,
         plen: np.ndarray,
+        crc_ok: np.ndarray,
         good: np.ndarray,
         result: DecodeResult,
     ) -> None:
-        # length, version, type, CRC
-        ok = plen >= HEADER_BYTES + CRC_BYTES
+        # length, CRC (checked while un-stuffing), version, type, sizes
+        ok = (plen >= HEADER_BYTES + CRC_BYTES) & crc_ok
         chunk_index, off, plen = chunk_index[ok], off[ok], plen[ok]
         if not chunk_index.size:
             return
@@ -560,21 +539,8 @@ class StreamDecoder:
             n_samp[didx] = _gather_u16(flat, off[didx] + 7)
             n_chan[didx] = flat[off[didx] + 9]
             ok[didx] &= (n_chan[didx] >= 1) & (plen[didx] == _DATA_OVERHEAD + 2 * n_samp[didx] * n_chan[didx])
-        check = np.flatnonzero(ok)
-        if check.size:
-            view = memoryview(flat.tobytes()) if flat.size else memoryview(b"")
-            body_end = off[check] + plen[check] - CRC_BYTES
-            computed = np.fromiter(
-                (zlib.crc32(view[a:b]) for a, b in zip(off[check].tolist(), body_end.tolist())),
-                dtype=np.int64,
-                count=check.size,
-            )
-            stored = _gather_u32(flat, body_end)
-            ok[check] &= computed == stored
-        else:
-            view = memoryview(b"")
-
         # messages (rare): JSON per frame
+        view = memoryview(flat)
         for i in np.flatnonzero(ok & (kind != DATA)).tolist():
             a = int(off[i])
             b = a + int(plen[i]) - CRC_BYTES

@@ -6,6 +6,7 @@ object with the ordinary pyserial API whose other end is :class:`~labrig.drivers
 """
 from __future__ import annotations
 
+import threading
 import time
 
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
@@ -15,11 +16,24 @@ from labrig.errors import DisconnectedError, LabrigError
 
 
 class Serial(SerialBase):
-    """In-process serial port whose peer is a simulated device."""
+    """In-process serial port whose peer is a simulated device.
+
+    At ``rate=real`` the device is polled: every ``in_waiting`` / ``read`` lets it send what its
+    clock says is due. At ``rate=max`` it runs in a thread of its own, as hardware runs beside the
+    host, staying up to :attr:`AHEAD_BYTES` ahead of the reader (the kernel's serial buffer), so
+    generating the signals does not take turns with decoding them.
+    """
+
+    #: rate=max: bytes the device thread keeps ready before it waits for the reader (0: always polled)
+    AHEAD_BYTES = 4 << 20
 
     def __init__(self, *args, **kwargs) -> None:
         self.device: SimulatedDaq | None = None
         self._rx = bytearray()
+        self._rx_ready = threading.Condition()  # guards _rx and _lost
+        self._device_lock = threading.Lock()  # commands and production take turns at the device
+        self._lost: DisconnectedError | None = None
+        self._producer: threading.Thread | None = None
         super().__init__(*args, **kwargs)
 
     def open(self) -> None:
@@ -32,6 +46,9 @@ class Serial(SerialBase):
         except LabrigError as exc:
             raise SerialException(str(exc)) from exc
         self.is_open = True
+        if getattr(self.device.config, "rate", "real") == "max" and self.AHEAD_BYTES > 0:
+            self._producer = threading.Thread(target=self._produce_ahead, name="labrig-sim-device", daemon=True)
+            self._producer.start()
 
     def _make_device(self, url: str):
         """The device at the other end of the link (subclasses: other sources, e.g. replay://)."""
@@ -39,17 +56,56 @@ class Serial(SerialBase):
 
     def close(self) -> None:
         self.is_open = False
+        with self._rx_ready:
+            self._rx_ready.notify_all()
+        if self._producer is not None:
+            self._producer.join()
+            self._producer = None
         super().close()
 
     def _reconfigure_port(self) -> None:  # nothing to configure on a simulated link
         pass
 
+    # --- the device's side ----------------------------------------------------------------
+    def _produce_once(self, device) -> bool:
+        """Let the device send what it has; False once it has disconnected."""
+        lost = None
+        with self._device_lock:
+            try:
+                chunk = device.produce()
+            except DisconnectedError as exc:
+                chunk, lost = b"", exc
+        with self._rx_ready:
+            if chunk:
+                self._rx += chunk
+            if lost is not None:
+                self._lost = lost
+            if chunk or lost is not None:
+                self._rx_ready.notify_all()
+        return bool(chunk) or lost is None
+
+    def _produce_ahead(self) -> None:
+        while self.is_open:
+            with self._rx_ready:
+                while self.is_open and len(self._rx) >= self.AHEAD_BYTES:
+                    self._rx_ready.wait(0.05)
+            device = self.device  # looked up each time: the device may be swapped after open (tests)
+            if not self.is_open or self._lost is not None or device is None:
+                return
+            with self._device_lock:
+                idle = not getattr(device, "running", True)
+            if not self._produce_once(device):
+                return
+            if idle:
+                time.sleep(0.001)  # not streaming: only command replies to pass on
+
+    # --- the host's side ------------------------------------------------------------------
     def _pump(self) -> None:
-        try:
-            self._rx += self.device.produce()
-        except DisconnectedError as exc:
-            if not self._rx:
-                raise SerialException(f"simulated device disconnected: {exc}") from exc
+        """Polled mode: let the device send what is due. Raises once it is gone and nothing is left."""
+        if self._producer is None and self._lost is None:
+            self._produce_once(self.device)
+        if self._lost is not None and not self._rx:
+            raise SerialException(f"simulated device disconnected: {self._lost}") from self._lost
 
     @property
     def in_waiting(self) -> int:
@@ -66,21 +122,33 @@ class Serial(SerialBase):
             self._pump()
             if len(self._rx) >= size or (self._rx and self._timeout == 0):
                 break
-            if deadline is not None and time.monotonic() >= deadline:
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
                 break
-            time.sleep(0.002)
-        data = bytes(self._rx[:size])
-        del self._rx[:size]
+            with self._rx_ready:
+                if len(self._rx) < size and self._lost is None:
+                    self._rx_ready.wait(0.002 if remaining is None else min(remaining, 0.002))
+        with self._rx_ready:
+            if size >= len(self._rx):
+                data = bytes(self._rx)
+                self._rx.clear()
+            else:
+                data = bytes(self._rx[:size])
+                del self._rx[:size]
+            self._rx_ready.notify_all()
         return data
 
     def write(self, data: bytes) -> int:
         if not self.is_open:
             raise PortNotOpenError()
-        self.device.receive(bytes(data))
+        with self._device_lock:
+            self.device.receive(bytes(data))
         return len(data)
 
     def reset_input_buffer(self) -> None:
-        self._rx.clear()
+        with self._rx_ready:
+            self._rx.clear()
+            self._rx_ready.notify_all()
 
     def reset_output_buffer(self) -> None:
         pass

@@ -233,9 +233,9 @@ class RigSignals:
 
     @cached_property
     def _time_table(self) -> np.ndarray:
-        """Every signal over one revolution on a uniform grid of time within it, ((m + 1), 7) float64.
+        """Every signal over one revolution on a uniform grid of time within it, (7, m + 1) float64.
 
-        Columns :attr:`COLUMNS`: crank angle in the revolution (rad), follower acceleration (m/s²),
+        Rows :attr:`COLUMNS`: crank angle in the revolution (rad), follower acceleration (m/s²),
         crank speed (rpm), motor current (A), bridge amplifier output (V), coupler strain (µε), input
         torque (N·m). ``m`` = 16 rows per sample period rounded up to a power of two (4096 … 2**21),
         so looking a sample up adds well under 1 % of a 1.6 kHz component to the crank-angle grid's
@@ -246,12 +246,12 @@ class RigSignals:
         angle = np.interp(np.linspace(0.0, period, m + 1), t_table, theta)
         grid = self.cycle.crank_angle_rad
         tables = self._cycle_tables
-        out = np.empty((m + 1, len(self.COLUMNS)))
-        out[:, 0] = angle
-        out[:, 2] = np.interp(angle, theta, self._speed_table_rpm)
-        for col, values in ((1, tables["accel"]), (3, tables["current"]), (4, tables["strain_V"]),
+        out = np.empty((len(self.COLUMNS), m + 1))  # row-major per signal: the lookup reads two neighbours
+        out[0] = angle
+        out[2] = np.interp(angle, theta, self._speed_table_rpm)
+        for row, values in ((1, tables["accel"]), (3, tables["current"]), (4, tables["strain_V"]),
                             (5, tables["strain"]), (6, self.cycle.input_torque_Nm)):
-            out[:, col] = np.interp(angle, grid, values, period=2 * np.pi)
+            out[row] = np.interp(angle, grid, values, period=2 * np.pi)
         return out
 
     @cached_property
@@ -289,9 +289,10 @@ class RigSignals:
         gains, offsets = zip(*(s.counts_affine() for s in self.sensors))
         noise = [self.NOISE[s.channel] if self.config.noise else 0.0 for s in self.sensors]
         key = np.uint64(kernel.splitmix64(np.uint64(self.config.seed % 2**64)))  # np.uint64: a Python int dispatches slowly
-        return (np.array([self.COLUMNS.index(s.channel) for s in self.sensors], dtype=np.int64),
-                np.array(gains), np.array(offsets), np.array([float(s.adc.max_count) for s in self.sensors]),
-                np.array(noise), _normal_table(), key)
+        rows = [self.COLUMNS.index(s.channel) for s in self.sensors]
+        return (self._time_table[0], np.ascontiguousarray(self._time_table[rows]), np.array(gains),
+                np.array(offsets), np.array([float(s.adc.max_count) for s in self.sensors]), np.array(noise),
+                _normal_table(), key)
 
     def counts(self, first: int, n: int) -> np.ndarray:
         """Raw counts (n, 5) of samples ``first .. first+n-1``: accel, tach, current, strain_bridge, digital.
@@ -300,8 +301,8 @@ class RigSignals:
         function of the seed and the sample index), through the sensor's calibration and the ADC.
         """
         out = np.empty((max(n, 0), len(self.sensors) + 1), dtype=np.uint16)
-        _kernels().counts(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, self._time_table,
-                          *self._quantiser, self._pulse_angle_rad, 1 << self.digital.index_bit, out)
+        _kernels().counts(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, *self._quantiser,
+                          self._pulse_angle_rad, 1 << self.digital.index_bit, out)
         return out
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

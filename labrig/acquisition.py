@@ -35,7 +35,9 @@ QUEUE_BLOCKS = 1024
 PROGRESS_INTERVAL_S = 0.25
 FLUSH_INTERVAL_S = 0.9  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
 HEALTH_CHECK_SAMPLES = 1024
-MAX_TRUTH_SAMPLES = 10 * 60 * 4098  # per-sample truth arrays up to 10 min; impact truth always
+#: per-sample truth arrays for the first minute (246k samples, ~5 MB; the simulator regenerates any other
+#: range exactly from /truth's sim_url); impact truth always covers the whole session
+MAX_TRUTH_SAMPLES = 60 * 4098
 
 
 @dataclass

@@ -19,6 +19,9 @@ class Serial(protocol_sim.Serial):
     """In-process serial port whose peer replays a recorded session."""
 
     device: ReplayDaq | None
+    #: polled even at rate=max: reading the session holds the GIL, so a device thread would only take
+    #: turns with the reader (measured: 0.30 s polled vs 0.37-0.61 s threaded for 600 s of data)
+    AHEAD_BYTES = 0
 
     def _make_device(self, url: str) -> ReplayDaq:
         return open_replay_device(url)

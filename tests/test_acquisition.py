@@ -177,6 +177,28 @@ def test_silent_device_times_out_with_a_message():
         dev.identify()
 
 
+def test_rate_max_device_thread_stays_a_bounded_distance_ahead(monkeypatch):
+    """At rate=max the simulated device runs in its own thread; unread, it stops AHEAD_BYTES ahead."""
+    from labrig.drivers import protocol_sim
+
+    monkeypatch.setattr(protocol_sim.Serial, "AHEAD_BYTES", 200_000)
+    port = serial.serial_for_url("sim://rig?seed=4&rate=max", timeout=0.5)
+    dev = DaqDevice(port, url="sim://")
+    dev.identify()
+    dev.start()
+    time.sleep(0.3)  # the device could make hundreds of MB in this time
+    waiting = port.in_waiting
+    batch = len(protocol.encode_data_frames(0, 0, np.zeros((64 * 32, 5), np.uint16), 32)) * 2
+    assert 200_000 <= waiting <= 200_000 + batch
+    decoder = protocol.StreamDecoder()
+    blocks = decoder.feed(port.read(waiting)).blocks
+    port.close()
+    got = np.concatenate([b.samples for b in blocks])
+    start = blocks[0].first_sample  # frames that came with the start reply were taken by the driver
+    np.testing.assert_array_equal(got, RigSignals(SimConfig(seed=4)).counts(start, len(got)))
+    assert decoder.samples_lost == 0 and decoder.frames_corrupt == 0 and start <= 64 * 32 * 4
+
+
 def test_simulator_is_deterministic_per_sample_index():
     sig = RigSignals(SimConfig(seed=5))
     whole = sig.counts(0, 10000)

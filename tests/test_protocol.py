@@ -287,11 +287,20 @@ def test_cobs_decode_chunks_agrees_with_reference(chunks: list[bytes]) -> None:
     buf = np.frombuffer(b"\x00".join(chunks) + b"\x00", dtype=np.uint8)
     ends = np.flatnonzero(buf == 0)
     starts = np.r_[0, ends[:-1] + 1]
-    valid, decoded, dec_len = P._cobs_decode_chunks(buf, starts, ends)
+    valid, decoded, dec_len, _ = P._cobs_decode_chunks(buf, starts, ends)
     expected = [ref_cobs_decode(c) for c in chunks]
     assert valid.tolist() == [e is not None for e in expected]
     assert decoded.tobytes() == b"".join(e for e in expected if e is not None)
     assert dec_len[valid].tolist() == [len(e) for e in expected if e is not None]
+
+
+@SETTINGS
+@given(st.binary(max_size=700), st.integers(0, 40))
+def test_compiled_crc32_equals_zlib(data: bytes, start: int) -> None:
+    from labrig.drivers import _cobskernel
+
+    buf = np.frombuffer(bytes(start) + data, dtype=np.uint8)
+    assert _cobskernel.crc32(buf, start, len(data), _cobskernel.CRC_TABLES) == zlib.crc32(data)
 
 
 def test_crc32_check_value() -> None:
