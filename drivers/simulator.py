@@ -469,17 +469,17 @@ class SimulatedDaq:
             return out
         first = self._next_sample
         self._next_sample += n
-        data = self._frames(first, n)
-        return out + self._inject_faults(data)
+        data = self._inject_faults(self._frames(first, n))
+        return out + data if out else data
 
     def _frames(self, first: int, n: int) -> bytes:
         cfg = self.config
         counts = self.signals.counts(first, n)
-        keep = np.ones(n, dtype=bool)
+        keep = None
         if cfg.stall_after is not None and cfg.stall > 0:
             idx = np.arange(first, first + n) * SAMPLE_PERIOD_S
             keep = ~((idx >= cfg.stall_after) & (idx < cfg.stall_after + cfg.stall))
-        if keep.all():
+        if keep is None or keep.all():
             self.sent_samples += n
             return protocol.encode_data_frames(cfg.stream, self._counter_base + first, counts, cfg.frame)
         # during a stall the samples are acquired but never sent: they reach the reader as a gap
