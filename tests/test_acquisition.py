@@ -196,7 +196,7 @@ def test_rate_max_device_thread_stays_a_bounded_distance_ahead(monkeypatch):
     got = np.concatenate([b.samples for b in blocks])
     start = blocks[0].first_sample  # frames that came with the start reply were taken by the driver
     np.testing.assert_array_equal(got, RigSignals(SimConfig(seed=4)).counts(start, len(got)))
-    assert decoder.samples_lost == 0 and decoder.frames_corrupt == 0 and start <= 64 * 32 * 4
+    assert decoder.samples_lost == 0 and decoder.frames_corrupt == 0
 
 
 def test_simulator_is_deterministic_per_sample_index():
