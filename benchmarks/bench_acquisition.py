@@ -48,6 +48,7 @@ import h5py
 import numpy as np
 import psutil
 
+from _timing import median_time  # benchmarks/ is on sys.path when run as a script
 from labrig.acquisition import Acquisition, acquire
 from labrig.drivers import protocol
 from labrig.drivers.daq import DaqDevice
@@ -121,6 +122,23 @@ def one_acquire(path: Path, n: int) -> tuple[float, tuple[float, float, int, flo
     return time.perf_counter() - t0, tl.streaming() if len(tl.rows) >= 2 else (float("nan"),) * 4, result
 
 
+def _median_run_time(tmp: Path, stem: str, repeats: int, run, n: int | None = None) -> float:
+    """Median wall time (s) of ``run(path)`` on a fresh ``tmp/stem*.h5`` each time (deleted afterwards).
+
+    With ``n``, a result with gaps or another sample count than ``n`` is reported.
+    """
+    paths = iter(tmp / f"{stem}{r}.h5" for r in range(repeats))
+
+    def once() -> None:
+        path = next(paths)
+        res = run(path)
+        if n is not None and (res.gaps or res.n_samples != n):
+            print(f"   note: {stem} run {path.name}: {res.n_samples} samples, gaps {res.gaps[:3]}")
+        path.unlink(missing_ok=True)
+
+    return median_time(once, repeats)
+
+
 def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     n = _n(seconds)
     print(f"== ingest: {seconds:g} s of data = {n} samples x {N_CHANNELS} channels, median of {repeats}")
@@ -137,25 +155,19 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
             print(f"   note: run {r}: {result.n_samples} samples, gaps {result.gaps[:3]}, overrun {result.overrun_samples}")
         for p in (tmp / f"bare{r}.h5", tmp / f"acq{r}.h5"):
             p.unlink(missing_ok=True)
-    per_channel = []
-    for r in range(repeats):
-        per_channel.append(bare_h5py_per_channel(tmp / f"barepc{r}.h5", data))
-        (tmp / f"barepc{r}.h5").unlink(missing_ok=True)
-    coalesced = []
-    for r in range(repeats):
-        coalesced.append(bare_h5py(tmp / f"barec{r}.h5", data, block=1 << 16))
-        (tmp / f"barec{r}.h5").unlink(missing_ok=True)
-    rate_coalesced = n * N_CHANNELS / statistics.median(coalesced)
+    t_per_channel = _median_run_time(tmp, "barepc", repeats, lambda path: bare_h5py_per_channel(path, data))
+    t_coalesced = _median_run_time(tmp, "barec", repeats, lambda path: bare_h5py(path, data, block=1 << 16))
+    rate_coalesced = n * N_CHANNELS / t_coalesced
     rate_bare = n * N_CHANNELS / statistics.median(bare)
-    rate_pc = n * N_CHANNELS / statistics.median(per_channel)
+    rate_pc = n * N_CHANNELS / t_per_channel
     rate_e2e = n * N_CHANNELS / statistics.median(e2e)
     print(f"   bare h5py, {BLOCK}-sample blocks          {rate_bare:12.3e} ch-samples/s  ({statistics.median(bare) * 1e3:7.1f} ms)")
     print(f"   bare h5py, session layout (1-D per channel) {rate_pc:12.3e} ch-samples/s  "
-          f"({statistics.median(per_channel) * 1e3:7.1f} ms)   ratio {rate_pc / rate_bare:5.3f}")
+          f"({t_per_channel * 1e3:7.1f} ms)   ratio {rate_pc / rate_bare:5.3f}")
     print(f"   acquire() end to end                  {rate_e2e:12.3e} ch-samples/s  ({statistics.median(e2e) * 1e3:7.1f} ms)"
           f"   ratio {rate_e2e / rate_bare:5.3f}")
     print(f"   bare h5py, 65536-sample blocks (labrig's HDF5 write size) {rate_coalesced:12.3e} ch-samples/s  "
-          f"({statistics.median(coalesced) * 1e3:7.1f} ms)   ratio {rate_coalesced / rate_bare:5.3f}")
+          f"({t_coalesced * 1e3:7.1f} ms)   ratio {rate_coalesced / rate_bare:5.3f}")
     if len(stream) < repeats:  # runs too short for two progress reports (0.25 s apart): measure on 10x the data
         stream = []
         for r in range(repeats):
@@ -173,43 +185,24 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     # the same chain without the simulator's physics and without ground truth: replay:// of a plain session
     plain = tmp / "plain.h5"
     _plain_session(plain, data)
-    rep = []
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        res = replay_to(plain, tmp / f"rep{r}.h5", rate="max", handle_signals=False)
-        rep.append(time.perf_counter() - t0)
-        if res.gaps or res.n_samples != n:
-            print(f"   note: replay run {r}: {res.n_samples} samples, gaps {res.gaps[:3]}")
-        (tmp / f"rep{r}.h5").unlink(missing_ok=True)
-    rate_rep = n * N_CHANNELS / statistics.median(rep)
-    print(f"   replay_to(rate=max) end to end        {rate_rep:12.3e} ch-samples/s  ({statistics.median(rep) * 1e3:7.1f} ms)"
+    t_rep = _median_run_time(tmp, "rep", repeats, lambda path: replay_to(plain, path, rate="max", handle_signals=False), n)
+    rate_rep = n * N_CHANNELS / t_rep
+    print(f"   replay_to(rate=max) end to end        {rate_rep:12.3e} ch-samples/s  ({t_rep * 1e3:7.1f} ms)"
           f"   ratio {rate_rep / rate_bare:5.3f}   (no physics, no truth)")
     # labrig's own share: the device's bytes made beforehand (hardware costs the host nothing), then
     # transport read -> decoder -> reader thread -> queue -> writer (journal + HDF5) -> closed session
     wire = protocol.encode_data_frames(0, 0, data, 32)
     ident = {k: v for k, v in RigSignals(SimConfig()).identification().items() if k != "simulation"}
-    pre = []
-    for r in range(repeats):
-        dev = DaqDevice(_BytesLink(wire), url="bytes://", identification=ident)
-        t0 = time.perf_counter()
-        res = Acquisition(dev, tmp / f"pre{r}.h5", n_samples=n, handle_signals=False).run()
-        pre.append(time.perf_counter() - t0)
-        if res.gaps or res.n_samples != n:
-            print(f"   note: pre-encoded run {r}: {res.n_samples} samples, gaps {res.gaps[:3]}")
-        (tmp / f"pre{r}.h5").unlink(missing_ok=True)
-    rate_pre = n * N_CHANNELS / statistics.median(pre)
-    print(f"   device bytes pre-encoded -> session   {rate_pre:12.3e} ch-samples/s  ({statistics.median(pre) * 1e3:7.1f} ms)"
+    t_pre = _median_run_time(tmp, "pre", repeats, lambda path: Acquisition(
+        DaqDevice(_BytesLink(wire), url="bytes://", identification=ident), path, n_samples=n, handle_signals=False).run(), n)
+    rate_pre = n * N_CHANNELS / t_pre
+    print(f"   device bytes pre-encoded -> session   {rate_pre:12.3e} ch-samples/s  ({t_pre * 1e3:7.1f} ms)"
           f"   ratio {rate_pre / rate_bare:5.3f}   (labrig's share: decode + threads + journal + HDF5)")
     sig = RigSignals(SimConfig())
     sig.prepare()
     sig.counts(0, BLOCK)
-    sim_times = []
-    for _ in range(repeats):  # in the device's blocks of 2048 samples
-        t0 = time.perf_counter()
-        for i in range(0, n, BLOCK):
-            sig.counts(i, min(BLOCK, n - i))
-        sim_times.append(time.perf_counter() - t0)
-    rate_sim = n * N_CHANNELS / statistics.median(sim_times)
+    t_sim = median_time(lambda: [sig.counts(i, min(BLOCK, n - i)) for i in range(0, n, BLOCK)], repeats)  # device blocks
+    rate_sim = n * N_CHANNELS / t_sim
     print(f"   simulator physics alone (RigSignals.counts) {rate_sim:12.3e} ch-samples/s"
           f"                 ratio {rate_sim / rate_bare:5.3f} = ceiling for sim:// ingest")
     print(f"   target ratio >= 0.40; real time is {4098 * N_CHANNELS:.3e} ch-samples/s "

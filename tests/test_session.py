@@ -519,17 +519,21 @@ def test_recover_keeps_damaged_original(tmp_path, writer_script):
         np.testing.assert_array_equal(r.read(raw=True)["digital"], expected_raw(0, r.n_samples)[:, 4])
 
 
-def test_recover_discards_torn_journal_tail(tmp_path):
-    path = tmp_path / "t.h5"
+def _crashed_session(path: Path) -> Path:
+    """1000 samples appended and flushed, then the writer "dies" (no close); returns the journal path."""
     w = SessionWriter(path, rig_channels())
     for k in range(10):
         w.append(k * 100, expected_raw(k * 100, 100))
     w.flush()
-    # simulate a crash: drop the writer without close, then tear the last record in half
     w._file.close()
     w.journal.close()
     lock_path(path).unlink()
-    jp = journal_path(path)
+    return journal_path(path)
+
+
+def test_recover_discards_torn_journal_tail(tmp_path):
+    path = tmp_path / "t.h5"
+    jp = _crashed_session(path)  # then tear the last record in half
     data = jp.read_bytes()
     jp.write_bytes(data[:-300])
     summary = recover(path)
@@ -539,14 +543,7 @@ def test_recover_discards_torn_journal_tail(tmp_path):
         np.testing.assert_array_equal(r.read(raw=True)["tach"], expected_raw(0, 900)[:, 1])
     # a corrupted byte inside a record stops the replay at that record (CRC)
     path2 = tmp_path / "c.h5"
-    w = SessionWriter(path2, rig_channels())
-    for k in range(10):
-        w.append(k * 100, expected_raw(k * 100, 100))
-    w.flush()
-    w._file.close()
-    w.journal.close()
-    lock_path(path2).unlink()
-    jp = journal_path(path2)
+    jp = _crashed_session(path2)
     data = bytearray(jp.read_bytes())
     data[len(data) // 2] ^= 0xFF
     jp.write_bytes(bytes(data))
