@@ -51,31 +51,28 @@ def _encode_one(row, length, out, o):
 
     Convention (as Wikipedia's encoder): a row ending in a run of a non-zero multiple of 254
     non-zero bytes gets no trailing ``0x01`` code byte.
+
+    Branch-free on the data: every byte is copied, and the pending code byte (at ``code_pos``) is
+    rewritten with the distance so far on every step, the last write being the right one. A zero
+    byte's slot becomes the next code byte (a select, not a jump); only a run of 254 non-zero bytes
+    takes the rare branch.
     """
     code_pos = o
     o += 1
-    code = 1
     for i in range(length):
         b = row[i]
-        if b == 0:
-            out[code_pos] = code
+        out[o] = b
+        out[code_pos] = o - code_pos
+        code_pos = o if b == 0 else code_pos
+        o += 1
+        if o - code_pos == 255:  # 254 data bytes since the code byte: close the group
+            out[code_pos] = 255
+            if i == length - 1:
+                out[o] = 0
+                return o + 1
             code_pos = o
             o += 1
-            code = 1
-        else:
-            out[o] = b
-            o += 1
-            code += 1
-            if code == 255:
-                out[code_pos] = 255
-                if i == length - 1:
-                    code_pos = -1
-                else:
-                    code_pos = o
-                    o += 1
-                    code = 1
-    if code_pos >= 0:
-        out[code_pos] = code
+    out[code_pos] = o - code_pos
     out[o] = 0
     return o + 1
 
@@ -101,20 +98,22 @@ def encode_rows(rows, out):
 
 
 @njit(cache=True, nogil=True)
-def encode_data_frames(samples, samples_per_frame, header, first_counter, out, t):
-    """Encode ``samples`` ((n, n_channels) uint16) as DATA frames of ``samples_per_frame`` (the last may be short).
+def encode_data_frames(body, bytes_per_sample, samples_per_frame, header, first_counter, out, t):
+    """Encode samples as DATA frames of ``samples_per_frame`` (the last may be short).
 
+    ``body`` is the samples' wire bytes, sample after sample (uint8; a C-contiguous little-endian
+    (n, n_channels) uint16 array viewed as bytes), ``bytes_per_sample = 2 * n_channels``.
     ``header`` is the frame's first 3 bytes (version, type, stream id); frame ``k`` carries counter
     ``(first_counter + k * samples_per_frame) mod 2**32`` and its CRC-32 (``t`` = :data:`CRC_TABLES`).
     ``out`` must hold ``n_frames * (payload + payload // 254 + 2)`` bytes for the full-frame payload;
     returns the bytes used. No samples: one frame of none.
     """
-    n, n_channels = samples.shape
-    payload = np.empty(10 + 2 * samples_per_frame * n_channels + 4, dtype=np.uint8)
+    n = body.shape[0] // bytes_per_sample
+    payload = np.empty(10 + bytes_per_sample * samples_per_frame + 4, dtype=np.uint8)
     payload[0] = header[0]
     payload[1] = header[1]
     payload[2] = header[2]
-    payload[9] = n_channels
+    payload[9] = bytes_per_sample // 2
     o = 0
     a = 0
     while True:  # at least one frame: a frame of no samples is legal
@@ -124,18 +123,31 @@ def encode_data_frames(samples, samples_per_frame, header, first_counter, out, t
             payload[3 + b] = (counter >> (8 * b)) & 0xFF
         payload[7] = m & 0xFF
         payload[8] = m >> 8
-        p = 10
-        for i in range(a, a + m):
-            for c in range(n_channels):
-                v = samples[i, c]
-                payload[p] = v & 0xFF
-                payload[p + 1] = v >> 8
-                p += 2
+        p = 10 + m * bytes_per_sample
+        payload[10:p] = body[a * bytes_per_sample : (a + m) * bytes_per_sample]  # a block copy, not a byte loop
         _put_crc(payload, p, t)
         o = _encode_one(payload, p + 4, out, o)
         a += samples_per_frame
         if a >= n:
             return o
+
+
+@njit(cache=True, nogil=True)
+def _decode_slow(buf, pos, end, decoded, o):
+    """Byte-by-byte COBS decode of ``buf[pos:end]`` into ``decoded[o:]``; returns the end, or -1 if invalid."""
+    while pos < end:
+        code = np.int64(buf[pos])
+        nxt = pos + code
+        if code == 0 or nxt > end:
+            return -1
+        for j in range(pos + 1, nxt):
+            decoded[o] = buf[j]
+            o += 1
+        if nxt < end and code != 255:
+            decoded[o] = 0
+            o += 1
+        pos = nxt
+    return o
 
 
 @njit(cache=True, nogil=True)
@@ -147,39 +159,50 @@ def decode_chunks(buf, starts, ends, valid, decoded, decoded_len, crc_ok, t):
     little-endian CRC-32 of the bytes before them (``crc_ok``; ``t`` = :data:`CRC_TABLES`); the
     decoded payloads of the valid chunks go to ``decoded`` back to back (it must hold
     ``sum(ends - starts)`` bytes). Returns the bytes used.
+
+    Without a 255 code a chunk decodes to itself shifted by one byte with a zero at every later
+    code byte: one block copy, then a walk along the code chain writing the zeros. A chunk with
+    a 255 code (a run of 254 non-zero bytes) is decoded byte by byte.
     """
     o = 0
     for c in range(starts.shape[0]):
-        pos = starts[c]
+        start = starts[c]
         end = ends[c]
-        o0 = o
+        n = end - start - 1
+        decoded[o : o + n] = buf[start + 1 : end]
+        pos = start
         ok = True
-        while pos < end:
+        fast = True
+        while True:
             code = np.int64(buf[pos])
             nxt = pos + code
             if code == 0 or nxt > end:
                 ok = False
                 break
-            for j in range(pos + 1, nxt):
-                decoded[o] = buf[j]
-                o += 1
-            if nxt < end and code != 255:
-                decoded[o] = 0
-                o += 1
+            if code == 255:
+                fast = False
+                break
+            if nxt == end:
+                break
+            decoded[o + nxt - start - 1] = 0
             pos = nxt
+        if ok and not fast:
+            e = _decode_slow(buf, start, end, decoded, o)
+            ok = e >= 0
+            n = e - o
         if ok:
             valid[c] = True
-            decoded_len[c] = o - o0
-            if o - o0 >= 4:
-                stored = (np.int64(decoded[o - 4]) | (np.int64(decoded[o - 3]) << 8) | (np.int64(decoded[o - 2]) << 16)
-                          | (np.int64(decoded[o - 1]) << 24))
-                crc_ok[c] = crc32(decoded, o0, o - o0 - 4, t) == stored
+            decoded_len[c] = n
+            if n >= 4:
+                e = o + n
+                stored = (np.int64(decoded[e - 4]) | (np.int64(decoded[e - 3]) << 8) | (np.int64(decoded[e - 2]) << 16)
+                          | (np.int64(decoded[e - 1]) << 24))
+                crc_ok[c] = crc32(decoded, o, n - 4, t) == stored
             else:
                 crc_ok[c] = False
+            o += n
         else:
             valid[c] = False
             decoded_len[c] = 0
             crc_ok[c] = False
-            o = o0
     return o
-

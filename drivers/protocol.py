@@ -109,14 +109,14 @@ def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
 def _encode_frames(stream_id: int, first_sample: int, samples: np.ndarray, samples_per_frame: int) -> bytes:
     """DATA frames of ``samples_per_frame`` samples (the last may be short; none: one empty frame)."""
     kernel = _kernels()
-    samples = np.ascontiguousarray(samples, dtype=np.uint16)
+    samples = np.ascontiguousarray(samples, dtype="<u2")  # wire order: little-endian, sample after sample
     n, n_channels = samples.shape
     n_frames = max(1, -(-n // samples_per_frame))
     payload = _DATA_OVERHEAD + 2 * samples_per_frame * n_channels
     out = np.empty(n_frames * (payload + payload // 254 + 2), dtype=np.uint8)
     header = np.array([PROTOCOL_VERSION, DATA, stream_id], dtype=np.uint8)
-    used = kernel.encode_data_frames(samples, samples_per_frame, header, int(first_sample) % COUNTER_MODULUS, out,
-                                     kernel.CRC_TABLES)
+    used = kernel.encode_data_frames(samples.reshape(-1).view(np.uint8), 2 * n_channels, samples_per_frame, header,
+                                     int(first_sample) % COUNTER_MODULUS, out, kernel.CRC_TABLES)
     return out[:used].tobytes()
 
 

@@ -305,10 +305,13 @@ class RigSignals:
                           self._pulse_angle_rad, 1 << self.digital.index_bit, out)
         return out
 
-    def truth(self, n_samples: int, per_sample_limit: int | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    def truth(self, n_samples: int, per_sample_limit: int | None = None,
+              sample_truth: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Ground truth of samples 0..n_samples-1: impacts, crank angle, speed, strain.
 
         Impact truth covers all samples; the per-sample arrays the first ``per_sample_limit`` samples.
+        ``sample_truth``: the per-sample arrays from :meth:`sample_truth`, computed beforehand for at
+        least that many samples (e.g. while recording); they are cut to length.
         """
         period = self.revolution_period_s
         n_rev = int(np.ceil(n_samples * SAMPLE_PERIOD_S / period)) + 1
@@ -326,18 +329,9 @@ class RigSignals:
             "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
             "impact_peak_contact_force_N": peaks[keep],
         }
-        per_sample = ("crank_angle_deg", "crank_speed_rpm", "accel_m_s2", "strain_microstrain", "input_torque_Nm")
-        for name in per_sample:
-            arrays[name] = np.empty(n_per_sample, dtype=np.float32)
-        step = 1 << 18  # bounded float64 temporaries, whatever the session length
-        for a in range(0, n_per_sample, step):
-            b = min(a + step, n_per_sample)
-            phys = self.physical(a, b - a)
-            arrays["crank_angle_deg"][a:b] = np.degrees(phys["crank_angle_rad"])
-            arrays["crank_speed_rpm"][a:b] = phys["tach"]
-            arrays["accel_m_s2"][a:b] = phys["accel"]
-            arrays["strain_microstrain"][a:b] = phys["strain_microstrain"]
-            arrays["input_torque_Nm"][a:b] = phys["input_torque_Nm"]
+        if sample_truth is None or min(len(v) for v in sample_truth.values()) < n_per_sample:
+            sample_truth = self.sample_truth(n_per_sample)
+        arrays.update({name: v[:n_per_sample] for name, v in sample_truth.items()})
         attrs = {
             "source": "labrig simulated device",
             "sim_url": self.config.to_url(),
@@ -350,6 +344,22 @@ class RigSignals:
             "per_sample_truth_samples": n_per_sample,
         }
         return arrays, attrs
+
+    def sample_truth(self, n: int) -> dict[str, np.ndarray]:
+        """Noise-free per-sample truth of samples 0..n-1, float32: ``crank_angle_deg`` (unwrapped),
+        ``crank_speed_rpm``, ``accel_m_s2``, ``strain_microstrain``, ``input_torque_Nm``."""
+        arrays = {name: np.empty(max(n, 0), dtype=np.float32) for name in
+                  ("crank_angle_deg", "crank_speed_rpm", "accel_m_s2", "strain_microstrain", "input_torque_Nm")}
+        step = 1 << 18  # bounded float64 temporaries, whatever the length
+        for a in range(0, n, step):
+            b = min(a + step, n)
+            phys = self.physical(a, b - a)
+            arrays["crank_angle_deg"][a:b] = np.degrees(phys["crank_angle_rad"])
+            arrays["crank_speed_rpm"][a:b] = phys["tach"]
+            arrays["accel_m_s2"][a:b] = phys["accel"]
+            arrays["strain_microstrain"][a:b] = phys["strain_microstrain"]
+            arrays["input_torque_Nm"][a:b] = phys["input_torque_Nm"]
+        return arrays
 
     def identification(self) -> dict[str, Any]:
         channels = [s.describe() for s in self.sensors] + [self.digital.describe()]

@@ -445,15 +445,23 @@ class Acquisition:
             return None
         from labrig.drivers.simulator import RigSignals, SimConfig
 
-        self._truth_signals = RigSignals(SimConfig.from_url(self.devices[0].identification["simulation"]["url"]))
-        thread = threading.Thread(target=self._truth_signals.prepare, name="labrig-truth-model", daemon=True)
+        signals = self._truth_signals = RigSignals(SimConfig.from_url(self.devices[0].identification["simulation"]["url"]))
+        self._sample_truth = None
+        n_per_sample = MAX_TRUTH_SAMPLES if self.n_target is None else min(self.n_target, MAX_TRUTH_SAMPLES)
+
+        def build() -> None:
+            signals.prepare()
+            self._sample_truth = signals.sample_truth(n_per_sample)
+
+        thread = threading.Thread(target=build, name="labrig-truth-model", daemon=True)
         thread.start()
         return thread
 
     def _truth(self, writer: SessionWriter) -> None:
         if self._truth_thread is not None:
             self._truth_thread.join()
-        arrays, attrs = self._truth_signals.truth(writer.n_samples, per_sample_limit=MAX_TRUTH_SAMPLES)
+        arrays, attrs = self._truth_signals.truth(writer.n_samples, per_sample_limit=MAX_TRUTH_SAMPLES,
+                                                  sample_truth=self._sample_truth)
         writer.write_truth(arrays, attrs)
 
     def _install_sigterm(self):

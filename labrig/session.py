@@ -194,6 +194,30 @@ def _fsync_path(path: Path) -> None:
         os.close(fd)
 
 
+class _InThread:
+    """Run ``fn()`` in a thread of its own now; :meth:`join` waits and re-raises what it raised.
+
+    For fsyncs at close: the disk writes back one file while this thread works on another.
+    """
+
+    def __init__(self, fn: Callable[[], None], name: str) -> None:
+        self._exc: BaseException | None = None
+
+        def run() -> None:
+            try:
+                fn()
+            except BaseException as exc:  # noqa: BLE001 - handed to join()
+                self._exc = exc
+
+        self._thread = threading.Thread(target=run, name=name, daemon=True)
+        self._thread.start()
+
+    def join(self) -> None:
+        self._thread.join()
+        if self._exc is not None:
+            raise self._exc
+
+
 def _fsync_dir(path: Path) -> None:
     try:
         _fsync_path(path.parent if str(path.parent) else Path("."))
@@ -822,11 +846,18 @@ class SessionWriter:
             error: Exception | None = None
             try:
                 self._write_pending()
+                # the journal must be on disk before the file is reopened for the final attributes
+                # (a power loss there could spoil the file); its fsync overlaps the HDF5 flush
+                journal_synced = None if self.journal is None else _InThread(self.journal.sync, "labrig-journal-fsync")
                 self._file.flush()
                 self._file.close()
                 self._file = None
-                if self.journal is not None:
-                    self.journal.sync()
+                data_synced = _InThread(lambda: _fsync_path(self.path), "labrig-h5-fsync")  # overlaps the final attributes
+                try:
+                    if journal_synced is not None:
+                        journal_synced.join()
+                finally:
+                    data_synced.join()
                 with _open_retry(self.path, "r+") as f:
                     _finalize(f, status=status, reason=reason, n_samples=self._n, extra_attrs=self._extra_attrs,
                               devices=self._devices, truth=self._truth, truth_attrs=self._truth_attrs,

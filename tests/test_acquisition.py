@@ -58,6 +58,27 @@ def test_acquire_sim_max_rate_equals_what_the_simulator_sent(tmp_path):
         assert len(edges) >= 3  # 2 s at 277 rpm → 9 revolutions
 
 
+def test_ground_truth_built_while_recording_equals_truth_built_at_close(tmp_path):
+    # per-sample truth is computed in the background during the recording, for the requested length
+    out = tmp_path / "t.h5"
+    acquire(simulate=True, n_samples=6000, output=out, rate="max", speed_rpm=415, clearance_mm=0.5)
+    signals = RigSignals(SimConfig(speed=415, clearance=0.5, seed=1))
+    arrays, attrs = signals.truth(6000)
+    with open_session(out) as s:
+        stored = s.truth
+        assert set(stored) >= set(arrays)
+        for name, values in arrays.items():
+            np.testing.assert_array_equal(stored[name], values, err_msg=name)
+    # arrays made beforehand for more samples are cut to length; too short ones are not used
+    longer = signals.sample_truth(9000)
+    shorter = {k: v[:100] for k, v in longer.items()}
+    for given in (longer, shorter):
+        again, again_attrs = signals.truth(6000, sample_truth=given)
+        assert again_attrs["per_sample_truth_samples"] == 6000
+        for name, values in arrays.items():
+            np.testing.assert_array_equal(again[name], values, err_msg=name)
+
+
 def test_acquire_real_time_paces_at_the_sample_clock(tmp_path):
     t0 = time.monotonic()
     result = acquire(simulate=True, duration_s=0.5, output=tmp_path / "rt.h5")
