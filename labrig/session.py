@@ -76,7 +76,6 @@ _JOURNAL_MAGIC = b"LRJRNL1\n"
 _REC_HEAD = struct.Struct("<4sII")  # kind, payload length, crc32(kind + payload)
 _BLOCK_HEAD = struct.Struct("<qI")  # first sample, n samples
 _GAP_HEAD = struct.Struct("<qq")  # first sample, count
-_MAX_PENDING_SAMPLES = 1 << 16  # HDF5 write-behind buffer bound (samples)
 _FLAT_CONDITION_KEYS = ("speed_rpm", "clearance_mm", "coupler")
 _JSON_ROOT_ATTRS = ("rig", "conditions", "transport_urls")
 
@@ -393,6 +392,99 @@ def _unpack_truth(payload: bytes) -> tuple[dict[str, np.ndarray], dict]:
 # ----------------------------------------------------------------------------- writer
 
 
+class _ChannelColumns:
+    """Equal-length, chunked, unfiltered 1-D datasets (one per channel), written by whole chunks.
+
+    Whole chunks go to the file with ``write_direct_chunk``: no chunk cache, no type conversion,
+    about twice as fast as slice assignment (``benchmarks/bench_session.py``). The last, incomplete
+    chunk waits in memory until :meth:`sync` writes it, zero-padded (0 is the fill value), and sets
+    the datasets' length. So the length in the file never covers samples still in memory, and a
+    SWMR reader never reads fill where data is on its way. Gaps (:meth:`skip`) leave whole chunks
+    unallocated; they read as the fill value.
+    """
+
+    def __init__(self, datasets: Sequence[h5py.Dataset]) -> None:
+        self._ds = list(datasets)
+        if any(ds.id.get_create_plist().get_nfilters() for ds in self._ds):
+            raise SessionError("channel datasets must be unfiltered for whole-chunk writes")
+        self.chunk = int(self._ds[0].chunks[0])
+        self._tail = [np.zeros(self.chunk, dtype=ds.dtype) for ds in self._ds]
+        self._tail_start = 0  # sample index of the chunk in memory (a multiple of chunk)
+        self.n = 0  # samples given, gap zeros included
+        self.length = int(self._ds[0].shape[0])  # the datasets' length in the file
+        if self.length:
+            raise SessionError("channel datasets must start empty")
+
+    def _grow(self, length: int) -> None:
+        if length > self.length:
+            for ds in self._ds:
+                ds.resize((length,))
+            self.length = length
+
+    def _write_tail(self) -> None:
+        self._grow(min(self.n, self._tail_start + self.chunk))
+        for ds, tail in zip(self._ds, self._tail):
+            ds.id.write_direct_chunk((self._tail_start,), tail)
+
+    def _new_tail(self, start: int) -> None:
+        self._tail_start = start
+        for tail in self._tail:
+            tail[:] = 0
+
+    def append(self, columns: Sequence[np.ndarray]) -> None:
+        """Append one block: ``columns[i]`` (1-D, equal lengths) goes to dataset ``i``."""
+        m = len(columns[0])
+        a = 0
+        fill = self.n - self._tail_start
+        if fill:  # complete the chunk in memory first
+            a = min(self.chunk - fill, m)
+            for tail, col in zip(self._tail, columns):
+                tail[fill : fill + a] = col[:a]
+            self.n += a
+            if fill + a < self.chunk:
+                return
+            self._write_tail()
+            self._tail_start += self.chunk
+        whole = (m - a) // self.chunk * self.chunk
+        if whole:
+            start = self._tail_start
+            self._grow(start + whole)
+            for ds, col in zip(self._ds, columns):
+                col = np.ascontiguousarray(col[a : a + whole], dtype=ds.dtype)
+                for k in range(0, whole, self.chunk):
+                    ds.id.write_direct_chunk((start + k,), col[k : k + self.chunk])
+            self._tail_start = start + whole
+            self.n += whole
+            a += whole
+        if a < m:
+            self._new_tail(self._tail_start)
+            for tail, col in zip(self._tail, columns):
+                tail[: m - a] = col[a:]
+            self.n += m - a
+
+    def skip(self, count: int) -> None:
+        """Append ``count`` samples of fill value (a gap)."""
+        if count <= 0:
+            return
+        end = self.n + count
+        fill = self.n - self._tail_start
+        if end < self._tail_start + self.chunk:  # ends inside the chunk in memory
+            if not fill:
+                self._new_tail(self._tail_start)
+            self.n = end
+            return
+        if fill:
+            self._write_tail()
+        self.n = end
+        self._new_tail(end // self.chunk * self.chunk)
+
+    def sync(self) -> None:
+        """Write the chunk in memory (if it holds samples) and set the datasets' length to :attr:`n`."""
+        if self.n > self._tail_start:
+            self._write_tail()
+        self._grow(self.n)
+
+
 class SessionWriter:
     """Write one session: SWMR HDF5 file plus crash journal.
 
@@ -443,7 +535,7 @@ class SessionWriter:
         event_names: Sequence[str] = ("crank_index",),
         journal: bool = True,
         flush_interval_s: float = 0.25,
-        chunk_samples: int = 4096,
+        chunk_samples: int = 16384,
     ):
         self.path = Path(path)
         self.channels = tuple(channels)
@@ -474,9 +566,6 @@ class SessionWriter:
         self.event_names = tuple(event_names)
         self.flush_interval_s = float(flush_interval_s)
         self._n = 0  # logical samples (incl. not yet written to HDF5)
-        self._h5_n = 0  # samples already in the HDF5 datasets
-        self._pending: list[np.ndarray] = []
-        self._pending_n = 0
         self._pending_events: dict[str, list[np.ndarray]] = {}
         self._gap_reasons: list = []
         self._gaps_last: list[int] | None = None  # last gap row [first, count] (for merging)
@@ -528,7 +617,7 @@ class SessionWriter:
                 self.journal.sync()
             self._file = h5py.File(self.path, "w", libver=_LIBVER)
             _create_layout(self._file, self._meta)
-            self._ch_ds = [self._file["channels"][c.name] for c in self.channels]
+            self._columns = _ChannelColumns([self._file["channels"][c.name] for c in self.channels])
             self._ev_ds = {name: self._file["events"][name] for name in self.event_names}
             self._gaps_ds = self._file["gaps"]
             self._file.swmr_mode = True
@@ -595,57 +684,40 @@ class SessionWriter:
             raise SessionError(f"cannot write {what} of session {self.path}: {_one_line(exc)}") from exc
 
     def _write_pending(self) -> None:
+        """Events and the last, incomplete chunk of samples to HDF5 (whole chunks went at append)."""
         if self._pending_events:
             self._write_pending_events()
-        if not self._pending:
-            return
-        block = self._pending[0] if len(self._pending) == 1 else np.concatenate(self._pending, axis=1)
-        n0, m = self._h5_n, block.shape[1]
+        self._h5_call(self._columns.sync, "channel data")
 
-        def do() -> None:
-            for i, ds in enumerate(self._ch_ds):
-                ds.resize((n0 + m,))
-                ds[n0 : n0 + m] = block[i]
-
-        self._pending = []
-        self._pending_n = 0
-        self._h5_call(do, "channel data")
-        self._h5_n = n0 + m
-
-    def _extend_h5(self, new_n: int) -> None:
-        """Grow all channel datasets to ``new_n`` (fill value 0 = gap fill)."""
-        self._write_pending()
-
-        def do() -> None:
-            for ds in self._ch_ds:
-                ds.resize((new_n,))
-
-        self._h5_call(do, "gap fill")
-        self._h5_n = new_n
-
-    def _check_space(self) -> None:
-        """DiskFullError when less than ``reserve_bytes`` are free on the session's file system."""
+    def _free_bytes(self) -> int | None:
+        """Bytes free on the session's file system (None if unknown); restarts the count between checks."""
         self._bytes_since_check = 0
-        if self.reserve_bytes <= 0:
-            return
         try:
             st = os.statvfs(self.path.parent if str(self.path.parent) else ".")
         except OSError:
+            return None
+        return st.f_bavail * st.f_frsize
+
+    def _reserve_reached(self, free: int) -> DiskFullError:
+        self._broken = DiskFullError(
+            f"disk full while recording {self.path} (only {free} bytes left, reserve {self.reserve_bytes}): "
+            f"free space, then run `labrig recover {self.path}`"
+        )
+        return self._broken
+
+    def _check_space(self) -> None:
+        """DiskFullError when less than ``reserve_bytes`` are free on the session's file system."""
+        if self.reserve_bytes <= 0:
+            self._bytes_since_check = 0
             return
-        free = st.f_bavail * st.f_frsize
-        if free < self.reserve_bytes:
-            self._broken = DiskFullError(
-                f"disk full while recording {self.path} (only {free} bytes left, reserve {self.reserve_bytes}): "
-                f"free space, then run `labrig recover {self.path}`"
-            )
-            raise self._broken
+        free = self._free_bytes()
+        if free is not None and free < self.reserve_bytes:
+            raise self._reserve_reached(free)
 
     def _maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_interval_s:
             self._flush_locked()
-        elif self._pending_n >= _MAX_PENDING_SAMPLES:
-            self._write_pending()
         if self._bytes_since_check > self.reserve_bytes // 8:
             self._check_space()
 
@@ -702,30 +774,47 @@ class SessionWriter:
                     if not np.can_cast(raw.dtype, self._common_dtype) and (raw.min() < lo or raw.max() > hi):
                         raise SessionError(f"raw counts outside the range of {self._common_dtype} ({lo}..{hi})")
                     raw = raw.astype(self._common_dtype)
-                cols = np.ascontiguousarray(raw.T)  # (n_channels, n): journal layout and HDF5 columns
-                parts = [_BLOCK_HEAD.pack(first_sample, n), cols]
+                columns = np.ascontiguousarray(raw.T)  # (n_channels, n): journal layout and HDF5 columns
             else:
-                parts = [_BLOCK_HEAD.pack(first_sample, n)]
-                cols = np.empty((raw.shape[1], n), dtype=np.int64)
+                columns = []
                 for i, (dt, (lo, hi)) in enumerate(zip(self._dtypes, self._limits)):
                     col = raw[:, i]
                     if col.min() < lo or col.max() > hi:
                         raise SessionError(f"channel {self.channels[i].name}: raw counts outside {dt} range")
-                    parts.append(col.astype(dt))
-                    cols[i] = col
-            if first_sample > self._n:
-                self._gap_locked(self._n, first_sample - self._n, "missing samples")
-            self._journal(b"BLCK", *parts)
-            self._bytes_since_check += 2 * cols.nbytes  # journal + HDF5
-            self._pending.append(cols)
-            self._pending_n += n
-            self._n += n
-            self._maybe_flush()
+                    columns.append(col.astype(dt))
+            self._record(first_sample, n, columns)
+
+    def _record(self, first_sample: int, n: int, columns: Sequence[np.ndarray]) -> None:
+        """Journal, then HDF5, the ``n`` samples of ``columns`` (one 1-D array per channel, its dtype).
+
+        A block too big for the space left above ``reserve_bytes`` is recorded as far as it fits,
+        then DiskFullError.
+        """
+        bytes_per_sample = 2 * sum(dt.itemsize for dt in self._dtypes)  # journal + HDF5
+        need = n * bytes_per_sample
+        fit, free = n, None
+        if self.reserve_bytes > 0 and self._bytes_since_check + need > self.reserve_bytes // 8:
+            free = self._free_bytes()
+            if free is not None and free - need < self.reserve_bytes:
+                fit = max(0, free - self.reserve_bytes) // bytes_per_sample
+        if first_sample > self._n:
+            self._gap_locked(self._n, first_sample - self._n, "missing samples")
+        if fit:
+            if fit < n:
+                columns = [col[:fit] for col in columns]
+            payload = [columns] if isinstance(columns, np.ndarray) else list(columns)
+            self._journal(b"BLCK", _BLOCK_HEAD.pack(first_sample, fit), *payload)
+            self._bytes_since_check += fit * bytes_per_sample
+            self._h5_call(lambda: self._columns.append(columns), "channel data")
+            self._n += fit
+        if fit < n:
+            raise self._reserve_reached(free - fit * bytes_per_sample)
+        self._maybe_flush()
 
     def _gap_locked(self, first: int, count: int, reason: str) -> None:
         self._journal(b"GAP_", _GAP_HEAD.pack(first, count) + reason.encode())
         self._n = first + count
-        self._extend_h5(self._n)
+        self._h5_call(lambda: self._columns.skip(self._n - self._columns.n), "gap fill")
         last = self._gaps_last
         if last is not None and last[0] + last[1] == first:
             last[1] += count
@@ -1387,7 +1476,6 @@ def recover(path: str | os.PathLike) -> dict:
     meta = json.loads(records[0][1].decode())
     chans = meta["channels"]
     dtypes = [np.dtype(c["raw_dtype"]) for c in chans]
-    nch = len(chans)
     tmp = Path(str(path) + ".recovering")
     tmp.unlink(missing_ok=True)
     n = 0
@@ -1400,29 +1488,7 @@ def recover(path: str | os.PathLike) -> dict:
     try:
         with h5py.File(tmp, "w", libver=_LIBVER) as f:
             _create_layout(f, meta)
-            dsets = [f["channels"][c["name"]] for c in chans]
-            pending: list[list[np.ndarray]] = [[] for _ in chans]
-            pend_n = 0
-            written = 0
-
-            def flush_pending() -> None:
-                nonlocal pend_n, written
-                if pend_n == 0:
-                    return
-                for i, ds in enumerate(dsets):
-                    col = np.concatenate(pending[i]) if len(pending[i]) > 1 else pending[i][0]
-                    ds.resize((written + pend_n,))
-                    ds[written:] = col
-                    pending[i].clear()
-                written += pend_n
-                pend_n = 0
-
-            def grow_to(new_n: int) -> None:
-                nonlocal written
-                flush_pending()
-                for ds in dsets:
-                    ds.resize((new_n,))
-                written = new_n
+            columns = _ChannelColumns([f["channels"][c["name"]] for c in chans])
 
             def add_gap(first: int, count: int, reason: str) -> None:
                 nonlocal n
@@ -1436,7 +1502,7 @@ def recover(path: str | os.PathLike) -> dict:
                     gaps.append([first, count])
                     reasons.append(reason)
                 n = first + count
-                grow_to(n)
+                columns.skip(n - columns.n)
 
             for kind, payload in records[1:]:
                 if kind == b"BLCK":
@@ -1452,12 +1518,8 @@ def recover(path: str | os.PathLike) -> dict:
                     skip = n - first  # overlap should not happen; keep the first copy
                     if skip >= m:
                         continue
-                    for i in range(nch):
-                        pending[i].append(cols[i][skip:])
-                    pend_n += m - skip
+                    columns.append([col[skip:] for col in cols])
                     n += m - skip
-                    if pend_n >= (1 << 20):
-                        flush_pending()
                 elif kind == b"GAP_":
                     first, count = _GAP_HEAD.unpack_from(payload, 0)
                     reason = payload[_GAP_HEAD.size :].decode(errors="replace")
@@ -1474,7 +1536,7 @@ def recover(path: str | os.PathLike) -> dict:
                     devices.update(json.loads(payload.decode()))
                 elif kind == b"TRUT":
                     truth, truth_attrs = _unpack_truth(payload)
-            flush_pending()
+            columns.sync()
             if gaps:
                 f["gaps"].resize((len(gaps), 2))
                 f["gaps"][:] = np.asarray(gaps, dtype=np.int64)

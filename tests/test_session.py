@@ -747,3 +747,63 @@ def test_property_recover_equals_model(tmp_path_factory, ops, crash, seed):
         np.testing.assert_array_equal(r.events(), events)
         np.testing.assert_array_equal(r.truth["x"], np.arange(3.0))
         np.testing.assert_allclose(r.read("a")["a"], raw["a"] * 0.5 + 1.0)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(ops=st.lists(st.tuples(st.sampled_from(["append", "skip", "sync"]), st.integers(0, 40)), max_size=30),
+       seed=st.integers(0, 2**32 - 1))
+def test_whole_chunk_writer_never_shows_samples_it_has_not_written(tmp_path_factory, ops, seed):
+    """Chunks of 8: blocks within, across and over several chunks, gaps, syncs in between. The
+    datasets' length never covers samples not yet in the file, and after a sync it is all of them."""
+    from labrig.session import _ChannelColumns
+
+    rng = np.random.default_rng(seed)
+    path = tmp_path_factory.mktemp("cols") / "c.h5"
+    with h5py.File(path, "w", libver="latest") as f:
+        dss = [f.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(8,), dtype=dt, fillvalue=0)
+               for name, dt in (("u", np.uint16), ("i", np.int16))]
+        cols = _ChannelColumns(dss)
+        model = [np.zeros(0, np.int64), np.zeros(0, np.int64)]
+        for op, k in ops:
+            if op == "append":
+                block = [rng.integers(1, 65536, k), rng.integers(-32768, 0, k)]
+                cols.append([block[0].astype(np.uint16), block[1].astype(np.int16)])
+                model = [np.concatenate([m, b]) for m, b in zip(model, block)]
+            elif op == "skip":
+                cols.skip(k)
+                model = [np.concatenate([m, np.zeros(k, np.int64)]) for m in model]
+            else:
+                cols.sync()
+                assert all(ds.shape[0] == len(model[0]) for ds in dss)
+            assert cols.n == len(model[0])
+            for ds, m in zip(dss, model):
+                length = ds.shape[0]
+                assert length <= len(m)
+                np.testing.assert_array_equal(ds[:length].astype(np.int64), m[:length])
+        cols.sync()
+        for ds, m in zip(dss, model):
+            np.testing.assert_array_equal(ds[:].astype(np.int64), m)
+
+
+def test_block_bigger_than_the_space_left_is_recorded_as_far_as_it_fits(tiny_fs):
+    """One block needing more than the space above the reserve: its first samples are recorded, then one error."""
+    ballast = tiny_fs / "ballast.bin"
+    ballast.write_bytes(b"\x00" * (2 << 20))  # 2 MiB to free before recovering
+    path = tiny_fs / "big.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.0)
+    w.reserve_bytes = 1 << 20
+    w.append(0, expected_raw(0, 4096))
+    big = 400_000  # 4 MB as journal + HDF5 on a 4 MiB file system
+    with pytest.raises(DiskFullError) as ei:
+        w.append(4096, expected_raw(4096, big))
+    assert "disk full" in str(ei.value) and f"labrig recover {path}" in str(ei.value)
+    n_ok = w.n_samples
+    assert 4096 + 10_000 < n_ok < 4096 + big  # most of what fitted, not nothing
+    free = os.statvfs(tiny_fs).f_bavail * os.statvfs(tiny_fs).f_frsize
+    assert free >= (1 << 20) - 65536  # the reserve is (nearly) intact: closing works
+    w.close()
+    with open_session(path) as r:
+        assert r.status == "failed" and r.n_samples == n_ok
+        np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n_ok)[:, 0])
+    ballast.unlink()
+    assert recover(path)["n_samples"] == n_ok
