@@ -649,14 +649,14 @@ class StreamDecoder:
                 at = o_off[sel]
                 if len(at) == 1 or (np.diff(at) == length).all():  # back to back in flat (usual case)
                     rows = flat[at[0] : at[-1] + length].reshape(len(sel), length)
-                    rows = np.ascontiguousarray(rows[:, first_value : first_value + 2 * n_val])
+                    rows = rows[:, first_value : first_value + 2 * n_val]  # a strided view, copied once below
                 else:  # one gather of whole rows of equal width through a sliding-window view
                     windows = np.lib.stride_tricks.sliding_window_view(flat, 2 * n_val)
                     rows = windows[at + first_value]
-                vals = rows.view("<u2").astype(np.uint16, copy=False)
+                vals = rows.view("<u2")
                 d = dst[sel]
                 if d[-1] - d[0] == n_val * (len(sel) - 1):  # destinations contiguous (usual case)
-                    out[d[0] : d[-1] + n_val] = vals.ravel()
+                    out[d[0] : d[-1] + n_val].reshape(len(sel), n_val)[...] = vals
                 else:
                     out[d[:, None] + np.arange(n_val)] = vals
             runs.sort(key=lambda r: r[0])

@@ -29,8 +29,9 @@ class Serial(SerialBase):
 
     def __init__(self, *args, **kwargs) -> None:
         self.device: SimulatedDaq | None = None
-        self._rx = bytearray()
-        self._rx_ready = threading.Condition()  # guards _rx and _lost
+        self._rx: list[bytes] = []  # what the device sent, as it sent it (appending copies nothing)
+        self._rx_bytes = 0
+        self._rx_ready = threading.Condition()  # guards _rx, _rx_bytes and _lost
         self._device_lock = threading.Lock()  # commands and production take turns at the device
         self._lost: DisconnectedError | None = None
         self._producer: threading.Thread | None = None
@@ -77,7 +78,8 @@ class Serial(SerialBase):
                 chunk, lost = b"", exc
         with self._rx_ready:
             if chunk:
-                self._rx += chunk
+                self._rx.append(chunk)
+                self._rx_bytes += len(chunk)
             if lost is not None:
                 self._lost = lost
             if chunk or lost is not None:
@@ -87,7 +89,7 @@ class Serial(SerialBase):
     def _produce_ahead(self) -> None:
         while self.is_open:
             with self._rx_ready:
-                while self.is_open and len(self._rx) >= self.AHEAD_BYTES:
+                while self.is_open and self._rx_bytes >= self.AHEAD_BYTES:
                     self._rx_ready.wait(0.05)
             device = self.device  # looked up each time: the device may be swapped after open (tests)
             if not self.is_open or self._lost is not None or device is None:
@@ -112,7 +114,7 @@ class Serial(SerialBase):
         if not self.is_open:
             raise PortNotOpenError()
         self._pump()
-        return len(self._rx)
+        return self._rx_bytes
 
     def read(self, size: int = 1) -> bytes:
         if not self.is_open:
@@ -120,21 +122,21 @@ class Serial(SerialBase):
         deadline = None if self._timeout is None else time.monotonic() + self._timeout
         while True:
             self._pump()
-            if len(self._rx) >= size or (self._rx and self._timeout == 0):
+            if self._rx_bytes >= size or (self._rx and self._timeout == 0):
                 break
             remaining = None if deadline is None else deadline - time.monotonic()
             if remaining is not None and remaining <= 0:
                 break
             with self._rx_ready:
-                if len(self._rx) < size and self._lost is None:
+                if self._rx_bytes < size and self._lost is None:
                     self._rx_ready.wait(0.002 if remaining is None else min(remaining, 0.002))
         with self._rx_ready:
-            if size >= len(self._rx):
-                data = bytes(self._rx)
-                self._rx.clear()
-            else:
-                data = bytes(self._rx[:size])
-                del self._rx[:size]
+            data = b"".join(self._rx)  # one piece: no copy
+            self._rx.clear()
+            if size < len(data):
+                data, rest = data[:size], data[size:]
+                self._rx.append(rest)
+            self._rx_bytes -= len(data)
             self._rx_ready.notify_all()
         return data
 
@@ -148,6 +150,7 @@ class Serial(SerialBase):
     def reset_input_buffer(self) -> None:
         with self._rx_ready:
             self._rx.clear()
+            self._rx_bytes = 0
             self._rx_ready.notify_all()
 
     def reset_output_buffer(self) -> None:
