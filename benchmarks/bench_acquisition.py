@@ -13,8 +13,8 @@ Run: ``.venv/bin/python benchmarks/bench_acquisition.py [--only ingest,cpu,memor
   short for two reports) — the ingest rate proper; the same chain without the simulator's physics and without ground truth
   (``labrig.replay.replay_to`` of a plain session over ``replay://``); and the simulator's physics
   alone (``RigSignals.counts`` in the device's 2048-sample blocks), the ceiling for sim:// ingest.
-  For transparency also bare h5py in 65 536-sample blocks (the size labrig's writer coalesces
-  to before it calls h5py): a stricter reference than the device's blocks.
+  For transparency also bare h5py in 16 384-sample blocks (labrig's HDF5 write size: it writes
+  each channel by whole chunks of 16 384 samples): a stricter reference than the device's blocks.
 * **cpu** — CPU time / wall time of the acquiring process while it records at real time
   (4098 Hz, 5 channels) for ``--cpu-seconds`` (default 10 s), median of 3, measured between the
   first and the last progress report (the streaming phase) and for the whole call. Two set-ups:
@@ -60,6 +60,7 @@ SAMPLE_PERIOD_S = 244e-6
 N_CHANNELS = 5
 BLOCK = 64 * 32  # samples per produce() of the simulator at rate=max (64 frames of 32)
 CHUNK = 4096
+WRITE_BLOCK = 1 << 14  # labrig's HDF5 write size: one chunk of each channel
 
 
 def _n(seconds: float) -> int:
@@ -156,7 +157,7 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
         for p in (tmp / f"bare{r}.h5", tmp / f"acq{r}.h5"):
             p.unlink(missing_ok=True)
     t_per_channel = _median_run_time(tmp, "barepc", repeats, lambda path: bare_h5py_per_channel(path, data))
-    t_coalesced = _median_run_time(tmp, "barec", repeats, lambda path: bare_h5py(path, data, block=1 << 16))
+    t_coalesced = _median_run_time(tmp, "barec", repeats, lambda path: bare_h5py(path, data, block=WRITE_BLOCK))
     rate_coalesced = n * N_CHANNELS / t_coalesced
     rate_bare = n * N_CHANNELS / statistics.median(bare)
     rate_pc = n * N_CHANNELS / t_per_channel
@@ -166,7 +167,7 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
           f"({t_per_channel * 1e3:7.1f} ms)   ratio {rate_pc / rate_bare:5.3f}")
     print(f"   acquire() end to end                  {rate_e2e:12.3e} ch-samples/s  ({statistics.median(e2e) * 1e3:7.1f} ms)"
           f"   ratio {rate_e2e / rate_bare:5.3f}")
-    print(f"   bare h5py, 65536-sample blocks (labrig's HDF5 write size) {rate_coalesced:12.3e} ch-samples/s  "
+    print(f"   bare h5py, {WRITE_BLOCK}-sample blocks (labrig's HDF5 write size) {rate_coalesced:12.3e} ch-samples/s  "
           f"({t_coalesced * 1e3:7.1f} ms)   ratio {rate_coalesced / rate_bare:5.3f}")
     if len(stream) < repeats:  # runs too short for two progress reports (0.25 s apart): measure on 10x the data
         stream = []
@@ -181,7 +182,7 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     if stream:
         rate_stream = statistics.median(stream) * N_CHANNELS
         print(f"   acquire() {label:<27} {rate_stream:12.3e} ch-samples/s"
-              f"                 ratio {rate_stream / rate_bare:5.3f}  ({rate_stream / rate_coalesced:5.3f} of 65536-sample blocks)")
+              f"                 ratio {rate_stream / rate_bare:5.3f}  ({rate_stream / rate_coalesced:5.3f} of {WRITE_BLOCK}-sample blocks)")
     # the same chain without the simulator's physics and without ground truth: replay:// of a plain session
     plain = tmp / "plain.h5"
     _plain_session(plain, data)

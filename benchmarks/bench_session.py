@@ -10,7 +10,12 @@ For 5 uint16 channels and block sizes of 32 and 4096 samples, it measures
   five 1-D datasets, close with final status).
 
 Throughput is channel-samples per second (samples x channels / wall time), the median of the
-repeats. The ratio SessionWriter / bare h5py has a target of >= 0.4. No assertions.
+repeats. The ratio SessionWriter / bare h5py has a target of >= 0.4.
+
+Then, in the session's own layout (five 1-D datasets of 16384-sample chunks, 65 536-sample blocks,
+no journal, no SWMR), how labrig writes the channel data: slice assignment (``ds[a:b] = col``) against
+whole chunks straight to the file (``labrig.session._ChannelColumns``, ``write_direct_chunk``).
+No assertions.
 """
 from __future__ import annotations
 
@@ -23,7 +28,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from labrig.session import ChannelSpec, SessionWriter
+from labrig.session import ChannelSpec, SessionWriter, _ChannelColumns
 
 N_CHANNELS = 5
 
@@ -71,6 +76,29 @@ def bench_session(path: Path, blocks: list[np.ndarray]) -> tuple[float, float]:
     return t2 - t1, time.perf_counter() - t0
 
 
+def bench_columns(path: Path, columns: np.ndarray, whole_chunks: bool, chunk: int = 16384,
+                  block: int = 1 << 16) -> float:
+    """Seconds to write ``columns`` ((n_channels, n) uint16) in ``block``-sample pieces, flushed."""
+    t0 = time.perf_counter()
+    with h5py.File(path, "w", libver=("v110", "v110")) as f:
+        dss = [f.create_dataset(f"ch{i}", shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.uint16, fillvalue=0)
+               for i in range(len(columns))]
+        writer = _ChannelColumns(dss) if whole_chunks else None
+        n = columns.shape[1]
+        for a in range(0, n, block):
+            piece = columns[:, a : a + block]
+            if writer is not None:
+                writer.append(piece)
+            else:
+                for ds, col in zip(dss, piece):
+                    ds.resize((a + len(col),))
+                    ds[a:] = col
+        if writer is not None:
+            writer.sync()
+        f.flush()
+    return time.perf_counter() - t0
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=2_000_000, help="samples per run (default 2e6 = 488 s of data)")
@@ -93,7 +121,16 @@ def main() -> None:
                 rate_bare = args.samples * N_CHANNELS / statistics.median(t[k] for t in bare)
                 rate_sess = args.samples * N_CHANNELS / statistics.median(t[k] for t in sess)
                 print(f"{block:>6} {phase:>7} {rate_bare:>26.3e} {rate_sess:>30.3e} {rate_sess / rate_bare:>7.2f}")
-    print("target: ratio >= 0.4; real time needs 4098 samples/s x 5 = 2.05e4 ch-samples/s")
+        print("target: ratio >= 0.4; real time needs 4098 samples/s x 5 = 2.05e4 ch-samples/s")
+        columns = np.ascontiguousarray(make_blocks(args.samples, args.samples)[0].T)
+        times = {}
+        for whole in (False, True):
+            times[whole] = statistics.median(bench_columns(Path(tmp) / f"cols{whole}_{r}.h5", columns, whole)
+                                             for r in range(args.repeats))
+        print("session layout (5 x 1-D, 16384-sample chunks), 65536-sample blocks, no journal:")
+        for whole, label in ((False, "slice assignment"), (True, "whole chunks (write_direct_chunk)")):
+            print(f"   {label:<36} {args.samples * N_CHANNELS / times[whole]:12.3e} ch-samples/s"
+                  f"  ({times[whole] * 1e3:6.1f} ms)   x slice: {times[False] / times[whole]:4.2f}")
 
 
 if __name__ == "__main__":
