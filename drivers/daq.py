@@ -127,9 +127,17 @@ class DaqDevice:
         self._wake.set()
 
     def stop(self) -> None:
+        """Stop streaming. What has arrived but not been read is dropped, not decoded: a fast device
+        may be megabytes ahead, and nothing after a stop belongs to the recording."""
         self._streaming = False
         if self.passive:
             return
+        try:
+            self.transport.reset_input_buffer()
+        except Exception:  # noqa: BLE001 - e.g. termios.error on an unplugged pty: the stop command below reports it
+            pass
+        self.decoder = protocol.StreamDecoder()  # no partial frame from before the drop
+        self._pending.clear()
         try:
             self.command({"cmd": "stop"})
         except (DeviceError, DisconnectedError):

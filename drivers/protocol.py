@@ -106,17 +106,27 @@ def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
     return out[: _kernels().encode_rows(rows, out)]
 
 
+def data_frames_buffer(n_samples: int, n_channels: int, samples_per_frame: int) -> np.ndarray:
+    """Output buffer (uint8) for the compiled frame encoder: ``ceil(n / spf)`` full frames, at least one."""
+    n_frames = max(1, -(-n_samples // samples_per_frame))
+    payload = _DATA_OVERHEAD + 2 * samples_per_frame * n_channels
+    return np.empty(n_frames * (payload + payload // 254 + 2), dtype=np.uint8)
+
+
+def data_header(stream_id: int) -> np.ndarray:
+    """The first 3 bytes of a DATA frame of ``stream_id`` (version, type, stream), for the compiled encoder."""
+    return np.array([PROTOCOL_VERSION, DATA, stream_id], dtype=np.uint8)
+
+
 def _encode_frames(stream_id: int, first_sample: int, samples: np.ndarray, samples_per_frame: int) -> bytes:
     """DATA frames of ``samples_per_frame`` samples (the last may be short; none: one empty frame)."""
     kernel = _kernels()
     samples = np.ascontiguousarray(samples, dtype="<u2")  # wire order: little-endian, sample after sample
     n, n_channels = samples.shape
-    n_frames = max(1, -(-n // samples_per_frame))
-    payload = _DATA_OVERHEAD + 2 * samples_per_frame * n_channels
-    out = np.empty(n_frames * (payload + payload // 254 + 2), dtype=np.uint8)
-    header = np.array([PROTOCOL_VERSION, DATA, stream_id], dtype=np.uint8)
-    used = kernel.encode_data_frames(samples.reshape(-1).view(np.uint8), 2 * n_channels, samples_per_frame, header,
-                                     int(first_sample) % COUNTER_MODULUS, out, kernel.CRC_TABLES)
+    out = data_frames_buffer(n, n_channels, samples_per_frame)
+    used = kernel.encode_data_frames(samples.reshape(-1).view(np.uint8), 2 * n_channels, samples_per_frame,
+                                     data_header(stream_id), int(first_sample) % COUNTER_MODULUS, out,
+                                     kernel.CRC_TABLES)
     return out[:used].tobytes()
 
 

@@ -364,9 +364,11 @@ class Acquisition:
         finally:
             self._stop.set()
             for dev in self.devices:
-                dev.stop()
-            for r in readers:
+                dev.interrupt()
+            for r in readers:  # first the readers end, so that no reader decodes beside the stop command
                 r.join(timeout=2.0)
+            for dev in self.devices:
+                dev.stop()
             self._restore_sigterm(old_handler)
         if status == "complete":
             if error is not None:

@@ -220,6 +220,23 @@ def test_rate_max_device_thread_stays_a_bounded_distance_ahead(monkeypatch):
     assert decoder.samples_lost == 0 and decoder.frames_corrupt == 0
 
 
+@pytest.mark.parametrize("first, n, spf", [(0, 2048, 32), (12_345, 100, 32), (7, 1, 32), (1000, 95, 7)])
+def test_simulator_frames_in_one_compiled_call_equal_counts_then_encoder(first, n, spf):
+    # if this fails after editing drivers/_cobskernel.py, delete drivers/__pycache__/_simkernel.* (numba's
+    # cache does not see changes to compiled functions of other files)
+    signals = RigSignals(SimConfig(speed=415, clearance=0.5, seed=9))
+    counter = protocol.COUNTER_MODULUS - 40 + first  # across the counter wrap
+    expected = protocol.encode_data_frames(3, counter, signals.counts(first, n), spf)
+    assert signals.encoded_frames(first, n, 3, counter, spf) == expected
+
+    class Quiet(RigSignals):  # a subclass with counts of its own is encoded from those
+        def counts(self, first, n):
+            return np.zeros_like(super().counts(first, n))
+
+    quiet = Quiet(SimConfig(seed=9))
+    assert quiet.encoded_frames(first, n, 3, counter, spf) == protocol.encode_data_frames(3, counter, np.zeros((n, 5), np.uint16), spf)
+
+
 def test_simulator_is_deterministic_per_sample_index():
     sig = RigSignals(SimConfig(seed=5))
     whole = sig.counts(0, 10000)
