@@ -137,7 +137,7 @@ def _median_run_time(tmp: Path, stem: str, repeats: int, run, n: int | None = No
             print(f"   note: {stem} run {path.name}: {res.n_samples} samples, gaps {res.gaps[:3]}")
         path.unlink(missing_ok=True)
 
-    return median_time(once, repeats)
+    return median_time(once, repeats, setup=os.sync)  # no run pays for the write-back of the one before
 
 
 def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
@@ -147,7 +147,9 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     data = RigSignals(SimConfig()).counts(0, n)
     bare, e2e, stream = [], [], []
     for r in range(repeats):
+        os.sync()  # untimed: no run pays for the write-back of the one before (an fsync at close would)
         bare.append(bare_h5py(tmp / f"bare{r}.h5", data))
+        os.sync()
         t, (w, _, ns, _), result = one_acquire(tmp / f"acq{r}.h5", n)
         e2e.append(t)
         if ns > 0:
