@@ -211,10 +211,23 @@ class _InThread:
         self._thread = threading.Thread(target=run, name=name, daemon=True)
         self._thread.start()
 
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
     def join(self) -> None:
         self._thread.join()
         if self._exc is not None:
             raise self._exc
+
+
+def _tolerant(tolerant: bool, wait: Callable[[], None]) -> None:
+    """``wait()``; with ``tolerant`` (closing after a reported disk-full error) its I/O error is
+    ignored, so that a failed session still gets its final status."""
+    try:
+        wait()
+    except (OSError, SessionError):
+        if not tolerant:
+            raise
 
 
 def _fsync_dir(path: Path) -> None:
@@ -577,6 +590,7 @@ class SessionWriter:
         self._broken: DiskFullError | None = None
         self._last_flush = time.monotonic()
         self._bytes_since_check = 0
+        self._syncing: _InThread | None = None  # a background fsync round (see _sync)
 
         root_attrs = {
             "format": FORMAT_NAME,
@@ -717,23 +731,49 @@ class SessionWriter:
     def _maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self.flush_interval_s:
-            self._flush_locked()
+            self._flush_locked(background=True)
         if self._bytes_since_check > self.reserve_bytes // 8:
             self._check_space()
 
-    def _flush_locked(self) -> None:
+    def _flush_locked(self, background: bool = False) -> None:
         self._check_space()
         self._write_pending()
         self._h5_call(self._file.flush, "flush")
-        if self.journal is not None:
-            try:
-                self.journal.sync()
-            except OSError as exc:
-                if _is_enospc(exc):
-                    self._broken = _disk_full(self.path, "the journal")
-                    raise self._broken from exc
-                raise
+        self._sync(background)
         self._last_flush = time.monotonic()
+
+    def _sync(self, background: bool) -> None:
+        """fsync the journal now; or (``background``, while recording) start a round that fsyncs the
+        journal and then the file in a thread of its own, so the writer never waits for the disk and
+        the file's write-back is spread over the recording instead of piling up at close. A round
+        still running is left to finish; its error, if any, is raised here next time."""
+        if self.journal is None:
+            return
+        try:
+            if self._syncing is not None:
+                if background and self._syncing.running():
+                    return
+                syncing, self._syncing = self._syncing, None
+                syncing.join()
+            if background:
+                self._syncing = _InThread(self._sync_round, "labrig-fsync")
+            else:
+                self.journal.sync()
+        except OSError as exc:
+            if _is_enospc(exc):
+                self._broken = _disk_full(self.path, "the journal")
+                raise self._broken from exc
+            raise SessionError(f"cannot write journal {self.journal.path} to disk: {_one_line(exc)}") from exc
+
+    def _sync_round(self) -> None:
+        self.journal.sync()
+        _fsync_path(self.path)
+
+    def _finish_syncing(self) -> None:
+        """Wait for a background round (before the files are closed); its error is raised."""
+        syncing, self._syncing = self._syncing, None
+        if syncing is not None:
+            syncing.join()
 
     # -- public API -----------------------------------------------------------------------
 
@@ -934,24 +974,15 @@ class SessionWriter:
             ok = False
             error: Exception | None = None
             try:
-                self._write_pending()
-                # the journal must be on disk before the file is reopened for the final attributes
-                # (a power loss there could spoil the file); its fsync overlaps the HDF5 flush
-                journal_synced = None if self.journal is None else _InThread(self.journal.sync, "labrig-journal-fsync")
-                self._file.flush()
-                self._file.close()
-                self._file = None
-                data_synced = _InThread(lambda: _fsync_path(self.path), "labrig-h5-fsync")  # overlaps the final attributes
+                data_synced = self._end_swmr(tolerant=was_broken)
                 try:
-                    if journal_synced is not None:
-                        journal_synced.join()
+                    with _open_retry(self.path, "r+") as f:
+                        _finalize(f, status=status, reason=reason, n_samples=self._n, extra_attrs=self._extra_attrs,
+                                  devices=self._devices, truth=self._truth, truth_attrs=self._truth_attrs,
+                                  gap_reasons=self._gap_reasons)
                 finally:
-                    data_synced.join()
-                with _open_retry(self.path, "r+") as f:
-                    _finalize(f, status=status, reason=reason, n_samples=self._n, extra_attrs=self._extra_attrs,
-                              devices=self._devices, truth=self._truth, truth_attrs=self._truth_attrs,
-                              gap_reasons=self._gap_reasons)
-                _fsync_path(self.path)
+                    _tolerant(was_broken, data_synced.join)
+                _tolerant(was_broken, lambda: _fsync_path(self.path))
                 ok = not was_broken
             except (OSError, RuntimeError, SessionError) as exc:
                 if isinstance(exc, DiskFullError):
@@ -973,7 +1004,27 @@ class SessionWriter:
             if error is not None and not was_broken:
                 raise error
 
+    def _end_swmr(self, tolerant: bool) -> _InThread:
+        """Write what is buffered, close the SWMR file and get the journal to disk; returns the running
+        fsync of the file's data (it overlaps the final attributes). The journal must be on disk before
+        the file is reopened for them (a power loss there could spoil the file); its fsync overlaps the
+        HDF5 flush. ``tolerant``: see :func:`_tolerant`."""
+        _tolerant(tolerant, self._finish_syncing)
+        self._write_pending()
+        journal_synced = None if self.journal is None else _InThread(self.journal.sync, "labrig-journal-fsync")
+        self._file.flush()
+        self._file.close()
+        self._file = None
+        data_synced = _InThread(lambda: _fsync_path(self.path), "labrig-h5-fsync")
+        if journal_synced is not None:
+            _tolerant(tolerant, journal_synced.join)
+        return data_synced
+
     def _release(self, keep_journal: bool) -> None:
+        try:
+            self._finish_syncing()  # nothing may fsync a closed descriptor
+        except Exception:  # noqa: BLE001 - an error of a failed close was raised already
+            pass
         if self.journal is not None:
             self.journal.close()
             if not keep_journal:

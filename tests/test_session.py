@@ -587,6 +587,31 @@ def test_disk_full_injected_in_journal(tmp_path):
         np.testing.assert_array_equal(r.read(raw=True)["current"], expected_raw(0, n_ok)[:, 2])
 
 
+def test_disk_full_in_a_background_fsync_is_one_error_at_the_next_append(tmp_path):
+    """While recording, the journal's fsync runs in a thread of its own; its ENOSPC still surfaces."""
+    path = tmp_path / "sync.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.0)  # a background fsync round at every append
+    w.append(0, expected_raw(0, 1000))
+
+    def no_space() -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    w.journal.sync = no_space  # the disk fills up under the next round
+    with pytest.raises(DiskFullError) as ei:
+        for k in range(1, 50):
+            w.append(1000 * k, expected_raw(1000 * k, 1000))
+            time.sleep(0.01)  # let the round run
+    msg = str(ei.value)
+    assert "disk full" in msg and f"labrig recover {path}" in msg and "\n" not in msg
+    n_ok = w.n_samples
+    assert n_ok >= 2000
+    w.close()  # best effort, does not raise again
+    with open_session(path) as r:
+        assert r.status == "failed" and r.n_samples == n_ok
+        np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n_ok)[:, 0])
+    assert journal_path(path).exists()
+
+
 def fill_until_full(path: Path, journal: bool, reserve_bytes: int) -> tuple[int, str, SessionWriter]:
     w = SessionWriter(path, rig_channels(), journal=journal, flush_interval_s=0.0)
     w.reserve_bytes = reserve_bytes
