@@ -675,10 +675,14 @@ class SessionWriter:
         try:
             self.journal.write(kind, *parts)
         except OSError as exc:
-            if _is_enospc(exc):
-                self._broken = _disk_full(self.path, "the journal")
-                raise self._broken from exc
-            raise SessionError(f"cannot write journal {self.journal.path}: {_one_line(exc)}") from exc
+            raise self._journal_failed(exc, "write") from exc
+
+    def _journal_failed(self, exc: OSError, doing: str) -> SessionError:
+        """The error to raise for ``exc`` from the journal: DiskFullError (the writer is then broken) on ENOSPC."""
+        if _is_enospc(exc):
+            self._broken = _disk_full(self.path, "the journal")
+            return self._broken
+        return SessionError(f"cannot {doing} journal {self.journal.path}: {_one_line(exc)}")
 
     def _check_open(self) -> None:
         if self._closed:
@@ -760,10 +764,7 @@ class SessionWriter:
             else:
                 self.journal.sync()
         except OSError as exc:
-            if _is_enospc(exc):
-                self._broken = _disk_full(self.path, "the journal")
-                raise self._broken from exc
-            raise SessionError(f"cannot write journal {self.journal.path} to disk: {_one_line(exc)}") from exc
+            raise self._journal_failed(exc, "fsync") from exc
 
     def _sync_round(self) -> None:
         self.journal.sync()
