@@ -14,7 +14,9 @@ Run: ``.venv/bin/python benchmarks/bench_acquisition.py [--only ingest,cpu,memor
   (``labrig.replay.replay_to`` of a plain session over ``replay://``); and the simulator's physics
   alone (``RigSignals.counts`` in the device's 2048-sample blocks), the ceiling for sim:// ingest.
   For transparency also bare h5py in 16 384-sample blocks (labrig's HDF5 write size: it writes
-  each channel by whole chunks of 16 384 samples): a stricter reference than the device's blocks.
+  each channel by whole chunks of 16 384 samples): a stricter reference than the device's blocks;
+  and a table of both ratios against bare h5py in blocks of 1024 to 65 536 samples, since the
+  baseline's speed depends mostly on its block size.
 * **cpu** — CPU time / wall time of the acquiring process while it records at real time
   (4098 Hz, 5 channels) for ``--cpu-seconds`` (default 10 s), median of 3, measured between the
   first and the last progress report (the streaming phase) and for the whole call. Two set-ups:
@@ -208,6 +210,14 @@ def bench_ingest(seconds: float, repeats: int, tmp: Path) -> None:
     rate_sim = n * N_CHANNELS / t_sim
     print(f"   simulator physics alone (RigSignals.counts) {rate_sim:12.3e} ch-samples/s"
           f"                 ratio {rate_sim / rate_bare:5.3f} = ceiling for sim:// ingest")
+    # the ratio depends on the block size bare h5py is given: show where 0.40 is crossed
+    print("   the ratios against bare h5py in blocks of other sizes (same data, same run):")
+    for block in (1024, BLOCK, 4096, WRITE_BLOCK, 1 << 16):
+        t_block = _median_run_time(tmp, f"bareb{block}_", repeats, lambda path: bare_h5py(path, data, block=block))
+        rate_block = n * N_CHANNELS / t_block
+        streaming = f"streaming {rate_stream / rate_block:5.3f}" if stream else ""
+        print(f"     {block:6d}-sample blocks {rate_block:12.3e} ch-samples/s   end to end {rate_e2e / rate_block:5.3f}"
+              f"   {streaming}")
     print(f"   target ratio >= 0.40; real time is {4098 * N_CHANNELS:.3e} ch-samples/s "
           f"(end to end = {rate_e2e / (4098 * N_CHANNELS):.0f} x real time)")
 
