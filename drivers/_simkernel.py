@@ -14,7 +14,7 @@ import numpy as np
 from numba import njit
 
 # numba's on-disk cache does not notice changes to a compiled function of another file: after editing
-# _cobskernel, delete drivers/__pycache__/_simkernel.* (test_protocol compares both encoders and says so)
+# _cobskernel, delete drivers/__pycache__/_simkernel.* (a test in test_acquisition compares both encoders)
 from labrig.drivers._cobskernel import encode_data_frames
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
