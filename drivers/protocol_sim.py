@@ -34,6 +34,7 @@ class Serial(SerialBase):
         self._rx_ready = threading.Condition()  # guards _rx, _rx_bytes and _lost
         self._device_lock = threading.Lock()  # commands and production take turns at the device
         self._lost: DisconnectedError | None = None
+        self._commands_waiting = 0  # host writes waiting for the device (the device thread lets them in first)
         self._producer: threading.Thread | None = None
         super().__init__(*args, **kwargs)
 
@@ -89,7 +90,7 @@ class Serial(SerialBase):
     def _produce_ahead(self) -> None:
         while self.is_open:
             with self._rx_ready:
-                while self.is_open and self._rx_bytes >= self.AHEAD_BYTES:
+                while self.is_open and (self._rx_bytes >= self.AHEAD_BYTES or self._commands_waiting):
                     self._rx_ready.wait(0.05)
             device = self.device  # looked up each time: the device may be swapped after open (tests)
             if not self.is_open or self._lost is not None or device is None:
@@ -143,8 +144,17 @@ class Serial(SerialBase):
     def write(self, data: bytes) -> int:
         if not self.is_open:
             raise PortNotOpenError()
-        with self._device_lock:
-            self.device.receive(bytes(data))
+        # a command goes in before the next batch of frames, as on hardware (a lock alone is not fair:
+        # the device thread could take it again and again and fill its whole buffer first)
+        with self._rx_ready:
+            self._commands_waiting += 1
+        try:
+            with self._device_lock:
+                self.device.receive(bytes(data))
+        finally:
+            with self._rx_ready:
+                self._commands_waiting -= 1
+                self._rx_ready.notify_all()
         return len(data)
 
     def reset_input_buffer(self) -> None:

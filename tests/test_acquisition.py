@@ -220,6 +220,34 @@ def test_rate_max_device_thread_stays_a_bounded_distance_ahead(monkeypatch):
     assert decoder.samples_lost == 0 and decoder.frames_corrupt == 0
 
 
+def test_rate_max_device_takes_a_command_before_its_next_batch():
+    """A command written while the device thread streams flat out is answered after at most a
+    batch or two of frames, not after the device has filled its whole buffer again."""
+    from labrig.drivers import protocol_sim
+
+    port = serial.serial_for_url("sim://rig?seed=4&rate=max", timeout=0.5)
+    dev = DaqDevice(port, url="sim://")
+    dev.identify()
+    dev.start()
+    deadline = time.monotonic() + 10
+    drained = 0
+    while drained < 4 * protocol_sim.Serial.AHEAD_BYTES and time.monotonic() < deadline:
+        drained += len(port.read(max(port.in_waiting, 1)))  # keep the device thread busy producing
+    port.read(port.in_waiting)
+    port.write(protocol.encode_message(protocol.COMMAND, 0, 77, {"cmd": "stop"}))
+    decoder, before = protocol.StreamDecoder(), 0
+    while time.monotonic() < deadline:
+        data = port.read(max(port.in_waiting, 1))
+        result = decoder.feed(data)
+        if any(m.kind == protocol.REPLY and m.seq == 77 for m in result.messages):
+            break
+        before += len(data)
+    port.close()
+    assert time.monotonic() < deadline, "no reply to stop"
+    batch = len(protocol.encode_data_frames(0, 0, np.zeros((64 * 32, 5), np.uint16), 32))
+    assert before <= 8 * batch < protocol_sim.Serial.AHEAD_BYTES // 10
+
+
 @pytest.mark.parametrize("first, n, spf", [(0, 2048, 32), (12_345, 100, 32), (7, 1, 32), (1000, 95, 7)])
 def test_simulator_frames_in_one_compiled_call_equal_counts_then_encoder(first, n, spf):
     # if this fails after editing drivers/_cobskernel.py, delete drivers/__pycache__/_simkernel.* (numba's
