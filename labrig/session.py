@@ -356,6 +356,12 @@ class Journal:
     def sync(self) -> None:
         os.fsync(self._fd)
 
+    def drop_cached(self) -> None:
+        """Let the kernel drop the journal's pages from its cache (they are on disk and only a
+        recovery reads them), so deleting a long session's journal at close is quick."""
+        if hasattr(os, "posix_fadvise"):
+            os.posix_fadvise(self._fd, 0, 0, os.POSIX_FADV_DONTNEED)
+
     def close(self) -> None:
         if self._fd >= 0:
             os.close(self._fd)
@@ -768,6 +774,7 @@ class SessionWriter:
 
     def _sync_round(self) -> None:
         self.journal.sync()
+        self.journal.drop_cached()
         _fsync_path(self.path)
 
     def _finish_syncing(self) -> None:
