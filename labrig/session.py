@@ -33,6 +33,7 @@ import json
 import os
 import socket
 import struct
+import sys
 import threading
 import time
 import zlib
@@ -579,6 +580,10 @@ class SessionWriter:
         for c, dt in zip(self.channels, self._dtypes):
             if dt.kind not in "iu":
                 raise SessionError(f"channel {c.name}: raw_dtype must be an integer type, got {c.raw_dtype}")
+            if dt.byteorder == ">" or (dt.byteorder == "=" and sys.byteorder == "big"):
+                raise SessionError(f"channel {c.name}: raw_dtype must be little-endian (as on the wire), got {c.raw_dtype}")
+        if int(chunk_samples) <= 0:
+            raise SessionError(f"chunk_samples must be positive, got {chunk_samples}")
         self._common_dtype = self._dtypes[0] if all(d == self._dtypes[0] for d in self._dtypes) else None
         self._limits = [(np.iinfo(d).min, np.iinfo(d).max) for d in self._dtypes]
         self.sample_period_ns = int(sample_period_ns)
@@ -769,13 +774,26 @@ class SessionWriter:
                 self._syncing = _InThread(self._sync_round, "labrig-fsync")
             else:
                 self.journal.sync()
+        except DiskFullError as exc:  # from a background round
+            self._broken = exc
+            raise
         except OSError as exc:
             raise self._journal_failed(exc, "fsync") from exc
 
     def _sync_round(self) -> None:
-        self.journal.sync()
-        self.journal.drop_cached()
-        _fsync_path(self.path)
+        """One background round: the journal to disk (then out of the page cache), then the file.
+        Raises DiskFullError or SessionError naming the file that failed."""
+        def journal() -> None:
+            self.journal.sync()
+            self.journal.drop_cached()
+
+        for what, sync in (("the journal", journal), ("the session file", lambda: _fsync_path(self.path))):
+            try:
+                sync()
+            except OSError as exc:
+                if _is_enospc(exc):
+                    raise _disk_full(self.path, what) from exc
+                raise SessionError(f"cannot fsync {what} of session {self.path}: {_one_line(exc)}") from exc
 
     def _finish_syncing(self) -> None:
         """Wait for a background round (before the files are closed); its error is raised."""
@@ -976,31 +994,37 @@ class SessionWriter:
             if self._closed:
                 return
             self._closed = True
-            if self._broken is not None:
-                status, reason = "failed", str(self._broken)
             was_broken = self._broken is not None
             ok = False
             error: Exception | None = None
             try:
-                data_synced = self._end_swmr(tolerant=was_broken)
+                self._finish_syncing()
+            except SessionError as exc:  # a background fsync failed and nobody has been told yet
+                if isinstance(exc, DiskFullError):
+                    self._broken = exc
+                error = exc
+            if self._broken is not None or error is not None:
+                status, reason = "failed", str(self._broken or error)
+            tolerant = was_broken or error is not None
+            try:
+                data_synced = self._end_swmr(tolerant=tolerant)
                 try:
                     with _open_retry(self.path, "r+") as f:
                         _finalize(f, status=status, reason=reason, n_samples=self._n, extra_attrs=self._extra_attrs,
                                   devices=self._devices, truth=self._truth, truth_attrs=self._truth_attrs,
                                   gap_reasons=self._gap_reasons)
                 finally:
-                    _tolerant(was_broken, data_synced.join)
-                _tolerant(was_broken, lambda: _fsync_path(self.path))
-                ok = not was_broken
+                    _tolerant(tolerant, data_synced.join)
+                _tolerant(tolerant, lambda: _fsync_path(self.path))
+                ok = not tolerant
             except (OSError, RuntimeError, SessionError) as exc:
-                if isinstance(exc, DiskFullError):
-                    error = exc
-                elif _is_enospc(exc):
-                    error = _disk_full(self.path, "the final status")
-                else:
-                    error = SessionError(f"cannot close session {self.path} ({_one_line(exc)}): run `labrig recover {self.path}`")
-                if error is not exc:
-                    error.__cause__ = exc
+                if error is None:  # (otherwise the first error is the one to report)
+                    if isinstance(exc, DiskFullError):
+                        error = exc
+                    else:
+                        error = _disk_full(self.path, "the final status") if _is_enospc(exc) else SessionError(
+                            f"cannot close session {self.path} ({_one_line(exc)}): run `labrig recover {self.path}`")
+                        error.__cause__ = exc
             finally:
                 if self._file is not None:
                     try:
@@ -1017,16 +1041,18 @@ class SessionWriter:
         fsync of the file's data (it overlaps the final attributes). The journal must be on disk before
         the file is reopened for them (a power loss there could spoil the file); its fsync overlaps the
         HDF5 flush. ``tolerant``: see :func:`_tolerant`."""
-        _tolerant(tolerant, self._finish_syncing)
         self._write_pending()
         journal_synced = None if self.journal is None else _InThread(self.journal.sync, "labrig-journal-fsync")
-        self._file.flush()
-        self._file.close()
-        self._file = None
-        data_synced = _InThread(lambda: _fsync_path(self.path), "labrig-h5-fsync")
-        if journal_synced is not None:
-            _tolerant(tolerant, journal_synced.join)
-        return data_synced
+        closed = False
+        try:
+            self._file.flush()
+            self._file.close()
+            self._file = None
+            closed = True
+        finally:  # the journal's fsync never outlives the close (its descriptor is closed next)
+            if journal_synced is not None:
+                _tolerant(tolerant or not closed, journal_synced.join)
+        return _InThread(lambda: _fsync_path(self.path), "labrig-h5-fsync")
 
     def _release(self, keep_journal: bool) -> None:
         try:

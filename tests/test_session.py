@@ -612,6 +612,42 @@ def test_disk_full_in_a_background_fsync_is_one_error_at_the_next_append(tmp_pat
     assert journal_path(path).exists()
 
 
+def test_background_fsync_failure_first_seen_by_close_still_closes_the_file_as_failed(tmp_path):
+    path = tmp_path / "late.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.0)
+    w.append(0, expected_raw(0, 1000))
+    time.sleep(0.1)
+
+    def no_space() -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    w.journal.sync = no_space
+    w.append(1000, expected_raw(1000, 1000))  # starts a round, which fails in its thread
+    time.sleep(0.1)
+    w.flush_interval_s = 60.0  # no flush before close: close is the first to hear of it
+    w.append(2000, expected_raw(2000, 1000))
+    w.add_events("crank_index", [2500])
+    with pytest.raises(DiskFullError) as ei:
+        w.close()
+    assert "disk full" in str(ei.value) and "the journal" in str(ei.value) and f"labrig recover {path}" in str(ei.value)
+    with open_session(path) as r:  # everything appended is in the file, which says what happened
+        assert r.status == "failed" and "disk full" in r.status_reason and r.n_samples == 3000
+        np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, 3000)[:, 0])
+        np.testing.assert_array_equal(r.events(), [2500])
+    assert journal_path(path).exists() and not lock_path(path).exists()
+    assert not [t for t in threading.enumerate() if t.name.startswith("labrig-") and "fsync" in t.name]
+
+
+@pytest.mark.parametrize("kw, what", [({"chunk_samples": 0}, "chunk_samples"),
+                                      ({"channels": [ChannelSpec("a", "a_V", "V", 1.0, 0.0, raw_dtype=">u2")]},
+                                       "little-endian")])
+def test_writer_refuses_a_bad_layout_with_a_clear_error(tmp_path, kw, what):
+    args = {"channels": rig_channels(), **kw}
+    with pytest.raises(SessionError, match=what):
+        SessionWriter(tmp_path / "bad.h5", args.pop("channels"), **args)
+    assert not list(tmp_path.iterdir())  # nothing left behind
+
+
 def fill_until_full(path: Path, journal: bool, reserve_bytes: int) -> tuple[int, str, SessionWriter]:
     w = SessionWriter(path, rig_channels(), journal=journal, flush_interval_s=0.0)
     w.reserve_bytes = reserve_bytes
