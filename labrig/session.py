@@ -1563,7 +1563,6 @@ def recover(path: str | os.PathLike) -> dict:
     dtypes = [np.dtype(c["raw_dtype"]) for c in chans]
     tmp = Path(str(path) + ".recovering")
     tmp.unlink(missing_ok=True)
-    n = 0
     gaps: list[list[int]] = []
     reasons: list[str] = []
     events: dict[str, list[np.ndarray]] = {name: [] for name in meta["event_names"]}
@@ -1576,7 +1575,6 @@ def recover(path: str | os.PathLike) -> dict:
             columns = _ChannelColumns([f["channels"][c["name"]] for c in chans])
 
             def add_gap(first: int, count: int, reason: str) -> None:
-                nonlocal n
                 if count <= 0:
                     return
                 if gaps and gaps[-1][0] + gaps[-1][1] == first:
@@ -1586,8 +1584,7 @@ def recover(path: str | os.PathLike) -> dict:
                 else:
                     gaps.append([first, count])
                     reasons.append(reason)
-                n = first + count
-                columns.skip(n - columns.n)
+                columns.skip(first + count - columns.n)
 
             for kind, payload in records[1:]:
                 if kind == b"BLCK":
@@ -1598,19 +1595,18 @@ def recover(path: str | os.PathLike) -> dict:
                         size = m * dt.itemsize
                         cols.append(np.frombuffer(payload, dtype=dt, count=m, offset=pos))
                         pos += size
-                    if first > n:
-                        add_gap(n, first - n, "missing samples")
-                    skip = n - first  # overlap should not happen; keep the first copy
+                    if first > columns.n:
+                        add_gap(columns.n, first - columns.n, "missing samples")
+                    skip = columns.n - first  # overlap should not happen; keep the first copy
                     if skip >= m:
                         continue
                     columns.append([col[skip:] for col in cols])
-                    n += m - skip
                 elif kind == b"GAP_":
                     first, count = _GAP_HEAD.unpack_from(payload, 0)
                     reason = payload[_GAP_HEAD.size :].decode(errors="replace")
-                    if first > n:
-                        add_gap(n, first - n, "missing samples")
-                    add_gap(max(first, n), first + count - max(first, n), reason)
+                    if first > columns.n:
+                        add_gap(columns.n, first - columns.n, "missing samples")
+                    add_gap(max(first, columns.n), first + count - max(first, columns.n), reason)
                 elif kind == b"EVNT":
                     (ln,) = struct.unpack_from("<H", payload, 0)
                     name = payload[2 : 2 + ln].decode()
@@ -1622,6 +1618,7 @@ def recover(path: str | os.PathLike) -> dict:
                 elif kind == b"TRUT":
                     truth, truth_attrs = _unpack_truth(payload)
             columns.sync()
+            n = columns.n
             if gaps:
                 f["gaps"].resize((len(gaps), 2))
                 f["gaps"][:] = np.asarray(gaps, dtype=np.int64)
