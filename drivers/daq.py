@@ -22,6 +22,13 @@ STREAM_BATCH_S = 0.25  # while streaming, let frames collect: ~4 decodes/s inste
 STREAM_BATCH_BYTES = 16_384
 STREAM_POLL_S = 0.01  # how often a batch wait looks whether the batch is there (a fast device fills it sooner)
 MAX_READ_BYTES = 1 << 20
+#: A counter at most this many samples behind the expected one is a stale or duplicated frame (dropped);
+#: further back it is a discontinuity (a reset, a brown-out). 256 samples = 62 ms = 8 frames of 32.
+STALE_WINDOW_SAMPLES = 256
+#: A counter at most this many samples ahead follows lost samples (a gap of exactly that many); further
+#: ahead it is a discontinuity. 2**18 samples = 64 s (the acquisition narrows it to what its watchdog lets pass:
+#: :attr:`DaqDevice.gap_window_samples`).
+GAP_WINDOW_SAMPLES = 1 << 18
 
 
 def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_READ_TIMEOUT_S):
@@ -61,15 +68,22 @@ class DaqDevice:
         self.passive = identification is not None
         self.identification: dict[str, Any] | None = identification
         self.reply_timeout_s = reply_timeout_s
-        self.decoder = protocol.StreamDecoder()
+        #: forward counter jumps up to this many samples are gaps, longer ones discontinuities (from the next start)
+        self.gap_window_samples = GAP_WINDOW_SAMPLES
+        self.decoder = self._new_decoder()
         self._seq = 0
         self._pending: list[protocol.DecodeResult] = []
         self._streaming = self.passive
         self._lost_port: Exception | None = None
         self._wake = threading.Event()
+        #: host time (time.monotonic, s) at which the bytes of the latest read had all arrived
+        self.received_at = 0.0
         self.sensors: dict[str, Sensor] = {}
         if identification is not None:
             self.sensors = sensors_from_identification(identification["channels"])
+
+    def _new_decoder(self) -> protocol.StreamDecoder:
+        return protocol.StreamDecoder(stale_window=STALE_WINDOW_SAMPLES, gap_window=self.gap_window_samples)
 
     # --- commands -------------------------------------------------------------------------
     def command(self, body: dict[str, Any]) -> dict[str, Any]:
@@ -86,7 +100,7 @@ class DaqDevice:
             for msg in result.messages:
                 if msg.kind == protocol.REPLY and msg.seq == seq:
                     reply = msg.body
-            if result.blocks or result.gaps:
+            if result.blocks or result.gaps or result.discontinuities or result.corrupt_frames:
                 self._pending.append(result)
             if reply is not None:
                 if not reply.get("ok", False):
@@ -116,7 +130,7 @@ class DaqDevice:
         """Start streaming; returns the device counter of the first sample."""
         if self.passive:
             return 0
-        self.decoder = protocol.StreamDecoder()
+        self.decoder = self._new_decoder()
         self._pending.clear()
         first = int(self.command({"cmd": "start"}).get("first_sample", 0))
         self._streaming = True
@@ -136,7 +150,7 @@ class DaqDevice:
             self.transport.reset_input_buffer()
         except Exception:  # noqa: BLE001 - e.g. termios.error on an unplugged pty: the stop command below reports it
             pass
-        self.decoder = protocol.StreamDecoder()  # no partial frame from before the drop
+        self.decoder = self._new_decoder()  # no partial frame from before the drop
         self._pending.clear()
         try:
             self.command({"cmd": "stop"})
@@ -173,6 +187,7 @@ class DaqDevice:
                 total += len(chunks[-1])
             if not chunks:
                 chunks.append(self.transport.read(1))  # nothing there: wait up to the port timeout
+            self.received_at = time.monotonic()
         except (serial.SerialException, OSError) as exc:
             if not chunks:
                 raise DisconnectedError(f"{self.url}: port lost ({exc}); check the cable and that the device is powered") from None

@@ -44,6 +44,7 @@ __all__ = [
     "DataBlock",
     "Message",
     "Gap",
+    "Discontinuity",
     "DecodeResult",
     "StreamDecoder",
 ]
@@ -349,6 +350,10 @@ class DataBlock:
     stream_id: int
     first_sample: int
     samples: np.ndarray
+    #: corrupt chunks received after the previous good DATA frame (of any stream) and before or among
+    #: this block's frames: the frames lost in the gap before the block, so a receiver can tell which
+    #: corrupt frames belong to the samples it keeps
+    corrupt_frames: int = 0
 
 
 @dataclass
@@ -371,12 +376,43 @@ class Gap:
 
 
 @dataclass
+class Discontinuity:
+    """The device counter of ``stream_id`` left its sequence: it went back by more than the
+    decoder's ``stale_window`` (a reset, a brown-out) or forward by more than its ``gap_window``.
+
+    The frame that broke the sequence, and those continuing it, are delivered from unwrapped
+    counter ``first_sample`` on (the next expected one: no samples invented, none dropped); the
+    time between the last sample before it and this frame is not known from the counter.
+    ``expected_counter`` and ``counter`` are the wire counters (mod 2**32): the one expected and
+    the one received.
+    """
+
+    stream_id: int
+    first_sample: int
+    expected_counter: int
+    counter: int
+
+    @property
+    def jump(self) -> int:
+        """Signed counter jump in samples (negative: backwards), from the nearer direction mod 2**32."""
+        d = (self.counter - self.expected_counter) % COUNTER_MODULUS
+        return d - COUNTER_MODULUS if d >= _HALF_MODULUS else d
+
+    def describe(self) -> str:
+        """One line: what the counter did."""
+        kind = "restarted at 0" if self.counter == 0 else ("jumped back" if self.jump < 0 else "jumped forward")
+        return (f"device counter {kind} ({self.expected_counter} expected, {self.counter} received, "
+                f"{self.jump:+d} samples)")
+
+
+@dataclass
 class DecodeResult:
     """What one :meth:`StreamDecoder.feed` call produced (counts are for that call only)."""
 
     blocks: list[DataBlock] = field(default_factory=list)
     messages: list[Message] = field(default_factory=list)
     gaps: list[Gap] = field(default_factory=list)
+    discontinuities: list[Discontinuity] = field(default_factory=list)
     corrupt_frames: int = 0
     bytes_discarded: int = 0
 
@@ -402,6 +438,17 @@ class StreamDecoder:
     Feed it whatever the transport delivers; it returns the decoded data blocks, messages and
     gaps. An incomplete trailing frame is kept for the next call. Bad input never raises.
 
+    Parameters
+    ----------
+    stale_window : int
+        A frame whose counter lies at most this many samples behind the expected one is stale
+        (a duplicate or late frame): dropped. Further behind is a :class:`Discontinuity`.
+        Default: half the counter range (everything behind is stale).
+    gap_window : int
+        A frame whose counter lies at most this many samples ahead of the expected one follows a
+        gap of lost samples; further ahead is a :class:`Discontinuity`. Default: just under half the
+        counter range (every forward jump is a gap).
+
     Attributes (cumulative)
     -----------------------
     frames_ok : int
@@ -418,10 +465,16 @@ class StreamDecoder:
         Samples reported in gaps.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, *, stale_window: int = _HALF_MODULUS, gap_window: int = _HALF_MODULUS - 1) -> None:
+        if not 0 <= stale_window <= _HALF_MODULUS or not 0 <= gap_window < _HALF_MODULUS:
+            raise ProtocolError(f"stale_window={stale_window} and gap_window={gap_window} must lie in 0..2**31")
+        self._behind_limit = COUNTER_MODULUS - stale_window  # d >= this: stale
+        self._gap_window = gap_window
         self._pending = bytearray()
         self._skipping = False  # inside an over-long chunk: discard up to the next delimiter
-        self._expected: dict[int, int] = {}
+        self._expected: dict[int, int] = {}  # next expected counter per stream, unwrapped device counter
+        self._shift: dict[int, int] = {}  # delivered first_sample = unwrapped device counter + shift (moved by discontinuities)
+        self._corrupt_pending = 0  # corrupt chunks since the last good DATA frame
         self.frames_ok = 0
         self.frames_corrupt = 0
         self.frames_stale = 0
@@ -439,10 +492,18 @@ class StreamDecoder:
         if not 0 <= next_sample < _MAX_UNWRAPPED:
             raise ProtocolError(f"next_sample={next_sample} is outside 0..2**62")
         self._expected[stream_id] = next_sample
+        self._shift[stream_id] = 0
+
+    @property
+    def corrupt_pending(self) -> int:
+        """Corrupt frames received since the last good DATA frame (not yet in any block's ``corrupt_frames``)."""
+        return self._corrupt_pending
 
     def expected(self, stream_id: int) -> int | None:
         """The next expected unwrapped counter of ``stream_id``, or None before its first frame."""
-        return self._expected.get(stream_id)
+        if stream_id not in self._expected:
+            return None
+        return self._expected[stream_id] + self._shift.get(stream_id, 0)
 
     # -- feeding ---------------------------------------------------------------------------
 
@@ -461,12 +522,13 @@ class StreamDecoder:
             and this call's count of corrupt frames and discarded bytes.
         """
         result = DecodeResult()
+        carried = self._corrupt_pending
         chunk = bytes(data)
         if self._skipping:
             cut = chunk.find(b"\x00")
             if cut < 0:
                 result.bytes_discarded += len(chunk)
-                self._account(result)
+                self._account(result, carried)
                 return result
             result.bytes_discarded += cut + 1
             result.corrupt_frames += 1
@@ -475,7 +537,7 @@ class StreamDecoder:
         if b"\x00" not in chunk:
             self._pending += chunk
             self._check_overlong(result)
-            self._account(result)
+            self._account(result, carried)
             return result
         raw = bytes(self._pending) + chunk if self._pending else chunk
         buf = np.frombuffer(raw, dtype=np.uint8)
@@ -483,8 +545,8 @@ class StreamDecoder:
         last = int(delims[-1])
         self._pending = bytearray(raw[last + 1 :])
         self._check_overlong(result)
-        self._decode_buffer(buf, delims, result)
-        self._account(result)
+        self._decode_buffer(buf, delims, result, carried + result.corrupt_frames)
+        self._account(result, carried)
         return result
 
     def _check_overlong(self, result: DecodeResult) -> None:
@@ -493,11 +555,12 @@ class StreamDecoder:
             self._pending = bytearray()
             self._skipping = True
 
-    def _account(self, result: DecodeResult) -> None:
+    def _account(self, result: DecodeResult, carried: int) -> None:
         self.frames_corrupt += result.corrupt_frames
         self.bytes_discarded += result.bytes_discarded
+        self._corrupt_pending = carried + result.corrupt_frames - sum(b.corrupt_frames for b in result.blocks)
 
-    def _decode_buffer(self, buf: np.ndarray, delims: np.ndarray, result: DecodeResult) -> None:
+    def _decode_buffer(self, buf: np.ndarray, delims: np.ndarray, result: DecodeResult, corrupt_before: int) -> None:
         starts = np.empty_like(delims)
         starts[0] = 0
         starts[1:] = delims[:-1] + 1
@@ -513,7 +576,7 @@ class StreamDecoder:
             ci = cand[valid]
             plen = dec_len[valid]
             off = _exclusive_cumsum(plen)
-            self._parse_payloads(decoded, ci, off, plen, crc_ok[valid], good, result)
+            self._parse_payloads(decoded, ci, off, plen, crc_ok[valid], good, nonempty, corrupt_before, result)
 
         bad = nonempty & ~good
         result.corrupt_frames += int(np.count_nonzero(bad))
@@ -527,6 +590,8 @@ class StreamDecoder:
         plen: np.ndarray,
         crc_ok: np.ndarray,
         good: np.ndarray,
+        nonempty: np.ndarray,
+        corrupt_before: int,
         result: DecodeResult,
     ) -> None:
         # length, CRC (checked while un-stuffing), version, type, sizes
@@ -568,6 +633,11 @@ class StreamDecoder:
 
         data_ok = np.flatnonzero(ok & (kind == DATA))
         if data_ok.size:
+            # corrupt chunks (all checks are done: good is final) before each DATA frame, since the one before it
+            bad_so_far = np.cumsum(nonempty & ~good)
+            at = bad_so_far[chunk_index[data_ok]]
+            corrupt_ahead = np.diff(at, prepend=0)
+            corrupt_ahead[0] += corrupt_before
             counter = _gather_u32(flat, off[data_ok] + 3)
             self._handle_data(
                 flat,
@@ -578,6 +648,7 @@ class StreamDecoder:
                 n_chan[data_ok],
                 off[data_ok],
                 plen[data_ok],
+                corrupt_ahead,
                 result,
             )
 
@@ -591,9 +662,10 @@ class StreamDecoder:
         n_chan: np.ndarray,
         off: np.ndarray,
         plen: np.ndarray,
+        corrupt_ahead: np.ndarray,
         result: DecodeResult,
     ) -> None:
-        """Counter tracking, gaps, stale frames, block merging and sample extraction."""
+        """Counter tracking, gaps, stale frames, discontinuities, block merging and sample extraction."""
         accepted_parts: list[np.ndarray] = []  # frame indices (into these arrays), stream-major
         unwrapped = np.zeros(len(stream), dtype=np.int64)
         runs: list[tuple[int, int, int, int, int]] = []  # (chunk, stream, first_sample, a, b)
@@ -604,38 +676,48 @@ class StreamDecoder:
             c = counter[fi]
             n = n_samp[fi]
             expected = self._expected.get(sid, int(c[0]))
+            shift = self._shift.get(sid, 0)
             d = np.empty(len(fi), dtype=np.int64)
             d[0] = (int(c[0]) - expected) % COUNTER_MODULUS
             d[1:] = (c[1:] - c[:-1] - n[:-1]) % COUNTER_MODULUS
-            if np.all(d < _HALF_MODULUS):
-                u = expected + np.cumsum(d + n) - n
+            restart = np.zeros(len(fi), dtype=bool)  # a discontinuity starts at this frame
+            if np.all(d <= self._gap_window):
+                u = expected + np.cumsum(d + n) - n + shift
                 acc = fi
                 dg = d
-            else:  # stale/duplicate frames present: the straightforward per-frame rule
+            else:  # stale/duplicate frames or discontinuities: the straightforward per-frame rule
                 keep = np.zeros(len(fi), dtype=bool)
                 u = np.zeros(len(fi), dtype=np.int64)
                 dg = np.zeros(len(fi), dtype=np.int64)
                 for k, (ck, nk) in enumerate(zip(c.tolist(), n.tolist())):
                     dk = (ck - expected) % COUNTER_MODULUS
-                    if dk >= _HALF_MODULUS:
+                    if dk >= self._behind_limit:
                         continue
                     keep[k] = True
+                    if dk > self._gap_window:  # out of sequence: continue where we were, say so
+                        new = expected - expected % COUNTER_MODULUS + ck
+                        result.discontinuities.append(
+                            Discontinuity(sid, expected + shift, expected % COUNTER_MODULUS, ck))
+                        shift += expected - new
+                        expected, dk = new, 0
+                        restart[k] = True
                     dg[k] = dk
-                    u[k] = expected + dk
-                    expected = u[k] + nk
+                    u[k] = expected + dk + shift
+                    expected = expected + dk + nk
                 self.frames_stale += int(len(fi) - np.count_nonzero(keep))
-                acc, u, dg = fi[keep], u[keep], dg[keep]
+                acc, u, dg, restart = fi[keep], u[keep], dg[keep], restart[keep]
             if not acc.size:
                 continue
             unwrapped[acc] = u
-            self._expected[sid] = int(u[-1] + n_samp[acc[-1]])
+            self._shift[sid] = shift
+            self._expected[sid] = int(u[-1] + n_samp[acc[-1]] - shift)
             for k in np.flatnonzero(dg > 0).tolist():
                 gaps.append(
                     (int(chunk_index[acc[k]]), Gap(sid, int(u[k] - dg[k]), int(dg[k])))
                 )
-            # runs of contiguous frames with equal channel count
+            # runs of contiguous frames with equal channel count, never across a discontinuity
             ch = n_chan[acc]
-            brk = np.flatnonzero((u[1:] != u[:-1] + n_samp[acc[:-1]]) | (ch[1:] != ch[:-1])) + 1
+            brk = np.flatnonzero((u[1:] != u[:-1] + n_samp[acc[:-1]]) | (ch[1:] != ch[:-1]) | restart[1:]) + 1
             bounds = [0, *brk.tolist(), len(acc)]
             for a, b in zip(bounds[:-1], bounds[1:]):
                 runs.append((int(chunk_index[acc[a]]), sid, int(u[a]), n_acc + a, n_acc + b))
@@ -677,7 +759,7 @@ class StreamDecoder:
                     continue
                 ch = int(n_chan[order[a]])
                 block = out[lo:hi].reshape(-1, ch)
-                result.blocks.append(DataBlock(sid, first, block))
+                result.blocks.append(DataBlock(sid, first, block, int(corrupt_ahead[order[a:b]].sum())))
                 self.samples_ok += block.shape[0]
         gaps.sort(key=lambda g: g[0])
         for _, gap in gaps:

@@ -13,6 +13,7 @@ Library use::
 """
 from __future__ import annotations
 
+import collections
 import queue
 import signal
 import threading
@@ -26,7 +27,8 @@ import numpy as np
 
 import labrig
 from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, check_conditions, load_config
-from labrig.drivers.daq import DaqDevice, open_port
+from labrig.drivers.daq import GAP_WINDOW_SAMPLES, DaqDevice, open_port
+from labrig.drivers.protocol import COUNTER_MODULUS, DataBlock, DecodeResult
 from labrig.drivers.sensors import PULLEY_RATIO, DigitalChannel, Sensor, sensors_from_identification, warn_health
 from labrig.errors import ConfigError, DeviceError, DiskFullError, LabrigError, UsageError
 from labrig.session import ChannelSpec, SessionWriter
@@ -35,6 +37,10 @@ QUEUE_BLOCKS = 1024
 PROGRESS_INTERVAL_S = 0.25
 FLUSH_INTERVAL_S = 0.9  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
 HEALTH_CHECK_SAMPLES = 1024
+#: no valid samples from a stream for this long ends the acquisition (``watchdog_s``; ``--watchdog``), s
+WATCHDOG_S = 5.0
+#: the signals that stop an acquisition cleanly (SIGINT arrives as KeyboardInterrupt)
+STOP_SIGNALS = ("SIGTERM", "SIGHUP", "SIGQUIT")
 #: per-sample truth arrays for the first minute (246k samples, ~5 MB; the simulator regenerates any other
 #: range exactly from /truth's sim_url); impact truth always covers the whole session
 MAX_TRUTH_SAMPLES = 60 * 4098
@@ -86,33 +92,113 @@ class AcquisitionResult:
 
 
 class _StreamReader(threading.Thread):
-    """Reads one device and puts (stream, first_index, samples, lost_reason) on the queue."""
+    """Reads one device and puts (stream, first_index, samples) on the queue.
 
-    def __init__(self, index: int, device: DaqDevice, first_counter: int, out: queue.Queue, stop: threading.Event) -> None:
+    Maps the device counter onto the session sample index: ``index = delivered counter + offset``,
+    the offset fixed by the first frame against the start reply and moved only at a counter
+    discontinuity (see :meth:`_boundary`). Ends with ``error`` set when the device fails, sends
+    frames of another width than it identified, or sends no valid sample for ``watchdog_s``.
+    """
+
+    def __init__(self, index: int, device: DaqDevice, first_counter: int | None, out: queue.Queue,
+                 stop: threading.Event, *, width: int, watchdog_s: float | None, started_at: float) -> None:
         super().__init__(name=f"labrig-reader-{index}", daemon=True)
         self.index, self.device, self.first_counter = index, device, first_counter
         self.out, self.stop_event = out, stop
-        self.error: LabrigError | None = None
-        self.corrupt_frames = 0
+        self.width, self.watchdog_s, self.started_at = width, watchdog_s, started_at
+        self.error: BaseException | None = None
+        self.error_status = "interrupted"  # the session status an error of this stream leads to
+        self.corrupt_frames = 0  # all received (the live count)
+        #: (session index where the loss they caused begins, corrupt frames): which belong to the session
+        self.corrupt_at: list[tuple[int, int]] = []
+        self.trailing_corrupt = 0  # corrupt frames after the last good one, when the stream ended by itself
         self.overrun: list[tuple[int, int]] = []
+        self.discontinuities: list[tuple[int, int, str]] = []  # (first index, gap samples, reason)
+        self.warnings: list[str] = []
+        self._offset: int | None = None
+        self._end = 0  # session index after the last sample delivered
+        self._leads: collections.deque[float] = collections.deque(maxlen=8)  # index - host time / period, per read
 
     def run(self) -> None:
+        last_data = time.monotonic()
+        corrupt_since = 0
         try:
             while not self.stop_event.is_set():
                 result = self.device.read()
+                now = self.device.received_at if result.blocks else time.monotonic()
                 self.corrupt_frames += result.corrupt_frames
-                for block in result.blocks:
-                    first = block.first_sample - self.first_counter
-                    if first < 0:
-                        continue  # frames from before our start command
-                    try:
-                        self.out.put_nowait((self.index, first, block.samples))
-                    except queue.Full:
-                        self.overrun.append((first, len(block.samples)))
+                if result.blocks:
+                    last_data, corrupt_since = now, 0
+                    self._deliver(result, now)
+                else:
+                    corrupt_since += result.corrupt_frames
+                    if self.watchdog_s is not None and now - last_data > self.watchdog_s:
+                        raise DeviceError(self._stalled_message(corrupt_since))
         except LabrigError as exc:
             self.error = exc
+        except BaseException as exc:  # noqa: BLE001 - a bug: the acquisition closes the session as failed and re-raises it
+            self.error, self.error_status = exc, "failed"
         finally:
+            if self.error is not None:
+                self.trailing_corrupt = self.device.decoder.corrupt_pending
             self.out.put((self.index, None, None))
+
+    def _stalled_message(self, corrupt: int) -> str:
+        what = (f"no valid data for {self.watchdog_s:g} s, only {corrupt} corrupt frame(s) — wrong baud rate, "
+                "a noisy cable or not a labrig DAQ?") if corrupt else \
+            f"no data for {self.watchdog_s:g} s — the device stopped sending"
+        return f"{self.device.url}: {what}; check that it is powered and streaming (or raise --watchdog)"
+
+    def _deliver(self, result: DecodeResult, now: float) -> None:
+        starts = {d.first_sample: d for d in result.discontinuities}
+        remaining = sum(len(b.samples) for b in result.blocks)  # samples from this block to the end of the read
+        for block in result.blocks:
+            width = block.samples.shape[1]
+            if width != self.width:
+                self.error_status = "failed"
+                raise DeviceError(f"{self.device.url}: the device identified {self.width} channels but sends frames of "
+                                  f"{width}; check its firmware and channel configuration")
+            if self._offset is None:
+                self._offset = self._first_offset(block, remaining, now)
+            elif block.first_sample in starts:
+                self._boundary(block.first_sample + self._offset, remaining, now, starts.pop(block.first_sample).describe())
+            first = block.first_sample + self._offset
+            self.corrupt_at.append((self._end, block.corrupt_frames))
+            self._end = first + len(block.samples)
+            remaining -= len(block.samples)
+            if first < 0:
+                continue  # cannot happen: the first frame fixes index 0
+            try:
+                self.out.put_nowait((self.index, first, block.samples))
+            except queue.Full:
+                self.overrun.append((first, len(block.samples)))
+        self._leads.append(self._end - now / SAMPLE_PERIOD_S)
+
+    def _first_offset(self, block: DataBlock, remaining: int, now: float) -> int:
+        """The offset from the first frame: a counter past the start reply's first sample by no more than
+        the samples the device can have taken since (plus 1 s) leaves that many samples lost at the start
+        (exact); any other counter disagrees with the reply."""
+        if self.first_counter is None:  # a free-running device: the session starts at its first frame
+            return -block.first_sample
+        ahead = (block.first_sample - self.first_counter) % COUNTER_MODULUS
+        if ahead <= (now - self.started_at + 1.0) / SAMPLE_PERIOD_S:
+            return ahead - block.first_sample
+        self._offset = -block.first_sample
+        self._boundary(0, remaining, now, f"start reply announced first sample {self.first_counter % COUNTER_MODULUS}, "
+                                          f"the first frame has counter {block.first_sample % COUNTER_MODULUS}")
+        return self._offset
+
+    def _boundary(self, index: int, remaining: int, now: float, what: str) -> None:
+        """A counter discontinuity before session ``index``: the device clock does not say how much time
+        passed, so a gap of the host clock's estimate (at least one sample, so that it is on record) goes in."""
+        # the most advanced (index - host time) of recent reads is the least delayed: it times the samples best
+        lead = max(self._leads) if self._leads else -self.started_at / SAMPLE_PERIOD_S
+        estimate = now / SAMPLE_PERIOD_S + lead - remaining
+        gap = max(1, int(round(estimate - index)))
+        self._offset += gap
+        self.discontinuities.append((index, gap, f"counter discontinuity: {what}; the gap length is the host clock's estimate"))
+        self.warnings.append(f"{self.device.url}: {what} at sample {index}: recorded as a gap of {gap} samples estimated "
+                             "from the host clock; times across it are not the device's")
 
 
 class _Aligner:
@@ -169,18 +255,24 @@ class Acquisition:
     n_samples : stop after this many samples (None: until :meth:`stop`, Ctrl-C or SIGTERM)
     config : rig configuration (conditions, mechanism, calibration overrides, operator)
     progress : optional callback receiving :class:`Progress`
-    handle_signals : stop cleanly on SIGTERM (only from the main thread)
+    handle_signals : stop cleanly on SIGTERM, SIGHUP and SIGQUIT (only from the main thread)
+    watchdog_s : a stream that delivers no valid sample for this long (s) ends the acquisition with a
+        DeviceError naming its port, the session closed ``interrupted`` with everything received;
+        None: wait for ever
     """
 
     def __init__(self, devices: DaqDevice | Sequence[DaqDevice], output: str | Path, *,
                  n_samples: int | None = None, config: RigConfig | None = None,
                  progress: Callable[[Progress], None] | None = None, handle_signals: bool = True,
-                 queue_blocks: int = QUEUE_BLOCKS) -> None:
+                 queue_blocks: int = QUEUE_BLOCKS, watchdog_s: float | None = WATCHDOG_S) -> None:
         self.devices = [devices] if isinstance(devices, DaqDevice) else list(devices)
         if not self.devices:
             raise UsageError("an acquisition needs at least one stream")
         if n_samples is not None and n_samples <= 0:
             raise UsageError(f"number of samples must be positive, got {n_samples}")
+        if watchdog_s is not None and not 0 < watchdog_s < float("inf"):
+            raise UsageError(f"the watchdog must be a positive number of seconds, got {watchdog_s}")
+        self.watchdog_s = watchdog_s
         self.output = Path(output)
         self.n_target = n_samples
         self.config = config or RigConfig()
@@ -263,6 +355,19 @@ class Acquisition:
 
     # --- run ------------------------------------------------------------------------------
     def run(self) -> AcquisitionResult:
+        """Record until the target, a stop or a fault; the session is closed whatever happens.
+
+        SIGTERM, SIGHUP and SIGQUIT stop it cleanly from the start to the closed file (status
+        ``interrupted``). Raises the fault that ended it (a LabrigError saying the session was closed,
+        or any other exception as it was) after closing the session with everything received.
+        """
+        old_handlers = self._install_signals()
+        try:
+            return self._record()
+        finally:
+            self._restore_signals(old_handlers)
+
+    def _record(self) -> AcquisitionResult:
         specs, widths, sensors = self._channels()
         self._truth_thread = self._prepare_truth()
         idents = {f"stream{i}": dev.identification for i, dev in enumerate(self.devices)}
@@ -289,12 +394,13 @@ class Acquisition:
         crank_rpm = float("nan")
         health_done = False
         health_samples: list[np.ndarray] = []
-        old_handler = self._install_sigterm()
         try:
             for i, dev in enumerate(self.devices):
+                if self.watchdog_s is not None:  # no outage longer than the watchdog passes: no longer gap either
+                    dev.gap_window_samples = min(GAP_WINDOW_SAMPLES, int((self.watchdog_s + 1.0) / SAMPLE_PERIOD_S))
                 first_counter = dev.start()
-                dev.decoder.expect(0, first_counter)
-                readers.append(_StreamReader(i, dev, first_counter, self.queue, self._stop))
+                readers.append(_StreamReader(i, dev, None if dev.passive else first_counter, self.queue, self._stop,
+                                             width=widths[i], watchdog_s=self.watchdog_s, started_at=time.monotonic()))
             t_start = t_last_block = time.monotonic()
             for r in readers:
                 r.start()
@@ -310,6 +416,8 @@ class Acquisition:
                         aligner.done[stream] = True
                         if readers[stream].error is not None and error is None:
                             error = readers[stream].error
+                            if readers[stream].error_status == "failed":
+                                status, reason = "failed", _reason(error)
                             self.stop(f"stream {stream} failed: {error}")
                     else:
                         aligner.push(stream, first, samples)
@@ -358,8 +466,8 @@ class Acquisition:
         except KeyboardInterrupt:
             status, reason = "interrupted", f"stopped by Ctrl-C (SIGINT) after {writer.n_samples} samples"
             self._stop.set()
-        except LabrigError as exc:
-            status, reason, error = "failed", str(exc), exc
+        except BaseException as exc:  # noqa: BLE001 - whatever it is, the session closes as failed with its data
+            status, reason, error = "failed", _reason(exc), exc
             self._stop.set()
         finally:
             self._stop.set()
@@ -368,8 +476,10 @@ class Acquisition:
             for r in readers:  # first the readers end, so that no reader decodes beside the stop command
                 r.join(timeout=2.0)
             for dev in self.devices:
-                dev.stop()
-            self._restore_sigterm(old_handler)
+                try:
+                    dev.stop()
+                except Exception:  # noqa: BLE001 - the session is closed below whatever the device does
+                    pass
         if status == "complete":
             if error is not None:
                 status, reason = "interrupted", f"{error}"
@@ -377,14 +487,18 @@ class Acquisition:
                 status, reason = "interrupted", f"stopped by {self._stop_reason} after {writer.n_samples} samples"
             elif self.n_target is not None and writer.n_samples < self.n_target:
                 status, reason = "interrupted", f"streams ended after {writer.n_samples} of {self.n_target} samples"
-        corrupt = sum(r.corrupt_frames for r in readers)
+        for r in readers:
+            self.warnings.extend(r.warnings)
+        # the corrupt frames whose loss lies inside the session (a reader reads on beyond its end)
+        corrupt = sum(c for r in readers for start, c in r.corrupt_at if start < writer.n_samples) + \
+            sum(r.trailing_corrupt for r in readers)
         # blocks dropped after the last recorded sample are not part of the session
         overrun = sum(max(0, min(c, writer.n_samples - f)) for r in readers for f, c in r.overrun)
         if getattr(self, "_truth_signals", None) is not None and writer.n_samples and not isinstance(error, DiskFullError):
             try:
                 self._truth(writer)
-            except LabrigError as exc:
-                self.warnings.append(f"ground truth not stored: {exc}")
+            except Exception as exc:  # noqa: BLE001 - the recording is closed in any case; the truth is extra
+                self.warnings.append(f"ground truth not stored: {_reason(exc)}")
         gaps = list(self.gaps)
         try:
             writer.close(status, reason)
@@ -401,8 +515,10 @@ class Acquisition:
             status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,
             achieved_rate_hz=achieved, warnings=self.warnings,
         )
-        if error is not None:
+        if isinstance(error, LabrigError):
             raise type(error)(f"{error} — the session {self.output} was closed with the {writer.n_samples} samples recorded before") from None
+        if error is not None:
+            raise error
         return result
 
     def _write(self, writer: SessionWriter, first_index: int, raw: np.ndarray, valid: np.ndarray,
@@ -413,15 +529,13 @@ class Acquisition:
         if valid.all():
             writer.append(first_index, raw)
             return 0
-        overrun = {first for r in readers for first, _ in r.overrun}
         edges = np.flatnonzero(np.diff(np.concatenate(([1], valid.view(np.int8), [1]))))
         lost = 0
         start = 0
         for a, b in zip(edges[::2], edges[1::2]):
             if a > start:
                 writer.append(first_index + start, raw[start:a])
-            reason = "reader queue overrun (writer too slow)" if any(first_index + a <= o < first_index + b for o in overrun) \
-                else "samples lost on the link (corrupt or missing frames)"
+            reason = self._gap_reason(first_index + a, first_index + b, readers)
             writer.add_gap(first_index + a, int(b - a), reason)
             if self.gaps and self.gaps[-1][0] + self.gaps[-1][1] == first_index + a:
                 self.gaps[-1] = (self.gaps[-1][0], self.gaps[-1][1] + int(b - a))
@@ -432,6 +546,17 @@ class Acquisition:
         if start < len(raw):
             writer.append(first_index + start, raw[start:])
         return lost
+
+    @staticmethod
+    def _gap_reason(a: int, b: int, readers: list[_StreamReader]) -> str:
+        """Why session samples [a, b) are missing."""
+        for r in readers:
+            for first, count, reason in r.discontinuities:
+                if first < b and a < first + count:
+                    return reason
+        if any(a <= o < b for r in readers for o, _ in r.overrun):
+            return "reader queue overrun (writer too slow)"
+        return "samples lost on the link (corrupt or missing frames)"
 
     def _health(self, raw: np.ndarray) -> None:
         """Start-up health checks on the first valid samples (warn, or DeviceError to refuse)."""
@@ -466,14 +591,26 @@ class Acquisition:
                                                   sample_truth=self._sample_truth)
         writer.write_truth(arrays, attrs)
 
-    def _install_sigterm(self):
+    def _install_signals(self) -> dict[int, Any]:
+        """Stop cleanly on SIGTERM, SIGHUP (terminal closed) and SIGQUIT; returns the handlers they replace."""
         if not self.handle_signals or threading.current_thread() is not threading.main_thread():
-            return None
-        return signal.signal(signal.SIGTERM, lambda signum, frame: self.stop("SIGTERM"))
+            return {}
+        old = {}
+        for name in STOP_SIGNALS:
+            signum = getattr(signal, name, None)
+            if signum is not None:
+                old[signum] = signal.signal(signum, lambda signo, frame, name=name: self.stop(name))
+        return old
 
-    def _restore_sigterm(self, old) -> None:
-        if old is not None:
-            signal.signal(signal.SIGTERM, old)
+    @staticmethod
+    def _restore_signals(old: dict[int, Any]) -> None:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
+
+
+def _reason(exc: BaseException) -> str:
+    """A session's status reason for an exception: its message, or the kind of a bug."""
+    return str(exc) if isinstance(exc, LabrigError) else f"internal error: {type(exc).__name__}: {exc}"
 
 
 def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, speed_rpm: float | None = None,
@@ -481,7 +618,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
             n_samples: int | None = None, output: str | Path | None = None, config: RigConfig | str | Path | None = None,
             operator: str | None = None, notes: str | None = None, seed: int = 1, rate: str = "real",
             sim_options: dict[str, Any] | None = None, progress: Callable[[Progress], None] | None = None,
-            handle_signals: bool = True) -> AcquisitionResult:
+            handle_signals: bool = True, watchdog_s: float | None = WATCHDOG_S) -> AcquisitionResult:
     """Record a session: the one-call library API behind ``labrig acquire``.
 
     Parameters
@@ -493,6 +630,12 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     output : session file (default: ``sessions/<UTC time>_<conditions>.h5``)
     config : RigConfig or a TOML path
     seed, rate, sim_options : simulator noise seed, pacing (``"real"``/``"max"``) and extra sim:// options
+    watchdog_s : no valid sample from a stream for this long (s) ends the recording with a DeviceError
+        naming the port, the session closed ``interrupted`` (None: no watchdog)
+
+    Ports come from ``port``, else from the config's ``[[streams]]``; only with neither (or with
+    ``simulate=True``) is the simulator recorded. A port that cannot be opened is a DeviceError
+    before any session file is made.
     """
     cfg = config if isinstance(config, RigConfig) else load_config(config)
     cfg.speed_rpm = cfg.speed_rpm if speed_rpm is None else speed_rpm
@@ -521,10 +664,12 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     else:
         urls = [port] if isinstance(port, str) else list(port)
     path = Path(output) if output is not None else default_session_path(cfg.output_dir, cfg.speed_rpm, cfg.clearance_mm, cfg.coupler)
-    devices = [DaqDevice(open_port(url), url=url) for url in urls]
+    devices: list[DaqDevice] = []
     try:
+        for url in urls:
+            devices.append(DaqDevice(open_port(url), url=url))
         return Acquisition(devices, path, n_samples=n_samples, config=cfg, progress=progress,
-                           handle_signals=handle_signals).run()
+                           handle_signals=handle_signals, watchdog_s=watchdog_s).run()
     finally:
         for dev in devices:
             dev.close()

@@ -117,7 +117,7 @@ class _ProgressLine:
 @app.command()
 def acquire(
     port: Optional[List[str]] = typer.Option(None, "--port", help="Serial port or URL (repeat for several streams): /dev/ttyUSB0, socket://host:port, rfc2217://..., sim://rig?..."),
-    simulate: bool = typer.Option(False, "--simulate", help="Record from the built-in simulated rig (default when no port is given)."),
+    simulate: bool = typer.Option(False, "--simulate", help="Record from the built-in simulated rig (default when neither --port nor the config's [[streams]] name a port)."),
     speed: Optional[float] = typer.Option(None, "--speed", help="Crank speed, rpm [277]."),
     clearance: Optional[float] = typer.Option(None, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter) [1.0]."),
     coupler: Optional[str] = typer.Option(None, "--coupler", help="steel-5mm | aluminium-4mm | aluminium-3mm | steel-2mm | steel-1.5mm [steel-5mm]."),
@@ -130,18 +130,20 @@ def acquire(
     seed: int = typer.Option(1, "--seed", help="Simulator noise seed."),
     fast: bool = typer.Option(False, "--fast", help="Simulator only: run as fast as possible (rate=max) instead of real time."),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Live progress line [on when stderr is a terminal]."),
+    watchdog: Optional[float] = typer.Option(None, "--watchdog", help="Seconds without valid data from a port that end the recording, the session closed interrupted [5]."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
     """Record a session from the rig (or the simulated rig) into an HDF5 file."""
-    from labrig.acquisition import acquire as run_acquire
+    from labrig.acquisition import WATCHDOG_S, acquire as run_acquire
 
     if port and simulate:
         raise UsageError("give either --port or --simulate, not both")
     bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
     try:
-        result = run_acquire(port or None, simulate=simulate or not port, speed_rpm=speed, clearance_mm=clearance,
+        result = run_acquire(port or None, simulate=simulate, speed_rpm=speed, clearance_mm=clearance,
                              coupler=coupler, duration_s=duration, n_samples=samples, output=output, config=config,
-                             operator=operator, notes=notes, seed=seed, rate="max" if fast else "real", progress=bar)
+                             operator=operator, notes=notes, seed=seed, rate="max" if fast else "real", progress=bar,
+                             watchdog_s=WATCHDOG_S if watchdog is None else watchdog)
     finally:
         bar.close()
     if as_json:

@@ -32,6 +32,7 @@ from labrig.drivers.protocol import (
     encode_message,
 )
 from labrig.errors import LabrigError, ProtocolError
+from refwire import payload_frame, ref_cobs_decode, ref_cobs_encode
 
 SETTINGS = settings(
     max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow]
@@ -40,46 +41,6 @@ SETTINGS = settings(
 # ---------------------------------------------------------------------------------------------
 # Reference implementation: per frame, per byte, as plain as possible
 # ---------------------------------------------------------------------------------------------
-
-
-def ref_cobs_encode(data: bytes) -> bytes:
-    """Cheshire & Baker's StuffData, without the final 0x01 after a trailing 254-byte run."""
-    out = bytearray()
-    block = bytearray()
-    closed_by_ff = False
-    for byte in data:
-        closed_by_ff = False
-        if byte == 0:
-            out.append(len(block) + 1)
-            out += block
-            block = bytearray()
-        else:
-            block.append(byte)
-            if len(block) == 254:
-                out.append(255)
-                out += block
-                block = bytearray()
-                closed_by_ff = True
-    if not closed_by_ff:
-        out.append(len(block) + 1)
-        out += block
-    return bytes(out)
-
-
-def ref_cobs_decode(enc: bytes) -> bytes | None:
-    if not enc:
-        return None
-    out = bytearray()
-    i = 0
-    while i < len(enc):
-        code = enc[i]
-        if code == 0 or i + code > len(enc):
-            return None
-        out += enc[i + 1 : i + code]
-        i += code
-        if i < len(enc) and code < 255:
-            out.append(0)
-    return bytes(out)
 
 
 class RefDecoder:
@@ -200,11 +161,6 @@ def normalise(results) -> tuple:
         gaps += [(g.stream_id, g.first_sample, g.count) for g in r.gaps]
         messages += r.messages
     return merged, gaps, messages, sum(r.corrupt_frames for r in results)
-
-
-def payload_frame(payload_without_crc: bytes) -> bytes:
-    payload = payload_without_crc + zlib.crc32(payload_without_crc).to_bytes(4, "little")
-    return ref_cobs_encode(payload) + b"\x00"
 
 
 # ---------------------------------------------------------------------------------------------
