@@ -41,6 +41,8 @@ HEALTH_CHECK_SAMPLES = 1024
 WATCHDOG_S = 5.0
 #: the signals that stop an acquisition cleanly (SIGINT arrives as KeyboardInterrupt)
 STOP_SIGNALS = ("SIGTERM", "SIGHUP", "SIGQUIT")
+#: reads (about 0.25 s each at real time) over which the host clock times a counter discontinuity
+BOUNDARY_READS = 4
 #: per-sample truth arrays for the first minute (246k samples, ~5 MB; the simulator regenerates any other
 #: range exactly from /truth's sim_url); impact truth always covers the whole session
 MAX_TRUTH_SAMPLES = 60 * 4098
@@ -118,6 +120,7 @@ class _StreamReader(threading.Thread):
         self._offset: int | None = None
         self._end = 0  # session index after the last sample delivered
         self._leads: collections.deque[float] = collections.deque(maxlen=8)  # index - host time / period, per read
+        self._held: dict[str, Any] | None = None  # blocks after a discontinuity, while the host clock times it
 
     def run(self) -> None:
         last_data = time.monotonic()
@@ -139,6 +142,8 @@ class _StreamReader(threading.Thread):
         except BaseException as exc:  # noqa: BLE001 - a bug: the acquisition closes the session as failed and re-raises it
             self.error, self.error_status = exc, "failed"
         finally:
+            if self._held is not None:
+                self._close_boundary()
             if self.error is not None:
                 self.trailing_corrupt = self.device.decoder.corrupt_pending
             self.out.put((self.index, None, None))
@@ -151,7 +156,6 @@ class _StreamReader(threading.Thread):
 
     def _deliver(self, result: DecodeResult, now: float) -> None:
         starts = {d.first_sample: d for d in result.discontinuities}
-        remaining = sum(len(b.samples) for b in result.blocks)  # samples from this block to the end of the read
         for block in result.blocks:
             width = block.samples.shape[1]
             if width != self.width:
@@ -159,46 +163,69 @@ class _StreamReader(threading.Thread):
                 raise DeviceError(f"{self.device.url}: the device identified {self.width} channels but sends frames of "
                                   f"{width}; check its firmware and channel configuration")
             if self._offset is None:
-                self._offset = self._first_offset(block, remaining, now)
+                self._first_offset(block)
             elif block.first_sample in starts:
-                self._boundary(block.first_sample + self._offset, remaining, now, starts.pop(block.first_sample).describe())
-            first = block.first_sample + self._offset
-            self.corrupt_at.append((self._end, block.corrupt_frames))
-            self._end = first + len(block.samples)
-            remaining -= len(block.samples)
-            if first < 0:
-                continue  # cannot happen: the first frame fixes index 0
-            try:
-                self.out.put_nowait((self.index, first, block.samples))
-            except queue.Full:
-                self.overrun.append((first, len(block.samples)))
-        self._leads.append(self._end - now / SAMPLE_PERIOD_S)
+                self._open_boundary(block, starts.pop(block.first_sample).describe())
+            if self._held is not None:
+                self._held["blocks"].append(block)
+                self._held["after"] += len(block.samples)
+            else:
+                self._put(block.first_sample + self._offset, block.samples, block.corrupt_frames)
+        held = self._held
+        if held is None:
+            self._leads.append(self._end - now / SAMPLE_PERIOD_S)
+            return
+        # where the host clock puts the boundary; a late read only puts it later, so the earliest estimate wins
+        held["estimate"] = min(held["estimate"], now / SAMPLE_PERIOD_S + held["lead"] - held["after"])
+        held["reads"] += 1
+        if held["reads"] >= BOUNDARY_READS:
+            self._close_boundary()
 
-    def _first_offset(self, block: DataBlock, remaining: int, now: float) -> int:
+    def _put(self, first: int, samples: np.ndarray, corrupt: int) -> None:
+        self.corrupt_at.append((self._end, corrupt))
+        self._end = first + len(samples)
+        try:
+            self.out.put_nowait((self.index, first, samples))
+        except queue.Full:
+            self.overrun.append((first, len(samples)))
+
+    def _first_offset(self, block: DataBlock) -> None:
         """The offset from the first frame: a counter past the start reply's first sample by no more than
         the samples the device can have taken since (plus 1 s) leaves that many samples lost at the start
-        (exact); any other counter disagrees with the reply."""
+        (exact); any other counter disagrees with the reply: a discontinuity before sample 0."""
         if self.first_counter is None:  # a free-running device: the session starts at its first frame
-            return -block.first_sample
+            self._offset = -block.first_sample
+            return
         ahead = (block.first_sample - self.first_counter) % COUNTER_MODULUS
-        if ahead <= (now - self.started_at + 1.0) / SAMPLE_PERIOD_S:
-            return ahead - block.first_sample
+        if ahead <= (time.monotonic() - self.started_at + 1.0) / SAMPLE_PERIOD_S:
+            self._offset = ahead - block.first_sample
+            return
         self._offset = -block.first_sample
-        self._boundary(0, remaining, now, f"start reply announced first sample {self.first_counter % COUNTER_MODULUS}, "
-                                          f"the first frame has counter {block.first_sample % COUNTER_MODULUS}")
-        return self._offset
+        self._open_boundary(block, f"start reply announced first sample {self.first_counter % COUNTER_MODULUS}, "
+                                   f"the first frame has counter {block.first_sample % COUNTER_MODULUS}")
 
-    def _boundary(self, index: int, remaining: int, now: float, what: str) -> None:
-        """A counter discontinuity before session ``index``: the device clock does not say how much time
-        passed, so a gap of the host clock's estimate (at least one sample, so that it is on record) goes in."""
-        # the most advanced (index - host time) of recent reads is the least delayed: it times the samples best
+    def _open_boundary(self, block: DataBlock, what: str) -> None:
+        """A counter discontinuity before ``block``: the device clock does not say how much time passed.
+        The blocks from here on are held for BOUNDARY_READS reads while the host clock times the boundary."""
+        if self._held is not None:
+            self._close_boundary()
+        # the most advanced (index - host time) of recent reads is the least delayed: it times samples best
         lead = max(self._leads) if self._leads else -self.started_at / SAMPLE_PERIOD_S
-        estimate = now / SAMPLE_PERIOD_S + lead - remaining
-        gap = max(1, int(round(estimate - index)))
+        self._held = {"index": block.first_sample + self._offset, "what": what, "lead": lead,
+                      "estimate": float("inf"), "after": 0, "reads": 0, "blocks": []}
+
+    def _close_boundary(self) -> None:
+        """Put the held blocks after a gap of the host clock's estimate (at least one sample, so that
+        the boundary is on record)."""
+        held, self._held = self._held, None
+        index, what = held["index"], held["what"]
+        gap = max(1, int(round(held["estimate"] - index))) if np.isfinite(held["estimate"]) else 1
         self._offset += gap
         self.discontinuities.append((index, gap, f"counter discontinuity: {what}; the gap length is the host clock's estimate"))
         self.warnings.append(f"{self.device.url}: {what} at sample {index}: recorded as a gap of {gap} samples estimated "
                              "from the host clock; times across it are not the device's")
+        for block in held["blocks"]:
+            self._put(block.first_sample + self._offset, block.samples, block.corrupt_frames)
 
 
 class _Aligner:

@@ -446,6 +446,70 @@ def test_stale_and_duplicate_frames_are_dropped() -> None:
     assert dec.feed(frames[5]).blocks == [] and dec.frames_stale == 4
 
 
+def _windowed_stream():
+    """Frames of 32 samples: 0..127, a reset to counter 0, 32, a duplicate of 0..31, a 500-sample gap,
+    then a jump 10**6 ahead; with the samples each delivered position should carry."""
+    rng = np.random.default_rng(11)
+    counters = [0, 32, 64, 96, 0, 32, 0, 564, 10**6 + 596]
+    samples = [rng.integers(1, 65535, (32, 3)).astype(np.uint16) for _ in counters]
+    frames = [encode_data_frame(2, c, x) for c, x in zip(counters, samples)]
+    delivered = {0: 0, 32: 1, 64: 2, 96: 3, 128: 4, 160: 5, 692: 7, 724: 8}  # first_sample -> frame
+    return frames, samples, delivered
+
+
+@pytest.mark.parametrize("piece", [None, 1, 97])
+def test_counter_windows_turn_far_jumps_into_discontinuities(piece) -> None:
+    frames, samples, delivered = _windowed_stream()
+    wire = b"".join(frames)
+    dec = StreamDecoder(stale_window=64, gap_window=1000)
+    results = [dec.feed(wire)] if piece is None else [dec.feed(wire[i:i + piece]) for i in range(0, len(wire), piece)]
+    got = {}
+    for r in results:
+        for b in r.blocks:
+            for k in range(0, len(b.samples), 32):
+                got[b.first_sample + k] = b.samples[k:k + 32]
+    assert sorted(got) == sorted(delivered)
+    for first, frame in delivered.items():
+        np.testing.assert_array_equal(got[first], samples[frame])
+    discontinuities = [d for r in results for d in r.discontinuities]
+    assert discontinuities == [P.Discontinuity(2, 128, 128, 0), P.Discontinuity(2, 724, 596, 10**6 + 596)]
+    assert [d.jump for d in discontinuities] == [-128, 10**6] and "restarted at 0" in discontinuities[0].describe()
+    assert [(g.first_sample, g.count) for r in results for g in r.gaps] == [(192, 500)]
+    assert dec.frames_stale == 1 and dec.expected(2) == 756
+    # no block spans a discontinuity
+    assert all(not (b.first_sample < 128 < b.first_sample + len(b.samples)) and
+               not (b.first_sample < 724 < b.first_sample + len(b.samples)) for r in results for b in r.blocks)
+
+
+def test_default_windows_keep_the_old_rule() -> None:
+    frames, _, _ = _windowed_stream()
+    dec = StreamDecoder()
+    res = dec.feed(b"".join(frames))
+    assert res.discontinuities == [] and dec.frames_stale == 3  # the reset frames and the duplicate: behind
+    assert [(g.first_sample, g.count) for g in res.gaps] == [(128, 436), (596, 10**6)]
+    with pytest.raises(ProtocolError):
+        StreamDecoder(stale_window=-1)
+
+
+@pytest.mark.parametrize("piece", [None, 1, 61])
+def test_corrupt_frames_are_credited_to_the_block_after_them(piece) -> None:
+    samples, frames = make_stream(n_frames=10, spf=8, first=0, seed=12)
+    broken = [bytearray(f) for f in frames]
+    for frame, at in ((3, 5), (4, 2)):  # another non-zero byte: the CRC fails, the frame stays one chunk
+        broken[frame][at] = 0x55 if broken[frame][at] != 0x55 else 0xAA
+    garbage = b"\x05\x01\x02\x00"  # a chunk whose COBS chain overruns it
+    wire = b"".join(map(bytes, broken[:7])) + garbage + b"".join(map(bytes, broken[7:])) + garbage
+    dec = StreamDecoder()
+    results = [dec.feed(wire)] if piece is None else [dec.feed(wire[i:i + piece]) for i in range(0, len(wire), piece)]
+    blocks = [b for r in results for b in r.blocks]
+    assert dec.frames_corrupt == 4
+    assert sum(b.corrupt_frames for b in blocks) + dec.corrupt_pending == 4 and dec.corrupt_pending == 1
+    # the two frames lost in the gap before sample 40 belong to the block starting there (with the garbage
+    # between frames 6 and 7 when that block runs on past them), the garbage after frame 9 to no block yet
+    assert sum(b.corrupt_frames for b in blocks if b.first_sample < 40) == 0
+    assert 2 <= sum(b.corrupt_frames for b in blocks if b.first_sample == 40) <= 3
+
+
 def test_corrupt_frame_is_counted_and_becomes_a_gap() -> None:
     samples, frames = make_stream(n_frames=5, spf=8, seed=8)
     bad = bytearray(frames[2])
