@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
+from labrig.analysis.pipeline import analyse_session
 from labrig.analysis.plots import new_figure, save_figure
 from labrig.errors import UsageError
 
@@ -73,8 +74,6 @@ def row_of(analysis) -> dict:
 
 def analyse_campaign(items: Iterable[str | Path], **kw) -> list:
     """SessionAnalysis of every session (``kw`` go to analyse_session)."""
-    from labrig.analysis.pipeline import analyse_session
-
     return [analyse_session(p, **kw) for p in expand_paths(items)]
 
 

@@ -25,9 +25,9 @@ from labrig.errors import AnalysisError, LabrigError
 
 def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
     """Model curves over crank angle (deg) for the overlay; missing pieces are left out (reason in ``notes``)."""
-    from labrig.analysis.kinetostatics import kinetostatics, predicted_impact_angles
-    from labrig.analysis.mechanism import default_mechanism
-    from labrig.analysis.response import steady_state_cycle
+    from labrig.analysis.model.kinetostatics import kinetostatics, predicted_impact_angles
+    from labrig.analysis.model.mechanism import default_mechanism
+    from labrig.analysis.model.response import steady_state_cycle
 
     out: dict = {"notes": []}
     mech = default_mechanism(coupler)

@@ -7,7 +7,7 @@
 
 * crank angle from the index pulses (repaired: missed / doubled pulses reported), speed-weighted with the
   tachometer between pulses;
-* impacts (:class:`labrig.analysis.impacts.ImpactStream`, chunk-exact; with the session's speed and coupler
+* impacts (:class:`labrig.analysis.signals.impacts.ImpactStream`, chunk-exact; with the session's speed and coupler
   the ideal-joint acceleration at the crank angle is the baseline and its peak the impact scale) with
   revolution and crank angle, per revolution counts and the session summary (impacts per revolution, angle clusters, peak statistics);
 * strain: bridge volts -> microstrain with the channel's recorded calibration, tare on the first revolution's
@@ -39,12 +39,12 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from labrig.analysis.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
+from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
     per_revolution_reduce
-from labrig.analysis.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts, score_impacts, \
+from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts, score_impacts, \
     summarise_impacts
-from labrig.analysis.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
-from labrig.analysis.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
+from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
+from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
 from labrig.errors import AnalysisError, LabrigError, UsageError
 
@@ -706,8 +706,8 @@ def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray
     if speed is None or coupler is None:
         return None
     try:
-        from labrig.analysis.kinematics import kinematics
-        from labrig.analysis.mechanism import default_mechanism
+        from labrig.analysis.model.kinematics import kinematics
+        from labrig.analysis.model.mechanism import default_mechanism
 
         mech = default_mechanism(str(coupler))
         grid = np.arange(n_grid) * (TWO_PI / n_grid)
@@ -748,8 +748,8 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
         out["notes"].append("session has no speed/coupler conditions: no predictions")
         return out
     try:
-        from labrig.analysis.kinetostatics import predicted_impact_angles
-        from labrig.analysis.mechanism import default_mechanism
+        from labrig.analysis.model.kinetostatics import predicted_impact_angles
+        from labrig.analysis.model.mechanism import default_mechanism
 
         mech = default_mechanism(str(coupler))
         out["impact_rule_deg"] = [float(v) for v in np.degrees(predicted_impact_angles(mech, float(speed)))]
@@ -757,7 +757,7 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
         out["notes"].append(f"impact rule unavailable: {exc}")
     if p.model_comparison and clearance is not None:
         try:
-            from labrig.analysis.response import steady_state_cycle
+            from labrig.analysis.model.response import steady_state_cycle
 
             cyc = steady_state_cycle(float(speed), float(clearance), str(coupler))
             out["model_deg"] = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
@@ -785,26 +785,7 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
     return out
 
 
-# ----------------------------------------------------------------------------------------------- outputs
-def write_outputs(path_or_reader, summary: SessionAnalysis, output_dir: str | Path) -> dict[str, Path]:
-    """Write the overlay figure, the impacts plot and the HTML report for one session into ``output_dir``.
-
-    Returns ``{label: path}`` (labels ``overlay``, ``impacts``, ``report``).
-    """
-    from labrig.analysis.overlay import plot_overlay
-    from labrig.analysis.report import write_report
-
-    out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    stem = Path(summary.path).stem or "session"
-    files: dict[str, Path] = {}
-    files["overlay"] = out / f"{stem}-overlay.png"
-    plot_overlay(summary, path=files["overlay"])
-    files["impacts"] = plot_impacts(path_or_reader, summary, out / f"{stem}-impacts.png")
-    files["report"] = write_report([summary], out / f"{stem}-report.html")
-    return files
-
-
+# ----------------------------------------------------------------------------------------------- figures
 def plot_impacts(path_or_reader, summary: SessionAnalysis, path: str | Path, *, max_revolutions: int = 3):
     """Acceleration of the first few complete revolutions with the detected impacts and predicted angles."""
     from labrig.analysis.plots import plot_acceleration
@@ -831,5 +812,5 @@ def plot_impacts(path_or_reader, summary: SessionAnalysis, path: str | Path, *, 
             reader.close()
 
 
-__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session", "write_outputs", "plot_impacts",
+__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session", "plot_impacts",
            "DEFAULT_KT_NM_PER_A", "DEFAULT_NOLOAD_CURRENT_A", "DEFAULT_PULLEY_RATIO"]

@@ -13,7 +13,7 @@ import pandas as pd
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from labrig.analysis.cycles import FS, TWO_PI, CrankAngle, CycleTable
+from labrig.analysis.signals.cycles import FS, TWO_PI, CrankAngle, CycleTable
 from labrig.errors import AnalysisError, UsageError
 
 SAVE_FORMATS = ("png", "svg", "pdf")

@@ -15,6 +15,9 @@ from typing import Sequence
 import numpy as np
 
 from labrig import __version__
+from labrig.analysis.campaign import (campaign_table, expand_paths, plot_clearance_grid, plot_coupler_comparison,
+                                      plot_strain_grid)
+from labrig.analysis.pipeline import analyse_session
 
 
 def _png(fig) -> str:
@@ -85,10 +88,6 @@ def _session_section(a, reader=None) -> str:
 
 def write_report(paths_or_analyses: Sequence, output_html: str | Path, **analyse_kw) -> Path:
     """Write one self-contained HTML report; returns its path."""
-    from labrig.analysis.campaign import campaign_table, expand_paths, plot_clearance_grid, \
-        plot_coupler_comparison, plot_strain_grid
-    from labrig.analysis.pipeline import analyse_session
-
     items = list(paths_or_analyses)
     analyses = [x for x in items if hasattr(x, "impact_summary")]
     if len(analyses) != len(items):

@@ -12,9 +12,9 @@ import argparse
 import statistics
 import time
 
-from labrig.analysis.clearance import ClearanceJoint, simulate
-from labrig.analysis.contact import ContactLaw
-from labrig.analysis.mechanism import default_mechanism
+from labrig.analysis.model.clearance import ClearanceJoint, simulate
+from labrig.analysis.model.contact import ContactLaw
+from labrig.analysis.model.mechanism import default_mechanism
 
 
 def main() -> None:

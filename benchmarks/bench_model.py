@@ -17,10 +17,10 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from labrig.analysis.kinematics import crank_grid, kinematics, rpm_to_rad_s
-from labrig.analysis.kinetostatics import assemble_matrix, forces_from_kinematics, kinetostatics
-from labrig.analysis.mechanism import Spring, default_mechanism
-from labrig.analysis.spring import optimise_spring
+from labrig.analysis.model.kinematics import crank_grid, kinematics, rpm_to_rad_s
+from labrig.analysis.model.kinetostatics import assemble_matrix, forces_from_kinematics, kinetostatics
+from labrig.analysis.model.mechanism import Spring, default_mechanism
+from labrig.analysis.model.spring import optimise_spring
 from _timing import median_time  # noqa: E402  (benchmarks/ is on sys.path when run as a script)
 
 

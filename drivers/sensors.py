@@ -41,9 +41,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from labrig.errors import ConfigError, DeviceError
+from labrig.rig import PULLEY_RATIO
 
 G0 = 9.80665  # standard gravity, m/s^2
-PULLEY_RATIO = 3.0  # motor rpm / crank rpm
 
 #: fraction of saturated samples above which a health check warns
 SATURATION_WARN_FRACTION = 0.01
@@ -58,7 +58,7 @@ TACH_REVERSED_WARN_RPM = 5.0
 #: motor current: warn when the mean current is below minus this (A): sensor reversed or zero wrong
 CURRENT_NEGATIVE_WARN_A = 0.5
 
-#: bridge types the strain analysis knows (``labrig.analysis.strain.BRIDGES``)
+#: bridge types the strain analysis knows (``labrig.analysis.signals.strain.BRIDGES``)
 BRIDGE_TYPES = ("quarter", "half-axial", "half-bending", "full-bending")
 
 #: calibration keys that are derived from the parameters (stored for convenience, never set)
@@ -577,7 +577,7 @@ class StrainBridgeAmplifier(Sensor):
     """Half-bridge strain-gauge amplifier on the coupler (one gauge per face, bending).
 
     The channel is the amplifier's output voltage; the bridge constants are recorded so analysis can
-    convert to microstrain (``labrig.analysis.strain``, see :meth:`bridge_config`).
+    convert to microstrain (``labrig.analysis.signals.strain``, see :meth:`bridge_config`).
 
     Parameters
     ----------
@@ -619,8 +619,8 @@ class StrainBridgeAmplifier(Sensor):
         return 1.0, 0.0
 
     def bridge_config(self, poisson_ratio: float = 0.3):
-        """The bridge as :class:`labrig.analysis.strain.BridgeConfig` (for ``volts_to_microstrain``)."""
-        from labrig.analysis.strain import BridgeConfig
+        """The bridge as :class:`labrig.analysis.signals.strain.BridgeConfig` (for ``volts_to_microstrain``)."""
+        from labrig.analysis.signals.strain import BridgeConfig
 
         return BridgeConfig(bridge=self.bridge, excitation_V=self.excitation_V, gain=self.gain,
                             gauge_factor=self.gauge_factor, gauge_resistance_ohm=self.gauge_resistance_ohm,

@@ -30,12 +30,13 @@ from labrig.drivers.sensors import (
     StrainBridgeAmplifier,
     Tachometer,
 )
-from labrig.analysis.mechanism import COUPLERS
-from labrig.analysis.response import lowpass_periodic
+from labrig.analysis.model.mechanism import COUPLERS
+from labrig.analysis.model.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
+from labrig.rig import (DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A,
+                        MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
+                        SAMPLE_PERIOD_S)
 
-SAMPLE_PERIOD_NS = 244_000
-SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,11 @@ class MotorDrive:
                                plus armature L/R); impact spikes above it do not reach the supply.
     """
 
-    torque_constant_Nm_per_A: float = 0.085
-    no_load_current_A: float = 1.2
-    flywheel_kg_m2: float = 0.026
-    motor_inertia_kg_m2: float = 1.2e-4
-    pulley_ratio: float = 3.0
+    torque_constant_Nm_per_A: float = MOTOR_TORQUE_CONSTANT_NM_A
+    no_load_current_A: float = MOTOR_NO_LOAD_CURRENT_A
+    flywheel_kg_m2: float = FLYWHEEL_KG_M2
+    motor_inertia_kg_m2: float = MOTOR_ROTOR_INERTIA_KG_M2
+    pulley_ratio: float = PULLEY_RATIO
     current_bandwidth_Hz: float = 60.0
 
 
@@ -71,9 +72,9 @@ class SimConfig:
     many seconds of device time; frame : samples per data frame; serial : device serial number.
     """
 
-    speed: float = 277.0
-    clearance: float = 1.0
-    coupler: str = "steel-5mm"
+    speed: float = DEFAULT_SPEED_RPM
+    clearance: float = DEFAULT_CLEARANCE_MM
+    coupler: str = DEFAULT_COUPLER
     seed: int = 1
     rate: str = "real"
     noise: bool = True
@@ -152,7 +153,7 @@ class RigSignals:
 
     The crank angle follows from the flywheel's energy balance over one revolution of the model's
     input torque (speed fluctuation), the other channels from the model's steady-state cycle
-    (:func:`labrig.analysis.response.steady_state_cycle`) looked up at the crank angle.
+    (:func:`labrig.analysis.model.response.steady_state_cycle`) looked up at the crank angle.
     """
 
     #: sensor noise (rms, physical units) — accelerometer, crank rpm, A, V at the amplifier output
@@ -172,7 +173,7 @@ class RigSignals:
     # --- model ----------------------------------------------------------------------------
     @cached_property
     def cycle(self):
-        from labrig.analysis.response import steady_state_cycle
+        from labrig.analysis.model.response import steady_state_cycle
 
         return steady_state_cycle(self.config.speed, self.config.clearance, self.config.coupler)
 
@@ -205,7 +206,7 @@ class RigSignals:
         current = self.drive.no_load_current_A + lowpass_periodic(c.input_torque_Nm, bandwidth_harmonic) / (
             self.drive.pulley_ratio * self.drive.torque_constant_Nm_per_A
         )
-        from labrig.analysis.strain import BridgeConfig, microstrain_to_volts
+        from labrig.analysis.signals.strain import BridgeConfig, microstrain_to_volts
 
         b = self.bridge
         bridge_cfg = BridgeConfig(bridge=b.bridge, excitation_V=b.excitation_V, gain=b.gain,

@@ -241,7 +241,7 @@ class Acquisition:
         return specs, widths, sensors
 
     def _metadata(self, sensors: list[dict[str, Sensor]]) -> dict[str, Any]:
-        from labrig.analysis.mechanism import default_mechanism
+        from labrig.analysis.model.mechanism import default_mechanism
 
         cfg = self.config
         mech = default_mechanism(cfg.coupler, **cfg.mechanism)

@@ -17,6 +17,7 @@ from typer.core import TyperGroup
 
 from labrig import __version__
 from labrig.errors import LabrigError, UsageError
+from labrig.rig import DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
 
 
 class LabrigGroup(TyperGroup):
@@ -103,8 +104,8 @@ class _ProgressLine:
             return
         frac = p.n_samples / p.target_samples if p.target_samples else 0.0
         bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
-        total = f"/{p.target_samples * 0.000244:.2f}" if p.target_samples else ""
-        sys.stderr.write(f"\r[{bar}] {p.n_samples * 0.000244:6.2f}{total} s  crank {p.crank_rpm:6.1f} rpm  "
+        total = f"/{p.target_samples * SAMPLE_PERIOD_S:.2f}" if p.target_samples else ""
+        sys.stderr.write(f"\r[{bar}] {p.n_samples * SAMPLE_PERIOD_S:6.2f}{total} s  crank {p.crank_rpm:6.1f} rpm  "
                          f"{p.rate_hz:6.0f} samples/s  gaps {p.gaps}  lost {p.lost_samples}   ")
         sys.stderr.flush()
 
@@ -208,7 +209,7 @@ def ports(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> 
 
 @app.command("simulate-device")
 def simulate_device(
-    speed: float = typer.Option(277.0, "--speed", help="Crank speed, rpm."),
+    speed: float = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed, rpm."),
     clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm."),
     coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
     seed: int = typer.Option(1, "--seed"),
@@ -228,7 +229,7 @@ def simulate_device(
 
 
 def model_simulate(
-    speed: float = typer.Option(277.0, "--speed", help="Crank speed, rpm."),
+    speed: float = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed, rpm."),
     clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter; 0 = ideal joint)."),
     coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
     duration: float = typer.Option(1.0, "--duration", help="Simulated seconds."),

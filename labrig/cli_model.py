@@ -15,24 +15,24 @@ from typing import Optional
 import numpy as np
 import typer
 
-from labrig.analysis.kinematics import crank_grid, follower_point, kinematics, rpm_to_rad_s
-from labrig.analysis.kinetostatics import forces_from_kinematics, sign_changes
-from labrig.analysis.mechanism import (COUPLERS, THESIS_OPTIMUM_SPRING, Mechanism, check_consistency,
+from labrig.analysis.model.kinematics import crank_grid, follower_point, kinematics, rpm_to_rad_s
+from labrig.analysis.model.kinetostatics import forces_from_kinematics, sign_changes
+from labrig.analysis.model.mechanism import (COUPLERS, THESIS_OPTIMUM_SPRING, Mechanism, check_consistency,
                                        default_mechanism, load_params_toml, mid_link_spring, parse_params)
-from labrig.analysis.spring import evaluate_spring, optimise_spring
+from labrig.analysis.model.spring import evaluate_spring, optimise_spring
 from labrig.errors import UsageError
+from labrig.rig import DEFAULT_COUPLER, DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
 
-SAMPLE_PERIOD_S = 0.000244
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 
 model_app = typer.Typer(no_args_is_help=True, add_completion=False,
                         help="Rigid four-bar model: kinematics, pin forces, impact prediction, spring optimisation.")
 
-SpeedOpt = typer.Option(277.0, "--speed", help="Crank speed (rpm).")
+SpeedOpt = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed (rpm).")
 SpringOpt = typer.Option(None, "--spring", help="Attach the spring at b3,b4 (m from A along AB, from C along CB).")
 ParamOpt = typer.Option(None, "--param", help="Override a parameter, NAME=VALUE (repeatable), e.g. I3=3.4e-3, g=9.81.")
 FileOpt = typer.Option(None, "--params-file", help="TOML file of NAME = VALUE overrides (--param wins).")
-CouplerOpt = typer.Option("steel-5mm", "--coupler", help=f"Coupler bar: {', '.join(COUPLERS)}.")
+CouplerOpt = typer.Option(DEFAULT_COUPLER, "--coupler", help=f"Coupler bar: {', '.join(COUPLERS)}.")
 StepOpt = typer.Option(0.4, "--step-deg", help="Crank angle step (deg) over one revolution.")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON document instead of a CSV table.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a plot (PNG, SVG or PDF by extension).")
@@ -309,7 +309,7 @@ def spring_optimise_cmd(speed: float = SpeedOpt, seed: int = typer.Option(0, "--
         plt, fig, ax = _figure(2)
         th = crank_grid(0.4)
         deg = np.degrees(th)
-        from labrig.analysis.kinetostatics import kinetostatics
+        from labrig.analysis.model.kinetostatics import kinetostatics
         labels = {"no_spring": None, "mid_links": mid_link_spring(mech, k, s0),
                   "thesis_optimum": THESIS_OPTIMUM_SPRING, "optimum": opt.spring}
         for name, sp in labels.items():

@@ -7,7 +7,7 @@ Example ``rig.toml``::
     clearance_mm = 1.0       # sleeve minus journal diameter at joint B
     coupler = "steel-5mm"
 
-    [mechanism]              # any labrig.analysis.mechanism.Mechanism parameter (SI units)
+    [mechanism]              # any labrig.analysis.model.mechanism.Mechanism parameter (SI units)
     I3 = 3.42e-3
 
     [calibration.accel]      # per channel, any calibration parameter of its sensor
@@ -33,20 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from labrig.analysis.mechanism import COUPLERS as _MECHANISM_COUPLERS
 from labrig.errors import ConfigError, UsageError
+from labrig.rig import (CLEARANCES_MM, COUPLER_NAMES, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER,  # noqa: F401 - re-exported
+                        DEFAULT_DURATION_S, DEFAULT_SPEED_RPM, MAX_CLEARANCE_MM, MAX_SPEED_RPM, NOMINAL_SPEEDS_RPM,
+                        SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, Conditions)
 
-COUPLERS = tuple(_MECHANISM_COUPLERS)  # one list of couplers: the model's
-CLEARANCES_MM = (0.0, 0.5, 1.0)
-NOMINAL_SPEEDS_RPM = (277.0, 415.0, 554.0)
-DEFAULT_SPEED_RPM = 277.0
-DEFAULT_CLEARANCE_MM = 1.0
-DEFAULT_COUPLER = "steel-5mm"
-DEFAULT_DURATION_S = 1.0
-SAMPLE_PERIOD_NS = 244_000
-SAMPLE_PERIOD_S = SAMPLE_PERIOD_NS * 1e-9
-MAX_SPEED_RPM = 2000.0
-MAX_CLEARANCE_MM = 2.0
+COUPLERS = COUPLER_NAMES
 
 _SECTIONS = {"rig", "mechanism", "calibration", "streams", "session"}
 _RIG_KEYS = {"speed_rpm", "clearance_mm", "coupler"}
@@ -63,7 +55,7 @@ class RigConfig:
     speed_rpm : nominal crank speed (rpm)
     clearance_mm : diametral clearance of joint B (sleeve minus journal diameter, mm)
     coupler : coupler bar name (one of :data:`COUPLERS`)
-    mechanism : overrides of :func:`labrig.analysis.mechanism.default_mechanism` parameters (SI)
+    mechanism : overrides of :func:`labrig.analysis.model.mechanism.default_mechanism` parameters (SI)
     calibration : ``{channel: {parameter: value}}`` sensor calibration overrides
     streams : DAQ port URLs (empty: one simulated DAQ)
     operator, notes, output_dir : session metadata and where sessions go
@@ -81,9 +73,14 @@ class RigConfig:
     output_dir: str = "sessions"
     source: str = "built-in defaults"
 
+    @property
+    def conditions(self) -> Conditions:
+        """The test conditions, validated (ConfigError naming :attr:`source`)."""
+        return check_conditions(self.speed_rpm, self.clearance_mm, self.coupler, where=self.source)
+
     def validate(self) -> "RigConfig":
         """Check the conditions (ConfigError naming :attr:`source`); returns self."""
-        check_conditions(self.speed_rpm, self.clearance_mm, self.coupler, where=self.source)
+        self.conditions
         return self
 
 
@@ -91,23 +88,9 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def check_conditions(speed_rpm: float, clearance_mm: float, coupler: str, *, where: str = "options") -> None:
-    """ConfigError (exit 2) for conditions the rig cannot have.
-
-    Parameters
-    ----------
-    speed_rpm : crank speed, 0 < speed <= 2000 rpm
-    clearance_mm : diametral clearance, 0..2 mm
-    coupler : one of :data:`COUPLERS`
-    where : prefix of the message (a file name, "options", ...)
-    """
-    if not isinstance(coupler, str) or coupler not in COUPLERS:
-        raise ConfigError(f"{where}: unknown coupler {coupler!r}; choose one of {', '.join(COUPLERS)}")
-    if not _is_number(speed_rpm) or not 0 < speed_rpm <= MAX_SPEED_RPM:
-        raise ConfigError(f"{where}: speed must be a crank speed in rpm between 0 and {MAX_SPEED_RPM:g}, got {speed_rpm!r}")
-    if not _is_number(clearance_mm) or not 0 <= clearance_mm <= MAX_CLEARANCE_MM:
-        raise ConfigError(f"{where}: clearance must be 0..{MAX_CLEARANCE_MM:g} mm (sleeve minus journal diameter), "
-                          f"got {clearance_mm!r}")
+def check_conditions(speed_rpm: float, clearance_mm: float, coupler: str, *, where: str = "options") -> Conditions:
+    """The :class:`labrig.rig.Conditions` of these values; ConfigError (exit 2) prefixed with ``where``."""
+    return Conditions.checked(speed_rpm=speed_rpm, clearance_mm=clearance_mm, coupler=coupler, where=where)
 
 
 def load_config(path: str | Path | None) -> RigConfig:
@@ -203,7 +186,7 @@ def _check_mechanism(mechanism: dict, coupler: str, path: Path) -> None:
             raise ConfigError(f"{path}: [mechanism] {key} must be a single value, got {value!r}")
         if _is_number(value) and not math.isfinite(value):
             raise ConfigError(f"{path}: [mechanism] {key} must be finite, got {value!r}")
-    from labrig.analysis.mechanism import default_mechanism
+    from labrig.analysis.model.mechanism import default_mechanism
 
     try:
         default_mechanism(coupler, **mechanism)

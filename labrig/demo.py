@@ -10,6 +10,9 @@ from pathlib import Path
 from typing import Callable
 
 from labrig.acquisition import acquire
+from labrig.analysis.overlay import plot_overlay
+from labrig.analysis.pipeline import SessionAnalysis, analyse_session, plot_impacts
+from labrig.analysis.report import write_report
 
 
 def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0, fast: bool = False,
@@ -25,8 +28,6 @@ def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0,
                      handle_signals=True)
     echo(f"  session  {result.path}: {result.n_samples} samples at 0.244 ms, status {result.status}, "
          f"{len(result.gaps)} gap(s), {result.achieved_rate_hz:.0f} samples/s achieved")
-    from labrig.analysis.pipeline import analyse_session, write_outputs
-
     summary = analyse_session(session_path)
     for line in summary.text_lines():
         echo("  " + line)
@@ -34,3 +35,19 @@ def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0,
     for label, path in files.items():
         echo(f"  {label:8s} {path}")
     return summary.as_dict()
+
+
+def write_outputs(path_or_reader, summary: SessionAnalysis, output_dir: str | Path) -> dict[str, Path]:
+    """Write the overlay figure, the impacts plot and the HTML report for one session into ``output_dir``.
+
+    Returns ``{label: path}`` (labels ``overlay``, ``impacts``, ``report``).
+    """
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stem = Path(summary.path).stem or "session"
+    files: dict[str, Path] = {}
+    files["overlay"] = out / f"{stem}-overlay.png"
+    plot_overlay(summary, path=files["overlay"])
+    files["impacts"] = plot_impacts(path_or_reader, summary, out / f"{stem}-impacts.png")
+    files["report"] = write_report([summary], out / f"{stem}-report.html")
+    return files

@@ -1,7 +1,7 @@
 """``labrig model simulate``: a model run written in the session format ("model session").
 
-The clearance-joint model (:mod:`labrig.analysis.clearance`, coupler modes from
-:mod:`labrig.analysis.flexible`) is integrated on the rig's 0.244 ms sample clock and stored like a
+The clearance-joint model (:mod:`labrig.analysis.model.clearance`, coupler modes from
+:mod:`labrig.analysis.model.flexible`) is integrated on the rig's 0.244 ms sample clock and stored like a
 recording — same channel names and physical units where the model has them (``accel``, ``tach``),
 plus what only a model knows (input torque, contact force, journal path, phase) — so it can be
 inspected, analysed and overlaid with the same tools. Values are stored as int32 counts with a fine
@@ -19,6 +19,7 @@ import numpy as np
 from labrig.config import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, check_conditions
 from labrig.errors import UsageError
 from labrig.session import ChannelSpec, SessionWriter
+from labrig.rig import ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_SPEED_RPM
 
 #: (name, physical_name, units, scale per count)
 MODEL_CHANNELS = (
@@ -33,20 +34,20 @@ MODEL_CHANNELS = (
     ("journal_y", "journal_y_m", "m", 1e-9),
     ("phase", "contact_phase", "1", 1.0),
 )
-SENSOR_DISTANCE_M = 0.020
+SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 N_MODES = 2
 
 
-def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clearance_mm: float = 1.0,
+def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float = DEFAULT_CLEARANCE_MM,
                            coupler: str = "steel-5mm", duration_s: float = 1.0, mech=None,
                            echo: Callable[[str], None] | None = None) -> dict:
     """Integrate the model for ``duration_s`` and write it as a session; returns a summary dict."""
-    from labrig.analysis.clearance import ClearanceJoint, impact_events, simulate
-    from labrig.analysis.contact import rig_contact_law
-    from labrig.analysis.response import lowpass_periodic
-    from labrig.analysis.flexible import BucklingWarning, beam_modes, strain_midspan
-    from labrig.analysis.kinematics import kinematics
-    from labrig.analysis.mechanism import default_mechanism
+    from labrig.analysis.model.clearance import ClearanceJoint, impact_events, simulate
+    from labrig.analysis.model.contact import rig_contact_law
+    from labrig.analysis.model.response import lowpass_periodic
+    from labrig.analysis.model.flexible import BucklingWarning, beam_modes, strain_midspan
+    from labrig.analysis.model.kinematics import kinematics
+    from labrig.analysis.model.mechanism import default_mechanism
 
     check_conditions(speed_rpm, clearance_mm, coupler)
     if not 0 < duration_s <= 600:
@@ -60,12 +61,12 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
     impacts_t = np.zeros(0)
     if clearance_mm == 0:
         kin = kinematics(mech, w2 * t, w2)
-        from labrig.analysis.flexible import ideal_joint_strain
+        from labrig.analysis.model.flexible import ideal_joint_strain
 
         st = ideal_joint_strain(mech, speed_rpm, n_modes=N_MODES) if modes is not None else None
         phase_angle = np.mod(w2 * t, 2 * math.pi)
         grid = np.linspace(0, 2 * math.pi, st.strain_top_microstrain.size, endpoint=False) if st else None
-        from labrig.analysis.kinetostatics import kinetostatics
+        from labrig.analysis.model.kinetostatics import kinetostatics
 
         forces = kinetostatics(mech, w2 * t, w2)
         values = {
@@ -81,7 +82,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
     else:
         joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, law=rig_contact_law())
         # output on a half-sample grid: a sampled accelerometer sees the acceleration averaged over its
-        # sample period (as in labrig.analysis.response), i.e. the change of velocity across the period
+        # sample period (as in labrig.analysis.model.response), i.e. the change of velocity across the period
         t_half = np.arange(2 * n + 1) * (0.5 * SAMPLE_PERIOD_S)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BucklingWarning)

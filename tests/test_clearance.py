@@ -1,15 +1,15 @@
-"""Clearance-joint dynamics (analysis/clearance.py) and the steady-state cycle (analysis/response.py)."""
+"""Clearance-joint dynamics (analysis/model/clearance.py) and the steady-state cycle (analysis/model/response.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from labrig.analysis.clearance import ClearanceJoint, Drive, impact_events, simulate
-from labrig.analysis.contact import ContactLaw, rig_contact_law
-from labrig.analysis.kinematics import kinematics
-from labrig.analysis.kinetostatics import kinetostatics, predicted_impact_angles
-from labrig.analysis.mechanism import default_mechanism
-from labrig.analysis.response import steady_state_cycle
+from labrig.analysis.model.clearance import ClearanceJoint, Drive, impact_events, simulate
+from labrig.analysis.model.contact import ContactLaw, rig_contact_law
+from labrig.analysis.model.kinematics import kinematics
+from labrig.analysis.model.kinetostatics import kinetostatics, predicted_impact_angles
+from labrig.analysis.model.mechanism import default_mechanism
+from labrig.analysis.model.response import steady_state_cycle
 from labrig.errors import UsageError
 
 MECH = default_mechanism("steel-5mm")
@@ -341,8 +341,8 @@ def test_slow_moment_reversal_is_a_sliding_transfer():
 
 
 def test_rig_law_calibration_and_validation():
-    from labrig.analysis.contact import RIG_FRICTION, hertz_stiffness_eq21
-    from labrig.analysis.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
+    from labrig.analysis.model.contact import RIG_FRICTION, hertz_stiffness_eq21
+    from labrig.analysis.model.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
 
     assert steady_state_cycle(277, 1.0).params["friction"] == RIG_FRICTION
     # eq. 21 is the rig law's stiffness
@@ -369,7 +369,7 @@ def test_rig_law_calibration_and_validation():
 def test_calibrated_peak_is_converged_in_the_tolerances():
     # the calibration target (recorded peak at 277 rpm / 1 mm, rig law) changes < 0.1 % when the local error
     # tolerances are halved or the step limit quartered; the same box-car + DAQ processing as steady_state_cycle
-    from labrig.analysis.response import SAMPLE_PERIOD_S, daq_view
+    from labrig.analysis.model.response import SAMPLE_PERIOD_S, daq_view
 
     rpm, T = 277.0, _rev(277.0)
     grid = np.arange(3600) * 2 * np.pi / 3600

@@ -8,9 +8,9 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from labrig.analysis.kinematics import crank_grid, follower_point, kinematics, rpm_to_rad_s
-from labrig.analysis.kinetostatics import kinetostatics
-from labrig.analysis.mechanism import (COUPLERS, Mechanism, check_consistency, default_mechanism,
+from labrig.analysis.model.kinematics import crank_grid, follower_point, kinematics, rpm_to_rad_s
+from labrig.analysis.model.kinetostatics import kinetostatics
+from labrig.analysis.model.mechanism import (COUPLERS, Mechanism, check_consistency, default_mechanism,
                                        load_params_toml, parse_params)
 from labrig.cli_model import model_app
 from labrig.errors import ModelError, UsageError

@@ -1,10 +1,10 @@
-"""Contact laws of the clearance joint (analysis/contact.py): stiffness, single impacts, friction."""
+"""Contact laws of the clearance joint (analysis/model/contact.py): stiffness, single impacts, friction."""
 import math
 
 import numpy as np
 import pytest
 
-from labrig.analysis.contact import (RIG_FRICTION, ContactLaw, cylinder_linear_stiffness, friction_force,
+from labrig.analysis.model.contact import (RIG_FRICTION, ContactLaw, cylinder_linear_stiffness, friction_force,
                                      hertz_stiffness_eq21, normal_force, normal_force_array, rig_contact_law,
                                      single_impact, step_function)
 

@@ -6,7 +6,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labrig.analysis.cycles import (
+from labrig.analysis.signals.cycles import (
     FS,
     TWO_PI,
     clean_index_pulses,
@@ -16,7 +16,7 @@ from labrig.analysis.cycles import (
     per_revolution_reduce,
     resample_to_angle,
 )
-from labrig.analysis.impacts import synthetic_acceleration
+from labrig.analysis.signals.impacts import synthetic_acceleration
 from labrig.errors import AnalysisError
 
 

@@ -1,4 +1,4 @@
-"""Flexible coupler (analysis/flexible.py): modes, quasi-static strain, trends, buckling check."""
+"""Flexible coupler (analysis/model/flexible.py): modes, quasi-static strain, trends, buckling check."""
 import math
 import warnings
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from labrig.analysis.flexible import (BucklingWarning, bar_mass_per_length, beam_modes, check_buckling,
+from labrig.analysis.model.flexible import (BucklingWarning, bar_mass_per_length, beam_modes, check_buckling,
                                       ideal_joint_strain, natural_frequencies_fd, strain_midspan)
-from labrig.analysis.kinematics import kinematics
-from labrig.analysis.mechanism import COUPLERS, default_mechanism
-from labrig.analysis.response import steady_state_cycle
+from labrig.analysis.model.kinematics import kinematics
+from labrig.analysis.model.mechanism import COUPLERS, default_mechanism
+from labrig.analysis.model.response import steady_state_cycle
 
 L3 = 0.380
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labrig.analysis.cycles import FS, crank_angle, cycle_profile_at, resample_to_angle
-from labrig.analysis.impacts import (
+from labrig.analysis.signals.cycles import FS, crank_angle, cycle_profile_at, resample_to_angle
+from labrig.analysis.signals.impacts import (
     ImpactParams,
     ImpactStream,
     annotate_impacts,

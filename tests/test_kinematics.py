@@ -6,9 +6,9 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from labrig.analysis.kinematics import (crank_grid, follower_point, joint_positions, kinematics,
+from labrig.analysis.model.kinematics import (crank_grid, follower_point, joint_positions, kinematics,
                                         link_accelerations_cm, point_on_link, rpm_to_rad_s, solve_position)
-from labrig.analysis.mechanism import default_mechanism
+from labrig.analysis.model.mechanism import default_mechanism
 from labrig.errors import ModelError
 
 W277 = rpm_to_rad_s(277)

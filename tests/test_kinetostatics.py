@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labrig.analysis.kinematics import crank_grid, kinematics, point_on_link, rpm_to_rad_s
-from labrig.analysis.kinetostatics import (forces_from_kinematics, kinetostatics, predicted_impact_angles,
+from labrig.analysis.model.kinematics import crank_grid, kinematics, point_on_link, rpm_to_rad_s
+from labrig.analysis.model.kinetostatics import (forces_from_kinematics, kinetostatics, predicted_impact_angles,
                                            sign_changes)
-from labrig.analysis.mechanism import (THESIS_OPTIMUM_SPRING, Spring, default_mechanism, mid_link_spring)
+from labrig.analysis.model.mechanism import (THESIS_OPTIMUM_SPRING, Spring, default_mechanism, mid_link_spring)
 
 W277 = rpm_to_rad_s(277)
 G = 9.81

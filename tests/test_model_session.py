@@ -7,8 +7,8 @@ import math
 import numpy as np
 from typer.testing import CliRunner
 
-from labrig.analysis.kinematics import follower_point, kinematics
-from labrig.analysis.mechanism import default_mechanism
+from labrig.analysis.model.kinematics import follower_point, kinematics
+from labrig.analysis.model.mechanism import default_mechanism
 from labrig.cli import app
 from labrig.model_session import simulate_model_session
 from labrig.session import open_session

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 
 from labrig.acquisition import acquire
-from labrig.analysis.cycles import resample_to_angle, crank_angle
-from labrig.analysis.pipeline import PipelineParams, analyse_session, write_outputs
+from labrig.analysis.signals.cycles import resample_to_angle, crank_angle
+from labrig.analysis.pipeline import PipelineParams, analyse_session
+from labrig.demo import write_outputs
 from labrig.errors import AnalysisError, SessionFormatError, UsageError
 from labrig.session import SessionWriter, open_session
 
@@ -119,7 +120,7 @@ def test_ripple_is_signal_but_not_an_impact(analysed, sessions):
 
 def test_ideal_joint_curve_is_the_models():
     from labrig.analysis.pipeline import _ideal_joint_curve
-    from labrig.analysis.response import steady_state_cycle
+    from labrig.analysis.model.response import steady_state_cycle
 
     for coupler, speed in (("steel-5mm", 277.0), ("aluminium-3mm", 554.0)):
         grid, a, peak = _ideal_joint_curve({"speed_rpm": speed, "coupler": coupler})
@@ -335,8 +336,8 @@ def test_revolution_matrices_equal_resample_to_angle(sessions):
 
 
 def test_model_session_uses_physical_strain_and_torque_channels(tmp_path):
-    from labrig.analysis.kinetostatics import kinetostatics
-    from labrig.analysis.mechanism import default_mechanism
+    from labrig.analysis.model.kinetostatics import kinetostatics
+    from labrig.analysis.model.mechanism import default_mechanism
     from labrig.model_session import simulate_model_session
 
     path = tmp_path / "model.h5"

@@ -165,7 +165,7 @@ def test_motor_current_by_hand_and_zeroed_takes_the_rest_mean():
 def test_strain_amplifier_channel_is_volts_and_its_bridge_converts_to_microstrain_by_hand():
     amp = StrainBridgeAmplifier()
     assert amp.scale == LSB_V and amp.offset == -10.0
-    from labrig.analysis.strain import BRIDGES, volts_to_microstrain
+    from labrig.analysis.signals.strain import BRIDGES, volts_to_microstrain
 
     assert BRIDGE_TYPES == BRIDGES
     cfg = amp.bridge_config()

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labrig.analysis.kinematics import crank_grid, rpm_to_rad_s
-from labrig.analysis.kinetostatics import kinetostatics, sign_changes
-from labrig.analysis.mechanism import THESIS_OPTIMUM_SPRING, Spring, default_mechanism, mid_link_spring
-from labrig.analysis.spring import _SpringModel, evaluate_spring, optimise_spring
+from labrig.analysis.model.kinematics import crank_grid, rpm_to_rad_s
+from labrig.analysis.model.kinetostatics import kinetostatics, sign_changes
+from labrig.analysis.model.mechanism import THESIS_OPTIMUM_SPRING, Spring, default_mechanism, mid_link_spring
+from labrig.analysis.model.spring import _SpringModel, evaluate_spring, optimise_spring
 from labrig.errors import ModelError, UsageError
 
 

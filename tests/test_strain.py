@@ -6,8 +6,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labrig.analysis.cycles import FS, crank_angle
-from labrig.analysis.strain import (
+from labrig.analysis.signals.cycles import FS, crank_angle
+from labrig.analysis.signals.strain import (
     BRIDGES,
     BridgeConfig,
     dominant_frequency,

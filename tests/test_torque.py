@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from labrig.analysis.cycles import FS, crank_angle
-from labrig.analysis.impacts import synthetic_acceleration
-from labrig.analysis.torque import (
+from labrig.analysis.signals.cycles import FS, crank_angle
+from labrig.analysis.signals.impacts import synthetic_acceleration
+from labrig.analysis.signals.torque import (
     crank_torque_from_current,
     speed_fluctuation_from_index,
     speed_fluctuation_per_revolution,

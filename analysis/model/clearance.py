@@ -7,7 +7,7 @@ by a DC motor through the belt with the flywheel; theta2, omega2 are then states
 coupler (link 3) rotates about the moving pin A and the follower (link 4) about the fixed pivot C: two degrees
 of freedom theta3, theta4, equivalent to the journal-centre eccentricity e = B3 - B4 inside the sleeve
 (thesis §3.3, eq. 18: contact when |e| > c). Optionally the coupler carries ``n_modes`` pinned-pinned
-bending modes q_k in its chord frame (analysis/flexible.py), which adds modal coupling to the chord rotation.
+bending modes q_k in its chord frame (analysis/model/flexible.py), which adds modal coupling to the chord rotation.
 
     [J_A  H^T ] [theta3'']   [ M_A - m3 rg3 e3 x (a_A - g) + e3·(a_A - g) sum_k S_k q_k                     ]
     [H   Mq I ] [  q''    ] = [ -S_k n3·(a_A - g) - Mq w_k²(1 - P/P_k) q_k - 2 zeta w_k Mq q_k'
@@ -17,7 +17,7 @@ bending modes q_k in its chord frame (analysis/flexible.py), which adds modal co
 with J_A = I3 + m3 rg3², J_C = I4 + m4 rg4², M_A / M_C the moments of the contact force (applied at the contact
 point on the journal / on the sleeve), spring and gravity, S_k = ∫ρA φ_k, H_k = ∫ρA x φ_k, Mq = ρA L3/2.
 
-Contact (analysis/contact.py): penetration delta = |e| - c, normal n = e/|e| from the sleeve centre to the
+Contact (analysis/model/contact.py): penetration delta = |e| - c, normal n = e/|e| from the sleeve centre to the
 journal centre, delta' = (v_B3 - v_B4)·n; the force on the journal is F = -F_n n + F_t t (t = k x n), with
 F_t the regularised Coulomb friction on the slip speed v_t = (v_B3 - v_B4)·t + omega3 R_j - omega4 R_s.
 Power balance (exact for the rigid coupler): T2 omega2 = dE/dt + P_damping + P_friction with
@@ -41,6 +41,8 @@ import numpy as np
 from numba import njit
 
 from labrig.errors import ModelError, UsageError
+from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2,
+                        MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO)
 
 from .contact import ContactLaw, friction_force, hertz_stiffness_eq21, normal_force
 from .kinematics import kinematics
@@ -531,11 +533,11 @@ class Drive:
     sets V = k_t·ratio·ω_target (no-load speed = target; the mean load only makes the speed droop slightly).
     """
 
-    flywheel_kg_m2: float = 0.026
-    pulley_ratio: float = 3.0
-    motor_inertia_kg_m2: float = 3.0e-4
-    torque_constant_Nm_A: float = 24.0 / (2700.0 * 2 * math.pi / 60.0)
-    resistance_ohm: float = 0.1
+    flywheel_kg_m2: float = FLYWHEEL_KG_M2
+    pulley_ratio: float = PULLEY_RATIO
+    motor_inertia_kg_m2: float = MOTOR_ROTOR_INERTIA_KG_M2
+    torque_constant_Nm_A: float = MOTOR_TORQUE_CONSTANT_NM_A
+    resistance_ohm: float = MOTOR_RESISTANCE_OHM
     voltage_V: float | None = None
 
     def supply_voltage(self, speed_rpm: float) -> float:
@@ -723,7 +725,7 @@ def _mechanical_energy(mech, p, T, Y, n_modes):
     return ke, pe
 
 
-def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = 277.0, duration_s: float = 1.0, *,
+def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = DEFAULT_SPEED_RPM, duration_s: float = 1.0, *,
              theta2_0: float = 0.0, y0: np.ndarray | None = None, t_out: np.ndarray | None = None,
              dt_out: float = 0.244e-3 / 4, method: str = "numba", rtol: float = 1e-7,
              atol_angle: float = 1e-10, atol_rate: float = 1e-6, atol_work: float = 1e-7, n_modes: int = 0, hmax: float = 2e-4,

@@ -78,7 +78,7 @@ class ContactLaw:
             raise ValueError(f"unknown contact model {self.model!r}; use one of {sorted(MODEL_NAMES)}") from None
 
 
-#: Contact law of the rig's joint B as used by :func:`labrig.analysis.response.steady_state_cycle` by default
+#: Contact law of the rig's joint B as used by :func:`labrig.analysis.model.response.steady_state_cycle` by default
 #: (docs/model.md §D2 and §7): Flores hysteresis, thesis eq. 21 stiffness, e = 0.5, and dry Coulomb
 #: friction mu = 0.33 -- the one calibrated parameter, fitted on a single point (steel-5mm, 277 rpm, "1 mm":
 #: measured peak ~400 m/s^2 through the DAQ's anti-alias filter) and inside the handbook range 0.3-0.4 of a dry

@@ -22,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from labrig.errors import ModelError, UsageError
+from labrig.rig import (BAR_WIDTH_M, COUPLER_DAMPING_RATIO, COUPLER_MASSES_KG, COUPLER_NAMES, DEFAULT_COUPLER,  # noqa: F401
+                        DENSITY_KG_M3, YOUNGS_MODULUS_PA, coupler_material, coupler_thickness_m)
 
 
 @dataclass(frozen=True)
@@ -123,48 +125,28 @@ class Mechanism:
 # Couplers
 # --------------------------------------------------------------------------------------------------
 DEFAULT_L3 = 0.380
-DENSITY_STEEL_KG_M3 = 7850.0      # carbon steel (AISI 1018/1020), handbook value
-DENSITY_ALUMINIUM_KG_M3 = 2700.0  # 6061-T6, handbook value
-E_STEEL_PA = 207e9                # thesis Table 2: 2.07e5 MPa
-E_ALUMINIUM_PA = 69e9             # thesis Table 2: 6.9e4 MPa
-#: Bar width: 3/4 in. The rigid reference steel-5mm bar, 0.380 m x 5 mm x 19.05 mm of steel, weighs
-#: 7850 * 0.38 * 0.005 * 0.01905 = 0.2843 kg, which is Table 1's m3 = 0.284 kg (docs/model.md).
-BAR_WIDTH_M = 0.01905
-#: Modal damping ratio of the bending modes: a pinned/bolted metal bar is dominated by joint friction
-#: (material loss factors of steel/aluminium are 1e-4..1e-3); 1-3 % is the usual range, 2 % chosen.
-DAMPING_RATIO = 0.02
-
-# Table 2 of the thesis is garbled. Mapping chosen (docs/model.md, "Coupler masses"): with equal width,
-# length and end hardware the mass must rise with the areal density rho*t:
-#   Al-3 (8.1 kg/m²) < Al-4 (10.8) < steel-1.5 (11.8) < steel-2 (15.7)  ->  0.144 < 0.163 < 0.175 < 0.201.
-# This makes the hardware mass (listed minus plain bar) 85..90 g for all four bars; the alternative
-# (Al-4 0.175, steel-1.5 0.163) would give 78..97 g and a 4 mm aluminium bar heavier than a 1.5 mm steel one.
-COUPLER_MASSES_KG: dict[str, float] = {
-    "steel-5mm": 0.284,
-    "aluminium-4mm": 0.163,
-    "aluminium-3mm": 0.144,
-    "steel-2mm": 0.201,
-    "steel-1.5mm": 0.175,
-}
+DENSITY_STEEL_KG_M3 = DENSITY_KG_M3["steel"]
+DENSITY_ALUMINIUM_KG_M3 = DENSITY_KG_M3["aluminium"]
+E_STEEL_PA = YOUNGS_MODULUS_PA["steel"]
+E_ALUMINIUM_PA = YOUNGS_MODULUS_PA["aluminium"]
+DAMPING_RATIO = COUPLER_DAMPING_RATIO
 
 
 def _make_coupler(name: str) -> Coupler:
-    material, thick = name.split("-")
-    thickness_m = float(thick.removesuffix("mm")) * 1e-3
-    steel = material == "steel"
+    material = coupler_material(name)
     return Coupler(
         name=name,
         material=material,
-        thickness_m=thickness_m,
+        thickness_m=coupler_thickness_m(name),
         width_m=BAR_WIDTH_M,
         mass_kg=COUPLER_MASSES_KG[name],
-        youngs_modulus_Pa=E_STEEL_PA if steel else E_ALUMINIUM_PA,
-        density_kg_m3=DENSITY_STEEL_KG_M3 if steel else DENSITY_ALUMINIUM_KG_M3,
-        damping_ratio=DAMPING_RATIO,
+        youngs_modulus_Pa=YOUNGS_MODULUS_PA[material],
+        density_kg_m3=DENSITY_KG_M3[material],
+        damping_ratio=COUPLER_DAMPING_RATIO,
     )
 
 
-COUPLERS: dict[str, Coupler] = {name: _make_coupler(name) for name in COUPLER_MASSES_KG}
+COUPLERS: dict[str, Coupler] = {name: _make_coupler(name) for name in COUPLER_NAMES}
 
 #: Thesis Table 1 inertias as printed (kg·m²); see check_consistency and docs/model.md.
 THESIS_PRINTED_I3 = 35e-3
@@ -193,7 +175,7 @@ KNOWN_PARAMS = sorted(_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS |
 BRANCHES = ("open", "crossed")
 
 
-def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism:
+def default_mechanism(coupler: str = DEFAULT_COUPLER, **overrides: Any) -> Mechanism:
     """The rig's mechanism with the given coupler bar.
 
     Parameters

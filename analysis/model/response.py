@@ -3,8 +3,8 @@
 :func:`steady_state_cycle` returns a :class:`CycleResponse` on a crank-angle grid over [0, 2π):
 
 * clearance 0 -> ideal joint: rigid kinematics and kinetostatics, plus the coupler's periodic modal strain
-  (analysis/flexible.py, ideal_joint_strain);
-* clearance > 0 -> forward dynamics with the journal-in-sleeve joint (analysis/clearance.py) and, for every
+  (analysis/model/flexible.py, ideal_joint_strain);
+* clearance > 0 -> forward dynamics with the journal-in-sleeve joint (analysis/model/clearance.py) and, for every
   coupler, ``n_modes`` pinned-pinned bending modes coupled to the chord rotation. The crank turns at constant
   speed for ``settle_revolutions`` revolutions from the centred-journal state; the next (last) revolution is
   returned. A clearance response need not be exactly periodic (impact/rebound sequences can be chaotic); the
@@ -19,7 +19,7 @@ For the clearance joint it is averaged over one sample period (0.244 ms, centred
 tens of microseconds; ``params["accel_raw_peak_m_s2"]`` gives the unfiltered peak. :func:`daq_view` adds the
 DAQ's ~1.6 kHz anti-alias low-pass (what drivers/simulator.py records); compare that with measured peaks.
 
-Contact law: by default the rig's calibrated law (:func:`~labrig.analysis.contact.rig_contact_law`: Flores,
+Contact law: by default the rig's calibrated law (:func:`~labrig.analysis.model.contact.rig_contact_law`: Flores,
 eq. 21 stiffness, e = 0.5, dry friction mu = 0.33); ``law=ContactLaw()`` gives the bare frictionless law.
 
 Impacts (``impact_angles_rad``, ``impact_peak_force_N``): the impacts the recorded signal shows, i.e. the spikes
@@ -39,6 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from labrig.errors import UsageError
+from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM,
+                        NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
@@ -47,8 +49,7 @@ from .kinematics import kinematics
 from .kinetostatics import kinetostatics
 from .mechanism import Mechanism, default_mechanism
 
-SAMPLE_PERIOD_S = 0.000244
-DEFAULT_SENSOR_DISTANCE_M = 0.020
+DEFAULT_SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 DEFAULT_N_MODES = 2
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
 #: at least this fraction of that curve's own peak |a| (docs/model.md §D5, "Impacts")
@@ -80,7 +81,8 @@ class CycleResponse:
     params: dict
 
 
-def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coupler: str = "steel-5mm",
+def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float = DEFAULT_CLEARANCE_MM,
+                       coupler: str = DEFAULT_COUPLER,
                        mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
                        sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int = DEFAULT_N_MODES,
                        law: ContactLaw | None = None) -> CycleResponse:
@@ -97,7 +99,7 @@ def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coup
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
     n_modes : coupler bending modes (0 = rigid coupler; strain then zero)
-    law : contact law (default :func:`~labrig.analysis.contact.rig_contact_law`, the calibrated rig law;
+    law : contact law (default :func:`~labrig.analysis.model.contact.rig_contact_law`, the calibrated rig law;
         ``ContactLaw()`` is the bare frictionless literature law)
     """
     return _cached_cycle(float(speed_rpm), float(clearance_mm), str(coupler), mech, int(settle_revolutions),
@@ -291,10 +293,11 @@ def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float
 
 
 #: thesis §5.1.3 / §5.1.5, steel-5mm coupler, peak follower acceleration (m/s²) by (clearance mm, rpm)
-THESIS_ACCEL_STEEL5 = {(0.0, 277.0): 100.0, (0.0, 415.0): 250.0, (0.0, 554.0): 500.0, (0.5, 277.0): 250.0,
-                       (0.5, 415.0): 600.0, (1.0, 277.0): 400.0, (1.0, 415.0): 1000.0, (1.0, 554.0): 1500.0}
+_S1, _S2, _S3 = NOMINAL_SPEEDS_RPM
+THESIS_ACCEL_STEEL5 = {(0.0, _S1): 100.0, (0.0, _S2): 250.0, (0.0, _S3): 500.0, (0.5, _S1): 250.0,
+                       (0.5, _S2): 600.0, (1.0, _S1): 400.0, (1.0, _S2): 1000.0, (1.0, _S3): 1500.0}
 #: the single point the rig contact law (contact.RIG_FRICTION) was calibrated on
-CALIBRATION_POINT = (1.0, 277.0)
+CALIBRATION_POINT = (1.0, _S1)
 
 
 def lowpass_periodic(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
@@ -324,7 +327,7 @@ def thesis_table(law: ContactLaw | None = None) -> str:
              "clearance   277 rpm               415 rpm               554 rpm"]
     for c in (0.0, 0.5, 1.0):
         row = []
-        for rpm in (277.0, 415.0, 554.0):
+        for rpm in NOMINAL_SPEEDS_RPM:
             r = steady_state_cycle(rpm, c, "steel-5mm", law=law)
             a = np.abs(daq_view(r.follower_accel_m_s2, rpm) if c else r.follower_accel_m_s2).max()
             ref = THESIS_ACCEL_STEEL5.get((c, rpm))
@@ -334,12 +337,12 @@ def thesis_table(law: ContactLaw | None = None) -> str:
     lines.append("(* calibration point; impacts per revolution: "
                  + ", ".join(f"{rpm:g}/{c:g}: "
                              f"{steady_state_cycle(rpm, c, 'steel-5mm', law=law).impact_angles_rad.size}"
-                             for c in (0.5, 1.0) for rpm in (277.0, 415.0, 554.0)) + ")")
+                             for c in (0.5, 1.0) for rpm in NOMINAL_SPEEDS_RPM) + ")")
     return "\n".join(lines)
 
 
 def comparison_table() -> str:
-    """Model-vs-thesis numbers used in docs/model.md (``python -m labrig.analysis.response``)."""
+    """Model-vs-thesis numbers used in docs/model.md (``python -m labrig.analysis.model.response``)."""
     from .mechanism import COUPLERS
 
     lines = [thesis_table(), "",
@@ -349,7 +352,7 @@ def comparison_table() -> str:
     for cpl in ("steel-5mm", "aluminium-4mm", "aluminium-3mm", "steel-2mm", "steel-1.5mm"):
         for c in (0.0, 0.5, 1.0):
             row = []
-            for rpm in (277.0, 415.0, 554.0):
+            for rpm in NOMINAL_SPEEDS_RPM:
                 r = steady_state_cycle(rpm, c, cpl)
                 d = daq_view(r.follower_accel_m_s2, rpm) if c else r.follower_accel_m_s2
                 row.append(f"{np.abs(d).max():6.0f} [{np.abs(r.follower_accel_m_s2).max():6.0f}]")
@@ -358,7 +361,7 @@ def comparison_table() -> str:
     lines.append("mid-span strain peak |eps| (microstrain), ideal joint / 1 mm clearance")
     for cpl in COUPLERS:
         row = []
-        for rpm in (277.0, 415.0, 554.0):
+        for rpm in NOMINAL_SPEEDS_RPM:
             a = np.abs(steady_state_cycle(rpm, 0.0, cpl).strain_top_microstrain).max()
             b = np.abs(steady_state_cycle(rpm, 1.0, cpl).strain_top_microstrain).max()
             row.append(f"{a:6.0f} / {b:6.0f}")
@@ -367,7 +370,7 @@ def comparison_table() -> str:
     lines.append("contact force peak over the cycle |Fx|, |Fy| (N), 1 mm clearance")
     for cpl in ("steel-5mm", "aluminium-3mm", "steel-2mm"):
         row = []
-        for rpm in (277.0, 415.0, 554.0):
+        for rpm in NOMINAL_SPEEDS_RPM:
             f = steady_state_cycle(rpm, 1.0, cpl).contact_force_N
             row.append(f"{np.abs(f[:, 0]).max():5.0f}, {np.abs(f[:, 1]).max():5.0f}")
         lines.append(f"{cpl:<14} " + "   ".join(row))

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from labrig.errors import ModelError, UsageError
+from labrig.rig import DEFAULT_SPEED_RPM
 
 from .kinematics import kinematics, rpm_to_rad_s
 from .kinetostatics import forces_from_kinematics, sign_changes
@@ -115,7 +116,7 @@ def _one_sign_margin(MA: np.ndarray, sign: int | None) -> tuple[np.ndarray, np.n
     return np.maximum(neg, pos), np.where(pos >= neg, 1.0, -1.0)
 
 
-def optimise_spring(mech: Mechanism, speed_rpm: float = 277, *, optimise_k_s0: bool = False, seed: int = 0,
+def optimise_spring(mech: Mechanism, speed_rpm: float = DEFAULT_SPEED_RPM, *, optimise_k_s0: bool = False, seed: int = 0,
                     n_angles: int = 360, margin_Nm: float = 0.1, sign: int | None = None, k: float | None = None,
                     s0: float | None = None, maxiter: int = 300, popsize: int = 20, tol: float = 1e-8,
                     penalty: float = 100.0, tension_only: bool = True,
@@ -190,7 +191,7 @@ def optimise_spring(mech: Mechanism, speed_rpm: float = 277, *, optimise_k_s0: b
                          speed_rpm=float(speed_rpm), n_angles=int(n_angles), nfev=nfev, message=str(res.message))
 
 
-def evaluate_spring(mech: Mechanism, spring: Spring | None, speed_rpm: float = 277, n_angles: int = 900) -> dict:
+def evaluate_spring(mech: Mechanism, spring: Spring | None, speed_rpm: float = DEFAULT_SPEED_RPM, n_angles: int = 900) -> dict:
     """Summary of one spring case (``None`` = no spring) at constant speed.
 
     Returns a dict with ``max_abs_input_torque_Nm``, ``moment_A_min_Nm``, ``moment_A_max_Nm``,

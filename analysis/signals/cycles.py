@@ -19,8 +19,8 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from labrig.errors import AnalysisError
+from labrig.rig import SAMPLE_PERIOD_S
 
-SAMPLE_PERIOD_S = 0.000244
 FS = 1.0 / SAMPLE_PERIOD_S  # 4098.36 Hz
 TWO_PI = 2.0 * np.pi
 

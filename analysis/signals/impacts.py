@@ -31,8 +31,9 @@ import numpy as np
 import pandas as pd
 from scipy import ndimage, signal
 
-from labrig.analysis.cycles import FS, TWO_PI, CrankAngle
+from labrig.analysis.signals.cycles import FS, TWO_PI, CrankAngle
 from labrig.errors import AnalysisError
+from labrig.rig import DEFAULT_SPEED_RPM
 
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4): MAD of a normal distribution -> standard deviation
 
@@ -785,7 +786,7 @@ class SyntheticAcceleration:
 
 def synthetic_acceleration(
     duration_s: float = 10.0,
-    speed_rpm: float = 277.0,
+    speed_rpm: float = DEFAULT_SPEED_RPM,
     *,
     fs: float = FS,
     clearance: bool = True,
@@ -833,7 +834,7 @@ def synthetic_acceleration(
     grid = np.linspace(0, TWO_PI, 2048, endpoint=False)
     ref_peak = np.abs((amp[:, None] * np.cos(h[:, None] * grid[None, :] + ph[:, None])).sum(axis=0)).max()
     # scale with the instantaneous speed^2 (inertial accelerations)
-    baseline = shape * (baseline_peak_277_m_s2 / ref_peak) * (speed / 277.0) ** 2
+    baseline = shape * (baseline_peak_277_m_s2 / ref_peak) * (speed / DEFAULT_SPEED_RPM) ** 2
     k_first = int(np.ceil(angle[0] / TWO_PI)) if n else 0
     k_last = int(np.floor(angle[-1] / TWO_PI)) if n else -1
     ks = np.arange(k_first, k_last + 1)

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from labrig.analysis.cycles import FS, CrankAngle, per_revolution_reduce
+from labrig.analysis.signals.cycles import FS, CrankAngle, per_revolution_reduce
 from labrig.errors import AnalysisError, UsageError
 
 BRIDGES = ("quarter", "half-axial", "half-bending", "full-bending")

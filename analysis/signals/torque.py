@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from labrig.analysis.cycles import FS, CrankAngle, clean_index_pulses, per_revolution_reduce
+from labrig.analysis.signals.cycles import FS, CrankAngle, clean_index_pulses, per_revolution_reduce
 from labrig.errors import AnalysisError, UsageError
+from labrig.rig import PULLEY_RATIO
 
-PULLEY_RATIO = 3.0
 
 
 def crank_torque_from_current(current_A: np.ndarray, *, kt_Nm_per_A: float, noload_current_A: float = 0.0,
