@@ -54,8 +54,7 @@ JOURNAL_RADIUS_M = 3.5e-3  # journal diameter 7 mm (thesis §3.3)
 (P_L1, P_L2, P_L3, P_L4, P_TH1, P_TH20, P_W2, P_M2, P_M3, P_M4, P_J2, P_J4, P_M3RG3, P_M4RG4, P_M2RG2,
  P_G, P_C, P_RJ, P_RS, P_MODEL, P_K, P_N, P_E, P_CMAX, P_DMAX, P_MU, P_VEPS, P_KS, P_S0, P_B3, P_B4,
  P_NM, P_RHOA, P_ZETA, P_EI, P_MQ, P_JA) = range(37)
-P_MINV = 40                       # (1+MAX_MODES)² entries, row-major
-P_S = P_MINV + (1 + MAX_MODES) ** 2
+P_S = 40
 P_H = P_S + MAX_MODES
 P_WK = P_H + MAX_MODES
 P_PK = P_WK + MAX_MODES
@@ -69,9 +68,13 @@ P_VOLT = P_DRIVE + 5              # supply voltage (V)
 P_MM = P_DRIVE + 6                # the coupler mass matrix itself, (1+MAX_MODES)², row-major
 P_SIZE = P_MM + (1 + MAX_MODES) ** 2
 
-N_AUX = 17
+N_AUX = 19
 (A_FX, A_FY, A_DELTA, A_DDOT, A_VT, A_FN, A_FT, A_T2, A_PD, A_PF, A_AL3, A_AL4, A_PAX, A_EX, A_EY, A_FEL,
- A_AL2) = range(N_AUX)
+ A_AL2, A_PM, A_PAXW) = range(N_AUX)
+#: quadrature states after the mechanical ones (4 + 2 n_modes): crank work, contact damping, friction, modal
+#: damping, work of the axial force on the bar's foreshortening (geometric stiffness); the drive's crank angle
+#: and speed follow them
+N_WORK = 5
 
 
 @njit(cache=True)
@@ -92,8 +95,8 @@ def _rhs(t, y, p, v0, dy, aux):
     k0 = 4 + 2 * nm
     drive = p[P_DRIVE] > 0.5
     if drive:
-        th2 = y[k0 + 3]
-        w2 = y[k0 + 4]
+        th2 = y[k0 + N_WORK]
+        w2 = y[k0 + N_WORK + 1]
     else:
         w2 = p[P_W2]
         th2 = p[P_TH20] + w2 * t
@@ -152,12 +155,29 @@ def _rhs(t, y, p, v0, dy, aux):
             fx = -fn * nx - ft * ny
             fy = -fn * ny + ft * nx
     gy = -p[P_G]
-    # spring between coupler point b3 and follower point b4 (force on the coupler)
+    n = 1 + nm
+    # modal sums: sum S_k q_k, sum S_k q'_k, Mq sum q_k², Mq sum q_k q'_k, deflection w(b3) at the spring point
+    ssq = 0.0
+    ssqd = 0.0
+    qq = 0.0
+    qqd = 0.0
+    wb3 = 0.0
+    for k in range(nm):
+        q = y[4 + k]
+        qd = y[4 + nm + k]
+        ssq += p[P_S + k] * q
+        ssqd += p[P_S + k] * qd
+        qq += q * q
+        qqd += q * qd
+        wb3 += p[P_PHIB3 + k] * q
+    qq *= p[P_MQ]
+    qqd *= p[P_MQ]
+    # spring between coupler point b3 (deflected by w(b3) along n3) and follower point b4 (force on the coupler)
     fsx = 0.0
     fsy = 0.0
     if p[P_KS] > 0.0:
-        sx = rcx + p[P_B4] * c4 - (rax + p[P_B3] * c3)
-        sy = rcy + p[P_B4] * s4 - (ray + p[P_B3] * s3)
+        sx = rcx + p[P_B4] * c4 - (rax + p[P_B3] * c3 - wb3 * s3)
+        sy = rcy + p[P_B4] * s4 - (ray + p[P_B3] * s3 + wb3 * c3)
         sl = math.sqrt(sx * sx + sy * sy)
         fs = p[P_KS] * (sl - p[P_S0])
         fsx = fs * sx / sl
@@ -165,20 +185,22 @@ def _rhs(t, y, p, v0, dy, aux):
     m3rg3 = p[P_M3RG3]
     aeffx = aax
     aeffy = aay - gy
-    # moment about A on the coupler
-    M3 = (_cross(L3 * c3, L3 * s3, fx, fy) + p[P_RJ] * ft + _cross(p[P_B3] * c3, p[P_B3] * s3, fsx, fsy)
-          - m3rg3 * _cross(c3, s3, aeffx, aeffy))
+    an = -aeffx * s3 + aeffy * c3           # n3·(a_A - g)
+    ae3 = aeffx * c3 + aeffy * s3           # e3·(a_A - g)
+    # theta3 row (Lagrange, chord frame): moment about A of the applied forces (the spring at its deflected
+    # point) - m3 rg3 n3·(a_A - g) + e3·(a_A - g) sum S q - 2 omega3 Mq sum q q'; (J_A + Mq sum q²) on alpha3
+    M3 = (_cross(L3 * c3, L3 * s3, fx, fy) + p[P_RJ] * ft
+          + _cross(p[P_B3] * c3 - wb3 * s3, p[P_B3] * s3 + wb3 * c3, fsx, fsy)
+          - m3rg3 * an + ssq * ae3 - 2.0 * w3 * qqd)
     # moment about C on the follower
     M4 = (-_cross(L4 * c4, L4 * s4, fx, fy) - p[P_RS] * ft - _cross(p[P_B4] * c4, p[P_B4] * s4, fsx, fsy)
           + p[P_M4RG4] * _cross(c4, s4, 0.0, gy))
     al4 = M4 / p[P_J4]
-    n = 1 + nm
     rhs = np.zeros(n + 1)
     rhs[0] = M3
     paxial = -(fx * c3 + fy * s3)          # compression of the coupler from the force at B
-    an = -aeffx * s3 + aeffy * c3           # n3·(a_A - g)
-    ae3 = aeffx * c3 + aeffy * s3           # e3·(a_A - g)
-    ssq = 0.0
+    pmodal = 0.0                           # power dissipated by the modal damping (W)
+    paxw = 0.0                             # power of the axial force on the bar's foreshortening (W)
     if nm > 0:
         fs_n = -fsx * s3 + fsy * c3
         mq = p[P_MQ]
@@ -186,42 +208,45 @@ def _rhs(t, y, p, v0, dy, aux):
             q = y[4 + k]
             qd = y[4 + nm + k]
             wk = p[P_WK + k]
-            ssq += p[P_S + k] * q
-            rhs[0] += p[P_S + k] * q * ae3
-            rhs[1 + k] = (-p[P_S + k] * an - mq * wk * wk * (1.0 - paxial / p[P_PK + k]) * q
-                          - 2.0 * p[P_ZETA] * wk * mq * qd + mq * w3 * w3 * q + p[P_PHIB3 + k] * fs_n)
+            cdamp = 2.0 * p[P_ZETA] * wk * mq
+            kgeo = mq * wk * wk / p[P_PK + k]      # = (L3/2)(k pi/L3)²: d/dq of the foreshortening ½∫w'² dx
+            rhs[1 + k] = (-p[P_S + k] * an - mq * wk * wk * q + kgeo * paxial * q - cdamp * qd
+                          + mq * w3 * w3 * q + p[P_PHIB3 + k] * fs_n)
+            pmodal += cdamp * qd * qd
+            paxw += kgeo * paxial * q * qd
+    # coupler mass matrix (theta3, q): constant part + Mq sum q² on theta3
+    A = np.zeros((n + 1, n + 1))
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = p[P_MM + i * (1 + MAX_MODES) + j]
+    A[0, 0] += qq
     acc = np.zeros(n + 1)
     al2 = 0.0
-    # pin force of the crank on the coupler at A without the alpha2, alpha3 and q'' parts
-    rA0x = p[P_M3] * aax - m3rg3 * w3 * w3 * c3 - fx - fsx
-    rA0y = p[P_M3] * aay - m3rg3 * w3 * w3 * s3 - fy - fsy - p[P_M3] * gy
+    # pin force of the crank on the coupler at A without the alpha2, alpha3 and q'' parts: the rate of the
+    # coupler's linear momentum m3 v_A + m3 rg3 omega3 n3 + sum S_k (q'_k n3 - q_k omega3 e3) minus the applied
+    # forces, i.e. m3 a_A - m3 rg3 omega3² e3 - 2 omega3 e3 sum S q' - omega3² n3 sum S q - F - F_s - m3 g
+    rA0x = (p[P_M3] * aax - m3rg3 * w3 * w3 * c3 - 2.0 * w3 * ssqd * c3 + w3 * w3 * ssq * s3 - fx - fsx)
+    rA0y = (p[P_M3] * aay - m3rg3 * w3 * w3 * s3 - 2.0 * w3 * ssqd * s3 - w3 * w3 * ssq * c3 - fy - fsy
+            - p[P_M3] * gy)
     tdrive = 0.0
     if drive:
         # unknowns (alpha3, q''_k, alpha2): coupler rows get the alpha2 part of a_A = a_A0 + alpha2 L2 n2
         wm = p[P_RATIO] * w2
         tdrive = p[P_RATIO] * p[P_KT] * (p[P_VOLT] - p[P_KT] * wm) / p[P_RES]
-        A = np.zeros((n + 1, n + 1))
-        for i in range(n):
-            for j in range(n):
-                A[i, j] = p[P_MM + i * (1 + MAX_MODES) + j]
-        e3n2 = c3 * c2 + s3 * s2            # e3 x n2 = e3·e2 = cos(th2 - th3); n3·n2 = cos(th3 - th2)
-        e2n3 = c2 * c3 + s2 * s3            # e2 x n3
-        e3dn2 = -c3 * s2 + s3 * c2          # e3·n2
-        A[0, n] = m3rg3 * L2 * e3n2 - L2 * e3dn2 * ssq
+        n2n3 = c3 * c2 + s3 * s2            # n2·n3 = e2·e3 = e2 x n3 = cos(th3 - th2)
+        n2e3 = -c3 * s2 + s3 * c2           # n2·e3 = e2 x e3 = sin(th3 - th2)
+        # symmetric coupling of alpha2 with alpha3 and q'' (kinetic energy cross terms)
+        A[0, n] = m3rg3 * L2 * n2n3 - L2 * n2e3 * ssq
+        A[n, 0] = A[0, n]
         for k in range(nm):
-            A[1 + k, n] = p[P_S + k] * L2 * e3n2
-            A[n, 1 + k] = L2 * e2n3 * p[P_S + k]
-        A[n, 0] = m3rg3 * L2 * e2n3
+            A[1 + k, n] = p[P_S + k] * L2 * n2n3
+            A[n, 1 + k] = A[1 + k, n]
         A[n, n] = p[P_JTOT] + p[P_M3] * L2 * L2
         rhs[n] = tdrive - _cross(L2 * c2, L2 * s2, rA0x, rA0y) + p[P_M2RG2] * _cross(c2, s2, 0.0, gy)
         _solve_small(A, rhs, acc, n + 1)
         al2 = acc[n]
     else:
-        for i in range(n):
-            sacc = 0.0
-            for j in range(n):
-                sacc += p[P_MINV + i * (1 + MAX_MODES) + j] * rhs[j]
-            acc[i] = sacc
+        _solve_small(A, rhs, acc, n)
     al3 = acc[0]
     dy[0] = w3
     dy[1] = w4
@@ -232,9 +257,10 @@ def _rhs(t, y, p, v0, dy, aux):
         dy[4 + k] = y[4 + nm + k]
         dy[4 + nm + k] = acc[1 + k]
         sq += p[P_S + k] * acc[1 + k]
-    # full pin force at A and the input torque at the crank
-    rAx = rA0x + p[P_M3] * al2 * (-L2 * s2) - m3rg3 * al3 * s3 - sq * s3
-    rAy = rA0y + p[P_M3] * al2 * (L2 * c2) + m3rg3 * al3 * c3 + sq * c3
+    # full pin force at A (+ m3 alpha2 L2 n2 + alpha3 (m3 rg3 n3 - e3 sum S q) + n3 sum S q'') and the input
+    # torque at the crank
+    rAx = rA0x + p[P_M3] * al2 * (-L2 * s2) + al3 * (-m3rg3 * s3 - ssq * c3) - sq * s3
+    rAy = rA0y + p[P_M3] * al2 * (L2 * c2) + al3 * (m3rg3 * c3 - ssq * s3) + sq * c3
     if drive:
         T2 = tdrive
     else:
@@ -244,9 +270,11 @@ def _rhs(t, y, p, v0, dy, aux):
     dy[k0] = T2 * w2
     dy[k0 + 1] = pd
     dy[k0 + 2] = pf
+    dy[k0 + 3] = pmodal
+    dy[k0 + 4] = paxw
     if drive:
-        dy[k0 + 3] = w2
-        dy[k0 + 4] = al2
+        dy[k0 + N_WORK] = w2
+        dy[k0 + N_WORK + 1] = al2
     aux[A_FX] = fx
     aux[A_FY] = fy
     aux[A_DELTA] = delta
@@ -264,6 +292,8 @@ def _rhs(t, y, p, v0, dy, aux):
     aux[A_EY] = ey
     aux[A_FEL] = fel
     aux[A_AL2] = al2
+    aux[A_PM] = pmodal
+    aux[A_PAXW] = paxw
 
 
 @njit(cache=True)
@@ -298,7 +328,7 @@ def _solve_small(A, b, x, n):
 def _penetration(t, y, p):
     L2 = p[P_L2]
     if p[P_DRIVE] > 0.5:
-        th2 = y[4 + 2 * int(p[P_NM]) + 3]
+        th2 = y[4 + 2 * int(p[P_NM]) + N_WORK]
     else:
         th2 = p[P_TH20] + p[P_W2] * t
     ex = L2 * math.cos(th2) + p[P_L3] * math.cos(y[0]) - p[P_L1] * math.cos(p[P_TH1]) - p[P_L4] * math.cos(y[1])
@@ -580,6 +610,8 @@ class ClearanceResult:
     work_crank_J: np.ndarray
     dissipated_damping_J: np.ndarray
     dissipated_friction_J: np.ndarray
+    dissipated_modal_J: np.ndarray
+    work_axial_J: np.ndarray
     energy_J: np.ndarray
     onset_t_s: np.ndarray
     onset_speed_m_s: np.ndarray
@@ -591,6 +623,26 @@ class ClearanceResult:
     mech: Mechanism
     joint: ClearanceJoint
     stats: dict
+
+    @property
+    def energy_residual_J(self) -> np.ndarray:
+        """Energy bookkeeping residual (J) at every output time: crank work + work of the axial force on the
+        bar's foreshortening - change of mechanical energy - the three dissipations (contact damping, friction,
+        modal damping). Zero up to the integration error."""
+        return (self.work_crank_J + self.work_axial_J - (self.energy_J - self.energy_J[0])
+                - self.dissipated_damping_J - self.dissipated_friction_J - self.dissipated_modal_J)
+
+    @property
+    def dissipated_J(self) -> np.ndarray:
+        """Total dissipated energy (J): contact damping + friction + modal damping."""
+        return self.dissipated_damping_J + self.dissipated_friction_J + self.dissipated_modal_J
+
+    @property
+    def energy_residual_fraction(self) -> float:
+        """Largest |energy residual| over the run as a fraction of the total dissipation at its end (-)."""
+        d = float(self.dissipated_J[-1])
+        r = float(np.max(np.abs(self.energy_residual_J)))
+        return r / d if d > 0 else (0.0 if r == 0 else math.inf)
 
     def follower_point_acceleration(self, distance_from_B: float = 0.020) -> np.ndarray:
         """Acceleration (N,2) in m/s² (ground frame) of the follower point at ``distance_from_B`` toward C."""
@@ -657,10 +709,8 @@ def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, t
             M[1 + k, 1 + k] = bm.modal_mass
         if np.linalg.eigvalsh(M).min() <= 0:
             raise ModelError("coupler mass matrix not positive definite: I3/m3 inconsistent with a uniform beam")
-    Minv = np.linalg.inv(M)
     for i in range(1 + n_modes):
         for j in range(1 + n_modes):
-            p[P_MINV + i * (1 + MAX_MODES) + j] = Minv[i, j]
             p[P_MM + i * (1 + MAX_MODES) + j] = M[i, j]
     if drive is not None:
         p[P_DRIVE] = 1.0
@@ -678,7 +728,7 @@ def rigid_initial_state(mech: Mechanism, speed_rpm: float, theta2_0: float = 0.0
     drive the crank angle and speed are appended (theta2_0, nominal speed)."""
     w2 = speed_rpm * 2 * math.pi / 60.0
     kin = kinematics(mech, theta2_0, w2)
-    y = np.zeros(4 + 2 * n_modes + 3 + (2 if drive else 0))
+    y = np.zeros(4 + 2 * n_modes + N_WORK + (2 if drive else 0))
     y[:4] = kin.theta3[0], kin.theta4[0], kin.omega3[0], kin.omega4[0]
     if drive:
         y[-2:] = theta2_0, w2
@@ -687,7 +737,7 @@ def rigid_initial_state(mech: Mechanism, speed_rpm: float, theta2_0: float = 0.0
 
 def _mechanical_energy(mech, p, T, Y, n_modes):
     if p[P_DRIVE] > 0.5:
-        th2, w2 = Y[:, 4 + 2 * n_modes + 3], Y[:, 4 + 2 * n_modes + 4]
+        th2, w2 = Y[:, 4 + 2 * n_modes + N_WORK], Y[:, 4 + 2 * n_modes + N_WORK + 1]
         j_crank = p[P_JTOT]
     else:
         w2 = p[P_W2]
@@ -718,7 +768,8 @@ def _mechanical_energy(mech, p, T, Y, n_modes):
         sp = mech.spring
         rC = mech.L1 * np.array([np.cos(mech.theta1), np.sin(mech.theta1)])
         rA = L2 * np.stack((np.cos(th2), np.sin(th2)), axis=1)
-        d = rC + sp.b4 * np.stack((np.cos(th4), np.sin(th4)), axis=1) - rA - sp.b3 * e3
+        wb3 = sum(p[P_PHIB3 + k] * Y[:, 4 + k] for k in range(n_modes)) if n_modes else 0.0
+        d = rC + sp.b4 * np.stack((np.cos(th4), np.sin(th4)), axis=1) - rA - sp.b3 * e3 - np.multiply(wb3, n3.T).T
         pe += 0.5 * sp.k * (np.linalg.norm(d, axis=1) - sp.s0) ** 2
     return ke, pe
 
@@ -760,7 +811,7 @@ def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = 277.0, d
     atol[2:4] = atol_rate
     atol[4:4 + n_modes] = atol_angle * mech.L3
     atol[4 + n_modes:4 + 2 * n_modes] = atol_rate * mech.L3
-    atol[4 + 2 * n_modes:4 + 2 * n_modes + 3] = atol_work
+    atol[4 + 2 * n_modes:4 + 2 * n_modes + N_WORK] = atol_work
     if drive is not None:
         atol[-2] = atol_angle
         atol[-1] = atol_rate
@@ -878,8 +929,8 @@ def _assemble(mech, joint, p, T, Y, V0, n_modes, ev_t, ev_v, ev_pk, ev_tpk, ev_e
               v_imp):
     aux = _postprocess(T, np.ascontiguousarray(Y), V0, p)
     if p[P_DRIVE] > 0.5:
-        theta2 = Y[:, 4 + 2 * n_modes + 3].copy()
-        omega2 = Y[:, 4 + 2 * n_modes + 4].copy()
+        theta2 = Y[:, 4 + 2 * n_modes + N_WORK].copy()
+        omega2 = Y[:, 4 + 2 * n_modes + N_WORK + 1].copy()
     else:
         theta2 = p[P_TH20] + p[P_W2] * T
         omega2 = np.full(T.size, p[P_W2])
@@ -911,6 +962,7 @@ def _assemble(mech, joint, p, T, Y, V0, n_modes, ev_t, ev_v, ev_pk, ev_tpk, ev_e
         phase=phase, input_torque_Nm=aux[:, A_T2], axial_compression_N=aux[:, A_PAX],
         modal_q=Y[:, 4:4 + n_modes], modal_qdot=Y[:, 4 + n_modes:4 + 2 * n_modes],
         work_crank_J=Y[:, k0], dissipated_damping_J=Y[:, k0 + 1], dissipated_friction_J=Y[:, k0 + 2],
+        dissipated_modal_J=Y[:, k0 + 3], work_axial_J=Y[:, k0 + 4],
         energy_J=ke + pe, onset_t_s=np.asarray(ev_t), onset_speed_m_s=np.asarray(ev_v),
         onset_peak_force_N=np.asarray(ev_pk), onset_peak_t_s=np.asarray(ev_tpk), onset_end_t_s=np.asarray(ev_end),
         onset_direction_rad=np.asarray(ev_phi), end_direction_rad=np.asarray(ev_phi_end),

@@ -58,6 +58,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
     r_sensor = mech.L4 - SENSOR_DISTANCE_M
     modes = beam_modes(mech.coupler, mech.L3, N_MODES) if mech.coupler is not None else None
     impacts_t = np.zeros(0)
+    energy_residual = None      # ideal joints dissipate nothing: there is no dissipation to measure it against
     if clearance_mm == 0:
         kin = kinematics(mech, w2 * t, w2)
         from labrig.analysis.flexible import ideal_joint_strain
@@ -106,6 +107,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
             "phase": res.phase[at],
         }
         impacts_t = impact_events(res)[1]
+        energy_residual = res.energy_residual_fraction
         model = (f"clearance joint ({res.stats.get('method')}, rig contact law, friction {joint.law.friction}), "
                  f"{N_MODES} coupler modes; accel box-car + 0.4 fs anti-alias like the DAQ")
     specs = [ChannelSpec(name=name, physical_name=phys, units=units, scale=scale, offset=0.0, raw_dtype="int32",
@@ -134,8 +136,11 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = 277.0, clea
                "peak_accel_m_s2": float(np.abs(values["accel"]).max()),
                "peak_contact_force_N": float(np.hypot(values["contact_force_x"], values["contact_force_y"]).max()),
                "peak_abs_strain_microstrain": float(np.abs(values["strain"]).max()),
-               "impacts": int(len(impacts_t))}
+               "impacts": int(len(impacts_t)),
+               # max |crank work + axial work - change of mechanical energy - dissipation| / dissipation
+               "energy_residual_fraction": energy_residual}
     if echo:
         echo(f"{output}: {n} samples of {model}; peak accel {summary['peak_accel_m_s2']:.0f} m/s^2, "
-             f"peak contact force {summary['peak_contact_force_N']:.0f} N, {summary['impacts']} impacts")
+             f"peak contact force {summary['peak_contact_force_N']:.0f} N, {summary['impacts']} impacts"
+             + ("" if energy_residual is None else f", energy residual {energy_residual:.1e} of the dissipation"))
     return summary

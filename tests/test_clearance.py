@@ -195,8 +195,15 @@ def test_cycle_clearance():
     assert np.all((cyc.impact_angles_rad >= 0) & (cyc.impact_angles_rad < 2 * np.pi))
     assert cyc.impact_peak_force_N.size == cyc.impact_angles_rad.size
     assert np.max(np.abs(cyc.follower_accel_m_s2)) > 2 * np.max(np.abs(ideal.follower_accel_m_s2))
-    # the mean drive torque must supply the dissipation: mean power > 0
-    assert np.mean(cyc.input_torque_Nm) > np.mean(ideal.input_torque_Nm)
+    # the drive supplies the dissipation: over a settled revolution the crank work equals what the contact,
+    # friction and modal damping dissipate (the mechanical energy repeats). Checked on the work integrals: the
+    # torque sampled on the 0.1 deg grid cannot show it, impact spikes of ~50 us fall between its points.
+    T = _rev(277)
+    res = simulate(MECH, ClearanceJoint(0.5e-3, law=rig_contact_law()), 277, 4 * T, t_out=np.array([3 * T, 4 * T]),
+                   n_modes=cyc.params["n_modes"])
+    work, diss = np.diff(res.work_crank_J)[0], np.diff(res.dissipated_J)[0]
+    assert work > 0 and abs(np.diff(res.energy_J)[0]) < 1e-2 * diss
+    assert work == pytest.approx(diss, rel=1e-2)
     assert cyc.params["radial_clearance_m"] == pytest.approx(0.5e-3)
     assert steady_state_cycle(277, 1.0, "steel-5mm") is cyc
 

@@ -111,3 +111,84 @@ def test_geometric_stiffness_changes_strain():
     without = ideal_joint_strain(mech, 554.0, geometric_stiffness=False)
     assert not np.allclose(with_p.strain_top_microstrain, without.strain_top_microstrain)
     assert with_p.floquet_max < 1.0
+
+
+# ------------------------------------------------- flexible coupler with the clearance joint (energy, pin force)
+from labrig.analysis.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
+from labrig.analysis.contact import rig_contact_law  # noqa: E402
+
+
+@pytest.mark.parametrize("drive", [False, True], ids=["constant-speed", "dc-motor"])
+@pytest.mark.parametrize("name", list(COUPLERS))
+def test_energy_balance_closes_for_every_coupler(name, drive):
+    # crank work + axial work = change of mechanical energy + contact damping + friction + modal damping,
+    # with 2 bending modes, gravity on, 1 mm clearance at 415 rpm (impacts every revolution)
+    mech = default_mechanism(name, g=9.81)
+    res = simulate(mech, ClearanceJoint(0.5e-3, law=rig_contact_law()), 415, 0.3, n_modes=2,
+                   drive=Drive() if drive else None)
+    D = res.dissipated_J[-1]
+    assert res.dissipated_damping_J[-1] > 0.05 * D and res.dissipated_friction_J[-1] > 0.3 * D   # impacts, sliding
+    assert res.dissipated_modal_J[-1] > 0.03 * D                     # the modes take part
+    assert res.energy_residual_fraction <= 1e-3
+    # not vacuous: leaving the modal damping out of the account breaks it
+    assert np.max(np.abs(res.energy_residual_J + res.dissipated_modal_J)) > 1e-2 * D
+    if drive:
+        speed = res.omega2 * 60 / (2 * math.pi)
+        assert np.ptp(speed) > 0.5 and abs(speed[res.t_s > 0.15].mean() - 415) < 5
+
+
+def test_energy_balance_with_spring_on_a_flexible_coupler():
+    # the spring acts at its attachment point deflected by the bending modes (w(b3) n3)
+    mech = default_mechanism("steel-2mm", b3=0.19, b4=0.128)
+    res = simulate(mech, ClearanceJoint(0.5e-3, law=rig_contact_law()), 415, 0.3, n_modes=3)
+    assert res.energy_residual_fraction <= 1e-3
+
+
+def _coupler_momentum(res, mech, modes):
+    """Linear momentum of the deformed coupler (kg m/s), from the outputs: m3 v_A + m3 rg3 ω3 n3
+    + Σ S_k (q'_k n3 - q_k ω3 e3)."""
+    th2, w2, th3, w3 = res.theta2, res.omega2, res.theta3, res.omega3
+    vA = mech.L2 * w2[:, None] * np.stack((-np.sin(th2), np.cos(th2)), axis=1)
+    e3 = np.stack((np.cos(th3), np.sin(th3)), axis=1)
+    n3 = np.stack((-np.sin(th3), np.cos(th3)), axis=1)
+    sq = res.modal_q @ modes.S
+    sqd = res.modal_qdot @ modes.S
+    return mech.m3 * vA + (mech.m3 * mech.rg3 * w3 + sqd)[:, None] * n3 - (sq * w3)[:, None] * e3
+
+
+@pytest.mark.parametrize("name", list(COUPLERS))
+def test_input_torque_is_the_rate_of_the_deformed_coupler_momentum(name):
+    # independent of the model's pin-force formula: R_A = dp/dt - F_contact - m3 g from a central difference
+    # of the momentum of the deformed coupler, T2 = r_A x R_A (+ crank gravity moment, here g = 0), except in the
+    # few samples of each impact
+    mech = default_mechanism(name)
+    dt = 1e-5
+    t = np.arange(0.0, 0.25, dt)
+    res = simulate(mech, ClearanceJoint(0.5e-3, law=rig_contact_law()), 415, t[-1], t_out=t, n_modes=2)
+    modes = beam_modes(mech.coupler, mech.L3, 2)
+    p = _coupler_momentum(res, mech, modes)
+    rA = mech.L2 * np.stack((np.cos(res.theta2), np.sin(res.theta2)), axis=1)[2:-2]
+
+    def torque_fd(step):        # central difference over ±step samples
+        RA = (p[2 + step:p.shape[0] - 2 + step] - p[2 - step:p.shape[0] - 2 - step]) / (2 * step * dt) \
+            - res.contact_force_N[2:-2]
+        return rA[:, 0] * RA[:, 1] - rA[:, 1] * RA[:, 0]
+
+    T2_fd, T2_fd2 = torque_fd(1), torque_fd(2)
+    T2 = res.input_torque_Nm[2:-2]
+    scale = np.abs(T2).max()
+    # where the difference quotient is accurate (its own error, (D_2h - D_h)/3, below 1e-4 of the scale):
+    # everywhere but the few samples of each impact
+    ok = (np.abs(T2_fd2 - T2_fd) / 3 < 1e-4 * scale) & (t[2:-2] > 0.05)
+    assert ok.sum() > 0.9 * (t[2:-2] > 0.05).sum()
+    rms = np.sqrt(np.mean((T2_fd[ok] - T2[ok]) ** 2))
+    assert rms < 5e-4 * np.abs(T2[ok]).max()
+    # the modal momentum terms matter: the force without them (−α3 e3 ΣSq − 2ω3 e3 ΣSq' − ω3² n3 ΣSq) misses
+    sl = slice(2, -2)
+    th3, w3 = res.theta3[sl], res.omega3[sl]
+    e3 = np.stack((np.cos(th3), np.sin(th3)), axis=1)
+    n3 = np.stack((-np.sin(th3), np.cos(th3)), axis=1)
+    sq, sqd = (res.modal_q @ modes.S)[sl], (res.modal_qdot @ modes.S)[sl]
+    missing = -(res.alpha3[sl] * sq + 2 * w3 * sqd)[:, None] * e3 - (w3**2 * sq)[:, None] * n3
+    T2_old = T2 - (rA[:, 0] * missing[:, 1] - rA[:, 1] * missing[:, 0])
+    assert np.sqrt(np.mean((T2_fd[ok] - T2_old[ok]) ** 2)) > 10 * rms

@@ -57,6 +57,7 @@ def test_model_simulate_cli(tmp_path):
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
     assert data["n_samples"] == round(0.3 / 0.000244) and data["peak_accel_m_s2"] > 0
+    assert 0 <= data["energy_residual_fraction"] <= 1e-3
     again = runner.invoke(app, ["model", "simulate", "--duration", "0.3", "--output", str(out)])
     assert again.exit_code != 0 and "already exists" in again.stderr
     bad = runner.invoke(app, ["model", "simulate", "--coupler", "balsa", "--output", str(tmp_path / "x.h5")])
