@@ -9,9 +9,10 @@ of freedom theta3, theta4, equivalent to the journal-centre eccentricity e = B3 
 (thesis §3.3, eq. 18: contact when |e| > c). Optionally the coupler carries ``n_modes`` pinned-pinned
 bending modes q_k in its chord frame (analysis/flexible.py), which adds modal coupling to the chord rotation.
 
-    [J_A  H^T ] [theta3'']   [ M_A - m3 rg3 e3 x (a_A - g) + e3·(a_A - g) sum_k S_k q_k                     ]
-    [H   Mq I ] [  q''    ] = [ -S_k n3·(a_A - g) - Mq w_k²(1 - P/P_k) q_k - 2 zeta w_k Mq q_k'
-                                + Mq omega3² q_k + phi_k(b3) n3·F_s                                         ]
+    [J_A + Mq sum q²  H^T ] [theta3'']   [ M_A - m3 rg3 e3 x (a_A - g) + e3·(a_A - g) sum_k S_k q_k
+    [H               Mq I ] [  q''    ] = [     - 2 omega3 Mq sum_k q_k q_k'                                     ]
+                                           [ -S_k n3·(a_A - g) - Mq w_k²(1 - P/P_k) q_k - 2 zeta w_k Mq q_k'
+                                             + Mq omega3² q_k + phi_k(b3) n3·F_s                               ]
     J_C theta4'' = M_C
 
 with J_A = I3 + m3 rg3², J_C = I4 + m4 rg4², M_A / M_C the moments of the contact force (applied at the contact
@@ -20,9 +21,14 @@ point on the journal / on the sleeve), spring and gravity, S_k = ∫ρA φ_k, H_
 Contact (analysis/contact.py): penetration delta = |e| - c, normal n = e/|e| from the sleeve centre to the
 journal centre, delta' = (v_B3 - v_B4)·n; the force on the journal is F = -F_n n + F_t t (t = k x n), with
 F_t the regularised Coulomb friction on the slip speed v_t = (v_B3 - v_B4)·t + omega3 R_j - omega4 R_s.
-Power balance (exact for the rigid coupler): T2 omega2 = dE/dt + P_damping + P_friction with
-P_damping = (F_n - K delta^n) delta' >= 0 and P_friction = -F_t v_t >= 0; the three works are integrated as
-extra (quadrature) states.
+Pin force at A (the rate of the deformed coupler's momentum minus the applied forces):
+R_A = m3 a_A + m3 rg3 (alpha3 n3 - omega3² e3) + n3 sum S_k q_k'' - alpha3 e3 sum S_k q_k
+- 2 omega3 e3 sum S_k q_k' - omega3² n3 sum S_k q_k - F - F_s - m3 g; it gives the input torque and, with the
+drive, the crank row of the (theta3, q, theta2) system (symmetric mass matrix).
+Power balance: T2 omega2 + P_axial = dE/dt + P_damping + P_friction + P_modal with
+P_damping = (F_n - K delta^n) delta' >= 0, P_friction = -F_t v_t >= 0, P_modal = sum 2 zeta w_k Mq q_k'² >= 0 and
+P_axial = P sum (L3/2)(k pi/L3)² q_k q_k' (the axial force on the bar's foreshortening, which the chord geometry
+leaves out); the five works are integrated as extra (quadrature) states (N_WORK).
 
 Integrators
 -----------
