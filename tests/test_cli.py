@@ -114,7 +114,7 @@ def test_info_on_a_live_session(tmp_path):
     import time
 
     out = tmp_path / "live.h5"
-    proc = subprocess.Popen([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "4", "-o", str(out),
+    proc = subprocess.Popen([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "8", "-o", str(out),
                              "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 20

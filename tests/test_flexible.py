@@ -114,8 +114,8 @@ def test_geometric_stiffness_changes_strain():
 
 
 # ------------------------------------------------- flexible coupler with the clearance joint (energy, pin force)
-from labrig.analysis.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
-from labrig.analysis.contact import rig_contact_law  # noqa: E402
+from labrig.analysis.model.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
+from labrig.analysis.model.contact import rig_contact_law  # noqa: E402
 
 
 @pytest.mark.parametrize("drive", [False, True], ids=["constant-speed", "dc-motor"])
