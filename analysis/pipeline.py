@@ -31,7 +31,6 @@ This module never imports ``labrig.drivers``.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTa
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
+from labrig._json import to_jsonable
 from labrig.errors import AnalysisError, LabrigError, UsageError
 
 #: defaults of the drive (the simulator's ``MotorDrive``: MAGMOTOR C/S 40 Z2 500, pulley 3:1)
@@ -157,24 +157,6 @@ def _rev_matrices(signals: dict[str, np.ndarray], crank: CrankAngle, n_bins: int
     return {k: np.interp(targets, crank.angle_rad, x).reshape(shape) for k, x in signals.items()}
 
 
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.generic):
-        return _jsonable(obj.item())
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, pd.DataFrame):
-        return _jsonable(obj.to_dict(orient="list"))
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
-
-
 def _rails(spec) -> tuple[float, float] | None:
     """Physical values of the lowest and highest raw count of a channel (None for float raw types)."""
     try:
@@ -284,7 +266,7 @@ class SessionAnalysis:
             "params": {**{k: v for k, v in asdict(self.params).items() if k != "impacts"},
                        "impacts": asdict(self.params.impacts)},
         }
-        return _jsonable(out)
+        return to_jsonable(out)
 
     def to_json(self, **kw) -> str:
         return json.dumps(self.as_dict(), **kw)

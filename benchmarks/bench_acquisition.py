@@ -398,7 +398,7 @@ def _print_top(stats: pstats.Stats, title: str, top: int = 22) -> None:
     print(f"   {title}: profiled total {total:.2f} s of CPU (all threads; cProfile overhead included)")
     print(f"   {'own %':>6} {'own s':>7} {'cum s':>7} {'calls':>8}  function")
     rows = sorted(entries.items(), key=lambda kv: kv[1][2], reverse=True)[:top]
-    for (file, line, func), (cc, nc, tt, ct, _) in rows:
+    for (file, line, func), (_cc, nc, tt, ct, _) in rows:
         where = f"{Path(file).parent.name}/{Path(file).name}:{line}" if file != "~" else "builtin"
         print(f"   {100 * tt / total:6.1f} {tt:7.3f} {ct:7.3f} {nc:8d}  {func}  [{where}]")
 

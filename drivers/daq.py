@@ -6,6 +6,7 @@ opened with :func:`open_port`. The driver speaks :mod:`labrig.drivers.protocol`.
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from typing import Any
@@ -15,7 +16,9 @@ import serial
 import labrig.drivers  # noqa: F401  (registers sim://)
 from labrig.drivers import protocol
 from labrig.drivers.sensors import Sensor, sensors_from_identification
-from labrig.errors import DeviceError, DisconnectedError, ProtocolError, UsageError
+from labrig.errors import DeviceError, DisconnectedError, LabrigError, ProtocolError, UsageError
+
+log = logging.getLogger(__name__)
 
 DEFAULT_READ_TIMEOUT_S = 0.05
 STREAM_BATCH_S = 0.25  # while streaming, let frames collect: ~4 decodes/s instead of one per frame (CPU)
@@ -36,6 +39,8 @@ def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_REA
         raise UsageError("no port given: pass --port URL (see `labrig ports`) or --simulate")
     try:
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
+    except LabrigError:  # a bad option of a labrig URL (sim://, replay://): the user's input, not the cable
+        raise
     except (serial.SerialException, ValueError, OSError) as exc:
         raise DeviceError(f"cannot open port {url!r}: {exc}; check the cable and the name (`labrig ports` lists ports)") from None
 
@@ -110,6 +115,8 @@ class DaqDevice:
         reply.pop("ok", None)
         self.identification = reply
         self.sensors = sensors_from_identification(reply["channels"])
+        log.debug("%s: %s %s, %d channels, sample period %s ns", self.url, reply.get("model", "device"),
+                 reply.get("serial", ""), len(reply["channels"]), reply["sample_period_ns"])
         return reply
 
     def start(self) -> int:
@@ -120,6 +127,7 @@ class DaqDevice:
         self._pending.clear()
         first = int(self.command({"cmd": "start"}).get("first_sample", 0))
         self._streaming = True
+        log.debug("%s: streaming from device sample %d", self.url, first)
         return first
 
     def interrupt(self) -> None:

@@ -12,7 +12,7 @@ import time
 from serial.serialutil import PortNotOpenError, SerialBase, SerialException
 
 from labrig.drivers.simulator import SimConfig, SimulatedDaq
-from labrig.errors import DisconnectedError, LabrigError
+from labrig.errors import DisconnectedError
 
 
 class Serial(SerialBase):
@@ -43,10 +43,7 @@ class Serial(SerialBase):
             raise SerialException("Port is already open.")
         if self._port is None:
             raise SerialException("Port must be configured before it can be used.")
-        try:
-            self.device = self._make_device(self.port)
-        except LabrigError as exc:
-            raise SerialException(str(exc)) from exc
+        self.device = self._make_device(self.port)  # a LabrigError (a bad option: UsageError) goes to the caller
         self.is_open = True
         if getattr(self.device.config, "rate", "real") == "max" and self.AHEAD_BYTES > 0:
             self._producer = threading.Thread(target=self._produce_ahead, name="labrig-sim-device", daemon=True)

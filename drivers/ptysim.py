@@ -6,6 +6,7 @@ closes the pty, like an unplugged cable) or until ``duration_s``.
 """
 from __future__ import annotations
 
+import logging
 import array
 import errno
 import fcntl
@@ -18,6 +19,8 @@ import tty
 from typing import Callable
 
 from labrig.drivers.simulator import SimConfig, SimulatedDaq
+
+log = logging.getLogger(__name__)
 
 MAX_BACKLOG_BYTES = 1 << 20  # a real device's output FIFO; beyond it the oldest data is lost
 
@@ -64,7 +67,7 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
                 # at rate=max the device waits for the reader instead of overflowing its FIFO
                 if config.rate != "max" or len(backlog) < MAX_BACKLOG_BYTES // 16:
                     backlog += device.produce()
-            except Exception:  # disconnect_after reached: behave like an unplugged cable
+            except Exception:  # noqa: BLE001 - disconnect_after reached: behave like an unplugged cable
                 break
             if device.disconnected:
                 _drain(master, backlog, timeout_s=1.0)
@@ -84,6 +87,7 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
         os.close(slave)
         if disconnected:
             print("disconnected", flush=True)  # lets a test time how fast the reader notices
+            log.debug("simulated device on %s disconnected (disconnect_after)", path)
     return device.sent_samples
 
 

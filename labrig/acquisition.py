@@ -254,7 +254,7 @@ class Acquisition:
             "coupler_material": getattr(coupler, "material", ""),
             "coupler_thickness_mm": 1000 * getattr(coupler, "thickness_m", float("nan")),
             "clearance_mm": cfg.clearance_mm, "nominal_speed_rpm": cfg.speed_rpm,
-            "pulley_ratio": next((getattr(x, "pulley_ratio") for group in sensors for x in group.values()
+            "pulley_ratio": next((x.pulley_ratio for group in sensors for x in group.values()
                                   if hasattr(x, "pulley_ratio")), PULLEY_RATIO),
             "flywheel_kg_m2": 0.026,
             "mechanism_overrides": cfg.mechanism,

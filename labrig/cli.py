@@ -2,10 +2,11 @@
 
 Errors are one line on stderr naming the problem and what to do; exit code 2 for bad usage or
 input, 1 for runtime failures; ``--debug`` (anywhere on the line) shows the traceback instead.
+``--quiet``/``-q`` and ``--verbose``/``-v`` (anywhere on the line, for every command) set how much labrig
+tells on stderr (see :mod:`labrig.log`).
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import traceback
@@ -16,7 +17,9 @@ import typer
 from typer.core import TyperGroup
 
 from labrig import __version__
+from labrig._json import dumps
 from labrig.errors import LabrigError, UsageError
+from labrig.log import configure as configure_logging
 from labrig.rig import DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
 
 
@@ -26,7 +29,10 @@ class LabrigGroup(TyperGroup):
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):  # noqa: D102
         args = list(sys.argv[1:] if args is None else args)
         debug = "--debug" in args or os.environ.get("LABRIG_DEBUG") == "1"
-        args = [a for a in args if a != "--debug"]
+        head, sep, tail = (args[: args.index("--")], ["--"], args[args.index("--") + 1:]) if "--" in args else (args, [], [])
+        level = 1 if any(a in ("--verbose", "-v") for a in head) else -1 if any(a in ("--quiet", "-q") for a in head) else 0
+        args = [a for a in head if a not in ("--debug", "--verbose", "-v", "--quiet", "-q")] + sep + tail
+        configure_logging(level)
         try:
             rv = super().main(args=args, prog_name="labrig", complete_var=complete_var,
                               standalone_mode=False, **extra)
@@ -51,7 +57,7 @@ class LabrigGroup(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("labrig: interrupted", err=True)
             sys.exit(130)
-        except Exception as exc:  # a bug: still one line, but say how to get the traceback
+        except Exception as exc:  # noqa: BLE001 - a bug: still one line, but say how to get the traceback
             if debug:
                 traceback.print_exc()
             else:
@@ -73,31 +79,23 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version."),
-          debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors.")) -> None:
+          debug: bool = typer.Option(False, "--debug", help="Show tracebacks on errors."),
+          verbose: bool = typer.Option(False, "--verbose", "-v", help="Tell more on stderr (any command, anywhere on the line)."),
+          quiet: bool = typer.Option(False, "--quiet", "-q", help="Only warnings and errors on stderr (any command).")) -> None:
     """labrig — record, analyse and model the four-bar clearance-joint rig."""
 
 
 def _echo_json(data: Any) -> None:
-    typer.echo(json.dumps(data, indent=2, default=_json_default))
-
-
-def _json_default(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+    typer.echo(dumps(data, indent=2, sort_keys=False))
 
 
 class _ProgressLine:
     """One live status line on stderr (only when stderr is a terminal, or when forced)."""
 
     def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
+        from labrig import log
+
+        self.enabled = enabled and log.verbosity >= 0  # --quiet silences the progress line too
 
     def __call__(self, p) -> None:
         if not self.enabled:

@@ -7,12 +7,12 @@ Mounted by :mod:`labrig.cli`: ``analyze_app`` as the ``analyze`` group (commands
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import List, Optional
 
 import typer
 
+from labrig._json import dumps
 from labrig.errors import UsageError
 
 PLOT_SUFFIXES = (".png", ".svg", ".pdf")
@@ -32,7 +32,7 @@ def _check_plot(path: Optional[Path]) -> None:
 
 
 def _echo_json(data) -> None:
-    typer.echo(json.dumps(data, indent=2, allow_nan=False))
+    typer.echo(dumps(data, indent=2, sort_keys=False))
 
 
 def _analyse(file: Path, chunk_samples: int):
@@ -94,9 +94,8 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
     if as_json:
         out = {"path": d["path"], "conditions": d["conditions"], **d["strain"],
                "per_revolution": {k: v for k, v in st["per_revolution"].to_dict(orient="list").items()}}
-        from labrig.analysis.pipeline import _jsonable
 
-        _echo_json(_jsonable(out))
+        _echo_json((out))
         return
     b = st["bridge"] or {}
     typer.echo(f"{file}: strain from {st['source']} ({b.get('type')}), {len(st['per_revolution'])} revolutions")
@@ -145,9 +144,8 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
             if fn(analyses, path=target) is not None:
                 written.append(target)
     if as_json:
-        from labrig.analysis.pipeline import _jsonable
 
-        _echo_json(_jsonable({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written]}))
+        _echo_json(({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written]}))
         return
     typer.echo(df.drop(columns=["path"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for p in written:

@@ -80,7 +80,7 @@ class RigConfig:
 
     def validate(self) -> "RigConfig":
         """Check the conditions (ConfigError naming :attr:`source`); returns self."""
-        self.conditions
+        _ = self.conditions
         return self
 
 

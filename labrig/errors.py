@@ -12,8 +12,12 @@ class LabrigError(Exception):
     exit_code = 1
 
 
-class UsageError(LabrigError):
-    """Bad option, bad config file, unknown coupler... (CLI exit code 2)."""
+class UsageError(LabrigError, ValueError):
+    """Bad option, bad config file, unknown coupler... (CLI exit code 2).
+
+    Also a :class:`ValueError` (as pyserial's errors for bad arguments are), so that code written against
+    the standard library's conventions catches it.
+    """
 
     exit_code = 2
 

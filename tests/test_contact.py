@@ -102,7 +102,7 @@ def test_friction_regularised_coulomb():
 
 def test_unknown_model_rejected():
     with pytest.raises(ValueError):
-        ContactLaw(model="bogus").model_id
+        _ = ContactLaw(model="bogus").model_id
 
 
 def test_rig_contact_law_is_the_bare_law_with_dry_friction():

@@ -41,7 +41,9 @@ def test_modal_constants_by_quadrature():
     bm = beam_modes(c, L3, 4)
     rhoA = bar_mass_per_length(c)
     for k in range(1, 5):
-        phi = lambda x, k=k: math.sin(k * math.pi * x / L3)
+        def phi(x, k=k):
+            return math.sin(k * math.pi * x / L3)
+
         assert bm.S[k - 1] == pytest.approx(quad(lambda x: rhoA * phi(x), 0, L3)[0], abs=1e-12)
         assert bm.H[k - 1] == pytest.approx(quad(lambda x: rhoA * x * phi(x), 0, L3)[0], abs=1e-12)
         assert bm.modal_mass == pytest.approx(quad(lambda x: rhoA * phi(x) ** 2, 0, L3)[0])

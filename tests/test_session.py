@@ -67,7 +67,7 @@ def write_session(path: Path, n_blocks: int = 20, block: int = 257, **kw) -> Ses
                       transport_urls=["sim://accel", "sim://tach"], simulated=True,
                       devices={"accel": {"model": "sim", "serial": "A1"}}, **kw)
     with w:
-        for k in range(n_blocks):
+        for _ in range(n_blocks):
             w.append(w.n_samples, expected_raw(w.n_samples, block))
     return w
 
@@ -567,7 +567,7 @@ def test_disk_full_injected_in_journal(tmp_path):
     w.journal.before_write = quota
     n_ok = 0
     with pytest.raises(DiskFullError) as ei:
-        for k in range(1000):
+        for _ in range(1000):
             w.append(w.n_samples, expected_raw(w.n_samples, 1000))
             n_ok = w.n_samples
     msg = str(ei.value)
@@ -653,7 +653,7 @@ def fill_until_full(path: Path, journal: bool, reserve_bytes: int) -> tuple[int,
     w.reserve_bytes = reserve_bytes
     n_ok = 0
     try:
-        for k in range(1000):
+        for _ in range(1000):
             w.append(w.n_samples, expected_raw(w.n_samples, 4096))
             n_ok = w.n_samples
     except DiskFullError as exc:

@@ -80,7 +80,7 @@ class _open_retry:
 
     def __enter__(self) -> h5py.File:
         last: Exception | None = None
-        for i in range(self.attempts):
+        for _ in range(self.attempts):
             try:
                 self.f = h5py.File(self.path, self.mode, libver=_LIBVER)
                 return self.f
@@ -93,8 +93,8 @@ class _open_retry:
         try:
             self.f = h5py.File(self.path, self.mode, libver=_LIBVER, locking=False)
             return self.f
-        except Exception:
-            raise last  # type: ignore[misc]
+        except Exception:  # noqa: BLE001 - the locking error is the one to report
+            raise last from None  # type: ignore[misc]
 
     def __exit__(self, *exc) -> None:
         if self.f is not None:

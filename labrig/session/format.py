@@ -11,12 +11,10 @@ from typing import Any
 import h5py
 import numpy as np
 
+from labrig._json import dumps
+
 FORMAT_NAME = "labrig-session"
-
-
 FORMAT_VERSION = 1
-
-
 STATUSES = ("recording", "complete", "interrupted", "failed")
 
 
@@ -64,18 +62,8 @@ def _utc_now_iso() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 
 
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON-serialisable: {type(obj).__name__}")
-
-
 def _dumps(obj: Any) -> str:
-    return json.dumps(obj, default=_json_default, sort_keys=True)
+    return dumps(obj)
 
 
 def _attr_value(value: Any) -> Any:

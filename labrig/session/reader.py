@@ -82,7 +82,7 @@ class SessionReader:
             raise self._fail("not an HDF5 file (not a labrig session)")
         f = None
         last: Exception | None = None
-        for attempt in range(40):
+        for _attempt in range(40):
             f, last = _open_for_read(p)
             if f is not None:
                 break

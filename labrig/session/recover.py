@@ -1,6 +1,7 @@
 """recover (rebuild a session from its journal) and recalibrate (change a channel's scale/offset)."""
 from __future__ import annotations
 
+import logging
 import json
 import os
 import struct
@@ -27,6 +28,8 @@ from .format import (
 from .journal import _BLOCK_HEAD, _GAP_HEAD, _read_journal, _unpack_truth
 from .lock import _writer_alive
 from .reader import SessionReader, _open_for_read
+
+log = logging.getLogger(__name__)
 
 
 def _file_opens(path: Path) -> tuple[bool, str | None]:
@@ -180,6 +183,7 @@ def recover(path: str | os.PathLike) -> dict:
     jpath.unlink()
     lock_path(path).unlink(missing_ok=True)
     _fsync_dir(path)
+    log.info("%s: %d samples recovered from %s", path, n, recovered_from)
     return {"path": str(path), "n_samples": n, "status": "interrupted", "recovered_from": recovered_from,
             "discarded_tail_bytes": tail}
 

@@ -202,7 +202,7 @@ class SessionWriter:
         try:
             if self._file is not None:
                 self._file.close()
-        except Exception:
+        except Exception:  # noqa: BLE001 - best effort while cleaning up a failed start
             pass
         if self.journal is not None:
             self.journal.close()
@@ -625,5 +625,5 @@ class SessionWriter:
         else:
             try:
                 self.close("failed", f"{exc_type.__name__}: {_one_line(exc)}")
-            except Exception:
-                pass  # the original exception is the one to report
+            except Exception:  # noqa: BLE001 - the original exception is the one to report
+                pass
