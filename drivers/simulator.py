@@ -21,6 +21,7 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+from scipy.integrate import cumulative_trapezoid
 
 from labrig.drivers import protocol
 from labrig.drivers.sensors import (
@@ -187,10 +188,10 @@ class RigSignals:
         inertia = d.flywheel_kg_m2 + d.motor_inertia_kg_m2 * d.pulley_ratio**2
         omega0 = self.config.speed * 2 * np.pi / 60
         # ½Jω² = ½Jω0² + ∫(T_mean − T_load)dθ : the flywheel absorbs the load torque's fluctuation
-        work = _cumtrapz(torque.mean() - torque, theta)
+        work = cumulative_trapezoid(torque.mean() - torque, theta, initial=0.0)
         work -= work.mean()
         omega = np.sqrt(np.maximum(omega0**2 + 2 * work / inertia, (0.2 * omega0) ** 2))
-        t = _cumtrapz(1.0 / omega, theta)
+        t = cumulative_trapezoid(1.0 / omega, theta, initial=0.0)
         return theta, t, float(t[-1])
 
     @cached_property
@@ -405,12 +406,6 @@ def _kernels():
 @functools.cache
 def _normal_table() -> np.ndarray:
     return _kernels().normal_quantile_table()
-
-
-def _cumtrapz(y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    out = np.zeros_like(x, dtype=np.float64)
-    out[1:] = np.cumsum(0.5 * (y[1:] + y[:-1]) * np.diff(x))
-    return out
 
 
 class SimulatedDaq:
