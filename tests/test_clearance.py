@@ -1,15 +1,15 @@
-"""Clearance-joint dynamics (analysis/clearance.py) and the steady-state cycle (analysis/response.py)."""
+"""Clearance-joint dynamics (analysis/model/clearance.py) and the steady-state cycle (analysis/model/response.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from labrig.analysis.clearance import ClearanceJoint, Drive, impact_events, simulate
-from labrig.analysis.contact import ContactLaw, rig_contact_law
-from labrig.analysis.kinematics import kinematics
-from labrig.analysis.kinetostatics import kinetostatics, predicted_impact_angles
-from labrig.analysis.mechanism import default_mechanism
-from labrig.analysis.response import steady_state_cycle
+from labrig.analysis.model.clearance import ClearanceJoint, Drive, impact_events, simulate
+from labrig.analysis.model.contact import ContactLaw, rig_contact_law
+from labrig.analysis.model.kinematics import kinematics
+from labrig.analysis.model.kinetostatics import kinetostatics, predicted_impact_angles
+from labrig.analysis.model.mechanism import default_mechanism
+from labrig.analysis.model.response import steady_state_cycle
 from labrig.errors import UsageError
 
 MECH = default_mechanism("steel-5mm")
@@ -195,8 +195,15 @@ def test_cycle_clearance():
     assert np.all((cyc.impact_angles_rad >= 0) & (cyc.impact_angles_rad < 2 * np.pi))
     assert cyc.impact_peak_force_N.size == cyc.impact_angles_rad.size
     assert np.max(np.abs(cyc.follower_accel_m_s2)) > 2 * np.max(np.abs(ideal.follower_accel_m_s2))
-    # the mean drive torque must supply the dissipation: mean power > 0
-    assert np.mean(cyc.input_torque_Nm) > np.mean(ideal.input_torque_Nm)
+    # the drive supplies the dissipation: over a settled revolution the crank work equals what the contact,
+    # friction and modal damping dissipate (the mechanical energy repeats). Checked on the work integrals: the
+    # torque sampled on the 0.1 deg grid cannot show it, impact spikes of ~50 us fall between its points.
+    T = _rev(277)
+    res = simulate(MECH, ClearanceJoint(0.5e-3, law=rig_contact_law()), 277, 4 * T, t_out=np.array([3 * T, 4 * T]),
+                   n_modes=cyc.params["n_modes"])
+    work, diss = np.diff(res.work_crank_J)[0], np.diff(res.dissipated_J)[0]
+    assert work > 0 and abs(np.diff(res.energy_J)[0]) < 1e-2 * diss
+    assert work == pytest.approx(diss, rel=1e-2)
     assert cyc.params["radial_clearance_m"] == pytest.approx(0.5e-3)
     assert steady_state_cycle(277, 1.0, "steel-5mm") is cyc
 
@@ -341,8 +348,8 @@ def test_slow_moment_reversal_is_a_sliding_transfer():
 
 
 def test_rig_law_calibration_and_validation():
-    from labrig.analysis.contact import RIG_FRICTION, hertz_stiffness_eq21
-    from labrig.analysis.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
+    from labrig.analysis.model.contact import RIG_FRICTION, hertz_stiffness_eq21
+    from labrig.analysis.model.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
 
     assert steady_state_cycle(277, 1.0).params["friction"] == RIG_FRICTION
     # eq. 21 is the rig law's stiffness
@@ -369,7 +376,7 @@ def test_rig_law_calibration_and_validation():
 def test_calibrated_peak_is_converged_in_the_tolerances():
     # the calibration target (recorded peak at 277 rpm / 1 mm, rig law) changes < 0.1 % when the local error
     # tolerances are halved or the step limit quartered; the same box-car + DAQ processing as steady_state_cycle
-    from labrig.analysis.response import SAMPLE_PERIOD_S, daq_view
+    from labrig.analysis.model.response import SAMPLE_PERIOD_S, daq_view
 
     rpm, T = 277.0, _rev(277.0)
     grid = np.arange(3600) * 2 * np.pi / 3600
