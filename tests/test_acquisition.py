@@ -325,7 +325,7 @@ def test_simulated_device_speaks_the_protocol_with_an_injected_clock():
     assert sum(len(b.samples) for b in got.blocks) == 409 // 32 * 32
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT])
 def test_signal_stop_leaves_a_closed_session(tmp_path, sig):
     out = tmp_path / "sig.h5"
     proc = subprocess.Popen([PY, "-m", "labrig", "acquire", "--simulate", "--duration", "30", "--output", str(out), "--no-progress"],
@@ -339,9 +339,11 @@ def test_signal_stop_leaves_a_closed_session(tmp_path, sig):
     assert proc.returncode != 0
     with open_session(out) as s:
         assert s.status == "interrupted", err
-        assert "SIG" in s.status_reason
+        assert sig.name in s.status_reason
         assert s.n_samples > 0.3 / 0.000244
-    assert not Path(str(out) + ".lock").exists()
+        expected = RigSignals(SimConfig(seed=1)).counts(0, s.n_samples)
+        np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"], expected[:, 0])
+    assert not Path(str(out) + ".lock").exists() and not Path(str(out) + ".journal").exists()
 
 
 def test_disk_full_during_acquisition_is_one_error_and_keeps_the_data(tiny_fs):

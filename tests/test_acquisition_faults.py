@@ -1,10 +1,9 @@
 """Acquisition against misbehaving devices (issue 9): a config's ports, a silent or garbage-sending
 device (watchdog), counter resets and jumps, a start reply that disagrees with the first frame,
-frames of the wrong width, a slow device, an exception anywhere, corrupt-frame accounting, and the
-stop signals. The devices are tests/fakedevice.py on real ptys; sessions are real HDF5 files."""
+frames of the wrong width, a slow device, an exception anywhere, corrupt-frame accounting (the stop
+signals: tests/test_acquisition.py::test_signal_stop_leaves_a_closed_session). The devices are tests/fakedevice.py on real ptys; sessions are real HDF5 files."""
 from __future__ import annotations
 
-import signal
 import subprocess
 import sys
 import threading
@@ -240,25 +239,3 @@ def test_corrupt_frames_match_the_frames_lost(tmp_path, rate, n):
     # here, counts near 32768 have a 0x80 byte) or hits a delimiter (two frames, one corrupt piece)
     assert lost_frames > 20
     assert abs(result.corrupt_frames - lost_frames) <= 0.05 * lost_frames + 2
-
-
-# --- 9: stop signals ------------------------------------------------------------------------------
-@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGQUIT])
-def test_hangup_and_quit_close_the_session_like_sigterm(tmp_path, sig):
-    out = tmp_path / "sig.h5"
-    proc = subprocess.Popen([PY, "-m", "labrig", "acquire", "--simulate", "--duration", "30", "--output", str(out),
-                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline and not Path(str(out) + ".journal").exists():
-        time.sleep(0.05)
-    time.sleep(0.7)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=20)
-    assert proc.returncode == 1, err
-    with open_session(out) as s:
-        assert s.status == "interrupted", err
-        assert sig.name in s.status_reason
-        assert s.n_samples > 0.3 * FS
-        np.testing.assert_array_equal(s.read(["accel"], raw=True)["accel"],
-                                      RigSignals(SimConfig(seed=1)).counts(0, s.n_samples)[:, 0])
-    assert not Path(str(out) + ".lock").exists() and not Path(str(out) + ".journal").exists()
