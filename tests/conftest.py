@@ -45,3 +45,36 @@ def dead_accelerometer_device(url: str):
     cfg = SimConfig.from_url(url)
     port.device = SimulatedDaq(cfg, source=Unplugged(cfg))
     return DaqDevice(port, url=url)
+
+
+# --- firmware (tests/test_firmware*.py) ---------------------------------------------------------
+
+FIRMWARE_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "firmware")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--port", action="store", default=None, metavar="PORT",
+                     help="serial port of a real labrig DAQ board (e.g. /dev/ttyACM0, /dev/ttyUSB0): runs the "
+                          "opt-in hardware tests of tests/test_firmware_device.py (skipped without it)")
+
+
+@pytest.fixture(scope="session")
+def firmware_host(tmp_path_factory):
+    """The firmware's host build (``make -C firmware host``) in a temporary directory.
+
+    Returns a dict with the paths of ``labrig-fw-host`` (the DAQ on a pty) and ``lr-codec``.
+    Without gcc or make the tests skip on a developer's machine but fail in CI (``CI=true``), where
+    the firmware must be built and checked.
+    """
+    missing = [tool for tool in ("gcc", "make") if shutil.which(tool) is None]
+    if missing:
+        message = f"firmware tests need {' and '.join(missing)} (apt-get install gcc make)"
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(message + " — required in CI")
+        pytest.skip(message)
+    out = tmp_path_factory.mktemp("firmware-build")
+    res = subprocess.run(["make", "-C", FIRMWARE_DIR, "host", f"BUILD={out}", "CC=gcc"],
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        pytest.fail(f"the firmware's host build failed:\n{res.stdout}\n{res.stderr}")
+    return {"host": str(out / "labrig-fw-host"), "codec": str(out / "lr-codec")}
