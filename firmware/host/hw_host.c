@@ -232,13 +232,15 @@ int main(int argc, char **argv)
         } else if (!strcmp(a, "--counter-start")) {
             counter_start = (uint32_t)parse_ul("--counter-start", argv[++i], 0xFFFFFFFFul);
         } else if (!strcmp(a, "--stall")) {
-            char *colon = strchr(argv[++i], ':');
-            if (!colon || n_stalls == MAX_STALLS) {
+            char tick_text[24];
+            const char *colon = strchr(argv[++i], ':');
+            if (!colon || n_stalls == MAX_STALLS || (size_t)(colon - argv[i]) >= sizeof tick_text) {
                 fprintf(stderr, "labrig-fw-host: --stall takes TICK:LEN (at most %d of them)\n", MAX_STALLS);
                 return 2;
             }
-            *colon = 0;
-            stalls[n_stalls].at = (uint32_t)parse_ul("--stall TICK", argv[i], 0xFFFFFFFFul);
+            memcpy(tick_text, argv[i], (size_t)(colon - argv[i]));
+            tick_text[colon - argv[i]] = 0;
+            stalls[n_stalls].at = (uint32_t)parse_ul("--stall TICK", tick_text, 0xFFFFFFFFul);
             stalls[n_stalls].len = (uint32_t)parse_ul("--stall LEN", colon + 1, 0xFFFFFFFFul);
             ++n_stalls;
         } else if (!strcmp(a, "--log")) {
