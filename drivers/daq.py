@@ -37,6 +37,8 @@ def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_REA
     try:
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
     except (serial.SerialException, ValueError, OSError) as exc:
+        if isinstance(exc.__cause__, UsageError):  # a bad sim:// / replay:// option: the input's fault (exit 2)
+            raise exc.__cause__ from None
         raise DeviceError(f"cannot open port {url!r}: {exc}; check the cable and the name (`labrig ports` lists ports)") from None
 
 

@@ -2,7 +2,7 @@
 
 Three layers:
 
-* :class:`SimConfig` — what to simulate (speed, clearance, coupler, seed, pacing, faults); parsed from
+* :class:`SimConfig` — what to simulate (the :class:`~labrig.rig.Conditions`, seed, pacing, faults); parsed from
   ``sim://rig?speed=277&clearance=1.0&coupler=steel-5mm&seed=1&rate=max``.
 * :class:`RigSignals` — deterministic signals as a pure function of the sample index: the same
   index range always yields the same counts (noise comes from a counter-based generator), so the
@@ -16,7 +16,7 @@ import functools
 import math
 import time
 import urllib.parse
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any
 
@@ -30,10 +30,9 @@ from labrig.drivers.sensors import (
     StrainBridgeAmplifier,
     Tachometer,
 )
-from labrig.analysis.model.mechanism import COUPLERS
 from labrig.analysis.model.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
-from labrig.rig import (DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A,
+from labrig.rig import (NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown, MOTOR_NO_LOAD_CURRENT_A,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
                         SAMPLE_PERIOD_S)
 
@@ -60,21 +59,26 @@ class MotorDrive:
     current_bandwidth_Hz: float = 60.0
 
 
+#: sim:// query keys of the conditions (the transport's short names) -> :class:`Conditions` fields
+URL_CONDITION_KEYS: dict[str, str] = {"speed": "speed_rpm", "clearance": "clearance_mm", "coupler": "coupler"}
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Parameters of a simulated rig (the query string of a ``sim://`` URL).
 
-    speed : nominal crank speed (rpm); clearance : diametral clearance of joint B (mm; 0, 0.5, 1.0);
-    coupler : coupler bar name; seed : noise seed; rate : ``"real"`` (pace at 4098 Hz) or ``"max"``;
-    noise : add sensor noise; corrupt : probability per byte of a bit flip; drop : probability per
-    byte of losing it; stall_after / stall : stop sending for ``stall`` s after ``stall_after`` s of
-    device time (the samples of the stall are lost); disconnect_after : close the port after this
-    many seconds of device time; frame : samples per data frame; serial : device serial number.
+    conditions : the test conditions (:class:`labrig.rig.Conditions`: speed, clearance, coupler; the URL
+    writes them as ``speed``, ``clearance``, ``coupler``); seed : noise seed; rate : ``"real"`` (pace at
+    4098 Hz) or ``"max"``; noise : add sensor noise; corrupt : probability per byte of a bit flip; drop :
+    probability per byte of losing it; stall_after / stall : stop sending for ``stall`` s after
+    ``stall_after`` s of device time (the samples of the stall are lost); disconnect_after : close the
+    port after this many seconds of device time; frame : samples per data frame; serial : device serial
+    number; stream : the stream id in the frames.
+
+    The conditions are validated by :class:`Conditions` alone; the other options here (UsageError, exit 2).
     """
 
-    speed: float = DEFAULT_SPEED_RPM
-    clearance: float = DEFAULT_CLEARANCE_MM
-    coupler: str = DEFAULT_COUPLER
+    conditions: Conditions = NOMINAL_CONDITIONS
     seed: int = 1
     rate: str = "real"
     noise: bool = True
@@ -88,41 +92,61 @@ class SimConfig:
     stream: int = 0
 
     def __post_init__(self) -> None:
-        if not (self.speed > 0 and math.isfinite(self.speed)):
-            raise UsageError(f"simulated speed must be a positive number of rpm, got {self.speed}")
-        if self.clearance < 0 or self.clearance > 2.0:
-            raise UsageError(f"simulated clearance must be between 0 and 2 mm (diametral), got {self.clearance}")
-        if self.coupler not in COUPLERS:
-            raise UsageError(f"unknown coupler {self.coupler!r}; choose one of {', '.join(COUPLERS)}")
+        if not isinstance(self.conditions, Conditions) or not self.conditions.known:
+            raise UsageError(f"a simulated rig needs known conditions (labrig.rig.Conditions), got {self.conditions!r}")
         if self.rate not in ("real", "max"):
-            raise UsageError(f"rate must be 'real' or 'max', got {self.rate!r}")
+            raise UsageError(f"rate must be 'real' or 'max', got {shown(self.rate)}")
+        check_number(self.seed, "seed", 0, 2**63 - 1, integer=True)
         for name in ("corrupt", "drop"):
-            if not 0.0 <= getattr(self, name) < 1.0:
-                raise UsageError(f"{name} is a probability per byte in [0, 1), got {getattr(self, name)}")
-        if not 1 <= self.frame <= 4096:
-            raise UsageError(f"frame (samples per data frame) must be 1..4096, got {self.frame}")
+            check_number(getattr(self, name), name, 0.0, 1.0, hi_open=True, unit="probability per byte")
+        for name in ("stall_after", "disconnect_after"):
+            if getattr(self, name) is not None:
+                check_number(getattr(self, name), name, 0.0, MAX_DEVICE_TIME_S, unit="s of device time")
+        check_number(self.stall, "stall", 0.0, MAX_DEVICE_TIME_S, unit="s")
+        check_number(self.frame, "frame (samples per data frame)", 1, 4096, integer=True)
+        check_number(self.stream, "stream", 0, 255, integer=True)
 
     @classmethod
     def from_url(cls, url: str) -> "SimConfig":
-        """Parse ``sim://rig?speed=277&clearance=1.0&...``; UsageError names a bad option."""
+        """Parse ``sim://rig?speed=277&clearance=1.0&...``; UsageError (exit 2) names a bad option."""
         parts = urllib.parse.urlsplit(url)
         if parts.scheme != "sim":
-            raise UsageError(f"not a simulator URL (expected sim://rig?...): {url!r}")
-        types = {f.name: f.type for f in fields(cls)}
+            raise UsageError(f"not a simulator URL (expected sim://rig?...): {clip(url)!r}")
+        types = {f.name: f.type for f in fields(cls) if f.name != "conditions"}
+        known = [*URL_CONDITION_KEYS, *types]
         values: dict[str, Any] = {}
-        for key, vals in urllib.parse.parse_qs(parts.query, keep_blank_values=True).items():
-            if key not in types:
-                raise UsageError(f"unknown simulator option {key!r} in {url!r}; known: {', '.join(types)}")
-            values[key] = _parse_value(key, vals[-1], str(types[key]))
-        return cls(**values)
+        texts: dict[str, str] = {}
+        try:
+            query = urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=bool(parts.query))
+        except ValueError:
+            raise UsageError(f"{clip(url)!r}: the options must be key=value pairs joined by &; known: {', '.join(known)}") from None
+        for key, vals in query.items():
+            if key in URL_CONDITION_KEYS:
+                texts[URL_CONDITION_KEYS[key]] = vals[-1]
+            elif key in types:
+                values[key] = _parse_value(key, vals[-1], str(types[key]))
+            else:
+                raise UsageError(f"unknown simulator option {shown(key)} in {clip(url)!r}; known: {', '.join(known)}")
+        return cls(conditions=Conditions.from_text(where=clip(url), **texts), **values)
+
+    def query(self) -> dict[str, Any]:
+        """The options as the URL names them: ``speed``, ``clearance``, ``coupler`` and the device options."""
+        conditions = {key: getattr(self.conditions, name) for key, name in URL_CONDITION_KEYS.items()}
+        return {**conditions, **{f.name: getattr(self, f.name) for f in fields(self) if f.name != "conditions"}}
 
     def to_url(self) -> str:
-        default = SimConfig()
-        query = {k: v for k, v in asdict(self).items() if v != getattr(default, k) or k in ("speed", "clearance", "coupler", "seed")}
+        """The ``sim://`` URL of this configuration (the conditions always, other options when not default)."""
+        default = SimConfig().query()
+        query = {k: v for k, v in self.query().items() if v != default[k] or k in (*URL_CONDITION_KEYS, "seed")}
         return "sim://rig?" + urllib.parse.urlencode({k: _format_value(v) for k, v in query.items()})
 
-    def physics_key(self) -> tuple:
-        return (float(self.speed), float(self.clearance), self.coupler)
+    def physics_key(self) -> Conditions:
+        """What the physics depends on: the conditions."""
+        return self.conditions
+
+
+#: longest stall / disconnect time a simulator URL may ask for (s of device time: a year)
+MAX_DEVICE_TIME_S: float = 365 * 86400.0
 
 
 def _parse_value(key: str, text: str, type_name: str) -> Any:
@@ -139,7 +163,7 @@ def _parse_value(key: str, text: str, type_name: str) -> Any:
             return int(text)
         return text
     except ValueError:
-        raise UsageError(f"simulator option {key}={text!r} is not a valid {type_name}") from None
+        raise UsageError(f"simulator option {key}={shown(text)} is not a valid {type_name}") from None
 
 
 def _format_value(v: Any) -> str:
@@ -175,7 +199,7 @@ class RigSignals:
     def cycle(self):
         from labrig.analysis.model.response import steady_state_cycle
 
-        return steady_state_cycle(self.config.speed, self.config.clearance, self.config.coupler)
+        return steady_state_cycle(self.config.conditions)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -185,7 +209,7 @@ class RigSignals:
         torque = np.append(c.input_torque_Nm, c.input_torque_Nm[0])
         d = self.drive
         inertia = d.flywheel_kg_m2 + d.motor_inertia_kg_m2 * d.pulley_ratio**2
-        omega0 = self.config.speed * 2 * np.pi / 60
+        omega0 = self.config.conditions.crank_rad_s
         # ½Jω² = ½Jω0² + ∫(T_mean − T_load)dθ : the flywheel absorbs the load torque's fluctuation
         work = _cumtrapz(torque.mean() - torque, theta)
         work -= work.mean()
@@ -269,7 +293,7 @@ class RigSignals:
 
     @property
     def _pulse_angle_rad(self) -> float:
-        return self.INDEX_PULSE_S * self.config.speed * 2 * np.pi / 60
+        return self.INDEX_PULSE_S * self.config.conditions.crank_rad_s
 
     def physical(self, first: int, n: int) -> dict[str, np.ndarray]:
         """Noise-free physical values of samples ``first .. first+n-1`` (keys :attr:`COLUMNS` and ``index``).
@@ -391,7 +415,7 @@ class RigSignals:
             "protocol": protocol.PROTOCOL_VERSION,
             "sample_period_ns": SAMPLE_PERIOD_NS,
             "channels": channels,
-            "simulation": {"url": self.config.to_url(), **asdict(self.config)},
+            "simulation": {"url": self.config.to_url(), **self.config.query()},
         }
 
 

@@ -20,21 +20,28 @@ import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 import numpy as np
 
 import labrig
-from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, check_conditions, load_config
+from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, load_config
 from labrig.drivers.daq import DaqDevice, open_port
 from labrig.drivers.sensors import PULLEY_RATIO, DigitalChannel, Sensor, sensors_from_identification, warn_health
 from labrig.errors import ConfigError, DeviceError, DiskFullError, LabrigError, UsageError
+from labrig.rig import Conditions, check_number
 from labrig.session import ChannelSpec, SessionWriter
+
+if TYPE_CHECKING:
+    from labrig.drivers.simulator import SimConfig
 
 QUEUE_BLOCKS = 1024
 PROGRESS_INTERVAL_S = 0.25
 FLUSH_INTERVAL_S = 0.9  # journal fsync + HDF5 flush: the power-loss window and the live-reader lag (a SIGKILL loses nothing written)
 HEALTH_CHECK_SAMPLES = 1024
+#: longest recording one call may ask for: 30 days (10.6 G samples, ~110 GB for the 5 standard channels)
+MAX_DURATION_S = 30 * 86400.0
+MAX_SAMPLES = int(MAX_DURATION_S / SAMPLE_PERIOD_S)
 #: per-sample truth arrays for the first minute (246k samples, ~5 MB; the simulator regenerates any other
 #: range exactly from /truth's sim_url); impact truth always covers the whole session
 MAX_TRUTH_SAMPLES = 60 * 4098
@@ -154,9 +161,21 @@ class _Aligner:
         return out, valid.all(axis=0)
 
 
-def default_session_path(output_dir: str | Path, speed_rpm: float, clearance_mm: float, coupler: str) -> Path:
+def default_session_path(output_dir: str | Path, conditions: Conditions) -> Path:
+    """``<output_dir>/<UTC time>_<conditions>.h5`` (e.g. ``..._415rpm_0.5mm_aluminium-4mm.h5``)."""
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S%fZ")
-    return Path(output_dir) / f"{stamp}_{speed_rpm:g}rpm_{clearance_mm:g}mm_{coupler}.h5"
+    return Path(output_dir) / f"{stamp}_{conditions.label()}.h5"
+
+
+def samples_of_duration(duration_s: Any, where: str = "--duration") -> int:
+    """Samples in ``duration_s`` seconds of the rig's clock; UsageError (exit 2) unless
+    0 < duration <= :data:`MAX_DURATION_S` and finite.
+
+    >>> samples_of_duration(1.0)
+    4098
+    """
+    check_number(duration_s, "duration", 0.0, MAX_DURATION_S, lo_open=True, unit="s", where=where)
+    return max(1, int(round(duration_s / SAMPLE_PERIOD_S)))
 
 
 class Acquisition:
@@ -170,12 +189,18 @@ class Acquisition:
     config : rig configuration (conditions, mechanism, calibration overrides, operator)
     progress : optional callback receiving :class:`Progress`
     handle_signals : stop cleanly on SIGTERM (only from the main thread)
+    sim_config : the :class:`~labrig.drivers.simulator.SimConfig` of the one simulated device, if the caller
+        made it (its ground truth is then computed from it, not from the URL in the device's reply)
+
+    The session records ``config.conditions`` for a simulated device, and for a real one only the
+    conditions the configuration states (:attr:`RigConfig.stated`); the others are stored as unknown
+    (JSON ``null``, no flat attribute) with a warning.
     """
 
     def __init__(self, devices: DaqDevice | Sequence[DaqDevice], output: str | Path, *,
                  n_samples: int | None = None, config: RigConfig | None = None,
                  progress: Callable[[Progress], None] | None = None, handle_signals: bool = True,
-                 queue_blocks: int = QUEUE_BLOCKS) -> None:
+                 queue_blocks: int = QUEUE_BLOCKS, sim_config: "SimConfig | None" = None) -> None:
         self.devices = [devices] if isinstance(devices, DaqDevice) else list(devices)
         if not self.devices:
             raise UsageError("an acquisition needs at least one stream")
@@ -184,6 +209,8 @@ class Acquisition:
         self.output = Path(output)
         self.n_target = n_samples
         self.config = config or RigConfig()
+        self.sim_config = sim_config
+        self.recorded_conditions = self.config.conditions
         self.progress = progress
         self.handle_signals = handle_signals
         self.queue: queue.Queue = queue.Queue(maxsize=queue_blocks)
@@ -244,21 +271,24 @@ class Acquisition:
         from labrig.analysis.model.mechanism import default_mechanism
 
         cfg = self.config
+        cond = self.recorded_conditions
         mech = default_mechanism(cfg.coupler, **cfg.mechanism)
         coupler = mech.coupler
         rig = {
             "L1_m": mech.L1, "L2_m": mech.L2, "L3_m": mech.L3, "L4_m": mech.L4,
             "m2_kg": mech.m2, "m3_kg": mech.m3, "m4_kg": mech.m4,
             "I2_kg_m2": mech.I2, "I3_kg_m2": mech.I3, "I4_kg_m2": mech.I4,
-            "coupler": cfg.coupler,
+            "coupler": cond.coupler,
             "coupler_material": getattr(coupler, "material", ""),
             "coupler_thickness_mm": 1000 * getattr(coupler, "thickness_m", float("nan")),
-            "clearance_mm": cfg.clearance_mm, "nominal_speed_rpm": cfg.speed_rpm,
+            "clearance_mm": cond.clearance_mm, "nominal_speed_rpm": cond.speed_rpm,
             "pulley_ratio": next((getattr(x, "pulley_ratio") for group in sensors for x in group.values()
                                   if hasattr(x, "pulley_ratio")), PULLEY_RATIO),
             "flywheel_kg_m2": 0.026,
             "mechanism_overrides": cfg.mechanism,
         }
+        if cond.coupler is None:  # the masses and inertias above are those of the nominal coupler
+            rig["coupler_assumed_for_masses"] = cfg.coupler
         return rig
 
     # --- run ------------------------------------------------------------------------------
@@ -268,10 +298,16 @@ class Acquisition:
         idents = {f"stream{i}": dev.identification for i, dev in enumerate(self.devices)}
         simulated = all("simulation" in (dev.identification or {}) for dev in self.devices)
         cfg = self.config
+        self.recorded_conditions = self._conditions_to_record(simulated)
+        if not self.recorded_conditions.known:
+            missing = [k for k, v in self.recorded_conditions.as_dict().items() if v is None]
+            self.warnings.append(f"no {', '.join(missing)} given for {', '.join(d.url for d in self.devices)}: "
+                                 "recorded as unknown (the analysis uses the measured crank speed); "
+                                 "give --speed/--clearance/--coupler or correct it later with `labrig annotate`")
         self.output.parent.mkdir(parents=True, exist_ok=True)
         writer = SessionWriter(
             self.output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=self._metadata(sensors),
-            conditions={"speed_rpm": cfg.speed_rpm, "clearance_mm": cfg.clearance_mm, "coupler": cfg.coupler},
+            conditions=self.recorded_conditions,
             operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
             simulated=simulated, devices=idents, flush_interval_s=FLUSH_INTERVAL_S,
         )
@@ -440,14 +476,39 @@ class Acquisition:
             self.warnings.extend(problems)
             warn_health(problems)
 
+    def _device_sim_config(self) -> "SimConfig | None":
+        """The SimConfig of the one simulated device (the caller's, else parsed once from its reply), or None."""
+        if len(self.devices) != 1 or "simulation" not in (self.devices[0].identification or {}):
+            return None
+        if self.sim_config is None:  # a simulator in another process (simulate-device on a pty): its reply says
+            from labrig.drivers.simulator import SimConfig
+
+            self.sim_config = SimConfig.from_url(self.devices[0].identification["simulation"]["url"])
+        return self.sim_config
+
+    def _conditions_to_record(self, simulated: bool) -> Conditions:
+        """The stated conditions; unstated ones from the simulated device that plays them, else unknown."""
+        cfg = self.config
+        sim = self._device_sim_config()
+        if sim is None:
+            return cfg.conditions if simulated else cfg.recorded_conditions
+        stated = {k: v for k, v in cfg.conditions.as_dict().items() if k in cfg.stated}
+        played = sim.conditions.as_dict()
+        differ = [f"{k} {v} (the device plays {played[k]})" for k, v in stated.items() if v != played[k]]
+        if differ:
+            self.warnings.append(f"stated conditions differ from the simulated device's: {', '.join(differ)}; "
+                                 "the stated ones are recorded")
+        return Conditions(**{**played, **stated})
+
     def _prepare_truth(self) -> threading.Thread | None:
         """Build the simulator's model for the ground truth in the background while recording
         (the device may run in another process), so closing the session stays quick."""
-        if len(self.devices) != 1 or "simulation" not in (self.devices[0].identification or {}):
+        sim = self._device_sim_config()  # the caller's (in-process sim://): the reply's URL is not parsed again
+        if sim is None:
             return None
-        from labrig.drivers.simulator import RigSignals, SimConfig
+        from labrig.drivers.simulator import RigSignals
 
-        signals = self._truth_signals = RigSignals(SimConfig.from_url(self.devices[0].identification["simulation"]["url"]))
+        signals = self._truth_signals = RigSignals(sim)
         self._sample_truth = None
         n_per_sample = MAX_TRUTH_SAMPLES if self.n_target is None else min(self.n_target, MAX_TRUTH_SAMPLES)
 
@@ -488,43 +549,43 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     ----------
     port : serial port(s) or URL(s); None with ``simulate=True`` uses a simulated rig
     simulate : use the built-in simulated DAQ (``sim://rig?...``) for the given conditions
-    speed_rpm, clearance_mm, coupler : rig conditions (defaults: 277 rpm, 1.0 mm, steel-5mm, or the config's)
+    speed_rpm, clearance_mm, coupler : rig conditions, numbers or typed text (default: the config's; a
+        simulated rig plays the nominal ones for those not given, a real port records them as unknown);
+        the config passed in is not modified
     duration_s / n_samples : when to stop (default 1.0 s = 4098 samples); give at most one
     output : session file (default: ``sessions/<UTC time>_<conditions>.h5``)
     config : RigConfig or a TOML path
     seed, rate, sim_options : simulator noise seed, pacing (``"real"``/``"max"``) and extra sim:// options
     """
     cfg = config if isinstance(config, RigConfig) else load_config(config)
-    cfg.speed_rpm = cfg.speed_rpm if speed_rpm is None else speed_rpm
-    cfg.clearance_mm = cfg.clearance_mm if clearance_mm is None else clearance_mm
-    cfg.coupler = cfg.coupler if coupler is None else coupler
-    cfg.operator = cfg.operator if operator is None else operator
-    cfg.notes = cfg.notes if notes is None else notes
-    check_conditions(cfg.speed_rpm, cfg.clearance_mm, cfg.coupler)
+    cfg = cfg.with_conditions(where="options", speed_rpm=speed_rpm, clearance_mm=clearance_mm, coupler=coupler)
+    cfg = cfg.with_(operator=cfg.operator if operator is None else operator, notes=cfg.notes if notes is None else notes)
     if duration_s is not None and n_samples is not None:
         raise UsageError("give either a duration or a number of samples, not both")
     if duration_s is not None:
-        if not duration_s > 0:
-            raise UsageError(f"duration must be positive seconds, got {duration_s}")
-        n_samples = int(round(duration_s / SAMPLE_PERIOD_S))
+        n_samples = samples_of_duration(duration_s)
     elif n_samples is None:
-        n_samples = int(round(DEFAULT_DURATION_S / SAMPLE_PERIOD_S))
+        n_samples = samples_of_duration(DEFAULT_DURATION_S)
+    else:
+        n_samples = check_number(n_samples, "number of samples", 1, MAX_SAMPLES, integer=True,
+                                 where="--samples")
     if port is None and not simulate:
         port = cfg.streams or None
         simulate = port is None
+    sim = None
     if simulate:
         from labrig.drivers.simulator import SimConfig
 
-        sim = SimConfig(speed=cfg.speed_rpm, clearance=cfg.clearance_mm, coupler=cfg.coupler, seed=seed, rate=rate,
-                        **(sim_options or {}))
+        sim = SimConfig(conditions=cfg.conditions, seed=seed, rate=rate, **(sim_options or {}))
         urls = [sim.to_url()]
     else:
         urls = [port] if isinstance(port, str) else list(port)
-    path = Path(output) if output is not None else default_session_path(cfg.output_dir, cfg.speed_rpm, cfg.clearance_mm, cfg.coupler)
+    path = Path(output) if output is not None else default_session_path(
+        cfg.output_dir, cfg.conditions if simulate else cfg.recorded_conditions)
     devices = [DaqDevice(open_port(url), url=url) for url in urls]
     try:
         return Acquisition(devices, path, n_samples=n_samples, config=cfg, progress=progress,
-                           handle_signals=handle_signals).run()
+                           handle_signals=handle_signals, sim_config=sim).run()
     finally:
         for dev in devices:
             dev.close()

@@ -17,7 +17,11 @@ from typer.core import TyperGroup
 
 from labrig import __version__
 from labrig.errors import LabrigError, UsageError
-from labrig.rig import DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
+from labrig.cli_options import CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, speed_option
+from labrig.rig import NOMINAL_CONDITIONS, SAMPLE_PERIOD_S, check_number
+
+#: longest ``simulate-device --duration`` (s): a year
+MAX_SERVE_S = 365 * 86400.0
 
 
 class LabrigGroup(TyperGroup):
@@ -119,9 +123,9 @@ class _ProgressLine:
 def acquire(
     port: Optional[List[str]] = typer.Option(None, "--port", help="Serial port or URL (repeat for several streams): /dev/ttyUSB0, socket://host:port, rfc2217://..., sim://rig?..."),
     simulate: bool = typer.Option(False, "--simulate", help="Record from the built-in simulated rig (default when no port is given)."),
-    speed: Optional[float] = typer.Option(None, "--speed", help="Crank speed, rpm [277]."),
-    clearance: Optional[float] = typer.Option(None, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter) [1.0]."),
-    coupler: Optional[str] = typer.Option(None, "--coupler", help="steel-5mm | aluminium-4mm | aluminium-3mm | steel-2mm | steel-1.5mm [steel-5mm]."),
+    speed: Optional[str] = speed_option(),
+    clearance: Optional[str] = clearance_option(),
+    coupler: Optional[str] = coupler_option(),
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record [1.0]."),
     samples: Optional[int] = typer.Option(None, "--samples", help="Number of samples to record (instead of --duration)."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file [sessions/<time>_<conditions>.h5]."),
@@ -133,16 +137,24 @@ def acquire(
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Live progress line [on when stderr is a terminal]."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
 ) -> None:
-    """Record a session from the rig (or the simulated rig) into an HDF5 file."""
+    """Record a session from the rig (or the simulated rig) into an HDF5 file.
+
+    Without --speed/--clearance/--coupler (here or in --config) the simulated rig plays the nominal
+    conditions; a real port records them as unknown, with a warning (`labrig annotate` corrects them).
+    """
     from labrig.acquisition import acquire as run_acquire
+    from labrig.config import load_config
 
     if port and simulate:
         raise UsageError("give either --port or --simulate, not both")
+    cfg = load_config(config)
+    # the conditions, built once: the config's, overridden by the options (each message names its option)
+    cfg = cfg.with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
     bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
     try:
-        result = run_acquire(port or None, simulate=simulate or not port, speed_rpm=speed, clearance_mm=clearance,
-                             coupler=coupler, duration_s=duration, n_samples=samples, output=output, config=config,
-                             operator=operator, notes=notes, seed=seed, rate="max" if fast else "real", progress=bar)
+        result = run_acquire(port or None, simulate=simulate, duration_s=duration,
+                             n_samples=samples, output=output, config=cfg, operator=operator, notes=notes, seed=seed,
+                             rate="max" if fast else "real", progress=bar)
     finally:
         bar.close()
     if as_json:
@@ -209,29 +221,33 @@ def ports(as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> 
 
 @app.command("simulate-device")
 def simulate_device(
-    speed: float = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed, rpm."),
-    clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm."),
-    coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
+    speed: str = speed_option(NOMINAL_CONDITIONS.speed_rpm),
+    clearance: str = clearance_option(NOMINAL_CONDITIONS.clearance_mm),
+    coupler: str = coupler_option(NOMINAL_CONDITIONS.coupler),
     seed: int = typer.Option(1, "--seed"),
     url: Optional[str] = typer.Option(None, "--url", help="Full sim:// URL with any simulator option (overrides the above)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Stop serving after this many seconds."),
 ) -> None:
     """Serve a simulated rig DAQ on a pseudo-terminal; prints the tty path on the first line."""
     from labrig.drivers.ptysim import serve_pty
-    from labrig.drivers.simulator import SimConfig
+    from labrig.drivers.simulator import RigSignals, SimConfig
 
-    cfg = SimConfig.from_url(url) if url else SimConfig(speed=speed, clearance=clearance, coupler=coupler, seed=seed)
-    cfg.physics_key()
-    from labrig.drivers.simulator import RigSignals
+    if duration is not None:
+        check_number(duration, "duration", 0.0, MAX_SERVE_S, lo_open=True, unit="s", where="--duration")
+    if url:
+        cfg = SimConfig.from_url(url)
+    else:
+        cfg = SimConfig(conditions=conditions_from_options(speed_rpm=speed, clearance_mm=clearance, coupler=coupler),
+                        seed=check_number(seed, "seed", 0, 2**63 - 1, integer=True, where="--seed"))
 
     RigSignals(cfg).cycle  # build the model before announcing, so the device answers at once  # noqa: B018
     serve_pty(cfg, duration_s=duration)
 
 
 def model_simulate(
-    speed: float = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed, rpm."),
-    clearance: float = typer.Option(1.0, "--clearance", help="Joint B clearance, mm (sleeve minus journal diameter; 0 = ideal joint)."),
-    coupler: str = typer.Option("steel-5mm", "--coupler", help="Coupler bar."),
+    speed: str = speed_option(NOMINAL_CONDITIONS.speed_rpm),
+    clearance: str = clearance_option(NOMINAL_CONDITIONS.clearance_mm),
+    coupler: str = coupler_option(NOMINAL_CONDITIONS.coupler),
     duration: float = typer.Option(1.0, "--duration", help="Simulated seconds."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Model session file [sessions/model_<conditions>.h5]."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
@@ -239,9 +255,9 @@ def model_simulate(
     """Simulate the clearance-joint model and write it as a session (analyse and overlay it like a recording)."""
     from labrig.model_session import simulate_model_session
 
-    output = output or Path("sessions") / f"model_{speed:g}rpm_{clearance:g}mm_{coupler}.h5"
-    summary = simulate_model_session(output, speed_rpm=speed, clearance_mm=clearance, coupler=coupler,
-                                     duration_s=duration, echo=None if as_json else typer.echo)
+    conditions = conditions_from_options(speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
+    output = output or Path("sessions") / f"model_{conditions.label()}.h5"
+    summary = simulate_model_session(output, conditions, duration_s=duration, echo=None if as_json else typer.echo)
     if as_json:
         _echo_json(summary)
 

@@ -27,16 +27,16 @@ names (a second stream's channels) are checked when the devices identify themsel
 """
 from __future__ import annotations
 
-import math
+import sys
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 from labrig.errors import ConfigError, UsageError
 from labrig.rig import (CLEARANCES_MM, COUPLER_NAMES, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER,  # noqa: F401 - re-exported
                         DEFAULT_DURATION_S, DEFAULT_SPEED_RPM, MAX_CLEARANCE_MM, MAX_SPEED_RPM, NOMINAL_SPEEDS_RPM,
-                        SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, Conditions)
+                        SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, CONDITION_FIELDS, NOMINAL_CONDITIONS, Conditions, in_range, shown)
 
 COUPLERS = COUPLER_NAMES
 
@@ -46,25 +46,23 @@ _SESSION_KEYS = {"operator", "notes", "output_dir"}
 _STREAM_KEYS = {"url"}
 
 
-@dataclass
+@dataclass(frozen=True)
 class RigConfig:
-    """Everything an acquisition needs besides the command line.
+    """Everything an acquisition needs besides the command line (frozen: derive with :meth:`with_`).
 
     Attributes
     ----------
-    speed_rpm : nominal crank speed (rpm)
-    clearance_mm : diametral clearance of joint B (sleeve minus journal diameter, mm)
-    coupler : coupler bar name (one of :data:`COUPLERS`)
+    conditions : the test conditions (:class:`labrig.rig.Conditions`, validated when built)
     mechanism : overrides of :func:`labrig.analysis.model.mechanism.default_mechanism` parameters (SI)
     calibration : ``{channel: {parameter: value}}`` sensor calibration overrides
     streams : DAQ port URLs (empty: one simulated DAQ)
     operator, notes, output_dir : session metadata and where sessions go
     source : where the configuration came from (used in error messages)
+    stated : which conditions were stated (in the file or by the caller) rather than taken from the
+        built-in nominal ones; an acquisition from a real port records the others as unknown
     """
 
-    speed_rpm: float = DEFAULT_SPEED_RPM
-    clearance_mm: float = DEFAULT_CLEARANCE_MM
-    coupler: str = DEFAULT_COUPLER
+    conditions: Conditions = NOMINAL_CONDITIONS
     mechanism: dict[str, Any] = field(default_factory=dict)
     calibration: dict[str, dict[str, Any]] = field(default_factory=dict)
     streams: list[str] = field(default_factory=list)
@@ -72,15 +70,56 @@ class RigConfig:
     notes: str = ""
     output_dir: str = "sessions"
     source: str = "built-in defaults"
+    stated: frozenset[str] = frozenset()
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.conditions, Conditions):
+            raise TypeError(f"RigConfig.conditions must be a labrig.rig.Conditions, got {type(self.conditions).__name__}")
+
+    # read-only views of the conditions (rig.toml's [rig] keys)
+    @property
+    def speed_rpm(self) -> float | None:
+        """Nominal crank speed (rpm)."""
+        return self.conditions.speed_rpm
 
     @property
-    def conditions(self) -> Conditions:
-        """The test conditions, validated (ConfigError naming :attr:`source`)."""
-        return check_conditions(self.speed_rpm, self.clearance_mm, self.coupler, where=self.source)
+    def clearance_mm(self) -> float | None:
+        """Diametral clearance of joint B (mm)."""
+        return self.conditions.clearance_mm
+
+    @property
+    def coupler(self) -> str | None:
+        """Coupler bar name."""
+        return self.conditions.coupler
+
+    def with_(self, **changes: Any) -> "RigConfig":
+        """A copy with some fields changed (the caller's config is never modified)."""
+        return replace(self, **changes)
+
+    def with_conditions(self, *, where: str | None = None, **values: Any) -> "RigConfig":
+        """A copy whose conditions take ``values`` (numbers or typed text; None keeps the value).
+
+        Raises
+        ------
+        ConfigError
+            A bad value, the message prefixed with ``where`` (default: :attr:`source`).
+        """
+        given = {k: v for k, v in values.items() if v is not None}
+        if not given:
+            return self
+        conditions = Conditions.from_text(where=where or self.source, base=self.conditions, **given)
+        return replace(self, conditions=conditions, stated=self.stated | set(given))
+
+    @property
+    def recorded_conditions(self) -> Conditions:
+        """The conditions as a recording from a real device stores them: those not :attr:`stated` unknown."""
+        if self.stated >= set(CONDITION_FIELDS):
+            return self.conditions
+        return Conditions.from_record({k: v for k, v in self.conditions.as_dict().items() if k in self.stated},
+                                      where=self.source)
 
     def validate(self) -> "RigConfig":
-        """Check the conditions (ConfigError naming :attr:`source`); returns self."""
-        self.conditions
+        """The conditions are validated when built; returns self (kept for callers)."""
         return self
 
 
@@ -106,10 +145,10 @@ def load_config(path: str | Path | None) -> RigConfig:
         return RigConfig().validate()
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = _parse_toml(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"config file {path} not found; pass an existing rig.toml or leave --config out") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError, ValueError) as exc:
         reason = " ".join(str(exc).split())
         raise ConfigError(f"config file {path} is not valid TOML ({reason}); fix the syntax") from None
     except OSError as exc:
@@ -128,19 +167,16 @@ def load_config(path: str | Path | None) -> RigConfig:
             raise ConfigError(f"{path}: [session] {key} must be text (in quotes), got {session[key]!r}")
     if "output_dir" in session and not session["output_dir"].strip():
         raise ConfigError(f"{path}: [session] output_dir is empty; give a folder for the sessions")
-    speed = rig.get("speed_rpm", DEFAULT_SPEED_RPM)
-    clearance = rig.get("clearance_mm", DEFAULT_CLEARANCE_MM)
-    coupler = rig.get("coupler", DEFAULT_COUPLER)
-    check_conditions(speed, clearance, coupler, where=str(path))
+    conditions = Conditions.checked(where=str(path), **{k: rig.get(k, getattr(NOMINAL_CONDITIONS, k)) for k in CONDITION_FIELDS})
+    coupler = conditions.coupler
     mechanism = _table(data, "mechanism", path)
     _check_mechanism(mechanism, coupler, path)
     calibration = _table(data, "calibration", path)
     _check_calibration(calibration, path)
     streams = _streams(data, path)
     cfg = RigConfig(
-        speed_rpm=float(speed),
-        clearance_mm=float(clearance),
-        coupler=coupler,
+        conditions=conditions,
+        stated=frozenset(_RIG_KEYS & set(rig)),
         mechanism=mechanism,
         calibration=calibration,
         streams=streams,
@@ -150,6 +186,22 @@ def load_config(path: str | Path | None) -> RigConfig:
         source=str(path),
     )
     return cfg.validate()
+
+
+def _parse_toml(text: str) -> dict:
+    """``tomllib.loads``, also for integers longer than Python's 4300-digit text conversion limit (they reach
+    the value checks, which refuse them with the usual message, instead of failing the parse)."""
+    try:
+        return tomllib.loads(text)
+    except ValueError as exc:
+        if isinstance(exc, tomllib.TOMLDecodeError) or "integer string conversion" not in str(exc):
+            raise
+    old = sys.get_int_max_str_digits()
+    sys.set_int_max_str_digits(0)
+    try:
+        return tomllib.loads(text)
+    finally:
+        sys.set_int_max_str_digits(old)
 
 
 def _table(data: dict, name: str, path: Path) -> dict:
@@ -184,8 +236,9 @@ def _check_mechanism(mechanism: dict, coupler: str, path: Path) -> None:
     for key, value in mechanism.items():
         if isinstance(value, (dict, list)):
             raise ConfigError(f"{path}: [mechanism] {key} must be a single value, got {value!r}")
-        if _is_number(value) and not math.isfinite(value):
-            raise ConfigError(f"{path}: [mechanism] {key} must be finite, got {value!r}")
+        if _is_number(value) and not in_range(value, -1e12, 1e12):
+            raise ConfigError(f"{path}: [mechanism] {key} must be a finite number in SI units (|value| <= 1e12), "
+                              f"got {shown(value)}")
     from labrig.analysis.model.mechanism import default_mechanism
 
     try:

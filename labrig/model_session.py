@@ -16,10 +16,10 @@ from typing import Callable
 
 import numpy as np
 
-from labrig.config import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, check_conditions
 from labrig.errors import UsageError
+from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, NOMINAL_CONDITIONS, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, Conditions,
+                        check_number)
 from labrig.session import ChannelSpec, SessionWriter
-from labrig.rig import ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_SPEED_RPM
 
 #: (name, physical_name, units, scale per count)
 MODEL_CHANNELS = (
@@ -36,12 +36,14 @@ MODEL_CHANNELS = (
 )
 SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 N_MODES = 2
+#: longest model session (s): the integrator keeps every half-sample state in memory
+MAX_MODEL_DURATION_S = 600.0
 
 
-def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float = DEFAULT_CLEARANCE_MM,
-                           coupler: str = "steel-5mm", duration_s: float = 1.0, mech=None,
-                           echo: Callable[[str], None] | None = None) -> dict:
-    """Integrate the model for ``duration_s`` and write it as a session; returns a summary dict."""
+def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_CONDITIONS, *, duration_s: float = 1.0,
+                           mech=None, echo: Callable[[str], None] | None = None) -> dict:
+    """Integrate the model for ``duration_s`` (s, 0 < d <= :data:`MAX_MODEL_DURATION_S`) at ``conditions`` and
+    write it as a session; returns a summary dict."""
     from labrig.analysis.model.clearance import ClearanceJoint, impact_events, simulate
     from labrig.analysis.model.contact import rig_contact_law
     from labrig.analysis.model.response import lowpass_periodic
@@ -49,13 +51,14 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPE
     from labrig.analysis.model.kinematics import kinematics
     from labrig.analysis.model.mechanism import default_mechanism
 
-    check_conditions(speed_rpm, clearance_mm, coupler)
-    if not 0 < duration_s <= 600:
-        raise UsageError(f"model duration must be 0..600 s, got {duration_s}")
+    if not isinstance(conditions, Conditions) or not conditions.known:
+        raise UsageError(f"a model session needs known conditions (labrig.rig.Conditions), got {conditions!r}")
+    speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
+    check_number(duration_s, "model duration", 0.0, MAX_MODEL_DURATION_S, lo_open=True, unit="s", where="--duration")
     mech = mech or default_mechanism(coupler)
     n = int(round(duration_s / SAMPLE_PERIOD_S))
     t = np.arange(n) * SAMPLE_PERIOD_S
-    w2 = speed_rpm * 2 * math.pi / 60
+    w2 = conditions.crank_rad_s
     r_sensor = mech.L4 - SENSOR_DISTANCE_M
     modes = beam_modes(mech.coupler, mech.L3, N_MODES) if mech.coupler is not None else None
     impacts_t = np.zeros(0)
@@ -81,7 +84,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPE
         }
         model = "ideal joint: rigid kinematics + kinetostatics + periodic modal strain"
     else:
-        joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, law=rig_contact_law())
+        joint = ClearanceJoint(clearance_m=conditions.radial_clearance_m, law=rig_contact_law())
         # output on a half-sample grid: a sampled accelerometer sees the acceleration averaged over its
         # sample period (as in labrig.analysis.model.response), i.e. the change of velocity across the period
         t_half = np.arange(2 * n + 1) * (0.5 * SAMPLE_PERIOD_S)
@@ -124,7 +127,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPE
               "L3": mech.L3, "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2,
               "I3": mech.I3, "I4": mech.I4}
     with SessionWriter(output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=params,
-                       conditions={"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "coupler": coupler},
+                       conditions=conditions,
                        notes="model session (labrig model simulate)", transport_urls=["model://labrig"],
                        simulated=True, devices={"model": {"device": "labrig mechanism model", **params}},
                        journal=False) as writer:

@@ -38,6 +38,7 @@ import typer
 from labrig.drivers import protocol
 from labrig.drivers.sensors import sensors_from_identification
 from labrig.drivers.simulator import SimConfig, SimulatedDaq
+from labrig.rig import NOMINAL_CONDITIONS
 from labrig.errors import ConfigError, DeviceError, SessionError, SessionFormatError, UsageError
 from labrig.session import SessionReader
 
@@ -60,7 +61,7 @@ __all__ = [
 #: to ``CACHE_SAMPLES * n_channels * 2`` bytes (640 KiB for 5 channels) whatever the session length
 CACHE_SAMPLES = 1 << 16
 #: SimConfig fields that describe physics, not the device: meaningless for a replay
-_NOT_REPLAY_OPTIONS = ("speed", "clearance", "coupler", "noise", "serial")
+_NOT_REPLAY_OPTIONS = ("conditions", "noise", "serial")
 _REPLAY_OPTIONS = tuple(f.name for f in fields(SimConfig) if f.name not in _NOT_REPLAY_OPTIONS) + ("loop",)
 
 
@@ -350,21 +351,21 @@ def replay_to(path: str | Path, output: str | Path, *, rate: str = "max", loop: 
     labrig.acquisition.AcquisitionResult
     """
     from labrig.acquisition import Acquisition
-    from labrig.config import RigConfig, check_conditions
+    from labrig.config import RigConfig
     from labrig.drivers.daq import DaqDevice, open_port
+    from labrig.rig import CONDITION_FIELDS, Conditions
 
     with ReplaySource(path, loop=loop) as source:  # opens and checks the file: SessionFormatError first
-        cond = source.session.conditions
-        missing = [k for k in ("speed_rpm", "clearance_mm", "coupler") if cond.get(k) is None]
-        if missing:
-            raise SessionFormatError(f"{path}: no recorded {', '.join(missing)} in the session conditions; "
-                                     "cannot re-acquire it (serve it with --pty instead)")
-        cfg = RigConfig(speed_rpm=float(cond["speed_rpm"]), clearance_mm=float(cond["clearance_mm"]),
-                        coupler=str(cond["coupler"]),
+        conditions = Conditions.from_record(source.session.conditions, where=str(path))
+        if not conditions.known:  # recorded as unknown: the copy says so too
+            stated = frozenset(k for k, v in conditions.as_dict().items() if v is not None)
+            conditions = Conditions(**{**NOMINAL_CONDITIONS.as_dict(), **{k: getattr(conditions, k) for k in stated}})
+        else:
+            stated = frozenset(CONDITION_FIELDS)
+        cfg = RigConfig(conditions=conditions, stated=stated,
                         mechanism=dict(source.session.rig.get("mechanism_overrides") or {}),
                         operator=source.session.operator, notes=source.session.notes,
                         source=f"recorded session {path}")
-        check_conditions(cfg.speed_rpm, cfg.clearance_mm, cfg.coupler, where=str(path))
         target = n_samples if n_samples is not None else (None if loop else source.last_recorded_sample_end)
     if target is not None and target <= 0:
         raise UsageError(f"{path}: nothing to replay (no recorded samples before the end)")

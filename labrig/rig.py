@@ -19,7 +19,7 @@ labrig.errors.ConfigError: speed must be a crank speed in rpm between 0 and 2000
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from labrig.errors import ConfigError
@@ -152,26 +152,132 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def shown(value: Any, limit: int = 24) -> str:
+    """A value as an error message shows it: its repr, cut to ``limit`` characters (a 5001-digit integer
+    or a megabyte of text stays one short line; Python refuses ``repr`` of an int over 4300 digits).
+
+    >>> shown(1.5), shown("fast"), shown(10**5000)
+    ('1.5', "'fast'", 'an integer of 5001 digits')
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**limit:
+        n = abs(value)
+        digits = int(n.bit_length() * 0.30102999566398119)  # log10(2): exact up to one digit, then corrected
+        while 10**digits <= n:
+            digits += 1
+        while digits > 1 and 10 ** (digits - 1) > n:
+            digits -= 1
+        return f"an integer of {digits} digits"
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def clip(text: str, limit: int = 80) -> str:
+    """Text for a message prefix (a URL, a file name), cut to ``limit`` characters.
+
+    >>> clip("sim://rig?speed=" + "9" * 100, 20)
+    'sim://rig?speed=9999... (116 characters)'
+    """
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters)"
+
+
+def in_range(value: Any, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> bool:
+    """True if ``value`` is a real number (not a bool), finite, and within [lo, hi] (ends open as asked).
+
+    Works for Python integers of any size (no float conversion before the comparison).
+
+    >>> in_range(5, 0, 10), in_range(float("nan"), 0, 10), in_range(10**5000, 0, 10), in_range(0, 0, 1, lo_open=True)
+    (True, False, False, False)
+    """
+    if not _is_number(value) and not (hasattr(value, "dtype") and getattr(value, "shape", None) == ()):
+        return False
+    try:
+        if isinstance(value, float) or hasattr(value, "dtype"):
+            if not math.isfinite(float(value)):
+                return False
+        above = value > lo if lo_open else value >= lo
+        below = value < hi if hi_open else value <= hi
+        return bool(above and below)
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+def check_number(value: Any, what: str, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False,
+                 unit: str = "", where: str = "", integer: bool = False) -> Any:
+    """``value`` if it is a finite number in range, else UsageError (exit 2) naming the rule, in one line.
+
+    The one check behind every number labrig takes from a person (options, files, URLs).
+
+    >>> check_number(2.0, "duration", 0, 1e6, lo_open=True, unit="s")
+    2.0
+    >>> check_number(float("inf"), "duration", 0, 1e6, lo_open=True, unit="s", where="--duration")
+    Traceback (most recent call last):
+        ...
+    labrig.errors.UsageError: --duration: duration must be a finite number of s, 0 < value <= 1e+06, got inf
+    """
+    from labrig.errors import UsageError
+
+    ok = in_range(value, lo, hi, lo_open=lo_open, hi_open=hi_open)
+    if ok and integer and not (isinstance(value, int) or float(value).is_integer()):
+        ok = False
+    if not ok:
+        low, high = ("<" if lo_open else "<="), ("<" if hi_open else "<=")
+        kind = "a whole number" if integer else "a finite number"
+        prefix = f"{where}: " if where else ""
+        raise UsageError(f"{prefix}{what} must be {kind}{' of ' + unit if unit else ''}, {lo:g} {low} value {high} {hi:g}, "
+                         f"got {shown(value)}")
+    return int(value) if integer else value
+
+
 def check_speed_rpm(speed_rpm: Any) -> float:
     """The crank speed as a float, or ConfigError (exit 2) naming the rule."""
-    if not _is_number(speed_rpm) or not math.isfinite(speed_rpm) or not 0 < speed_rpm <= MAX_SPEED_RPM:
-        raise ConfigError(f"speed must be a crank speed in rpm between 0 and {MAX_SPEED_RPM:g}, got {speed_rpm!r}")
+    if not in_range(speed_rpm, 0, MAX_SPEED_RPM, lo_open=True):
+        raise ConfigError(f"speed must be a crank speed in rpm between 0 and {MAX_SPEED_RPM:g}, got {shown(speed_rpm)}")
     return float(speed_rpm)
 
 
 def check_clearance_mm(clearance_mm: Any) -> float:
     """The diametral clearance as a float, or ConfigError (exit 2) naming the rule."""
-    if not _is_number(clearance_mm) or not math.isfinite(clearance_mm) or not 0 <= clearance_mm <= MAX_CLEARANCE_MM:
+    if not in_range(clearance_mm, 0, MAX_CLEARANCE_MM):
         raise ConfigError(f"clearance must be 0..{MAX_CLEARANCE_MM:g} mm (sleeve minus journal diameter), "
-                          f"got {clearance_mm!r}")
+                          f"got {shown(clearance_mm)}")
     return float(clearance_mm)
 
 
 def check_coupler(coupler: Any) -> str:
     """The coupler name, or ConfigError (exit 2) listing the couplers."""
     if not isinstance(coupler, str) or coupler not in COUPLER_NAMES:
-        raise ConfigError(f"unknown coupler {coupler!r}; choose one of {', '.join(COUPLER_NAMES)}")
+        raise ConfigError(f"unknown coupler {shown(coupler)}; choose one of {', '.join(COUPLER_NAMES)}")
     return coupler
+
+
+def number_from_text(text: Any) -> Any:
+    """A number typed as text (a command-line option, a URL query value) as int or float; anything that is
+    not a number comes back unchanged, so that the caller's check names it as given.
+
+    >>> number_from_text("415"), number_from_text("0.5"), number_from_text("fast"), number_from_text(2.0)
+    (415, 0.5, 'fast', 2.0)
+    """
+    if not isinstance(text, str):
+        return text
+    t = text.strip()
+    try:
+        return int(t)
+    except ValueError:
+        if t.lstrip("+-").isdigit() and t.lstrip("+-").isascii():  # more digits than int() converts (4300)
+            import decimal
+
+            return int(decimal.Decimal(t))
+    # not an integer: try a float
+    try:
+        number = float(t)
+    except ValueError:
+        return text
+    # "1e999" or a 5001-digit number overflow to inf: keep the text, so that the message shows what was typed
+    return number if math.isfinite(number) or t.lower().lstrip("+-") in ("inf", "infinity", "nan") else text
+
+
+#: Field names of :class:`Conditions`, and the session / rig.toml keys that hold them.
+CONDITION_FIELDS: tuple[str, ...] = ("speed_rpm", "clearance_mm", "coupler")
 
 
 @dataclass(frozen=True)
@@ -187,6 +293,10 @@ class Conditions:
     coupler : str
         One of :data:`COUPLER_NAMES`.
 
+    Every field may be ``None`` ("unknown": a recording from a real port whose conditions nobody gave)
+    only in conditions made by :meth:`unknown` or read back by :meth:`from_record`; ``known`` says
+    whether all three are there.
+
     Raises
     ------
     ConfigError
@@ -201,16 +311,27 @@ class Conditions:
     Traceback (most recent call last):
         ...
     labrig.errors.ConfigError: rig.toml: speed must be a crank speed in rpm between 0 and 2000, got 5000
+    >>> Conditions.from_text(where="--speed", speed_rpm="fast")
+    Traceback (most recent call last):
+        ...
+    labrig.errors.ConfigError: --speed: speed must be a crank speed in rpm between 0 and 2000, got 'fast'
+    >>> Conditions.unknown().known, Conditions.unknown().as_dict()["speed_rpm"]
+    (False, None)
     """
 
-    speed_rpm: float = DEFAULT_SPEED_RPM
-    clearance_mm: float = DEFAULT_CLEARANCE_MM
-    coupler: str = DEFAULT_COUPLER
+    speed_rpm: float | None = DEFAULT_SPEED_RPM
+    clearance_mm: float | None = DEFAULT_CLEARANCE_MM
+    coupler: str | None = DEFAULT_COUPLER
+    _unknown_allowed: bool = field(default=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        check_coupler(self.coupler)
-        object.__setattr__(self, "speed_rpm", check_speed_rpm(self.speed_rpm))
-        object.__setattr__(self, "clearance_mm", check_clearance_mm(self.clearance_mm))
+        allow = self._unknown_allowed
+        if not (allow and self.coupler is None):
+            check_coupler(self.coupler)
+        if not (allow and self.speed_rpm is None):
+            object.__setattr__(self, "speed_rpm", check_speed_rpm(self.speed_rpm))
+        if not (allow and self.clearance_mm is None):
+            object.__setattr__(self, "clearance_mm", check_clearance_mm(self.clearance_mm))
 
     @classmethod
     def checked(cls, *, where: str, **values: Any) -> "Conditions":
@@ -220,23 +341,70 @@ class Conditions:
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
 
+    @classmethod
+    def from_text(cls, *, where: "str | dict[str, str]", base: "Conditions | None" = None, **texts: Any) -> "Conditions":
+        """Conditions from typed text (options, URL values): ``texts`` are field names with text (or None:
+        take ``base``'s value, default the nominal conditions). Text that is not a number reaches the
+        same check as any other bad value, so the message is the same wherever it was typed.
+
+        ``where`` prefixes a message: one text for all, or one per field (e.g. ``{"speed_rpm": "--speed"}``).
+        """
+        unknown = set(texts) - set(CONDITION_FIELDS)
+        if unknown:
+            raise TypeError(f"not a condition: {sorted(unknown)}")
+        values = (base or NOMINAL_CONDITIONS).as_dict()
+        allow = base is not None and base._unknown_allowed
+        for name in CONDITION_FIELDS:  # one field at a time: the message names where that value came from
+            text = texts.get(name)
+            if text is None:
+                continue
+            values[name] = text if name == "coupler" else number_from_text(text)
+            origin = where.get(name, "options") if isinstance(where, dict) else where
+            cls.checked(where=origin, _unknown_allowed=True, **{name: values[name]})
+        return cls.checked(where=where if isinstance(where, str) else "options", _unknown_allowed=allow, **values)
+
+    @classmethod
+    def unknown(cls) -> "Conditions":
+        """Conditions nobody stated (all three ``None``): what a recording from a real port gets without them."""
+        return cls(None, None, None, _unknown_allowed=True)
+
+    @classmethod
+    def from_record(cls, record: Any, *, where: str) -> "Conditions":
+        """The conditions stored in a session or other record (a mapping with :data:`CONDITION_FIELDS`;
+        missing or ``None`` values are unknown); ConfigError prefixed with ``where`` for a bad value."""
+        if not isinstance(record, dict):
+            raise ConfigError(f"{where}: conditions must be a mapping of {', '.join(CONDITION_FIELDS)}, got {shown(record)}")
+        values = {k: record.get(k) for k in CONDITION_FIELDS}
+        return cls.checked(where=where, _unknown_allowed=True, **values)
+
+    @property
+    def known(self) -> bool:
+        """All three conditions were stated."""
+        return self.speed_rpm is not None and self.clearance_mm is not None and self.coupler is not None
+
     def with_(self, **changes: Any) -> "Conditions":
         """A copy with some values changed (validated again)."""
         return replace(self, **changes)
 
     @property
     def crank_rad_s(self) -> float:
-        """Nominal crank speed (rad/s)."""
-        return rpm_to_rad_s(self.speed_rpm)
+        """Nominal crank speed (rad/s); NaN if unknown."""
+        return float("nan") if self.speed_rpm is None else rpm_to_rad_s(self.speed_rpm)
 
     @property
     def radial_clearance_m(self) -> float:
-        """Radial clearance of joint B (m)."""
-        return radial_clearance_m(self.clearance_mm)
+        """Radial clearance of joint B (m); NaN if unknown."""
+        return float("nan") if self.clearance_mm is None else radial_clearance_m(self.clearance_mm)
 
     def as_dict(self) -> dict[str, Any]:
-        """``{"speed_rpm", "clearance_mm", "coupler"}`` (the session attribute layout)."""
+        """``{"speed_rpm", "clearance_mm", "coupler"}`` (the session attribute layout; ``None`` = unknown)."""
         return {"speed_rpm": self.speed_rpm, "clearance_mm": self.clearance_mm, "coupler": self.coupler}
+
+    def label(self) -> str:
+        """Short text for file names and titles, e.g. ``415rpm_0.5mm_aluminium-4mm`` (``unknown`` parts)."""
+        speed = "unknown" if self.speed_rpm is None else f"{self.speed_rpm:g}"
+        clearance = "unknown" if self.clearance_mm is None else f"{self.clearance_mm:g}"
+        return f"{speed}rpm_{clearance}mm_{self.coupler or 'unknown-coupler'}"
 
 
 NOMINAL_CONDITIONS = Conditions()

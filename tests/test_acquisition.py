@@ -19,6 +19,7 @@ from labrig.drivers.daq import DaqDevice, open_port
 from labrig.drivers.simulator import RigSignals, SimConfig, SimulatedDaq
 from labrig.errors import DeviceError, DisconnectedError, UsageError
 from labrig.session import open_session
+from labrig.rig import Conditions
 
 PY = sys.executable
 
@@ -42,7 +43,7 @@ def test_acquire_sim_max_rate_equals_what_the_simulator_sent(tmp_path):
     out = tmp_path / "s.h5"
     result = acquire(simulate=True, n_samples=8192, output=out, rate="max", speed_rpm=277, clearance_mm=1.0)
     assert result.status == "complete" and result.n_samples == 8192 and result.gaps == []
-    expected = RigSignals(SimConfig(speed=277, clearance=1.0, seed=1)).counts(0, 8192)
+    expected = RigSignals(SimConfig(conditions=Conditions(speed_rpm=277, clearance_mm=1.0), seed=1)).counts(0, 8192)
     np.testing.assert_array_equal(_recorded_counts(out), expected)
     with open_session(out) as s:
         info = s.info()
@@ -62,7 +63,7 @@ def test_ground_truth_built_while_recording_equals_truth_built_at_close(tmp_path
     # per-sample truth is computed in the background during the recording, for the requested length
     out = tmp_path / "t.h5"
     acquire(simulate=True, n_samples=6000, output=out, rate="max", speed_rpm=415, clearance_mm=0.5)
-    signals = RigSignals(SimConfig(speed=415, clearance=0.5, seed=1))
+    signals = RigSignals(SimConfig(conditions=Conditions(speed_rpm=415, clearance_mm=0.5), seed=1))
     arrays, attrs = signals.truth(6000)
     with open_session(out) as s:
         stored = s.truth
@@ -95,7 +96,7 @@ def test_acquisition_through_a_real_pty(tmp_path):
         assert tty.startswith("/dev/"), proc.stderr.read()
         result = acquire(tty, n_samples=2048, output=tmp_path / "pty.h5", speed_rpm=415, clearance_mm=0.5)
         assert result.status == "complete" and result.gaps == []
-        expected = RigSignals(SimConfig(speed=415, clearance=0.5, seed=4)).counts(0, 2048)
+        expected = RigSignals(SimConfig(conditions=Conditions(speed_rpm=415, clearance_mm=0.5), seed=4)).counts(0, 2048)
         np.testing.assert_array_equal(_recorded_counts(tmp_path / "pty.h5"), expected)
     finally:
         proc.kill()
@@ -188,7 +189,7 @@ def test_bad_simulator_option_is_a_usage_error():
     with pytest.raises(UsageError, match="unknown simulator option 'sped'"):
         SimConfig.from_url("sim://rig?sped=3")
     with pytest.raises(UsageError, match="unknown coupler"):
-        SimConfig(coupler="wood-9mm")
+        SimConfig.from_url("sim://rig?coupler=wood-9mm")
 
 
 def test_silent_device_times_out_with_a_message():
@@ -252,7 +253,7 @@ def test_rate_max_device_takes_a_command_before_its_next_batch():
 def test_simulator_frames_in_one_compiled_call_equal_counts_then_encoder(first, n, spf):
     # if this fails after editing drivers/_cobskernel.py, delete drivers/__pycache__/_simkernel.* (numba's
     # cache does not see changes to compiled functions of other files)
-    signals = RigSignals(SimConfig(speed=415, clearance=0.5, seed=9))
+    signals = RigSignals(SimConfig(conditions=Conditions(speed_rpm=415, clearance_mm=0.5), seed=9))
     counter = protocol.COUNTER_MODULUS - 40 + first  # across the counter wrap
     expected = protocol.encode_data_frames(3, counter, signals.counts(first, n), spf)
     assert signals.encoded_frames(first, n, 3, counter, spf) == expected
@@ -297,7 +298,7 @@ def test_simulator_noise_is_white_gaussian_with_the_stated_rms():
 @pytest.mark.parametrize("speed", [60.0, 277.0, 554.0])
 def test_simulator_time_table_matches_the_model_cycle(speed):
     """Sample values looked up in the per-revolution time table == the model cycle interpolated directly."""
-    sig = RigSignals(SimConfig(speed=speed, clearance=1.0))
+    sig = RigSignals(SimConfig(conditions=Conditions(speed_rpm=speed, clearance_mm=1.0)))
     n = int(3 * sig.revolution_period_s / 244e-6)
     phys = sig.physical(12_345, n)
     theta, t_table, period = sig._angle_table

@@ -217,7 +217,7 @@ def test_check_conditions_names_where_the_values_came_from():
 
 def test_rig_config_validate_names_its_source():
     with pytest.raises(ConfigError, match="^recorded session x.h5: unknown coupler"):
-        RigConfig(coupler="wood", source="recorded session x.h5").validate()
+        RigConfig(source="recorded session x.h5").with_conditions(coupler="wood")
     assert RigConfig().validate().coupler == DEFAULT_COUPLER
 
 

@@ -11,6 +11,7 @@ from labrig.analysis.model.kinematics import follower_point, kinematics
 from labrig.analysis.model.mechanism import default_mechanism
 from labrig.cli import app
 from labrig.model_session import simulate_model_session
+from labrig.rig import Conditions
 from labrig.session import open_session
 
 runner = CliRunner()
@@ -18,7 +19,7 @@ runner = CliRunner()
 
 def test_ideal_joint_model_session_matches_the_kinematics(tmp_path):
     out = tmp_path / "ideal.h5"
-    simulate_model_session(out, speed_rpm=415, clearance_mm=0.0, coupler="steel-5mm", duration_s=0.5)
+    simulate_model_session(out, Conditions(415, 0.0, "steel-5mm"), duration_s=0.5)
     mech = default_mechanism("steel-5mm")
     with open_session(out) as s:
         assert s.status == "complete" and s.sample_period_ns == 244_000
@@ -39,7 +40,7 @@ def test_ideal_joint_model_session_matches_the_kinematics(tmp_path):
 
 def test_clearance_model_session_has_contact_and_impacts(tmp_path):
     out = tmp_path / "clear.h5"
-    summary = simulate_model_session(out, speed_rpm=554, clearance_mm=1.0, coupler="steel-5mm", duration_s=0.5)
+    summary = simulate_model_session(out, Conditions(554, 1.0, "steel-5mm"), duration_s=0.5)
     with open_session(out) as s:
         force = np.hypot(*[s.read([c])[c] for c in ("contact_force_x", "contact_force_y")])
         journal = np.hypot(*[s.read([c])[c] for c in ("journal_x", "journal_y")])

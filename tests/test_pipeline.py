@@ -15,6 +15,7 @@ from labrig.analysis.signals.cycles import resample_to_angle, crank_angle
 from labrig.analysis.pipeline import PipelineParams, analyse_session
 from labrig.demo import write_outputs
 from labrig.errors import AnalysisError, SessionFormatError, UsageError
+from labrig.rig import Conditions
 from labrig.session import SessionWriter, open_session
 
 FS = 1 / 0.000244
@@ -341,7 +342,7 @@ def test_model_session_uses_physical_strain_and_torque_channels(tmp_path):
     from labrig.model_session import simulate_model_session
 
     path = tmp_path / "model.h5"
-    simulate_model_session(path, speed_rpm=277.0, clearance_mm=0.0, duration_s=1.0)
+    simulate_model_session(path, Conditions(277.0, 0.0), duration_s=1.0)
     a = analyse_session(path)
     assert a.strain["source"] == "channel" and a.strain["bridge"]["type"].startswith("none")
     assert a.torque["source"] == "input_torque channel" and a.torque["constants"] is None

@@ -253,8 +253,9 @@ def test_a_bad_file_is_one_clear_error(tmp_path):
     assert not (tmp_path / "out.h5").exists()
     with pytest.raises(SessionFormatError, match="no such session file"):
         ReplaySource(tmp_path / "missing.h5")
-    with pytest.raises(DeviceError, match="cannot open port .*not an HDF5 file"):
+    with pytest.raises(SessionFormatError, match="not an HDF5 file") as err:  # the input's fault: exit 2, no "cable"
         open_port(f"replay://{bad}")
+    assert err.value.exit_code == 2 and "cable" not in str(err.value)
     # the typer command as the CLI will register it: one line on stderr, exit code 2
     code = textwrap.dedent(f"""
         import typer

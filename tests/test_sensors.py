@@ -29,6 +29,7 @@ from labrig.drivers.sensors import (
 )
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.errors import ConfigError, DeviceError
+from labrig.rig import Conditions
 
 # datasheet-style numbers of the rig's DAQ: 16 bit, ±10 V
 LSB_V = 20.0 / 65536  # 305.17578125 µV per count
@@ -131,7 +132,7 @@ def test_tachometer_crank_rpm_is_motor_rpm_over_the_pulley_ratio_3():
 
 def test_crank_speed_from_the_index_pulse_agrees_with_the_tacho():
     """Simulated rig: mean speed between index pulses == mean of the tacho channel over those revolutions."""
-    sig = RigSignals(SimConfig(speed=415, clearance=0.5, seed=3, noise=False))
+    sig = RigSignals(SimConfig(conditions=Conditions(speed_rpm=415, clearance_mm=0.5), seed=3, noise=False))
     raw = sig.counts(0, 4 * 4098)
     tach, digital = Tachometer(), DigitalChannel()
     edges = digital.rising_edges(raw[:, 4])
@@ -279,7 +280,7 @@ def test_sensor_specific_warnings():
 
 def test_the_simulated_rig_is_healthy_at_all_speeds():
     for speed in (277, 415, 554):
-        sig = RigSignals(SimConfig(speed=speed, clearance=1.0, seed=1))
+        sig = RigSignals(SimConfig(conditions=Conditions(speed_rpm=speed, clearance_mm=1.0), seed=1))
         raw = sig.counts(0, 1024)
         sensors = sensors_from_identification(sig.identification()["channels"])
         for col, (name, sensor) in enumerate(sensors.items()):

@@ -39,8 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from labrig.errors import UsageError
-from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM,
-                        NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S)
+from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S,
+                        Conditions)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
@@ -81,8 +81,8 @@ class CycleResponse:
     params: dict
 
 
-def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float = DEFAULT_CLEARANCE_MM,
-                       coupler: str = DEFAULT_COUPLER,
+def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
+                       coupler: str | None = None,
                        mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
                        sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int = DEFAULT_N_MODES,
                        law: ContactLaw | None = None) -> CycleResponse:
@@ -90,10 +90,11 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
 
     Parameters
     ----------
-    speed_rpm : crank speed (rpm, > 0)
-    clearance_mm : the thesis' clearance = sleeve diameter - journal diameter (mm); radial clearance is half.
-        0 -> ideal joint.
-    coupler : key of mechanism.COUPLERS (ignored when ``mech`` is given with a coupler)
+    conditions : :class:`labrig.rig.Conditions` (crank speed rpm, the thesis' clearance = sleeve diameter -
+        journal diameter in mm, 0 -> ideal joint, coupler), or a crank speed (rpm) followed by
+        ``clearance_mm`` and ``coupler`` (defaults: the nominal ones); the values are validated by
+        :class:`~labrig.rig.Conditions` (ConfigError, exit 2). The coupler is ignored when ``mech`` is given
+        with a coupler.
     mech : mechanism (default ``default_mechanism(coupler)``)
     settle_revolutions : revolutions simulated before the returned one
     n_grid : grid points per revolution (>= 3600)
@@ -102,17 +103,24 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
     law : contact law (default :func:`~labrig.analysis.model.contact.rig_contact_law`, the calibrated rig law;
         ``ContactLaw()`` is the bare frictionless literature law)
     """
-    return _cached_cycle(float(speed_rpm), float(clearance_mm), str(coupler), mech, int(settle_revolutions),
+    if isinstance(conditions, Conditions):
+        if clearance_mm is not None or coupler is not None:
+            raise TypeError("give Conditions or (speed_rpm, clearance_mm, coupler), not both")
+        if not conditions.known:
+            raise UsageError(f"the model needs known conditions, got {conditions}; state them (labrig annotate)")
+    else:
+        conditions = Conditions.checked(
+            where="model", speed_rpm=conditions,
+            clearance_mm=NOMINAL_CONDITIONS.clearance_mm if clearance_mm is None else clearance_mm,
+            coupler=NOMINAL_CONDITIONS.coupler if coupler is None else coupler)
+    return _cached_cycle(conditions, mech, int(settle_revolutions),
                          int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law())
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
+def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
                   law) -> CycleResponse:
-    if speed_rpm <= 0:
-        raise UsageError("speed_rpm must be positive")
-    if clearance_mm < 0:
-        raise UsageError("clearance_mm must be >= 0 (0 = ideal joint)")
+    speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
     if n_grid < 3600:
         raise UsageError("n_grid must be >= 3600")
     if settle_revolutions < 0:
@@ -122,11 +130,11 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
     cname = mech.coupler.name if mech.coupler is not None else coupler
     if not 0.0 < sensor_distance_m < mech.L4:
         raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = conditions.crank_rad_s
     T = 2 * math.pi / w2
     grid = np.arange(n_grid) * (2 * math.pi / n_grid)
     r_sensor = mech.L4 - sensor_distance_m
-    params = {"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "radial_clearance_m": clearance_mm * 0.5e-3,
+    params = {"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "radial_clearance_m": conditions.radial_clearance_m,
               "coupler": cname, "sensor_distance_m": sensor_distance_m, "n_modes": n_modes,
               "settle_revolutions": settle_revolutions, "L1": mech.L1, "L2": mech.L2, "L3": mech.L3,
               "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2, "I3": mech.I3,
@@ -150,7 +158,7 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         params["accel_raw_peak_m_s2"] = float(np.abs(accel).max())
         return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, fr.T2, top, bot,
                              np.zeros((n_grid, 2)), np.zeros(0), np.zeros(0), params)
-    joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, journal_radius_m=JOURNAL_RADIUS_M, law=law)
+    joint = ClearanceJoint(clearance_m=conditions.radial_clearance_m, journal_radius_m=JOURNAL_RADIUS_M, law=law)
     nm = n_modes if mech.coupler is not None else 0
     t_start = settle_revolutions * T
     tg = t_start + grid / w2

@@ -17,7 +17,7 @@ import numpy as np
 
 import labrig
 from labrig.errors import DiskFullError, SessionError
-from labrig.rig import SAMPLE_PERIOD_NS
+from labrig.rig import SAMPLE_PERIOD_NS, Conditions
 
 from .columns import _ChannelColumns
 from .files import (
@@ -59,8 +59,9 @@ class SessionWriter:
     sample_period_ns : int
         Sample period in ns (default 244 000 ns).
     rig, conditions : dict, optional
-        Rig description and test conditions (``speed_rpm``, ``clearance_mm``, ``coupler``);
-        stored as JSON attributes, the conditions also as flat attributes.
+        Rig description and test conditions (:class:`labrig.rig.Conditions` or a dict of ``speed_rpm``,
+        ``clearance_mm``, ``coupler``); stored as JSON attributes, the conditions also as flat attributes.
+        An unknown condition (``None``, :meth:`Conditions.unknown`) is JSON ``null`` and has no flat attribute.
     operator, notes : str
     transport_urls : sequence of str
     simulated : bool
@@ -88,7 +89,7 @@ class SessionWriter:
         *,
         sample_period_ns: int = SAMPLE_PERIOD_NS,
         rig: dict | None = None,
-        conditions: dict | None = None,
+        conditions: Conditions | dict | None = None,
         operator: str = "",
         notes: str = "",
         transport_urls: Sequence[str] = (),
@@ -159,7 +160,7 @@ class SessionWriter:
             "transport_urls": list(transport_urls),
             "simulated": bool(simulated),
             "rig": dict(rig or {}),
-            "conditions": dict(conditions or {}),
+            "conditions": conditions.as_dict() if isinstance(conditions, Conditions) else dict(conditions or {}),
         }
         self._meta = {
             "format": FORMAT_NAME,
