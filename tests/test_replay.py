@@ -20,7 +20,7 @@ from labrig.drivers import protocol
 from labrig.drivers.daq import DaqDevice, open_port
 from labrig.drivers.sensors import sensors_from_identification
 from labrig.drivers.simulator import RigSignals, SimConfig
-from labrig.errors import DeviceError, SessionFormatError, UsageError
+from labrig.errors import SessionFormatError, UsageError
 from labrig.replay import ReplayDaq, ReplaySource, parse_replay_url, replay_to, replay_url
 from labrig.session import SessionWriter, open_session
 
