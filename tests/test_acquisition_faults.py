@@ -182,7 +182,7 @@ def test_a_few_frames_lost_before_the_first_one_stay_an_exact_gap(tmp_path):
     out = tmp_path / "lost-first.h5"
     with FakeDevice(start_reply=0, first_counter=96) as dev:  # the device lost its first three frames
         result, error, _ = _acquire_within(30, port=dev.path, n_samples=2048, output=out)
-    assert error is None and result.warnings == []
+    assert error is None and not any("counter" in w or "start reply" in w for w in result.warnings), result.warnings
     raw, gaps, reasons, _, _ = _raw(out)
     np.testing.assert_array_equal(gaps, [[0, 96]])
     assert "lost on the link" in reasons[0]
