@@ -20,7 +20,7 @@ from labrig.drivers import protocol
 from labrig.drivers.daq import DaqDevice, open_port
 from labrig.drivers.sensors import sensors_from_identification
 from labrig.drivers.simulator import RigSignals, SimConfig
-from labrig.errors import DeviceError, SessionFormatError, UsageError
+from labrig.errors import SessionFormatError, UsageError
 from labrig.replay import ReplayDaq, ReplaySource, parse_replay_url, replay_to, replay_url
 from labrig.session import SessionWriter, open_session
 
@@ -253,8 +253,10 @@ def test_a_bad_file_is_one_clear_error(tmp_path):
     assert not (tmp_path / "out.h5").exists()
     with pytest.raises(SessionFormatError, match="no such session file"):
         ReplaySource(tmp_path / "missing.h5")
-    with pytest.raises(DeviceError, match="cannot open port .*not an HDF5 file"):
+    # a replay:// URL naming a file that is no session is bad input (exit 2), not a cable problem
+    with pytest.raises(SessionFormatError, match="not an HDF5 file") as err:
         open_port(f"replay://{bad}")
+    assert "check the cable" not in str(err.value)
     # the typer command as the CLI will register it: one line on stderr, exit code 2
     code = textwrap.dedent(f"""
         import typer
