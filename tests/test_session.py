@@ -312,10 +312,13 @@ WRITER_SCRIPT = textwrap.dedent("""
 
     path, n_blocks, block = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
     flush_interval = float(sys.argv[4])
+    wait_for_go = len(sys.argv) > 5 and sys.argv[5] == "wait"
     period = 244e-6
     w = SessionWriter(path, rig_channels(), conditions={{"speed_rpm": 415}}, simulated=True,
                       flush_interval_s=flush_interval)
     print("ready", flush=True)
+    if wait_for_go:  # several writers start their clocks together, whatever their start-up took
+        sys.stdin.readline()
     t0 = time.monotonic()
     next_event = 0
     for k in range(n_blocks):
@@ -336,12 +339,13 @@ WRITER_SCRIPT = textwrap.dedent("""
 class WriterProc:
     """A writer subprocess whose progress lines are collected by a thread."""
 
-    def __init__(self, script: Path, path: Path, n_blocks: int, block: int = 32, flush_interval: float = 0.25):
+    def __init__(self, script: Path, path: Path, n_blocks: int, block: int = 32, flush_interval: float = 0.25,
+                 wait_for_go: bool = False):
         self.path = path
         self.total = n_blocks * block
         self.proc = subprocess.Popen([sys.executable, str(script), str(path), str(n_blocks), str(block),
-                                      str(flush_interval)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+                                      str(flush_interval)] + (["wait"] if wait_for_go else []),
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         self.reported = 0
         self.ready = threading.Event()
         self.closed = False
@@ -360,6 +364,11 @@ class WriterProc:
             elif parts[0] == "closed":
                 self.closed = True
         self.ready.set()
+
+    def go(self) -> None:
+        """Start writing (a writer made with ``wait_for_go``)."""
+        self.proc.stdin.write("go\n")
+        self.proc.stdin.flush()
 
     def kill(self) -> None:
         self.proc.send_signal(signal.SIGKILL)
@@ -433,9 +442,11 @@ def run_crash_trials(tmp_path: Path, script: Path, n_trials: int, seed: int, par
         for k in range(batch_start, min(n_trials, batch_start + parallel)):
             n_blocks = int(rng.integers(40, 110))  # 0.3-0.9 s at 4098 Hz in 32-sample blocks
             delay = float(rng.uniform(0.02, 0.7))
-            batch.append((WriterProc(script, tmp_path / f"crash{k}.h5", n_blocks), delay))
+            batch.append((WriterProc(script, tmp_path / f"crash{k}.h5", n_blocks, wait_for_go=True), delay))
         for w, _ in batch:
             assert w.ready.wait(60), w.finish()
+        for w, _ in batch:
+            w.go()
         t0 = time.monotonic()
         for w, delay in sorted(batch, key=lambda b: b[1]):
             time.sleep(max(0.0, t0 + delay - time.monotonic()))
