@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from labrig.analysis.plots import new_figure, save_figure
 from labrig.errors import AnalysisError, LabrigError
+from labrig.rig import rpm_to_rad_s
 
 
 def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
@@ -31,7 +32,7 @@ def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
 
     out: dict = {"notes": []}
     mech = default_mechanism(coupler)
-    w = speed_rpm * 2 * np.pi / 60.0
+    w = rpm_to_rad_s(speed_rpm)
     grid = np.arange(720) * (2 * np.pi / 720)
     out["kin_angle_deg"] = np.degrees(grid)
     out["kinetostatic_torque_Nm"] = kinetostatics(mech, grid, w).T2

@@ -34,7 +34,7 @@ from labrig.drivers.sensors import (
 from labrig.analysis.model.mechanism import COUPLERS
 from labrig.analysis.model.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
-from labrig.rig import (DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A,
+from labrig.rig import (DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A, rpm_to_rad_s,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
                         SAMPLE_PERIOD_S)
 
@@ -186,7 +186,7 @@ class RigSignals:
         torque = np.append(c.input_torque_Nm, c.input_torque_Nm[0])
         d = self.drive
         inertia = d.flywheel_kg_m2 + d.motor_inertia_kg_m2 * d.pulley_ratio**2
-        omega0 = self.config.speed * 2 * np.pi / 60
+        omega0 = rpm_to_rad_s(self.config.speed)
         # ½Jω² = ½Jω0² + ∫(T_mean − T_load)dθ : the flywheel absorbs the load torque's fluctuation
         work = cumulative_trapezoid(torque.mean() - torque, theta, initial=0.0)
         work -= work.mean()
@@ -270,7 +270,7 @@ class RigSignals:
 
     @property
     def _pulse_angle_rad(self) -> float:
-        return self.INDEX_PULSE_S * self.config.speed * 2 * np.pi / 60
+        return self.INDEX_PULSE_S * rpm_to_rad_s(self.config.speed)
 
     def physical(self, first: int, n: int) -> dict[str, np.ndarray]:
         """Noise-free physical values of samples ``first .. first+n-1`` (keys :attr:`COLUMNS` and ``index``).

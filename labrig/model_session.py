@@ -19,7 +19,7 @@ import numpy as np
 from labrig.config import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, check_conditions
 from labrig.errors import UsageError
 from labrig.session import ChannelSpec, SessionWriter
-from labrig.rig import ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_SPEED_RPM
+from labrig.rig import ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_SPEED_RPM, rpm_to_rad_s
 
 #: (name, physical_name, units, scale per count)
 MODEL_CHANNELS = (
@@ -55,7 +55,7 @@ def simulate_model_session(output: str | Path, *, speed_rpm: float = DEFAULT_SPE
     mech = mech or default_mechanism(coupler)
     n = int(round(duration_s / SAMPLE_PERIOD_S))
     t = np.arange(n) * SAMPLE_PERIOD_S
-    w2 = speed_rpm * 2 * math.pi / 60
+    w2 = rpm_to_rad_s(speed_rpm)
     r_sensor = mech.L4 - SENSOR_DISTANCE_M
     modes = beam_modes(mech.coupler, mech.L3, N_MODES) if mech.coupler is not None else None
     impacts_t = np.zeros(0)

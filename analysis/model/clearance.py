@@ -47,7 +47,7 @@ import numpy as np
 from numba import njit
 
 from labrig.errors import ModelError, UsageError
-from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2,
+from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2, rpm_to_rad_s,
                         MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO)
 
 from .contact import ContactLaw, friction_force, hertz_stiffness_eq21, normal_force
@@ -579,7 +579,7 @@ class Drive:
     def supply_voltage(self, speed_rpm: float) -> float:
         if self.voltage_V is not None:
             return float(self.voltage_V)
-        return self.torque_constant_Nm_A * self.pulley_ratio * speed_rpm * 2 * math.pi / 60.0
+        return self.torque_constant_Nm_A * self.pulley_ratio * rpm_to_rad_s(speed_rpm)
 
 
 @dataclass
@@ -673,7 +673,7 @@ def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, t
     p = np.zeros(P_SIZE)
     p[P_L1], p[P_L2], p[P_L3], p[P_L4], p[P_TH1] = mech.L1, mech.L2, mech.L3, mech.L4, mech.theta1
     p[P_TH20] = theta2_0
-    p[P_W2] = speed_rpm * 2 * math.pi / 60.0
+    p[P_W2] = rpm_to_rad_s(speed_rpm)
     p[P_M2], p[P_M3], p[P_M4] = mech.m2, mech.m3, mech.m4
     p[P_J2] = mech.I2 + mech.m2 * mech.rg2**2
     p[P_J4] = mech.I4 + mech.m4 * mech.rg4**2
@@ -734,7 +734,7 @@ def rigid_initial_state(mech: Mechanism, speed_rpm: float, theta2_0: float = 0.0
                         drive: bool = False) -> np.ndarray:
     """State with the journal centred (ideal-joint kinematics at theta2_0), modes at rest, works zero; with a
     drive the crank angle and speed are appended (theta2_0, nominal speed)."""
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = rpm_to_rad_s(speed_rpm)
     kin = kinematics(mech, theta2_0, w2)
     y = np.zeros(4 + 2 * n_modes + N_WORK + (2 if drive else 0))
     y[:4] = kin.theta3[0], kin.theta4[0], kin.omega3[0], kin.omega4[0]

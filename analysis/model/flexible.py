@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from labrig.errors import UsageError
+from labrig.rig import rpm_to_rad_s
 
 from .mechanism import Coupler, Mechanism
 
@@ -220,7 +221,7 @@ def ideal_joint_strain(mech: Mechanism, speed_rpm: float, n_modes: int = 3, n_gr
     if mech.coupler is None:
         raise UsageError("mech.coupler is needed for the flexible coupler (default_mechanism(coupler=...))")
     modes = beam_modes(mech.coupler, mech.L3, n_modes)
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = rpm_to_rad_s(speed_rpm)
     T = 2 * math.pi / w2
     # RK4 needs ω_max h well below its stability limit; refine the integration grid if needed
     sub = max(1, int(math.ceil(modes.omega_rad_s[-1] * (T / n_grid) / 0.5)))

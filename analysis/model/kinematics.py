@@ -23,6 +23,8 @@ import numpy as np
 
 from labrig.errors import ModelError, UsageError
 
+from labrig.rig import rpm_to_rad_s  # noqa: F401 - re-exported for the model's users
+
 from .mechanism import Mechanism
 
 #: Relative tolerance on the assembly condition |L3 - L4| <= |AC| <= L3 + L4.
@@ -235,11 +237,6 @@ def link_states_cm(mech: Mechanism, kin: Kinematics) -> dict[int, tuple[np.ndarr
     return {2: point_on_link(mech, kin, 2, mech.rg2),
             3: point_on_link(mech, kin, 3, mech.rg3),
             4: point_on_link(mech, kin, 4, mech.rg4)}
-
-
-def rpm_to_rad_s(speed_rpm: float) -> float:
-    """Crank speed conversion rpm -> rad/s."""
-    return float(speed_rpm) * 2.0 * np.pi / 60.0
 
 
 def crank_grid(step_deg: float = 0.4) -> np.ndarray:

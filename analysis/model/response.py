@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labrig.errors import UsageError
-from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM,
+from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, rpm_to_rad_s,
                         NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
@@ -122,7 +122,7 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
     cname = mech.coupler.name if mech.coupler is not None else coupler
     if not 0.0 < sensor_distance_m < mech.L4:
         raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = rpm_to_rad_s(speed_rpm)
     T = 2 * math.pi / w2
     grid = np.arange(n_grid) * (2 * math.pi / n_grid)
     r_sensor = mech.L4 - sensor_distance_m

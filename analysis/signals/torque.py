@@ -13,7 +13,7 @@ import pandas as pd
 
 from labrig.analysis.signals.cycles import FS, CrankAngle, clean_index_pulses, per_revolution_reduce
 from labrig.errors import AnalysisError, UsageError
-from labrig.rig import PULLEY_RATIO
+from labrig.rig import PULLEY_RATIO, rpm_to_rad_s
 
 
 
@@ -107,6 +107,6 @@ def torque_per_revolution(torque_Nm: np.ndarray, crank: CrankAngle, speed_rpm: n
     df = pd.DataFrame({"revolution": red["revolution"], "start_sample": red["start"], "mean_Nm": red["mean"],
                        "min_Nm": red["min"], "max_Nm": red["max"]})
     if speed_rpm is not None:
-        power = np.asarray(torque_Nm, dtype=float) * np.asarray(speed_rpm, dtype=float) * (2 * np.pi / 60.0)
+        power = np.asarray(torque_Nm, dtype=float) * rpm_to_rad_s(np.asarray(speed_rpm, dtype=float))
         df["mean_power_W"] = per_revolution_reduce(power, crank)["mean"]
     return df
