@@ -134,6 +134,13 @@ def _solve_rates(mech: Mechanism, theta3, theta4, R: np.ndarray) -> tuple[np.nda
 def kinematics(mech: Mechanism, theta2, omega2, alpha2=0.0) -> Kinematics:
     """Full rigid-body kinematics for crank angles ``theta2`` (rad), crank speed ``omega2`` (rad/s)
     and crank acceleration ``alpha2`` (rad/s²); omega2 and alpha2 may be scalars or arrays like theta2.
+
+    The follower angle of the thesis rig at two crank angles (277 rpm):
+
+    >>> from labrig.analysis.model.mechanism import default_mechanism
+    >>> kin = kinematics(default_mechanism(), np.radians([0.0, 90.0]), rpm_to_rad_s(277.0))
+    >>> np.round(np.degrees(kin.theta4), 2)
+    array([ 96.23, 103.63])
     """
     th2 = _as_angles(theta2)
     n = th2.size
@@ -240,7 +247,11 @@ def link_states_cm(mech: Mechanism, kin: Kinematics) -> dict[int, tuple[np.ndarr
 
 
 def crank_grid(step_deg: float = 0.4) -> np.ndarray:
-    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing."""
+    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing.
+
+    >>> np.degrees(crank_grid(90.0))
+    array([  0.,  90., 180., 270.])
+    """
     if not (step_deg > 0 and np.isfinite(step_deg)) or step_deg > 90:
         raise UsageError(f"step must be in (0, 90] deg, got {step_deg}")
     n = int(round(360.0 / step_deg))

@@ -103,6 +103,15 @@ def volts_to_microstrain(v_out: np.ndarray, cfg: BridgeConfig = BridgeConfig(), 
     -------
     ndarray
         Strain (microstrain). See the module docstring for the formulas and references.
+
+    Examples
+    --------
+    The rig's half-bending bridge (5 V excitation, gain 1000, GF 2): 1 V out is 200 µε.
+
+    >>> volts_to_microstrain(np.array([0.0, 1.0]))
+    array([  0., 200.])
+    >>> round(float(volts_to_microstrain(1.0, BridgeConfig(bridge="quarter"))), 2)  # exact, not linearised
+    400.16
     """
     vr = _ratio(v_out, cfg, zero_V)
     gf, lf, nu = cfg.gauge_factor, cfg.lead_factor, cfg.poisson_ratio
@@ -124,6 +133,9 @@ def microstrain_to_volts(strain_microstrain: np.ndarray, cfg: BridgeConfig = Bri
     Exact forward bridge equations (``x = GF * eps``):
     quarter ``V_r = x / (4 (1 + r) + 2 x)``; half-axial ``V_r = x (1 + nu) / (4 (1 + r) + 2 x (1 - nu))``;
     half-bending ``V_r = x / (2 (1 + r))``; full-bending ``V_r = x``.
+
+    >>> round(float(microstrain_to_volts(200.0)), 12)
+    1.0
     """
     x = cfg.gauge_factor * np.asarray(strain_microstrain, dtype=float) * 1e-6
     lf, nu = cfg.lead_factor, cfg.poisson_ratio
@@ -182,6 +194,9 @@ def shunt_ratio(cfg: BridgeConfig, shunt_ohm: float) -> float:
     lowers the arm's resistance and simulates compression, so the result is negative. Computed from the arm
     resistances (no small-signal approximation), cf. Vishay TN-514 "Shunt Calibration of Strain Gage
     Instrumentation".
+
+    >>> round(shunt_ratio(BridgeConfig(), 100e3), 7)  # 100 kΩ across a 350 Ω gauge
+    -0.0008735
     """
     rg, rl = cfg.gauge_resistance_ohm, cfg.lead_resistance_ohm
     if not shunt_ohm > 0:
@@ -251,7 +266,12 @@ def shunt_calibration_factor(cfg: BridgeConfig, shunt_ohm: float, measured_step_
 
 
 def dominant_frequency(x: np.ndarray, fs: float = FS, *, fmin_hz: float = 0.0, nfft: int | None = None) -> float:
-    """Frequency (Hz) of the largest spectral peak above ``fmin_hz`` (Welch, Hann, 50 % overlap)."""
+    """Frequency (Hz) of the largest spectral peak above ``fmin_hz`` (Welch, Hann, 50 % overlap).
+
+    >>> t = np.arange(8192) / FS
+    >>> round(dominant_frequency(np.sin(2 * np.pi * 50.0 * t)))
+    50
+    """
     from scipy import signal
 
     x = np.asarray(x, dtype=float)

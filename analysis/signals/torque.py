@@ -19,7 +19,11 @@ from labrig.rig import PULLEY_RATIO, rpm_to_rad_s
 
 def crank_torque_from_current(current_A: np.ndarray, *, kt_Nm_per_A: float, noload_current_A: float = 0.0,
                               ratio: float = PULLEY_RATIO, efficiency: float = 1.0) -> np.ndarray:
-    """Crank input torque (N·m) from motor current (A): ``ratio * efficiency * Kt * (I - I_noload)``."""
+    """Crank input torque (N·m) from motor current (A): ``ratio * efficiency * Kt * (I - I_noload)``.
+
+    >>> crank_torque_from_current(np.array([1.2, 3.2]), kt_Nm_per_A=0.085, noload_current_A=1.2)
+    array([0.  , 0.51])
+    """
     if not kt_Nm_per_A > 0:
         raise UsageError(f"torque constant must be positive, got {kt_Nm_per_A} N·m/A")
     if not ratio > 0 or not 0 < efficiency <= 1:
