@@ -15,7 +15,6 @@ from numba import njit
 
 # numba's on-disk cache does not notice changes to a compiled function of another file: after editing
 # _cobskernel, delete drivers/__pycache__/_simkernel.* (a test in test_acquisition compares both encoders)
-from labrig.drivers._cobskernel import encode_data_frames
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
@@ -102,16 +101,3 @@ def counts(first, n, dt, period, angle, analog, gain, offset, max_count, noise_r
         out[i, n_analog] = index_value if angle[k] + f * (angle[k + 1] - angle[k]) < pulse_angle else 0
 
 
-@njit(cache=True, nogil=True)
-def counts_frames(first, n, dt, period, angle, analog, gain, offset, max_count, noise_rms, noise_table, key,
-                  pulse_angle, index_value, samples, samples_per_frame, header, first_counter, out, crc_tables):
-    """:func:`counts` of ``n`` samples into ``samples`` ((n, n_analog + 1) uint16, C order), sent as DATA
-    frames into ``out`` (:func:`labrig.drivers._cobskernel.encode_data_frames`); returns the bytes used.
-
-    One compiled call per batch: the simulated device's thread gives up and retakes the GIL once,
-    not once per step (at rate=max that hand-over is a good part of the cost).
-    """
-    counts(first, n, dt, period, angle, analog, gain, offset, max_count, noise_rms, noise_table, key,
-           pulse_angle, index_value, samples)
-    return encode_data_frames(samples.reshape(-1).view(np.uint8), 2 * samples.shape[1], samples_per_frame, header,
-                              first_counter, out, crc_tables)

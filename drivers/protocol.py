@@ -17,10 +17,12 @@ counter lies behind the expected one (stale or duplicated frames).
 from __future__ import annotations
 
 import json
+import struct
 import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
+from cobs import cobs as _cobs
 
 from labrig.errors import ProtocolError
 
@@ -66,6 +68,8 @@ MAX_ENCODED_BYTES = MAX_PAYLOAD_BYTES + MAX_PAYLOAD_BYTES // 254 + 1
 _DATA_OVERHEAD = HEADER_BYTES + DATA_PREFIX_BYTES + CRC_BYTES  # 14
 _MESSAGE_OVERHEAD = HEADER_BYTES + SEQ_BYTES + CRC_BYTES  # 9
 _HALF_MODULUS = COUNTER_MODULUS // 2
+_DATA_PREFIX = struct.Struct("<IHB")  # first_sample, n_samples, n_channels
+_CRC = struct.Struct("<I")
 _MAX_UNWRAPPED = 2**62  # unwrapped counters are held in int64 arrays
 
 
@@ -82,7 +86,7 @@ def _exclusive_cumsum(values: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------------
-# COBS (compiled loops in _cobskernel)
+# COBS (encoding: the cobs package; decoding: compiled loops in _cobskernel)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -92,42 +96,24 @@ def _kernels():
     return _cobskernel
 
 
-def _cobs_encode_rows(rows: np.ndarray) -> np.ndarray:
-    """COBS-encode every row of a (n_frames, length) uint8 array, each followed by a 0 delimiter.
-
-    Returns
-    -------
-    numpy.ndarray
-        uint8, the encoded frames concatenated, each terminated by ``0x00``.
-    """
-    rows = np.ascontiguousarray(rows, dtype=np.uint8)
-    n_frames, length = rows.shape
-    out = np.empty(n_frames * (length + length // 254 + 2), dtype=np.uint8)
-    return out[: _kernels().encode_rows(rows, out)]
-
-
-def data_frames_buffer(n_samples: int, n_channels: int, samples_per_frame: int) -> np.ndarray:
-    """Output buffer (uint8) for the compiled frame encoder: ``ceil(n / spf)`` full frames, at least one."""
-    n_frames = max(1, -(-n_samples // samples_per_frame))
-    payload = _DATA_OVERHEAD + 2 * samples_per_frame * n_channels
-    return np.empty(n_frames * (payload + payload // 254 + 2), dtype=np.uint8)
-
-
-def data_header(stream_id: int) -> np.ndarray:
-    """The first 3 bytes of a DATA frame of ``stream_id`` (version, type, stream), for the compiled encoder."""
-    return np.array([PROTOCOL_VERSION, DATA, stream_id], dtype=np.uint8)
-
-
 def _encode_frames(stream_id: int, first_sample: int, samples: np.ndarray, samples_per_frame: int) -> bytes:
-    """DATA frames of ``samples_per_frame`` samples (the last may be short; none: one empty frame)."""
-    kernel = _kernels()
+    """DATA frames of ``samples_per_frame`` samples (the last may be short; none: one empty frame).
+
+    The encoder is the ``cobs`` package plus ``zlib.crc32`` per frame: labrig's compiled encoder won
+    only 2.6x (1.8x in the simulator's fused path), under the 3x that would justify hand-written code
+    (``benchmarks/bench_cobs.py``); decoding, where it wins 4x, stays compiled.
+    """
     samples = np.ascontiguousarray(samples, dtype="<u2")  # wire order: little-endian, sample after sample
     n, n_channels = samples.shape
-    out = data_frames_buffer(n, n_channels, samples_per_frame)
-    used = kernel.encode_data_frames(samples.reshape(-1).view(np.uint8), 2 * n_channels, samples_per_frame,
-                                     data_header(stream_id), int(first_sample) % COUNTER_MODULUS, out,
-                                     kernel.CRC_TABLES)
-    return out[:used].tobytes()
+    head = bytes((PROTOCOL_VERSION, DATA, stream_id))
+    frames = []
+    for a in range(0, max(n, 1), samples_per_frame):
+        block = samples[a:a + samples_per_frame]
+        content = head + _DATA_PREFIX.pack((int(first_sample) + a) % COUNTER_MODULUS, block.shape[0], n_channels) \
+            + block.tobytes()
+        frames.append(_cobs.encode(content + _CRC.pack(zlib.crc32(content))))
+        frames.append(b"\x00")
+    return b"".join(frames)
 
 
 def _cobs_decode_chunks(
@@ -171,8 +157,7 @@ def cobs_encode(data: bytes) -> bytes:
     bytes
         ``len(data) + 1 + len(data) // 254`` bytes at most, none of them zero.
     """
-    raw = np.frombuffer(bytes(data), dtype=np.uint8).reshape(1, -1)
-    return _cobs_encode_rows(raw)[:-1].tobytes()
+    return _cobs.encode(bytes(data))
 
 
 def cobs_decode(data: bytes) -> bytes:

@@ -333,19 +333,8 @@ class RigSignals:
 
     def encoded_frames(self, first: int, n: int, stream_id: int, first_counter: int, samples_per_frame: int) -> bytes:
         """Samples ``first .. first+n-1`` (:meth:`counts`) as the DATA frames
-        ``protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)``,
-        computed and encoded in one compiled call (``n`` >= 1)."""
-        from labrig.drivers import _cobskernel
-
-        if type(self).counts is not RigSignals.counts:  # a subclass with counts of its own (e.g. a dead sensor)
-            return protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)
-        samples = np.empty((n, len(self.sensors) + 1), dtype=np.uint16)
-        out = protocol.data_frames_buffer(n, samples.shape[1], samples_per_frame)
-        used = _kernels().counts_frames(int(first), n, SAMPLE_PERIOD_S, self.revolution_period_s, *self._quantiser,
-                                        self._pulse_angle_rad, 1 << self.digital.index_bit, samples,
-                                        samples_per_frame, protocol.data_header(stream_id),
-                                        int(first_counter) % protocol.COUNTER_MODULUS, out, _cobskernel.CRC_TABLES)
-        return out[:used].tobytes()
+        ``protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)``."""
+        return protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None,
               sample_truth: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:

@@ -7,6 +7,7 @@ here, and the ground truth of randomly corrupted streams.
 from __future__ import annotations
 
 import json
+import struct
 import zlib
 
 import numpy as np
@@ -263,12 +264,19 @@ def test_cobs_round_trip_property(raw: bytes) -> None:
 
 @SETTINGS
 @given(st.integers(1, 40), st.integers(0, 600), st.integers(0, 2**32 - 1), st.floats(0, 0.05))
-def test_cobs_encode_rows_agrees_with_reference(n_rows: int, length: int, seed: int, p_zero: float) -> None:
+def test_data_frames_agree_with_reference(n_rows: int, length: int, seed: int, p_zero: float) -> None:
+    """encode_data_frames against frames built here from the spec (struct + zlib + the reference COBS)."""
     rng = np.random.default_rng(seed)
-    rows = rng.integers(1, 256, (n_rows, length)).astype(np.uint8)
-    rows[rng.random(rows.shape) < p_zero] = 0  # mixes rows with and without 254-byte runs
-    expected = b"".join(ref_cobs_encode(r.tobytes()) + b"\x00" for r in rows)
-    assert P._cobs_encode_rows(rows).tobytes() == expected
+    n_channels = 1 + length % 5
+    samples = rng.integers(0, 65536, (n_rows * 7 + length % 13, n_channels)).astype(np.uint16)
+    samples[rng.random(samples.shape) < p_zero] = 0  # zero bytes now and then, long zero-free runs otherwise
+    first = int(rng.integers(0, 2**32))
+    spf = 1 + length % 40
+    expected = b"".join(
+        payload_frame(bytes((1, 1, 3)) + struct.pack("<IHB", (first + a) % 2**32, len(samples[a:a + spf]), n_channels)
+                      + samples[a:a + spf].astype("<u2").tobytes())
+        for a in range(0, len(samples), spf))
+    assert P.encode_data_frames(3, first, samples, spf) == expected
 
 
 @pytest.mark.parametrize("bad", [b"", b"\x00", b"\x05\x01\x02", b"\x02\x00\x01", b"\x03\x01\x01\x05"])
