@@ -27,6 +27,17 @@ from labrig.rig import NOMINAL_CONDITIONS, SAMPLE_PERIOD_S, check_number
 MAX_SERVE_S = 365 * 86400.0
 
 
+def _readable_metavars(group) -> None:
+    """Options without a metavar of their own show their name (``--duration DURATION``), not ``<float>``."""
+    for command in getattr(group, "commands", {}).values():
+        _readable_metavars(command)
+        for param in getattr(command, "params", ()):
+            if getattr(param, "metavar", "") is None and not getattr(param, "is_flag", False) and param.name:
+                param.metavar = param.name.upper()
+            if hasattr(param, "display_type_rich") and getattr(param, "param_type_name", "") == "argument":
+                param.display_type_rich = lambda ctx: None  # "FILE", not "FILE <path>": the help says what it is
+
+
 class LabrigGroup(TyperGroup):
     """Typer group that turns every error into one line and the right exit code."""
 
@@ -37,6 +48,7 @@ class LabrigGroup(TyperGroup):
         level = 1 if any(a in ("--verbose", "-v") for a in head) else -1 if any(a in ("--quiet", "-q") for a in head) else 0
         args = [a for a in head if a not in ("--debug", "--verbose", "-v", "--quiet", "-q")] + sep + tail
         configure_logging(level)
+        _readable_metavars(self)
         try:
             rv = super().main(args=args, prog_name="labrig", complete_var=complete_var,
                               standalone_mode=False, **extra)
@@ -46,6 +58,9 @@ class LabrigGroup(TyperGroup):
             typer.echo("labrig: aborted", err=True)
             sys.exit(130)
         except typer.TyperException as exc:  # bad usage: unknown option, bad value, missing argument
+            if type(exc).__name__ == "NoArgsIsHelpError" and getattr(exc, "ctx", None) is not None:
+                typer.echo(exc.ctx.get_help())  # bare `labrig` (or `labrig model`): its help, not an error
+                sys.exit(0)
             if debug:
                 traceback.print_exc()
             ctx = getattr(exc, "ctx", None)
@@ -70,7 +85,7 @@ class LabrigGroup(TyperGroup):
         sys.exit(rv if isinstance(rv, int) else 0)
 
 
-app = typer.Typer(cls=LabrigGroup, no_args_is_help=True, add_completion=False,
+app = typer.Typer(cls=LabrigGroup, no_args_is_help=True, add_completion=True,
                   help="labrig — acquisition, analysis and mechanism model for the four-bar clearance-joint rig.",
                   pretty_exceptions_enable=False, rich_markup_mode=None)
 
