@@ -52,14 +52,15 @@ from .contact import ContactLaw, friction_force, hertz_stiffness_eq21, normal_fo
 from .kinematics import kinematics
 from .mechanism import Mechanism
 
-MAX_MODES = 4
+MAX_MODES = 8
 FREE, CONTACT, IMPACT = 0, 1, 2
 JOURNAL_RADIUS_M = 3.5e-3  # journal diameter 7 mm (thesis §3.3)
 
 # parameter-vector layout ------------------------------------------------------------------------
 (P_L1, P_L2, P_L3, P_L4, P_TH1, P_TH20, P_W2, P_M2, P_M3, P_M4, P_J2, P_J4, P_M3RG3, P_M4RG4, P_M2RG2,
  P_G, P_C, P_RJ, P_RS, P_MODEL, P_K, P_N, P_E, P_CMAX, P_DMAX, P_MU, P_VEPS, P_KS, P_S0, P_B3, P_B4,
- P_NM, P_RHOA, P_ZETA, P_EI, P_MQ, P_JA) = range(37)
+ P_NM, P_RHOA, P_ZETA, P_EI, P_MQ, P_JA, P_GX, P_JSIDE) = range(39)
+# P_G = -g_y, P_GX = g_x (g = mech.gravity_vector); P_JSIDE: 0 journal on the coupler, 1 on the follower
 P_S = 40
 P_H = P_S + MAX_MODES
 P_WK = P_H + MAX_MODES
@@ -124,7 +125,8 @@ def _rhs(t, y, p, v0, dy, aux):
     s4 = math.sin(th4)
     rcx = p[P_L1] * math.cos(p[P_TH1])
     rcy = p[P_L1] * math.sin(p[P_TH1])
-    # journal (coupler) and sleeve (follower) centres
+    # pin centres at B on the coupler (B3) and on the follower (B4); the journal is on the coupler
+    # (P_JSIDE = 0) or on the follower (1), the sleeve on the other link
     bx3 = rax + L3 * c3
     by3 = ray + L3 * s3
     vbx3 = vax - L3 * w3 * s3
@@ -144,13 +146,17 @@ def _rhs(t, y, p, v0, dy, aux):
     ft = 0.0
     ddot = 0.0
     vt = 0.0
+    sgn = 1.0 if p[P_JSIDE] < 0.5 else -1.0     # journal centre minus sleeve centre = sgn (B3 - B4)
     if r > 0.0:
-        nx = ex / r
-        ny = ey / r
-        dvx = vbx3 - vbx4
-        dvy = vby3 - vby4
+        nx = sgn * ex / r                          # normal from the sleeve centre to the journal centre
+        ny = sgn * ey / r
+        dvx = sgn * (vbx3 - vbx4)                  # journal centre velocity relative to the sleeve centre
+        dvy = sgn * (vby3 - vby4)
         ddot = dvx * nx + dvy * ny
-        vt = -dvx * ny + dvy * nx + w3 * p[P_RJ] - w4 * p[P_RS]
+        if sgn > 0.0:
+            vt = -dvx * ny + dvy * nx + w3 * p[P_RJ] - w4 * p[P_RS]
+        else:
+            vt = -dvx * ny + dvy * nx + w4 * p[P_RJ] - w3 * p[P_RS]
         if delta > 0.0:
             vloc = v0
             if vloc < 0.0:
@@ -160,7 +166,18 @@ def _rhs(t, y, p, v0, dy, aux):
             ft = friction_force(fn, vt, p[P_MU], p[P_VEPS])
             fx = -fn * nx - ft * ny
             fy = -fn * ny + ft * nx
+    # (fx, fy) is the force on the journal; on the coupler it is sgn (fx, fy). Friction couples: the journal's
+    # link gets R_j F_t, the sleeve's link -R_s F_t
+    fx *= sgn
+    fy *= sgn
+    if sgn > 0.0:
+        couple3 = p[P_RJ] * ft
+        couple4 = -p[P_RS] * ft
+    else:
+        couple3 = -p[P_RS] * ft
+        couple4 = p[P_RJ] * ft
     gy = -p[P_G]
+    gx = p[P_GX]
     n = 1 + nm
     # modal sums: sum S_k q_k, sum S_k q'_k, Mq sum q_k², Mq sum q_k q'_k, deflection w(b3) at the spring point
     ssq = 0.0
@@ -189,18 +206,18 @@ def _rhs(t, y, p, v0, dy, aux):
         fsx = fs * sx / sl
         fsy = fs * sy / sl
     m3rg3 = p[P_M3RG3]
-    aeffx = aax
+    aeffx = aax - gx
     aeffy = aay - gy
     an = -aeffx * s3 + aeffy * c3           # n3·(a_A - g)
     ae3 = aeffx * c3 + aeffy * s3           # e3·(a_A - g)
     # theta3 row (Lagrange, chord frame): moment about A of the applied forces (the spring at its deflected
     # point) - m3 rg3 n3·(a_A - g) + e3·(a_A - g) sum S q - 2 omega3 Mq sum q q'; (J_A + Mq sum q²) on alpha3
-    M3 = (_cross(L3 * c3, L3 * s3, fx, fy) + p[P_RJ] * ft
+    M3 = (_cross(L3 * c3, L3 * s3, fx, fy) + couple3
           + _cross(p[P_B3] * c3 - wb3 * s3, p[P_B3] * s3 + wb3 * c3, fsx, fsy)
           - m3rg3 * an + ssq * ae3 - 2.0 * w3 * qqd)
     # moment about C on the follower
-    M4 = (-_cross(L4 * c4, L4 * s4, fx, fy) - p[P_RS] * ft - _cross(p[P_B4] * c4, p[P_B4] * s4, fsx, fsy)
-          + p[P_M4RG4] * _cross(c4, s4, 0.0, gy))
+    M4 = (-_cross(L4 * c4, L4 * s4, fx, fy) + couple4 - _cross(p[P_B4] * c4, p[P_B4] * s4, fsx, fsy)
+          + p[P_M4RG4] * _cross(c4, s4, gx, gy))
     al4 = M4 / p[P_J4]
     rhs = np.zeros(n + 1)
     rhs[0] = M3
@@ -231,7 +248,8 @@ def _rhs(t, y, p, v0, dy, aux):
     # pin force of the crank on the coupler at A without the alpha2, alpha3 and q'' parts: the rate of the
     # coupler's linear momentum m3 v_A + m3 rg3 omega3 n3 + sum S_k (q'_k n3 - q_k omega3 e3) minus the applied
     # forces, i.e. m3 a_A - m3 rg3 omega3² e3 - 2 omega3 e3 sum S q' - omega3² n3 sum S q - F - F_s - m3 g
-    rA0x = (p[P_M3] * aax - m3rg3 * w3 * w3 * c3 - 2.0 * w3 * ssqd * c3 + w3 * w3 * ssq * s3 - fx - fsx)
+    rA0x = (p[P_M3] * aax - m3rg3 * w3 * w3 * c3 - 2.0 * w3 * ssqd * c3 + w3 * w3 * ssq * s3 - fx - fsx
+            - p[P_M3] * gx)
     rA0y = (p[P_M3] * aay - m3rg3 * w3 * w3 * s3 - 2.0 * w3 * ssqd * s3 - w3 * w3 * ssq * c3 - fy - fsy
             - p[P_M3] * gy)
     tdrive = 0.0
@@ -248,7 +266,7 @@ def _rhs(t, y, p, v0, dy, aux):
             A[1 + k, n] = p[P_S + k] * L2 * n2n3
             A[n, 1 + k] = A[1 + k, n]
         A[n, n] = p[P_JTOT] + p[P_M3] * L2 * L2
-        rhs[n] = tdrive - _cross(L2 * c2, L2 * s2, rA0x, rA0y) + p[P_M2RG2] * _cross(c2, s2, 0.0, gy)
+        rhs[n] = tdrive - _cross(L2 * c2, L2 * s2, rA0x, rA0y) + p[P_M2RG2] * _cross(c2, s2, gx, gy)
         _solve_small(A, rhs, acc, n + 1)
         al2 = acc[n]
     else:
@@ -270,7 +288,7 @@ def _rhs(t, y, p, v0, dy, aux):
     if drive:
         T2 = tdrive
     else:
-        T2 = _cross(L2 * c2, L2 * s2, rAx, rAy) - p[P_M2RG2] * _cross(c2, s2, 0.0, gy)
+        T2 = _cross(L2 * c2, L2 * s2, rAx, rAy) - p[P_M2RG2] * _cross(c2, s2, gx, gy)
     pd = (fn - fel) * ddot
     pf = -ft * vt
     dy[k0] = T2 * w2
@@ -533,10 +551,13 @@ def _postprocess(T, Y, V0, p):
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ClearanceJoint:
-    """Joint B: journal (on the coupler) of radius ``journal_radius_m`` in a sleeve (on the follower).
+    """Joint B: a journal of radius ``journal_radius_m`` in a sleeve.
 
     ``clearance_m`` is the radial clearance c = sleeve radius - journal radius (thesis "1 mm" = 0.5 mm radial).
     Materials default to steel (E = 207 GPa, ν = 0.29). ``law.stiffness=None`` -> thesis eq. 21.
+    ``journal_on`` is the link that carries the journal, ``"coupler"`` (default: the thesis does not say; the
+    coupler bars are the exchangeable parts and carry the pins) or ``"follower"``; it decides which link gets
+    the friction couple R_j F_t and which -R_s F_t.
     """
 
     clearance_m: float = 0.5e-3
@@ -544,6 +565,11 @@ class ClearanceJoint:
     law: ContactLaw = field(default_factory=ContactLaw)
     youngs_modulus_Pa: float = 207e9
     poisson: float = 0.29
+    journal_on: str = "coupler"
+
+    def __post_init__(self) -> None:
+        if self.journal_on not in ("coupler", "follower"):
+            raise UsageError(f"journal_on must be 'coupler' or 'follower', not {self.journal_on!r}")
 
     @property
     def sleeve_radius_m(self) -> float:
@@ -584,7 +610,8 @@ class Drive:
 class ClearanceResult:
     """Time histories of a clearance-joint simulation (one row per output time).
 
-    Forces are those acting on the journal (coupler) from the sleeve, in the ground frame (N).
+    Forces are those acting on the coupler at B from the follower, in the ground frame (N) (on the journal when
+    the journal is on the coupler, the default).
     ``phase``: 0 free flight, 1 contact, 2 impact (compression phase of a contact episode that started with an
     approach speed above ``impact_speed_m_s``). ``journal_xy_m`` is the eccentricity B3 - B4 (ground frame);
     ``journal_xy_follower_m`` the same in the follower (sleeve) frame (x along C->B).
@@ -664,24 +691,29 @@ class ClearanceResult:
 
 
 def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, theta2_0: float = 0.0,
-                     n_modes: int = 0, drive: "Drive | None" = None) -> np.ndarray:
-    """Pack the model into the float vector used by the compiled kernels."""
+                     n_modes: int = 0, drive: "Drive | None" = None, direction: int = 1) -> np.ndarray:
+    """Pack the model into the float vector used by the compiled kernels (``direction`` -1: the crank turns
+    clockwise)."""
     from .flexible import beam_modes
 
     p = np.zeros(P_SIZE)
     p[P_L1], p[P_L2], p[P_L3], p[P_L4], p[P_TH1] = mech.L1, mech.L2, mech.L3, mech.L4, mech.theta1
     p[P_TH20] = theta2_0
-    p[P_W2] = speed_rpm * 2 * math.pi / 60.0
+    if direction not in (1, -1):
+        raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
+    p[P_W2] = direction * speed_rpm * 2 * math.pi / 60.0
     p[P_M2], p[P_M3], p[P_M4] = mech.m2, mech.m3, mech.m4
     p[P_J2] = mech.I2 + mech.m2 * mech.rg2**2
     p[P_J4] = mech.I4 + mech.m4 * mech.rg4**2
     p[P_M3RG3], p[P_M4RG4], p[P_M2RG2] = mech.m3 * mech.rg3, mech.m4 * mech.rg4, mech.m2 * mech.rg2
-    p[P_G] = mech.gravity
+    gvec = mech.gravity_vector
+    p[P_GX], p[P_G] = gvec[0], -gvec[1]
     if joint.clearance_m <= 0:
         raise UsageError("the clearance simulation needs clearance_m > 0; use the kinetostatics for the ideal joint")
     p[P_C] = joint.clearance_m
     p[P_RJ] = joint.journal_radius_m
     p[P_RS] = joint.sleeve_radius_m
+    p[P_JSIDE] = 0.0 if joint.journal_on == "coupler" else 1.0
     law = joint.law
     p[P_MODEL] = law.model_id
     p[P_K] = joint.stiffness()
@@ -724,15 +756,15 @@ def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, t
         p[P_RATIO] = drive.pulley_ratio
         p[P_KT] = drive.torque_constant_Nm_A
         p[P_RES] = drive.resistance_ohm
-        p[P_VOLT] = drive.supply_voltage(speed_rpm)
+        p[P_VOLT] = direction * drive.supply_voltage(speed_rpm)
     return p
 
 
 def rigid_initial_state(mech: Mechanism, speed_rpm: float, theta2_0: float = 0.0, n_modes: int = 0,
-                        drive: bool = False) -> np.ndarray:
+                        drive: bool = False, direction: int = 1) -> np.ndarray:
     """State with the journal centred (ideal-joint kinematics at theta2_0), modes at rest, works zero; with a
     drive the crank angle and speed are appended (theta2_0, nominal speed)."""
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = direction * speed_rpm * 2 * math.pi / 60.0
     kin = kinematics(mech, theta2_0, w2)
     y = np.zeros(4 + 2 * n_modes + N_WORK + (2 if drive else 0))
     y[:4] = kin.theta3[0], kin.theta4[0], kin.omega3[0], kin.omega4[0]
@@ -764,12 +796,15 @@ def _mechanical_energy(mech, p, T, Y, n_modes):
         vA_e3 = np.einsum("ij,ij->i", vA, e3)
         ke += (0.5 * p[P_MQ] * qd**2 + w3 * p[P_H + k] * qd + vA_n3 * p[P_S + k] * qd
                - w3 * vA_e3 * p[P_S + k] * q + 0.5 * w3**2 * p[P_MQ] * q**2)
-        pe += 0.5 * p[P_MQ] * p[P_WK + k] ** 2 * q**2 + mech.gravity * np.cos(th3) * p[P_S + k] * q
-    g = mech.gravity
-    if g:
-        yA = L2 * np.sin(th2)
-        pe += g * (mech.m2 * mech.rg2 * np.sin(th2) + mech.m3 * (yA + mech.rg3 * np.sin(th3))
-                   + mech.m4 * mech.rg4 * np.sin(th4))
+        pe += 0.5 * p[P_MQ] * p[P_WK + k] ** 2 * q**2 - (n3 @ mech.gravity_vector) * p[P_S + k] * q
+    gx, gy = mech.gravity_vector
+    if mech.gravity:
+        # -g·r of each link's centre of mass
+        def height(c, s):
+            return -(gx * c + gy * s)
+        pe += (mech.m2 * mech.rg2 * height(np.cos(th2), np.sin(th2))
+               + mech.m3 * (L2 * height(np.cos(th2), np.sin(th2)) + mech.rg3 * height(np.cos(th3), np.sin(th3)))
+               + mech.m4 * mech.rg4 * height(np.cos(th4), np.sin(th4)))
     if mech.spring is not None:
         sp = mech.spring
         rC = mech.L1 * np.array([np.cos(mech.theta1), np.sin(mech.theta1)])
@@ -785,7 +820,7 @@ def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = 277.0, d
              dt_out: float = 0.244e-3 / 4, method: str = "numba", rtol: float = 1e-7,
              atol_angle: float = 1e-10, atol_rate: float = 1e-6, atol_work: float = 1e-7, n_modes: int = 0, hmax: float = 2e-4,
              pen_tol: float = 1e-9, impact_speed_m_s: float = 0.01, max_steps: int = 20_000_000,
-             max_events: int = 200_000, drive: Drive | None = None) -> ClearanceResult:
+             max_events: int = 200_000, drive: Drive | None = None, direction: int = 1) -> ClearanceResult:
     """Simulate the clearance-joint four-bar for ``duration_s`` at constant crank speed ``speed_rpm``.
 
     Parameters
@@ -800,12 +835,13 @@ def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = 277.0, d
         angle and speed become states (starting at the nominal speed) and ``input_torque_Nm`` is the drive
         torque at the crank
     pen_tol : tolerance (m) on the penetration at a located contact onset
+    direction : 1 = crank counter-clockwise (the default), -1 = clockwise
     """
     if speed_rpm <= 0 or duration_s <= 0:
         raise UsageError("speed_rpm and duration_s must be positive")
-    p = build_parameters(mech, joint, speed_rpm, theta2_0, n_modes, drive)
+    p = build_parameters(mech, joint, speed_rpm, theta2_0, n_modes, drive, direction)
     if y0 is None:
-        y0 = rigid_initial_state(mech, speed_rpm, theta2_0, n_modes, drive is not None)
+        y0 = rigid_initial_state(mech, speed_rpm, theta2_0, n_modes, drive is not None, direction)
     y0 = np.asarray(y0, float).copy()
     if t_out is None:
         t_out = np.arange(0.0, duration_s + 0.5 * dt_out, dt_out)

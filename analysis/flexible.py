@@ -232,7 +232,7 @@ def ideal_joint_strain(mech: Mechanism, speed_rpm: float, n_modes: int = 3, n_gr
     e3 = np.stack((np.cos(th3), np.sin(th3)), axis=1)
     n3 = np.stack((-np.sin(th3), np.cos(th3)), axis=1)
     aA = -mech.L2 * w2**2 * np.stack((np.cos(th), np.sin(th)), axis=1)
-    g = np.array([0.0, -mech.gravity])
+    g = mech.gravity_vector
     an = np.einsum("ij,ij->i", aA - g, n3)
     P = -np.einsum("ij,ij->i", fr.R43, e3)
     Q = np.empty((n_grid, n_modes))

@@ -10,7 +10,7 @@ ON link j (N, global x/y components). The force on link i by link j is therefore
 ``T2`` is the torque (N·m, counter-clockwise positive) the drive applies to the crank; ``T2 * omega2`` is the
 drive power. ``moment_A`` is the thesis' M_A = AB x R34 (z component, N·m).
 
-Newton–Euler for links 2, 3, 4 (docs/model.md, "Kinetostatics"), with g = (0, -gravity), a spring force
+Newton–Euler for links 2, 3, 4 (docs/model.md, "Kinetostatics"), with g = mech.gravity_vector (default (0, -gravity)), a spring force
 Fs = k (s - s0) (B4 - B3)/s acting on the coupler at B3 and -Fs on the follower at B4:
 
     link 2:  R12 + R32 + m2 g = m2 aG2,          (O-G2) x R12 + (A-G2) x R32 + T2 = I2 alpha2
@@ -101,7 +101,7 @@ def _loads(mech: Mechanism, kin: Kinematics):
     J["C"] = C
     J["B"] = C + mech.L4 * np.stack((np.cos(kin.theta4), np.sin(kin.theta4)), axis=-1)
     cm = link_states_cm(mech, kin)
-    g = np.array([0.0, -mech.gravity])
+    g = mech.gravity_vector
     if mech.spring is not None:
         B3, B4, Fs, s = spring_state(mech, kin)
     else:

@@ -38,6 +38,16 @@ class Coupler:
     youngs_modulus_Pa : float
     density_kg_m3 : float
     damping_ratio : float modal damping ratio of the bending modes (-)
+    rigid : bool          True: the bar is treated as rigid (no bending modes) — the steel-5mm reference
+    n_modes : int         pinned-pinned bending modes used for a flexible bar, chosen by the convergence check
+                          :func:`labrig.analysis.flexible.mode_convergence` (docs/model.md, "Number of modes")
+    fitting_mass_A_kg, fitting_mass_B_kg : float | None
+                          end fittings (bearing housing, journal, bolts) lumped at pin A and pin B (kg); None:
+                          half of the listed mass minus the plain bar each (>= 0) — the hardware is the same at
+                          both ends and the thesis gives only the total
+    fitting_inertia_kg_m2 : float
+                          each fitting's own inertia about its pin (kg·m²); default 0: a 45 g hub of 10 mm radius
+                          has ~2e-6, under 0.1 % of I3
     """
 
     name: str
@@ -48,6 +58,24 @@ class Coupler:
     youngs_modulus_Pa: float
     density_kg_m3: float
     damping_ratio: float = 0.02
+    rigid: bool = False
+    n_modes: int = 2
+    fitting_mass_A_kg: float | None = None
+    fitting_mass_B_kg: float | None = None
+    fitting_inertia_kg_m2: float = 0.0
+
+    @property
+    def modes(self) -> int:
+        """Bending modes the models use for this bar: 0 when rigid, else ``n_modes``."""
+        return 0 if self.rigid else int(self.n_modes)
+
+    @property
+    def fittings_kg(self) -> tuple[float, float]:
+        """(mass at A, mass at B) of the end fittings lumped at the pins (kg)."""
+        half = 0.5 * max(self.fittings_mass_kg, 0.0)
+        a = half if self.fitting_mass_A_kg is None else float(self.fitting_mass_A_kg)
+        b = half if self.fitting_mass_B_kg is None else float(self.fitting_mass_B_kg)
+        return a, b
 
     @property
     def bar_mass_kg(self) -> float:
@@ -90,7 +118,8 @@ class Mechanism:
 
     Link 1 is the ground O->C (length L1 at angle theta1), link 2 the crank O->A, link 3 the coupler
     A->B, link 4 the follower C->B. Angles are measured counter-clockwise from the x axis (rad).
-    The y axis points up: gravity (``gravity`` = g in m/s², 0 = off) acts along -y.
+    Gravity (``gravity`` = g in m/s², 0 = off: the thesis' own model has none) acts along ``gravity_angle``
+    (rad from +x, default -π/2, i.e. -y).
     Centres of mass lie on the link lines: rg2 from O along OA, rg3 from A along AB, rg4 from C along CB.
     ``branch`` is ``"open"`` (sin(theta4 - theta3) > 0, the non-crossed quadrilateral) or ``"crossed"``.
     """
@@ -113,6 +142,15 @@ class Mechanism:
     gravity: float = 0.0
     spring: Spring | None = None
     coupler: Coupler | None = None
+    gravity_angle: float = -math.pi / 2
+
+    @property
+    def gravity_vector(self) -> "np.ndarray":
+        """g in the mechanism plane (m/s²): magnitude ``gravity`` along ``gravity_angle`` (rad, ccw from +x;
+        -π/2 = -y, the plane vertical with the ground link OC horizontal)."""
+        import numpy as np
+
+        return self.gravity * np.array([math.cos(self.gravity_angle), math.sin(self.gravity_angle)])
 
     def with_params(self, **overrides: float) -> "Mechanism":
         """Return a copy with some fields replaced."""
@@ -161,10 +199,37 @@ def _make_coupler(name: str) -> Coupler:
         youngs_modulus_Pa=E_STEEL_PA if steel else E_ALUMINIUM_PA,
         density_kg_m3=DENSITY_STEEL_KG_M3 if steel else DENSITY_ALUMINIUM_KG_M3,
         damping_ratio=DAMPING_RATIO,
+        rigid=name in RIGID_COUPLERS,
+        n_modes=COUPLER_MODES.get(name, 0),
     )
 
 
+#: the thesis' rigid reference bar: no bending modes (its first mode, 181 Hz, lies far above the crank
+#: harmonics that load it; the thesis treats it as rigid)
+RIGID_COUPLERS = ("steel-5mm",)
+#: bending modes of the flexible bars, from the convergence check flexible.mode_convergence (docs/model.md,
+#: "Number of modes"; tests/test_flexible.py re-runs it)
+COUPLER_MODES: dict[str, int] = {"aluminium-4mm": 2, "aluminium-3mm": 2, "steel-2mm": 2, "steel-1.5mm": 2}
+
 COUPLERS: dict[str, Coupler] = {name: _make_coupler(name) for name in COUPLER_MASSES_KG}
+
+
+def coupler_mass_properties(coupler: Coupler, L3: float, m3: float | None = None) -> tuple[float, float]:
+    """Centre of mass and inertia of the coupler with its end fittings lumped at the pins.
+
+    The bar (mass m3 minus the fittings, uniform over L3) plus point masses at A and B, each with its own
+    inertia ``fitting_inertia_kg_m2``. Returns (rg3 from A along AB in m, I3 about the centre of mass in kg·m²).
+    """
+    m3 = coupler.mass_kg if m3 is None else m3
+    ma, mb = coupler.fittings_kg
+    m_bar = m3 - ma - mb
+    if m_bar < 0:
+        raise UsageError(f"coupler {coupler.name}: fittings ({ma + mb:.3g} kg) exceed its mass {m3:.3g} kg")
+    if m3 <= 0:
+        return L3 / 2.0, 0.0
+    rg3 = (0.5 * m_bar * L3 + mb * L3) / m3
+    j_a = m_bar * L3**2 / 3.0 + mb * L3**2 + 2.0 * coupler.fitting_inertia_kg_m2
+    return rg3, j_a - m3 * rg3**2
 
 #: Thesis Table 1 inertias as printed (kg·m²); see check_consistency and docs/model.md.
 THESIS_PRINTED_I3 = 35e-3
@@ -180,16 +245,39 @@ def mid_link_spring(mech: "Mechanism | None" = None, k: float = 279.0, s0: float
     return Spring(b3=mech.L3 / 2.0, b4=mech.L4 / 2.0, k=k, s0=s0)
 
 
+def mirrored(mech: Mechanism) -> Mechanism:
+    """The mirror image of ``mech`` in its x axis: ground angle and gravity direction negated, branch label
+    swapped (sin(theta4 - theta3) changes sign). Driving ``mech`` clockwise is driving its mirror image
+    counter-clockwise, with every angle negated (theta_cw(t) = -theta_mirror(t))."""
+    return replace(mech, theta1=-mech.theta1, gravity_angle=-mech.gravity_angle,
+                   branch="crossed" if mech.branch == "open" else "open")
+
+
+def with_follower_mass(mech: Mechanism, mass_kg: float, distance_from_C_m: float) -> Mechanism:
+    """``mech`` with a point mass (an accelerometer and its mount, kg) on the follower at ``distance_from_C_m``
+    from C: m4, rg4 and I4 (about the new centre of mass) updated."""
+    if mass_kg < 0 or not math.isfinite(mass_kg):
+        raise UsageError(f"the added follower mass must be >= 0 kg, got {mass_kg}")
+    if mass_kg == 0:
+        return mech
+    m4 = mech.m4 + mass_kg
+    rg4 = (mech.m4 * mech.rg4 + mass_kg * distance_from_C_m) / m4
+    i4 = mech.I4 + mech.m4 * (mech.rg4 - rg4) ** 2 + mass_kg * (distance_from_C_m - rg4) ** 2
+    return replace(mech, m4=m4, rg4=rg4, I4=i4)
+
+
 # --------------------------------------------------------------------------------------------------
 # Building a mechanism
 # --------------------------------------------------------------------------------------------------
 _MECH_FLOATS = {f.name for f in fields(Mechanism) if f.type in ("float", float)}
-_COUPLER_FLOATS = {"thickness_m", "width_m", "mass_kg", "youngs_modulus_Pa", "density_kg_m3", "damping_ratio"}
+_COUPLER_FLOATS = {"thickness_m", "width_m", "mass_kg", "youngs_modulus_Pa", "density_kg_m3", "damping_ratio",
+                   "fitting_mass_A_kg", "fitting_mass_B_kg", "fitting_inertia_kg_m2"}
 _SPRING_FLOATS = {"b3", "b4", "k", "s0"}
-_ALIASES = {"g": "gravity", "theta1_deg": "theta1_deg"}
-_BOOLS = {"thesis_printed_inertias"}
+_ALIASES = {"g": "gravity", "theta1_deg": "theta1_deg", "gravity_angle_deg": "gravity_angle_deg"}
+_BOOLS = {"thesis_printed_inertias", "uniform_coupler"}
 _STRINGS = {"branch", "coupler"}
-KNOWN_PARAMS = sorted(_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS | _STRINGS | {"g", "theta1_deg"})
+KNOWN_PARAMS = sorted(_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS | _STRINGS
+                      | {"g", "theta1_deg", "gravity_angle_deg"})
 BRANCHES = ("open", "crossed")
 
 
@@ -205,8 +293,10 @@ def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism
         ``g`` (alias of gravity), ``theta1_deg``, ``branch``; coupler fields (thickness_m, width_m, mass_kg,
         youngs_modulus_Pa, density_kg_m3, damping_ratio); spring fields b3, b4, k, s0 (b3 and b4 together
         attach a spring; k/s0 alone modify it); ``thesis_printed_inertias=True`` uses Table 1's printed
-        I3 = 35e-3 and I4 = 6e-3 kg·m² instead of the uniform-bar values. I4 defaults to m4 L4²/12,
-        rg3 to L3/2 and rg4 to L4/2 (after length overrides).
+        I3 = 35e-3 and I4 = 6e-3 kg·m²; ``uniform_coupler=True`` the uniform bar I3 = m3 L3²/12, rg3 = L3/2.
+        By default rg3 and I3 come from :func:`coupler_mass_properties` (the bar plus its end fittings lumped
+        at the pins). I4 defaults to m4 L4²/12 and rg4 to L4/2 (after length overrides). Coupler fields
+        also take ``fitting_mass_A_kg``, ``fitting_mass_B_kg``, ``fitting_inertia_kg_m2``.
 
     Raises
     ------
@@ -223,6 +313,8 @@ def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism
             ov[target] = ov.pop(alias)
     if "theta1_deg" in ov:
         ov["theta1"] = math.radians(float(ov.pop("theta1_deg")))
+    if "gravity_angle_deg" in ov:
+        ov["gravity_angle"] = math.radians(float(ov.pop("gravity_angle_deg")))
     unknown = set(ov) - (_MECH_FLOATS | _COUPLER_FLOATS | _SPRING_FLOATS | _BOOLS | {"branch", "spring"})
     if unknown:
         raise UsageError(f"unknown mechanism parameter(s) {', '.join(sorted(unknown))}; "
@@ -232,6 +324,7 @@ def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism
     if cpl_ov:
         cpl = replace(cpl, **cpl_ov)
     printed = bool(ov.pop("thesis_printed_inertias", False))
+    uniform = bool(ov.pop("uniform_coupler", False))
     spring_ov = {k: float(ov.pop(k)) for k in list(ov) if k in _SPRING_FLOATS}
     spring = ov.pop("spring", None)
     if spring_ov:
@@ -247,9 +340,13 @@ def default_mechanism(coupler: str = "steel-5mm", **overrides: Any) -> Mechanism
     m3 = vals.get("m3", cpl.mass_kg)
     m4 = vals.get("m4", Mechanism.m4)
     vals.setdefault("m3", m3)
-    vals.setdefault("I3", THESIS_PRINTED_I3 if printed else m3 * L3**2 / 12.0)
+    if printed or uniform:
+        rg3, i3 = L3 / 2.0, (THESIS_PRINTED_I3 if printed else m3 * L3**2 / 12.0)
+    else:
+        rg3, i3 = coupler_mass_properties(cpl, L3, m3)
+    vals.setdefault("I3", i3)
     vals.setdefault("I4", THESIS_PRINTED_I4 if printed else m4 * L4**2 / 12.0)
-    vals.setdefault("rg3", L3 / 2.0)
+    vals.setdefault("rg3", rg3)
     vals.setdefault("rg4", L4 / 2.0)
     mech = Mechanism(branch=branch, spring=spring, coupler=cpl, **vals)
     _validate(mech)
@@ -265,7 +362,7 @@ def _validate(mech: Mechanism) -> None:
         v = getattr(mech, name)
         if not (math.isfinite(v) and v >= 0):
             raise UsageError(f"{name} must be >= 0, got {v}")
-    for name in ("theta1", "rg2", "rg3", "rg4", "gravity"):
+    for name in ("theta1", "rg2", "rg3", "rg4", "gravity", "gravity_angle"):
         if not math.isfinite(getattr(mech, name)):
             raise UsageError(f"{name} must be finite")
     if mech.spring is not None:
@@ -373,12 +470,19 @@ def check_consistency(mech: Mechanism, rel_tol: float = 0.25) -> list[str]:
             continue
         uniform = m * L**2 / 12.0
         ends = m * L**2 / 4.0
+        ref, what = uniform, "the uniform bar m L²/12"
+        if i == 3 and mech.coupler is not None:
+            try:
+                ref = coupler_mass_properties(mech.coupler, L, m)[1]
+                what = f"the {mech.coupler.name} bar with its fittings at the pins"
+            except UsageError:
+                pass
         if I > ends * (1 + 1e-9):
             warnings.append(f"I{i}={I:.3g} kg·m² is impossible for a {m:.3g} kg, {L:.3g} m link: even with all mass "
                             f"at the ends I <= m L²/4 = {ends:.3g} (uniform bar m L²/12 = {uniform:.3g})")
-        elif abs(I - uniform) > rel_tol * uniform:
-            warnings.append(f"I{i}={I:.3g} kg·m² differs by {100 * (I / uniform - 1):+.0f} % from the uniform bar "
-                            f"m L²/12 = {uniform:.3g} for m{i}={m:.3g} kg, L{i}={L:.3g} m")
+        elif abs(I - ref) > rel_tol * ref and abs(I - uniform) > rel_tol * uniform:
+            warnings.append(f"I{i}={I:.3g} kg·m² differs by {100 * (I / ref - 1):+.0f} % from {what} "
+                            f"({ref:.3g}) for m{i}={m:.3g} kg, L{i}={L:.3g} m")
     for i, (rg, L) in enumerate(((mech.rg2, mech.L2), (mech.rg3, mech.L3), (mech.rg4, mech.L4)), start=2):
         if not (-1e-12 <= rg <= L + 1e-12):
             warnings.append(f"rg{i}={rg:.3g} m lies outside link {i} (0..{L:.3g} m)")
@@ -400,5 +504,7 @@ def check_consistency(mech: Mechanism, rel_tol: float = 0.25) -> list[str]:
 __all__ = [
     "Coupler", "Spring", "Mechanism", "COUPLERS", "COUPLER_MASSES_KG", "THESIS_PRINTED_I3", "THESIS_PRINTED_I4",
     "THESIS_OPTIMUM_SPRING", "mid_link_spring", "default_mechanism", "parse_params", "load_params_toml",
-    "check_consistency", "KNOWN_PARAMS", "BRANCHES", "ModelError",
+    "check_consistency", "KNOWN_PARAMS", "BRANCHES", "ModelError", "coupler_mass_properties", "RIGID_COUPLERS",
+    "mirrored", "with_follower_mass",
+    "COUPLER_MODES",
 ]

@@ -45,11 +45,10 @@ from .contact import ContactLaw, rig_contact_law
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
-from .mechanism import Mechanism, default_mechanism
+from .mechanism import COUPLERS, Mechanism, default_mechanism, mirrored, with_follower_mass
 
 SAMPLE_PERIOD_S = 0.000244
 DEFAULT_SENSOR_DISTANCE_M = 0.020
-DEFAULT_N_MODES = 2
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
 #: at least this fraction of that curve's own peak |a| (docs/model.md §D5, "Impacts")
 VISIBLE_EXCESS_FRACTION = 1.0
@@ -82,8 +81,9 @@ class CycleResponse:
 
 def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coupler: str = "steel-5mm",
                        mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
-                       sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int = DEFAULT_N_MODES,
-                       law: ContactLaw | None = None) -> CycleResponse:
+                       sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int | None = None,
+                       law: ContactLaw | None = None, direction: int = 1, journal_on: str = "coupler",
+                       accel_mass_kg: float = 0.0, accel_tilt_rad: float = 0.0) -> CycleResponse:
     """Steady-state response over one crank revolution.
 
     Parameters
@@ -96,17 +96,54 @@ def steady_state_cycle(speed_rpm: float = 277.0, clearance_mm: float = 1.0, coup
     settle_revolutions : revolutions simulated before the returned one
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
-    n_modes : coupler bending modes (0 = rigid coupler; strain then zero)
+    n_modes : coupler bending modes; None (default) -> the coupler's own (``Coupler.modes``: 0 for the rigid
+        steel-5mm, the converged number for the flexible bars); 0 = rigid coupler, strain then zero
     law : contact law (default :func:`~labrig.analysis.contact.rig_contact_law`, the calibrated rig law;
         ``ContactLaw()`` is the bare frictionless literature law)
+    direction : 1 = crank counter-clockwise (default), -1 = clockwise. Computed exactly as the mirror image
+        (:func:`~labrig.analysis.mechanism.mirrored`) turning counter-clockwise; the returned arrays are in the
+        clockwise rig's own frame and crank angle.
+    journal_on : ``"coupler"`` (default) or ``"follower"``: the link that carries the journal at B
+    accel_mass_kg : accelerometer + mount mass added to the follower at the sensor (kg; default 0)
+    accel_tilt_rad : sensor axis tilt from the follower normal n4 toward -e4 (toward C) (rad; default 0)
     """
-    return _cached_cycle(float(speed_rpm), float(clearance_mm), str(coupler), mech, int(settle_revolutions),
-                         int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law())
+    if direction not in (1, -1):
+        raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
+    if mech is None:
+        if coupler not in COUPLERS:
+            raise UsageError(f"unknown coupler {coupler!r}; choose one of {', '.join(COUPLERS)}")
+        mech = default_mechanism(coupler)
+    if not 0.0 < sensor_distance_m < mech.L4:
+        raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
+    mech = with_follower_mass(mech, float(accel_mass_kg), mech.L4 - sensor_distance_m)
+    if n_modes is None:
+        n_modes = mech.coupler.modes if mech.coupler is not None else 0
+    args = (float(speed_rpm), float(clearance_mm), str(coupler), mech if direction == 1 else mirrored(mech),
+            int(settle_revolutions), int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law(),
+            str(journal_on), float(accel_tilt_rad) * direction)   # the mirror image's sensor tilts the other way
+    if direction == 1:
+        return _cached_cycle(*args)
+    return _clockwise(_cached_cycle(*args))
+
+
+def _clockwise(m: CycleResponse) -> CycleResponse:
+    """The clockwise rig's cycle from its mirror image's: angles negated (grid index i -> -i mod n), the
+    pseudo-scalars (sensor acceleration along the ccw normal, torque) and the y components change sign, the
+    faces swap."""
+    n = m.crank_angle_rad.size
+    idx = (-np.arange(n)) % n
+    force = m.contact_force_N[idx] * np.array([1.0, -1.0])
+    ang = np.sort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
+    order = np.argsort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
+    params = dict(m.params, direction=-1, mirror_of="counter-clockwise mirror image")
+    return CycleResponse(m.speed_rpm, m.clearance_mm, m.coupler, m.crank_angle_rad, -m.follower_accel_m_s2[idx],
+                         -m.input_torque_Nm[idx], m.strain_bottom_microstrain[idx], m.strain_top_microstrain[idx],
+                         force, ang, m.impact_peak_force_N[order], params)
 
 
 @functools.lru_cache(maxsize=64)
 def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
-                  law) -> CycleResponse:
+                  law, journal_on="coupler", accel_tilt_rad=0.0) -> CycleResponse:
     if speed_rpm <= 0:
         raise UsageError("speed_rpm must be positive")
     if clearance_mm < 0:
@@ -115,11 +152,7 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         raise UsageError("n_grid must be >= 3600")
     if settle_revolutions < 0:
         raise UsageError("settle_revolutions must be >= 0")
-    if mech is None:
-        mech = default_mechanism(coupler)
     cname = mech.coupler.name if mech.coupler is not None else coupler
-    if not 0.0 < sensor_distance_m < mech.L4:
-        raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
     w2 = speed_rpm * 2 * math.pi / 60.0
     T = 2 * math.pi / w2
     grid = np.arange(n_grid) * (2 * math.pi / n_grid)
@@ -129,7 +162,10 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
               "settle_revolutions": settle_revolutions, "L1": mech.L1, "L2": mech.L2, "L3": mech.L3,
               "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2, "I3": mech.I3,
               "I4": mech.I4, "gravity": mech.gravity, "sensor_axis": "n4 = (-sin th4, cos th4), ccw positive",
-              "accel_filter": "none (ideal joint)" if clearance_mm == 0 else "0.244 ms centred box-car"}
+              "accel_filter": "none (ideal joint)" if clearance_mm == 0 else "0.244 ms centred box-car",
+              "journal_on": journal_on, "accel_tilt_rad": accel_tilt_rad, "direction": 1,
+              "gravity_angle": mech.gravity_angle}
+    ct, st_ = math.cos(accel_tilt_rad), math.sin(accel_tilt_rad)
     if mech.coupler is not None and n_modes > 0:
         bm = beam_modes(mech.coupler, mech.L3, n_modes)
         params["coupler_modes_hz"] = tuple(float(f) for f in bm.frequency_hz)
@@ -137,7 +173,7 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
     if clearance_mm == 0.0:
         kin = kinematics(mech, grid, w2)
         fr = kinetostatics(mech, grid, w2)
-        accel = kin.alpha4 * r_sensor
+        accel = (ct * kin.alpha4 - st_ * kin.omega4**2) * r_sensor
         if mech.coupler is not None and n_modes > 0:
             st = ideal_joint_strain(mech, speed_rpm, n_modes=n_modes, n_grid=n_grid)
             top, bot = st.strain_top_microstrain, st.strain_bottom_microstrain
@@ -148,7 +184,8 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         params["accel_raw_peak_m_s2"] = float(np.abs(accel).max())
         return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, fr.T2, top, bot,
                              np.zeros((n_grid, 2)), np.zeros(0), np.zeros(0), params)
-    joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, journal_radius_m=JOURNAL_RADIUS_M, law=law)
+    joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, journal_radius_m=JOURNAL_RADIUS_M, law=law,
+                           journal_on=journal_on)
     nm = n_modes if mech.coupler is not None else 0
     t_start = settle_revolutions * T
     tg = t_start + grid / w2
@@ -163,8 +200,9 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
     inv = np.empty_like(order)
     inv[order] = np.arange(order.size)
     i0, im, ip = inv[:n_grid], inv[n_grid:2 * n_grid], inv[2 * n_grid:]
-    accel = r_sensor * (res.omega4[ip] - res.omega4[im]) / SAMPLE_PERIOD_S
-    raw = res.alpha4[i0] * r_sensor
+    # the radial (centripetal) part of a tilted sensor: -omega4² r at the centre of the box-car
+    accel = r_sensor * (ct * (res.omega4[ip] - res.omega4[im]) / SAMPLE_PERIOD_S - st_ * res.omega4[i0] ** 2)
+    raw = (ct * res.alpha4[i0] - st_ * res.omega4[i0] ** 2) * r_sensor
     if nm > 0:
         bm = beam_modes(mech.coupler, mech.L3, nm)
         top, bot = strain_midspan(res.modal_q[i0], bm)
@@ -172,7 +210,8 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
     else:
         top = bot = np.zeros(n_grid)
     # impacts as the recorded signal shows them: spikes of the DAQ view over the smooth ideal-joint curve
-    accel_ideal = kinematics(mech, grid, w2).alpha4 * r_sensor
+    kin_i = kinematics(mech, grid, w2)
+    accel_ideal = (ct * kin_i.alpha4 - st_ * kin_i.omega4**2) * r_sensor
     threshold = VISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
     ang, pk, excess = visible_impacts(daq_view(accel, speed_rpm), daq_view(accel_ideal, speed_rpm), threshold,
                                       (res.onset_t_s - t_start) * w2, res.onset_peak_force_N,
