@@ -91,9 +91,9 @@ def coupler_thickness_m(coupler: str) -> float:
 
 
 #: Bending modes of the flexible bars, chosen by the convergence check
-#: labrig.analysis.model.flexible.mode_convergence (docs/model.md, "Number of modes"; re-run by
+#: labrig.analysis.model.response.mode_convergence (every peak within 3 % of the 8-mode value) (docs/model.md, "Number of modes"; re-run by
 #: tests/test_flexible.py). The rigid reference bar has none.
-COUPLER_BENDING_MODES: dict[str, int] = {"aluminium-4mm": 2, "aluminium-3mm": 2, "steel-2mm": 2, "steel-1.5mm": 2}
+COUPLER_BENDING_MODES: dict[str, int] = {"aluminium-4mm": 3, "aluminium-3mm": 3, "steel-2mm": 3, "steel-1.5mm": 3}
 #: End fittings (bearing housing at A, journal at B, bolts): the thesis gives only each coupler's total mass.
 #: Default: the listed mass minus the plain bar (85-90 g for the four flexible bars, ~0 for steel-5mm, whose
 #: Table 1 mass is the plain bar's), half lumped at each pin — the same hardware at both ends. Their own

@@ -30,7 +30,11 @@ def test_default_mechanism_is_the_skeleton_default_and_couplers_set_m3_i3():
     assert default_mechanism() == Mechanism(coupler=COUPLERS["steel-5mm"])
     for name, c in COUPLERS.items():
         m = default_mechanism(name)
-        assert m.m3 == c.mass_kg and np.isclose(m.I3, c.mass_kg * m.L3**2 / 12)
+        # the bar uniform, its end fittings (listed minus plain-bar mass, >= 0) half at each pin
+        fit = max(c.mass_kg - c.density_kg_m3 * c.width_m * c.thickness_m * m.L3, 0.0)
+        assert m.m3 == c.mass_kg and m.rg3 == pytest.approx(m.L3 / 2)
+        assert m.I3 == pytest.approx((c.mass_kg - fit) * m.L3**2 / 12 + fit * (m.L3 / 2) ** 2)
+        assert np.isclose(default_mechanism(name, uniform_coupler=True).I3, c.mass_kg * m.L3**2 / 12)
         assert c.youngs_modulus_Pa == (207e9 if c.material == "steel" else 69e9)
     # plain-bar mass of the rigid reference reproduces Table 1's m3 (the width argument)
     assert abs(COUPLERS["steel-5mm"].bar_mass_kg - 0.284) < 1e-3
@@ -45,7 +49,13 @@ def test_default_mechanism_is_the_skeleton_default_and_couplers_set_m3_i3():
 def test_overrides_and_printed_inertias():
     m = default_mechanism("aluminium-3mm", L3=0.4, g=9.81, branch="crossed", b3=0.2, b4=0.1, width_m=0.02)
     assert m.gravity == 9.81 and m.branch == "crossed" and m.rg3 == 0.2
-    assert np.isclose(m.I3, 0.144 * 0.4**2 / 12) and m.coupler.width_m == 0.02
+    fit = 0.144 - 2700 * 0.02 * 0.003 * 0.380              # fittings: listed minus the plain bar (380 mm)
+    assert np.isclose(m.I3, (0.144 - fit) * 0.4**2 / 12 + fit * 0.2**2) and m.coupler.width_m == 0.02
+    # fittings given per pin move the centre of mass toward the heavier one
+    h = default_mechanism("steel-2mm", fitting_mass_A_kg=0.02, fitting_mass_B_kg=0.06)
+    assert h.rg3 == pytest.approx(((0.201 - 0.08) * 0.19 + 0.06 * 0.38) / 0.201)
+    with pytest.raises(UsageError, match="exceed"):
+        default_mechanism("steel-2mm", fitting_mass_A_kg=0.2, fitting_mass_B_kg=0.2)
     assert m.spring.b3 == 0.2 and m.spring.k == 279.0
     p = default_mechanism(thesis_printed_inertias=True)
     assert (p.I3, p.I4) == (35e-3, 6e-3)

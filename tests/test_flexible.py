@@ -72,8 +72,11 @@ def test_strain_grows_with_speed_and_falls_with_thickness():
     for name in COUPLERS:
         for rpm in (277.0, 415.0, 554.0):
             res[name, rpm] = np.max(np.abs(steady_state_cycle(rpm, 0.0, name).strain_top_microstrain))
-    for name in COUPLERS:
-        assert res[name, 277.0] < res[name, 415.0] < res[name, 554.0]
+    for name, c in COUPLERS.items():
+        if c.rigid:                     # the rigid reference bar has no modes, hence no bending strain
+            assert res[name, 277.0] == res[name, 415.0] == res[name, 554.0] == 0.0
+        else:
+            assert res[name, 277.0] < res[name, 415.0] < res[name, 554.0]
     for rpm in (277.0, 415.0, 554.0):
         assert res["aluminium-4mm", rpm] < res["aluminium-3mm", rpm]
         assert res["steel-5mm", rpm] < res["steel-2mm", rpm] < res["steel-1.5mm", rpm]
@@ -114,8 +117,8 @@ def test_geometric_stiffness_changes_strain():
 
 
 # ------------------------------------------------- flexible coupler with the clearance joint (energy, pin force)
-from labrig.analysis.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
-from labrig.analysis.contact import rig_contact_law  # noqa: E402
+from labrig.analysis.model.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
+from labrig.analysis.model.contact import rig_contact_law  # noqa: E402
 
 
 @pytest.mark.parametrize("drive", [False, True], ids=["constant-speed", "dc-motor"])

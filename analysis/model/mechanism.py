@@ -205,8 +205,9 @@ def coupler_mass_properties(coupler: Coupler, L3: float, m3: float | None = None
     if m3 <= 0:
         return L3 / 2.0, 0.0
     rg3 = (0.5 * m_bar * L3 + mb * L3) / m3
-    j_a = m_bar * L3**2 / 3.0 + mb * L3**2 + 2.0 * coupler.fitting_inertia_kg_m2
-    return rg3, j_a - m3 * rg3**2
+    i3 = (m_bar * L3**2 / 12.0 + m_bar * (0.5 * L3 - rg3) ** 2 + ma * rg3**2 + mb * (L3 - rg3) ** 2
+          + 2.0 * coupler.fitting_inertia_kg_m2)
+    return rg3, i3
 
 #: Thesis Table 1 inertias as printed (kg·m²); see check_consistency and docs/model.md.
 THESIS_PRINTED_I3 = 35e-3

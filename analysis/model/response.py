@@ -35,6 +35,7 @@ import functools
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
@@ -331,6 +332,48 @@ def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float
         excess.append(float(x[best]))
     order = np.argsort(angles)
     return np.asarray(angles)[order], np.asarray(peaks)[order], np.asarray(excess)[order]
+
+
+#: tolerance and mode limit of the convergence check on the number of bending modes
+MODE_TOLERANCE = 0.03
+MAX_CHECKED_MODES = 8
+
+
+def mode_convergence(coupler: str, tol: float = MODE_TOLERANCE, max_modes: int = MAX_CHECKED_MODES,
+                     speeds_rpm: Sequence[float] = NOMINAL_SPEEDS_RPM, clearance_mm: float = 1.0,
+                     law: ContactLaw | None = None) -> tuple[int, dict[int, np.ndarray]]:
+    """Number of bending modes a flexible coupler needs (docs/model.md, "Number of modes").
+
+    For n = 1..``max_modes`` modes the peaks that are compared with the thesis are computed at every speed:
+    the recorded acceleration (:func:`daq_view`) and the mid-span strain at ``clearance_mm``, and the strain
+    with ideal joints. The answer is the smallest n for which the peaks of n, n+1, ..., ``max_modes`` modes all
+    lie within ``tol`` (relative) of the ``max_modes`` values. Returns (n, {modes: peaks}).
+
+    Raises
+    ------
+    UsageError
+        A rigid coupler (it has no modes), or no n converges within ``max_modes``.
+    """
+    mech = default_mechanism(coupler)
+    if mech.coupler.rigid:
+        raise UsageError(f"{coupler} is the rigid reference coupler: it has no bending modes")
+    table = {}
+    for n in range(1, max_modes + 1):
+        row = []
+        for rpm in speeds_rpm:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BucklingWarning)
+                c = steady_state_cycle(rpm, clearance_mm, coupler, law=law, n_modes=n)
+                i = steady_state_cycle(rpm, 0.0, coupler, n_modes=n)
+            row += [np.abs(daq_view(c.follower_accel_m_s2, rpm)).max(), np.abs(c.strain_top_microstrain).max(),
+                    np.abs(i.strain_top_microstrain).max()]
+        table[n] = np.array(row)
+    ref = table[max_modes]
+    dev = {n: float(np.max(np.abs(v / ref - 1))) for n, v in table.items()}
+    for n in range(1, max_modes + 1):
+        if all(dev[m] <= tol for m in range(n, max_modes + 1)):
+            return n, table
+    raise UsageError(f"{coupler}: the peaks do not converge to {tol:.0%} within {max_modes} modes")
 
 
 #: thesis §5.1.3 / §5.1.5, steel-5mm coupler, peak follower acceleration (m/s²) by (clearance mm, rpm)
