@@ -757,9 +757,10 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
         out["notes"].append(f"impact rule unavailable: {exc}")
     if p.model_comparison and clearance is not None:
         try:
-            from labrig.analysis.model.response import steady_state_cycle
+            from labrig.analysis.model.response import device_cycle
 
-            cyc = steady_state_cycle(float(speed), float(clearance), str(coupler))
+            # the model the simulated devices run (device_cycle: the detector is tuned to it)
+            cyc = device_cycle(float(speed), float(clearance), str(coupler))
             out["model_deg"] = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
             out["model_params"] = {k: v for k, v in cyc.params.items()
                                    if isinstance(v, (int, float, str)) and k in (

@@ -174,9 +174,10 @@ class RigSignals:
     # --- model ----------------------------------------------------------------------------
     @cached_property
     def cycle(self):
-        from labrig.analysis.model.response import steady_state_cycle
+        from labrig.analysis.model.response import device_cycle
 
-        return steady_state_cycle(self.config.speed, self.config.clearance, self.config.coupler)
+        # the pre-identification model the impact detector is tuned to (see device_cycle)
+        return device_cycle(self.config.speed, self.config.clearance, self.config.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:

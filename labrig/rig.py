@@ -103,14 +103,17 @@ COUPLER_FITTINGS_SPLIT_AT_A: float = 0.5
 # ----------------------------------------------------------------------------- what the thesis leaves open
 # Each fact below moves the model's answer; the thesis does not state it. Default and reason beside it;
 # docs/model.md ("Rig facts the thesis leaves open") lists what each does to the peaks.
+# Defaults: the thesis' own model (§3.2: no gravity, crank angle increasing counter-clockwise). The set
+# identified against all the thesis' acceleration points (docs/model.md §D8) is IDENTIFIED_RIG below.
 #: Gravity in the mechanism plane (m/s²). Default 0: the thesis' own model applies "only inertia forces and
 #: the input torque" (§3.2) and does not say whether the mechanism plane is vertical.
 GRAVITY_M_S2: float = 0.0
-#: Direction of gravity in the mechanism plane when it is on (rad from the ground line O->C, ccw):
-#: -π/2 = perpendicular to OC, the rig standing with its ground link horizontal (as drawn, Fig. 12).
+#: Direction of gravity in the mechanism plane when it is on (rad from the ground line O->C, ccw, in the
+#: frame where the crank angle is measured): -π/2 = perpendicular to OC, the rig standing with its ground link
+#: horizontal below the links (as drawn, Fig. 12).
 GRAVITY_ANGLE_RAD: float = -math.pi / 2
-#: Crank direction of rotation: +1 counter-clockwise (the thesis' angle convention, Figs 5-9 plot the
-#: kinematics for increasing crank angle), -1 clockwise.
+#: Crank direction of rotation: +1 counter-clockwise (the thesis' angle convention: Figs 5-9 plot the
+#: kinematics for an increasing crank angle), -1 clockwise.
 CRANK_DIRECTION: int = 1
 #: The link that carries the journal at joint B: "coupler" (the bars are the exchangeable parts; the thesis'
 #: Fig. 3 shows the journal centre relative to the sleeve without naming the links) or "follower".
@@ -121,9 +124,28 @@ ACCEL_MASS_KG: float = 0.0
 #: Tilt of the accelerometer axis from the follower normal toward C (rad). Default 0: mounted flat on the
 #: follower, measuring perpendicular to it (thesis §5.1: "attached to the follower link near the joint").
 ACCEL_TILT_RAD: float = 0.0
-#: The DAQ's anti-alias bandwidth (Hz). Default 0.4 x the sample rate (1639 Hz): the usual anti-alias
-#: cut-off of a sampling card; the thesis gives the sample period (0.244 ms) only.
+#: The DAQ's anti-alias bandwidth (Hz). Default 0.4 x the sample rate (1639 Hz): the usual cut-off of a
+#: sampling card; the thesis gives the sample period (0.244 ms) only.
 DAQ_BANDWIDTH_HZ: float = 0.4 * SAMPLE_RATE_HZ
+#: Contact law of joint B as calibrated before the identification (one point: steel-5mm, 277 rpm, 1 mm, with the
+#: coupler then modelled flexible): Coulomb friction and restitution of the Flores law.
+CONTACT_FRICTION: float = 0.33
+CONTACT_RESTITUTION: float = 0.5
+
+#: The rig as identified (docs/model.md §D8, labrig.analysis.model.identify): one parameter set fitted to all
+#: 14 acceleration points of the thesis at once (objective: mean squared log ratio, 0.009; every point within
+#: -11 % / +22 %, the thesis' ordering kept). What it says about the open facts:
+#: * gravity acts in the mechanism plane (the plane is vertical): without it no friction/restitution/bandwidth
+#:   brings every point within ±30 % (best worst-point ratio 1.61);
+#: * crank clockwise with gravity at +π/2 from the ground line in the crank-angle frame (gravity pointing from
+#:   the ground line toward the coupler side); the other three combinations fit 1.7-6x worse;
+#: * journal on the coupler (on the follower fits worse at every friction);
+#: * friction 0.05 (a greased pin; dry steel 0.3-0.4 fits 2.6x worse), restitution 0.9 (0.7-0.95 within 1.5x:
+#:   weakly determined), DAQ bandwidth 900 Hz (800-1000 Hz within 1.3x).
+IDENTIFIED_RIG: dict[str, Any] = {
+    "gravity_m_s2": 9.81, "gravity_angle_rad": math.pi / 2, "direction": -1, "journal_on": "coupler",
+    "friction": 0.05, "restitution": 0.9, "bandwidth_hz": 900.0, "accel_mass_kg": 0.0,
+}
 
 # ----------------------------------------------------------------------------- drive
 #: Motor rpm / crank rpm (thesis §3.5).

@@ -155,14 +155,16 @@ def test_outputs_consistent():
 
 
 def test_flexible_coupler_softens_impacts():
-    mech = default_mechanism("steel-2mm")
+    # the bending modes lower the peak contact force, for the bar with its fittings at the pins (the default:
+    # the journal then stays in contact at 554 rpm) and for the uniform bar (separated impacts)
     rpm = 554.0
-    peaks = {}
-    for nm in (0, 2):
-        res = simulate(mech, ClearanceJoint(0.5e-3, law=PERIODIC_LAW), rpm, 6 * _rev(rpm), n_modes=nm)
-        sel = res.onset_t_s > 2 * _rev(rpm)
-        peaks[nm] = res.onset_peak_force_N[sel].max()
-    assert peaks[2] < 0.8 * peaks[0]
+    for uniform in (False, True):
+        mech = default_mechanism("steel-2mm", uniform_coupler=uniform)
+        peaks = {}
+        for nm in (0, mech.coupler.modes):
+            res = simulate(mech, ClearanceJoint(0.5e-3, law=PERIODIC_LAW), rpm, 6 * _rev(rpm), n_modes=nm)
+            peaks[nm] = res.normal_force_N[res.t_s > 2 * _rev(rpm)].max()
+        assert peaks[mech.coupler.modes] < 0.8 * peaks[0], (uniform, peaks)
 
 
 def test_bad_arguments():
@@ -181,8 +183,10 @@ def test_cycle_ideal_joint_matches_kinematics():
     kin = kinematics(MECH, cyc.crank_angle_rad, 415 * 2 * math.pi / 60)
     assert np.allclose(cyc.follower_accel_m_s2, kin.alpha4 * (MECH.L4 - 0.020))
     assert np.all(cyc.contact_force_N == 0) and cyc.impact_angles_rad.size == 0
-    assert np.max(np.abs(cyc.strain_top_microstrain)) > 1.0
-    assert np.allclose(cyc.strain_top_microstrain, -cyc.strain_bottom_microstrain)
+    assert np.all(cyc.strain_top_microstrain == 0)                 # the rigid reference bar does not bend
+    flex = steady_state_cycle(415, 0.0, "steel-2mm")
+    assert np.max(np.abs(flex.strain_top_microstrain)) > 1.0
+    assert np.allclose(flex.strain_top_microstrain, -flex.strain_bottom_microstrain)
     assert steady_state_cycle(415, 0.0, "steel-5mm") is cyc          # cached
 
 
@@ -292,9 +296,12 @@ def _peak_mismatches(angles_rad, accel, ideal, grid_rad, lo=0.8, hi=1.2):
 def test_listed_impacts_are_the_acceleration_peaks(coupler):
     counts = {}
     n_dropped_checked = 0
+    # on the simulated devices' model (device_cycle), whose impacts the detector is scored against
+    from labrig.analysis.model.response import device_cycle
+
     for rpm, c in GRID:
-        cyc = steady_state_cycle(rpm, c, coupler)
-        ideal = steady_state_cycle(rpm, 0.0, coupler).follower_accel_m_s2
+        cyc = device_cycle(rpm, c, coupler)
+        ideal = device_cycle(rpm, 0.0, coupler).follower_accel_m_s2
         th = cyc.crank_angle_rad
         ang = cyc.impact_angles_rad
         assert ang.size == cyc.impact_peak_force_N.size >= 1
@@ -322,8 +329,10 @@ def test_listed_impacts_are_the_acceleration_peaks(coupler):
 def test_bare_frictionless_law_rattles():
     # mu = 0 leaves the journal's orbit round the sleeve undamped: the rebound chain after the 345 deg impact
     # rattles on through the next 100 deg of crank, giving several visible spikes that are still listed
-    cyc = steady_state_cycle(554.0, 0.5, "steel-5mm", law=ContactLaw())
-    ideal = steady_state_cycle(554.0, 0.0, "steel-5mm").follower_accel_m_s2
+    # (the simulated devices' coupler model: uniform bar, two modes)
+    dev = dict(mech=default_mechanism("steel-5mm", uniform_coupler=True), n_modes=2)
+    cyc = steady_state_cycle(554.0, 0.5, "steel-5mm", law=ContactLaw(), **dev)
+    ideal = steady_state_cycle(554.0, 0.0, "steel-5mm", **dev).follower_accel_m_s2
     assert cyc.impact_angles_rad.size >= 3
     assert _peak_mismatches(cyc.impact_angles_rad, cyc.follower_accel_m_s2, ideal, cyc.crank_angle_rad) == ([], [])
 
@@ -347,51 +356,77 @@ def test_slow_moment_reversal_is_a_sliding_transfer():
     assert np.mean(res.phase[flight] == 0) > 0.5            # mostly in flight after the 325.5 deg reversal
 
 
-def test_rig_law_calibration_and_validation():
-    from labrig.analysis.model.contact import RIG_FRICTION, hertz_stiffness_eq21
-    from labrig.analysis.model.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view
+def test_identified_rig_reaches_every_thesis_acceleration_point():
+    # one parameter set (labrig.rig.IDENTIFIED_RIG) for all conditions: every acceleration point of the thesis
+    # within ±30 % and the thesis' ordering (docs/model.md §D8); scored independently of identify.evaluate
+    from labrig.analysis.model.contact import hertz_stiffness_eq21
+    from labrig.analysis.model.identify import THESIS_POINTS
+    from labrig.analysis.model.response import daq_view, identified_cycle
+    from labrig.rig import IDENTIFIED_RIG
 
-    assert steady_state_cycle(277, 1.0).params["friction"] == RIG_FRICTION
-    # eq. 21 is the rig law's stiffness
-    assert steady_state_cycle(277, 1.0).params["contact_stiffness_N_per_m_pow_n"] == pytest.approx(
-        hertz_stiffness_eq21(3.5e-3, 4.0e-3))
-    ratio = {}
-    for (c, rpm), ref in THESIS_ACCEL_STEEL5.items():
-        if c == 0.0:
+    bw = IDENTIFIED_RIG["bandwidth_hz"]
+    model = {}
+    for kind, c, cl, rpm, ref, _ in THESIS_POINTS:
+        if kind != "accel":
             continue
-        a = np.abs(daq_view(steady_state_cycle(rpm, c).follower_accel_m_s2, rpm)).max()
-        ratio[c, rpm] = a / ref
-    assert ratio[CALIBRATION_POINT] == pytest.approx(1.0, abs=0.1)
-    others = [r for k, r in ratio.items() if k != CALIBRATION_POINT]
-    assert len(others) == 4 and all(0.5 < r < 2.0 for r in others), ratio
-    # the bare frictionless law misses the calibration point by > 2x (the pre-calibration state)
-    bare = np.abs(daq_view(steady_state_cycle(277, 1.0, law=ContactLaw()).follower_accel_m_s2, 277)).max()
-    assert bare / THESIS_ACCEL_STEEL5[CALIBRATION_POINT] > 2.0
+        a = identified_cycle(rpm, cl, c).follower_accel_m_s2
+        model[c, cl, rpm] = np.abs(daq_view(a, rpm, bandwidth_hz=bw) if cl else a).max()
+        assert 0.7 <= model[c, cl, rpm] / ref <= 1.3, (c, cl, rpm, model[c, cl, rpm], ref)
+    assert len(model) == 14
+    for s in (277.0, 415.0):
+        assert model["steel-5mm", 0.0, s] < model["steel-5mm", 0.5, s] < model["steel-5mm", 1.0, s]
+    for c in ("steel-5mm", "steel-2mm", "steel-1.5mm"):
+        assert model[c, 1.0, 277.0] < model[c, 1.0, 415.0] < model[c, 1.0, 554.0]
+        if c != "steel-5mm":
+            assert all(model[c, 1.0, s] < model["steel-5mm", 1.0, s] for s in (277.0, 415.0, 554.0))
+    cyc = identified_cycle(277, 1.0, "steel-5mm")
+    assert cyc.params["friction"] == IDENTIFIED_RIG["friction"] and cyc.params["n_modes"] == 0
+    assert cyc.params["contact_stiffness_N_per_m_pow_n"] == pytest.approx(hertz_stiffness_eq21(3.5e-3, 4.0e-3))
+    # not vacuous: the thesis' own model facts (no gravity, counter-clockwise) with the same law miss points
+    law = rig_contact_law(friction=IDENTIFIED_RIG["friction"], restitution=IDENTIFIED_RIG["restitution"])
+    worst = max(max(r, 1 / r) for r in (
+        np.abs(daq_view(steady_state_cycle(rpm, cl, c, law=law).follower_accel_m_s2, rpm, bandwidth_hz=bw)).max()
+        / ref for kind, c, cl, rpm, ref, _ in THESIS_POINTS if kind == "accel" and cl > 0))
+    assert worst > 1.3
+
+
+def test_device_model_keeps_the_one_point_calibration():
+    # the simulated devices' model (device_cycle: uniform bars, two modes, mu = 0.33) at its calibration point
+    from labrig.analysis.model.response import CALIBRATION_POINT, THESIS_ACCEL_STEEL5, daq_view, device_cycle
+
+    c, rpm = CALIBRATION_POINT
+    a = np.abs(daq_view(device_cycle(rpm, c, "steel-5mm").follower_accel_m_s2, rpm)).max()
+    assert a / THESIS_ACCEL_STEEL5[CALIBRATION_POINT] == pytest.approx(1.0, abs=0.1)
     # daq_view is the recorded signal: it low-passes (harmonic 500 of 277 rpm = 2.3 kHz is removed, 923 Hz kept)
     th = np.arange(3600) * 2 * np.pi / 3600
     assert np.abs(daq_view(np.sin(500 * th), 277)).max() < 1e-9
     assert np.allclose(daq_view(np.sin(200 * th), 277), np.sin(200 * th), atol=1e-9)
 
 
-def test_calibrated_peak_is_converged_in_the_tolerances():
-    # the calibration target (recorded peak at 277 rpm / 1 mm, rig law) changes < 0.1 % when the local error
-    # tolerances are halved or the step limit quartered; the same box-car + DAQ processing as steady_state_cycle
-    from labrig.analysis.model.response import SAMPLE_PERIOD_S, daq_view
+def test_identified_peak_is_converged_in_the_tolerances():
+    # the identified model's recorded peak at 554 rpm / 1 mm (rigid coupler, clockwise, gravity) changes < 0.1 %
+    # when the local error tolerances are halved or the step limit quartered; the same box-car + DAQ processing
+    # as steady_state_cycle, on the clockwise crank directly (not through the mirror image)
+    from labrig.analysis.model.mechanism import rig_mechanism
+    from labrig.analysis.model.response import SAMPLE_PERIOD_S, daq_view, identified_cycle
+    from labrig.rig import IDENTIFIED_RIG as R
 
-    rpm, T = 277.0, _rev(277.0)
+    mech = rig_mechanism("steel-5mm", identified=True)
+    law = rig_contact_law(friction=R["friction"], restitution=R["restitution"])
+    rpm, T = 554.0, _rev(554.0)
     grid = np.arange(3600) * 2 * np.pi / 3600
-    tg = 3 * T + grid / (2 * np.pi / T)
+    tg = 3 * T + ((-grid) % (2 * np.pi)) / (2 * np.pi / T)          # clockwise: crank angle -omega t
     h = SAMPLE_PERIOD_S / 2
     t_all = np.concatenate((tg - h, tg + h))
     order = np.argsort(t_all)
     peaks = []
     for kw in ({}, dict(rtol=5e-8, atol_angle=5e-11, atol_rate=5e-7), dict(hmax=5e-5)):
-        res = simulate(MECH, ClearanceJoint(0.5e-3, law=rig_contact_law()), rpm, 4 * T + h, t_out=t_all[order],
-                       n_modes=2, **kw)
+        res = simulate(mech, ClearanceJoint(0.5e-3, law=law), rpm, 4 * T + h, t_out=t_all[order], direction=-1, **kw)
         w = np.empty(t_all.size)
         w[order] = res.omega4
-        acc = (MECH.L4 - 0.020) * (w[3600:] - w[:3600]) / SAMPLE_PERIOD_S
-        peaks.append(np.abs(daq_view(acc, rpm)).max())
-    assert peaks[0] == pytest.approx(np.abs(daq_view(steady_state_cycle(rpm, 1.0).follower_accel_m_s2, rpm)).max(),
-                                     rel=1e-6)
+        acc = (mech.L4 - 0.020) * (w[3600:] - w[:3600]) / SAMPLE_PERIOD_S
+        peaks.append(np.abs(daq_view(acc, rpm, bandwidth_hz=R["bandwidth_hz"])).max())
+    ref = np.abs(daq_view(identified_cycle(rpm, 1.0, "steel-5mm").follower_accel_m_s2, rpm,
+                          bandwidth_hz=R["bandwidth_hz"])).max()
+    assert peaks[0] == pytest.approx(ref, rel=1e-3)
     assert max(abs(p - peaks[0]) for p in peaks) < 1e-3 * peaks[0]

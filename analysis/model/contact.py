@@ -22,7 +22,7 @@ linearised law  F ≈ (π/4) E* ℓ δ  for comparison.
 
 Parameter sets: ``ContactLaw()`` is the bare literature law (Flores, eq. 21, e = 0.5, frictionless);
 :func:`rig_contact_law` is the rig's law used by ``steady_state_cycle`` (the same with dry friction
-mu = ``RIG_FRICTION`` = 0.33, calibrated on one measured point; docs/model.md §D7).
+mu = ``RIG_FRICTION`` from labrig.rig; docs/model.md §D2, §D8).
 
 All scalar kernels are numba-compiled so that they can be inlined in the joint's right-hand side.
 """
@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+
+from labrig.rig import CONTACT_FRICTION, CONTACT_RESTITUTION
 
 LANKARANI_NIKRAVESH = 0
 ADAMS_IMPACT = 1
@@ -79,17 +81,18 @@ class ContactLaw:
 
 
 #: Contact law of the rig's joint B as used by :func:`labrig.analysis.model.response.steady_state_cycle` by default
-#: (docs/model.md §D2 and §7): Flores hysteresis, thesis eq. 21 stiffness, e = 0.5, and dry Coulomb
-#: friction mu = 0.33 -- the one calibrated parameter, fitted on a single point (steel-5mm, 277 rpm, "1 mm":
-#: measured peak ~400 m/s^2 through the DAQ's anti-alias filter) and inside the handbook range 0.3-0.4 of a dry
-#: steel pin in a steel sleeve. ``ContactLaw()`` stays the bare, frictionless literature law.
-RIG_FRICTION = 0.33
+#: (docs/model.md §D2): Flores hysteresis, thesis eq. 21 stiffness, restitution and Coulomb friction from
+#: labrig.rig (CONTACT_RESTITUTION, CONTACT_FRICTION: the one-point calibration). The law identified against all
+#: the thesis' points is ``rig_contact_law(friction=IDENTIFIED_RIG["friction"], ...)``, see
+#: :func:`labrig.analysis.model.response.identified_cycle`. ``ContactLaw()`` stays the bare, frictionless law.
+RIG_FRICTION = CONTACT_FRICTION
+RIG_RESTITUTION = CONTACT_RESTITUTION
 
 
 def rig_contact_law(**changes) -> ContactLaw:
-    """The rig's calibrated contact law (see ``RIG_FRICTION``); keyword arguments override fields, e.g.
+    """The rig's contact law (see ``RIG_FRICTION``); keyword arguments override fields, e.g.
     ``rig_contact_law(stiffness=...)`` for another stiffness (``stiffness=None`` is thesis eq. 21)."""
-    kw = dict(model="flores", stiffness=None, exponent=1.5, restitution=0.5, friction=RIG_FRICTION)
+    kw = dict(model="flores", stiffness=None, exponent=1.5, restitution=RIG_RESTITUTION, friction=RIG_FRICTION)
     kw.update(changes)
     return ContactLaw(**kw)
 

@@ -37,7 +37,10 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from labrig.rig import (ACCEL_MASS_KG, CRANK_DIRECTION, DAQ_BANDWIDTH_HZ, GRAVITY_ANGLE_RAD, JOURNAL_ON)
+from labrig.rig import (ACCEL_MASS_KG, CRANK_DIRECTION, DAQ_BANDWIDTH_HZ, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
+                        IDENTIFIED_RIG, JOURNAL_ON, SAMPLE_RATE_HZ)
+
+from .contact import RIG_FRICTION, RIG_RESTITUTION
 
 #: (kind, coupler, clearance_mm, speed_rpm, thesis value, where in the thesis)
 THESIS_POINTS: tuple[tuple[str, str, float, float, float, str], ...] = (
@@ -63,24 +66,29 @@ THESIS_POINTS: tuple[tuple[str, str, float, float, float, str], ...] = (
 
 #: bumped when the model's equations change (part of every cache key)
 MODEL_VERSION = 1
-#: bandwidths every run is viewed through (Hz): 0.4 fs (the default) and below
-BANDWIDTHS_HZ: tuple[float, ...] = (500.0, 600.0, 700.0, 800.0, 900.0, 1000.0, 1300.0, DAQ_BANDWIDTH_HZ)
+#: bandwidths every run is viewed through (Hz): 0.4 fs and below
+BANDWIDTHS_HZ: tuple[float, ...] = tuple(sorted({500.0, 600.0, 700.0, 800.0, 900.0, 1000.0, 1300.0,
+                                                 0.4 * SAMPLE_RATE_HZ, DAQ_BANDWIDTH_HZ}))
 
 
 @dataclass(frozen=True)
 class RigParameters:
     """One candidate description of the rig (what the thesis does not state; labrig.rig has the defaults)."""
 
-    friction: float = 0.33
-    restitution: float = 0.5
-    gravity_m_s2: float = 0.0
+    friction: float = RIG_FRICTION
+    restitution: float = RIG_RESTITUTION
+    gravity_m_s2: float = GRAVITY_M_S2
     gravity_angle_rad: float = GRAVITY_ANGLE_RAD
     direction: int = CRANK_DIRECTION
     journal_on: str = JOURNAL_ON
     accel_mass_kg: float = ACCEL_MASS_KG
 
-    def key(self) -> str:
-        return hashlib.sha1(json.dumps(asdict(self), sort_keys=True).encode()).hexdigest()[:16]
+    @classmethod
+    def identified(cls) -> "RigParameters":
+        """labrig.rig.IDENTIFIED_RIG as parameters (its bandwidth is separate: IDENTIFIED_RIG["bandwidth_hz"])."""
+        r = IDENTIFIED_RIG
+        return cls(r["friction"], r["restitution"], r["gravity_m_s2"], r["gravity_angle_rad"], r["direction"],
+                   r["journal_on"], r["accel_mass_kg"])
 
 
 def run_point(params: RigParameters, coupler: str, clearance_mm: float, speed_rpm: float) -> dict:
@@ -218,7 +226,7 @@ def evaluate(params: RigParameters, runs: dict, bandwidth_hz: float) -> Evaluati
 
 def candidate_grid(friction: Iterable[float] = (0.05, 0.1, 0.2, 0.33, 0.5),
                    restitution: Iterable[float] = (0.3, 0.5, 0.8),
-                   gravity: Iterable[tuple[float, float]] = ((0.0, GRAVITY_ANGLE_RAD), (9.81, -math.pi / 2),
+                   gravity: Iterable[tuple[float, float]] = ((0.0, -math.pi / 2), (9.81, -math.pi / 2),
                                                               (9.81, math.pi / 2)),
                    direction: Iterable[int] = (1, -1), journal_on: Iterable[str] = ("coupler", "follower"),
                    accel_mass_kg: Iterable[float] = (0.0,)) -> list[RigParameters]:

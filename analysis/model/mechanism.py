@@ -24,7 +24,7 @@ from typing import Any
 from labrig.errors import ModelError, UsageError
 from labrig.rig import (BAR_WIDTH_M, COUPLER_BENDING_MODES, COUPLER_DAMPING_RATIO, COUPLER_MASSES_KG,  # noqa: F401
                         COUPLER_NAMES, DEFAULT_COUPLER, DENSITY_KG_M3, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
-                        RIGID_COUPLER, YOUNGS_MODULUS_PA,
+                        IDENTIFIED_RIG, RIGID_COUPLER, YOUNGS_MODULUS_PA,
                         coupler_material, coupler_thickness_m)
 
 
@@ -143,10 +143,10 @@ class Mechanism:
     rg3: float = 0.380 / 2.0
     rg4: float = 0.256 / 2.0
     branch: str = "open"
-    gravity: float = GRAVITY_M_S2
+    gravity: float = 0.0
     spring: Spring | None = None
     coupler: Coupler | None = None
-    gravity_angle: float = GRAVITY_ANGLE_RAD
+    gravity_angle: float = -math.pi / 2
 
     @property
     def gravity_vector(self) -> "np.ndarray":
@@ -221,6 +221,17 @@ def mid_link_spring(mech: "Mechanism | None" = None, k: float = 279.0, s0: float
     """The thesis' 'spring in the middle of the two links' (curve 2 of Figs 16-17)."""
     mech = mech or Mechanism()
     return Spring(b3=mech.L3 / 2.0, b4=mech.L4 / 2.0, k=k, s0=s0)
+
+
+def rig_mechanism(coupler: str = DEFAULT_COUPLER, identified: bool = False, **overrides: Any) -> Mechanism:
+    """The rig's mechanism: :func:`default_mechanism` with the rig's gravity in the mechanism plane
+    (labrig.rig.GRAVITY_M_S2 along GRAVITY_ANGLE_RAD from the ground line, or the identified values of
+    labrig.rig.IDENTIFIED_RIG when ``identified``)."""
+    g, ga = ((IDENTIFIED_RIG["gravity_m_s2"], IDENTIFIED_RIG["gravity_angle_rad"]) if identified
+             else (GRAVITY_M_S2, GRAVITY_ANGLE_RAD))
+    ov = {"g": g, "gravity_angle": ga + overrides.get("theta1", 0.0)}
+    ov.update(overrides)
+    return default_mechanism(coupler, **ov)
 
 
 def mirrored(mech: Mechanism) -> Mechanism:
@@ -483,5 +494,5 @@ __all__ = [
     "Coupler", "Spring", "Mechanism", "COUPLERS", "COUPLER_MASSES_KG", "THESIS_PRINTED_I3", "THESIS_PRINTED_I4",
     "THESIS_OPTIMUM_SPRING", "mid_link_spring", "default_mechanism", "parse_params", "load_params_toml",
     "check_consistency", "KNOWN_PARAMS", "BRANCHES", "ModelError", "coupler_mass_properties",
-    "mirrored", "with_follower_mass",
+    "mirrored", "with_follower_mass", "rig_mechanism",
 ]

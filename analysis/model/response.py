@@ -41,7 +41,8 @@ import numpy as np
 
 from labrig.errors import UsageError
 from labrig.rig import (ACCEL_MASS_KG, ACCEL_SENSOR_DISTANCE_M, ACCEL_TILT_RAD, CRANK_DIRECTION,
-                        DAQ_BANDWIDTH_HZ, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, JOURNAL_ON,
+                        DAQ_BANDWIDTH_HZ, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, IDENTIFIED_RIG,
+                        JOURNAL_ON,
                         NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
@@ -49,7 +50,7 @@ from .contact import ContactLaw, rig_contact_law
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
-from .mechanism import COUPLERS, Mechanism, default_mechanism, mirrored, with_follower_mass
+from .mechanism import COUPLERS, Mechanism, default_mechanism, mirrored, rig_mechanism, with_follower_mass
 
 DEFAULT_SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
@@ -97,7 +98,7 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
     clearance_mm : the thesis' clearance = sleeve diameter - journal diameter (mm); radial clearance is half.
         0 -> ideal joint.
     coupler : key of mechanism.COUPLERS (ignored when ``mech`` is given with a coupler)
-    mech : mechanism (default ``default_mechanism(coupler)``)
+    mech : mechanism (default ``rig_mechanism(coupler)``: the thesis' mechanism with the rig's identified gravity)
     settle_revolutions : revolutions simulated before the returned one
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
@@ -117,7 +118,7 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
     if mech is None:
         if coupler not in COUPLERS:
             raise UsageError(f"unknown coupler {coupler!r}; choose one of {', '.join(COUPLERS)}")
-        mech = default_mechanism(coupler)
+        mech = rig_mechanism(coupler)
     if not 0.0 < sensor_distance_m < mech.L4:
         raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
     mech = with_follower_mass(mech, float(accel_mass_kg), mech.L4 - sensor_distance_m)
@@ -129,6 +130,27 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
     if direction == 1:
         return _cached_cycle(*args)
     return _clockwise(_cached_cycle(*args))
+
+
+def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleResponse:
+    """The rig model the simulated devices run (drivers/simulator.py) and the session analysis compares impact
+    angles with: the pre-identification model — uniform coupler bars with two bending modes each (the rigid
+    reference too) and the one-point contact law. The impact detector and its tests are tuned to its one
+    impact per revolution; the identified rig (:func:`identified_cycle`, docs/model.md §D8) shows two on the
+    rigid bar. Moving the devices to it waits for the detector."""
+    mech = default_mechanism(coupler, uniform_coupler=True)
+    return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
+
+
+def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, **kw) -> CycleResponse:
+    """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D8):
+    gravity in the plane, crank direction, journal side, friction and restitution. Record it with
+    ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``."""
+    r = IDENTIFIED_RIG
+    law = rig_contact_law(friction=r["friction"], restitution=r["restitution"])
+    return steady_state_cycle(speed_rpm, clearance_mm, coupler, rig_mechanism(coupler, identified=True), law=law,
+                              direction=r["direction"], journal_on=r["journal_on"], accel_mass_kg=r["accel_mass_kg"],
+                              **kw)
 
 
 def _clockwise(m: CycleResponse) -> CycleResponse:
