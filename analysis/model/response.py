@@ -41,9 +41,8 @@ import numpy as np
 
 from labrig.errors import UsageError
 from labrig.rig import (ACCEL_MASS_KG, ACCEL_SENSOR_DISTANCE_M, ACCEL_TILT_RAD, CRANK_DIRECTION,
-                        DAQ_BANDWIDTH_HZ, DEFAULT_CLEARANCE_MM, DEFAULT_COUPLER, DEFAULT_SPEED_RPM, IDENTIFIED_RIG,
-                        JOURNAL_ON,
-                        NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S)
+                        DAQ_BANDWIDTH_HZ, IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM,
+                        SAMPLE_PERIOD_S, Conditions)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
@@ -83,8 +82,8 @@ class CycleResponse:
     params: dict
 
 
-def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float = DEFAULT_CLEARANCE_MM,
-                       coupler: str = DEFAULT_COUPLER,
+def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
+                       coupler: str | None = None,
                        mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
                        sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int | None = None,
                        law: ContactLaw | None = None, direction: int = CRANK_DIRECTION,
@@ -94,11 +93,12 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
 
     Parameters
     ----------
-    speed_rpm : crank speed (rpm, > 0)
-    clearance_mm : the thesis' clearance = sleeve diameter - journal diameter (mm); radial clearance is half.
-        0 -> ideal joint.
-    coupler : key of mechanism.COUPLERS (ignored when ``mech`` is given with a coupler)
-    mech : mechanism (default ``rig_mechanism(coupler)``: the thesis' mechanism with the rig's identified gravity)
+    conditions : :class:`labrig.rig.Conditions` (crank speed rpm, the thesis' clearance = sleeve diameter -
+        journal diameter in mm, 0 -> ideal joint, coupler), or a crank speed (rpm) followed by
+        ``clearance_mm`` and ``coupler`` (defaults: the nominal ones); the values are validated by
+        :class:`~labrig.rig.Conditions` (ConfigError, exit 2). The coupler is ignored when ``mech`` is given
+        with a coupler.
+    mech : mechanism (default ``rig_mechanism(coupler)``: the thesis' mechanism with the rig's gravity)
     settle_revolutions : revolutions simulated before the returned one
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
@@ -113,20 +113,28 @@ def steady_state_cycle(speed_rpm: float = DEFAULT_SPEED_RPM, clearance_mm: float
     accel_mass_kg : accelerometer + mount mass added to the follower at the sensor (kg; default 0)
     accel_tilt_rad : sensor axis tilt from the follower normal n4 toward -e4 (toward C) (rad; default 0)
     """
+    if isinstance(conditions, Conditions):
+        if clearance_mm is not None or coupler is not None:
+            raise TypeError("give Conditions or (speed_rpm, clearance_mm, coupler), not both")
+        if not conditions.known:
+            raise UsageError(f"the model needs known conditions, got {conditions}; state them (labrig annotate)")
+    else:
+        conditions = Conditions.checked(
+            where="model", speed_rpm=conditions,
+            clearance_mm=NOMINAL_CONDITIONS.clearance_mm if clearance_mm is None else clearance_mm,
+            coupler=NOMINAL_CONDITIONS.coupler if coupler is None else coupler)
     if direction not in (1, -1):
         raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
     if mech is None:
-        if coupler not in COUPLERS:
-            raise UsageError(f"unknown coupler {coupler!r}; choose one of {', '.join(COUPLERS)}")
-        mech = rig_mechanism(coupler)
+        mech = rig_mechanism(conditions.coupler)
     if not 0.0 < sensor_distance_m < mech.L4:
         raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
     mech = with_follower_mass(mech, float(accel_mass_kg), mech.L4 - sensor_distance_m)
     if n_modes is None:
         n_modes = mech.coupler.modes if mech.coupler is not None else 0
-    args = (float(speed_rpm), float(clearance_mm), str(coupler), mech if direction == 1 else mirrored(mech),
-            int(settle_revolutions), int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law(),
-            str(journal_on), float(accel_tilt_rad) * direction)   # the mirror image's sensor tilts the other way
+    args = (conditions, mech if direction == 1 else mirrored(mech), int(settle_revolutions), int(n_grid),
+            float(sensor_distance_m), int(n_modes), law or rig_contact_law(), str(journal_on),
+            float(accel_tilt_rad) * direction)   # the mirror image's sensor tilts the other way
     if direction == 1:
         return _cached_cycle(*args)
     return _clockwise(_cached_cycle(*args))
@@ -136,14 +144,14 @@ def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleRe
     """The rig model the simulated devices run (drivers/simulator.py) and the session analysis compares impact
     angles with: the pre-identification model — uniform coupler bars with two bending modes each (the rigid
     reference too) and the one-point contact law. The impact detector and its tests are tuned to its one
-    impact per revolution; the identified rig (:func:`identified_cycle`, docs/model.md §D8) shows two on the
-    rigid bar. Moving the devices to it waits for the detector."""
+    impact per revolution; the identified rig (:func:`identified_cycle`, docs/model.md §D9) shows several on
+    the rigid bar. Moving the devices to it waits for the detector."""
     mech = default_mechanism(coupler, uniform_coupler=True)
     return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
 
 
 def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, **kw) -> CycleResponse:
-    """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D8):
+    """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
     gravity in the plane, crank direction, journal side, friction and restitution. Record it with
     ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``."""
     r = IDENTIFIED_RIG
@@ -169,22 +177,19 @@ def _clockwise(m: CycleResponse) -> CycleResponse:
 
 
 @functools.lru_cache(maxsize=64)
-def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
+def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
                   law, journal_on="coupler", accel_tilt_rad=0.0) -> CycleResponse:
-    if speed_rpm <= 0:
-        raise UsageError("speed_rpm must be positive")
-    if clearance_mm < 0:
-        raise UsageError("clearance_mm must be >= 0 (0 = ideal joint)")
+    speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
     if n_grid < 3600:
         raise UsageError("n_grid must be >= 3600")
     if settle_revolutions < 0:
         raise UsageError("settle_revolutions must be >= 0")
     cname = mech.coupler.name if mech.coupler is not None else coupler
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = conditions.crank_rad_s
     T = 2 * math.pi / w2
     grid = np.arange(n_grid) * (2 * math.pi / n_grid)
     r_sensor = mech.L4 - sensor_distance_m
-    params = {"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "radial_clearance_m": clearance_mm * 0.5e-3,
+    params = {"speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "radial_clearance_m": conditions.radial_clearance_m,
               "coupler": cname, "sensor_distance_m": sensor_distance_m, "n_modes": n_modes,
               "settle_revolutions": settle_revolutions, "L1": mech.L1, "L2": mech.L2, "L3": mech.L3,
               "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2, "I3": mech.I3,
@@ -211,7 +216,7 @@ def _cached_cycle(speed_rpm, clearance_mm, coupler, mech, settle_revolutions, n_
         params["accel_raw_peak_m_s2"] = float(np.abs(accel).max())
         return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, fr.T2, top, bot,
                              np.zeros((n_grid, 2)), np.zeros(0), np.zeros(0), params)
-    joint = ClearanceJoint(clearance_m=clearance_mm * 0.5e-3, journal_radius_m=JOURNAL_RADIUS_M, law=law,
+    joint = ClearanceJoint(clearance_m=conditions.radial_clearance_m, journal_radius_m=JOURNAL_RADIUS_M, law=law,
                            journal_on=journal_on)
     nm = n_modes if mech.coupler is not None else 0
     t_start = settle_revolutions * T
