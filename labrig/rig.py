@@ -104,7 +104,7 @@ COUPLER_FITTINGS_SPLIT_AT_A: float = 0.5
 # Each fact below moves the model's answer; the thesis does not state it. Default and reason beside it;
 # docs/model.md ("Rig facts the thesis leaves open") lists what each does to the peaks.
 # Defaults: the thesis' own model (§3.2: no gravity, crank angle increasing counter-clockwise). The set
-# identified against all the thesis' acceleration points (docs/model.md §D8) is IDENTIFIED_RIG below.
+# identified against all the thesis' acceleration points (docs/model.md §D9) is IDENTIFIED_RIG below.
 #: Gravity in the mechanism plane (m/s²). Default 0: the thesis' own model applies "only inertia forces and
 #: the input torque" (§3.2) and does not say whether the mechanism plane is vertical.
 GRAVITY_M_S2: float = 0.0
@@ -132,14 +132,15 @@ DAQ_BANDWIDTH_HZ: float = 0.4 * SAMPLE_RATE_HZ
 CONTACT_FRICTION: float = 0.33
 CONTACT_RESTITUTION: float = 0.5
 
-#: The rig as identified (docs/model.md §D8, labrig.analysis.model.identify): one parameter set fitted to all
+#: The rig as identified (docs/model.md §D9, labrig.analysis.model.identify): one parameter set fitted to all
 #: 14 acceleration points of the thesis at once (objective: mean squared log ratio, 0.009; every point within
 #: -11 % / +22 %, the thesis' ordering kept). What it says about the open facts:
 #: * gravity acts in the mechanism plane (the plane is vertical): without it no friction/restitution/bandwidth
-#:   brings every point within ±30 % (best worst-point ratio 1.61);
-#: * crank clockwise with gravity at +π/2 from the ground line in the crank-angle frame (gravity pointing from
-#:   the ground line toward the coupler side); the other three combinations fit 1.7-6x worse;
-#: * journal on the coupler (on the follower fits worse at every friction);
+#:   brings every point within ±30 % (best worst-point ratio 1.40);
+#: * gravity at +π/2 from the ground line in the crank-angle frame (from the ground line toward the coupler
+#:   side), crank clockwise, journal on the coupler: the next combinations (journal on the follower; crank
+#:   counter-clockwise with the journal on the follower) fit 1.7-2.4x worse and touch 1.3 on their worst point;
+#:   gravity at -π/2 fits 6-13x worse and breaks the thesis' ordering;
 #: * friction 0.05 (a greased pin; dry steel 0.3-0.4 fits 2.6x worse), restitution 0.9 (0.7-0.95 within 1.5x:
 #:   weakly determined), DAQ bandwidth 900 Hz (800-1000 Hz within 1.3x).
 IDENTIFIED_RIG: dict[str, Any] = {

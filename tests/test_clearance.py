@@ -358,7 +358,7 @@ def test_slow_moment_reversal_is_a_sliding_transfer():
 
 def test_identified_rig_reaches_every_thesis_acceleration_point():
     # one parameter set (labrig.rig.IDENTIFIED_RIG) for all conditions: every acceleration point of the thesis
-    # within ±30 % and the thesis' ordering (docs/model.md §D8); scored independently of identify.evaluate
+    # within ±30 % and the thesis' ordering (docs/model.md §D9); scored independently of identify.evaluate
     from labrig.analysis.model.contact import hertz_stiffness_eq21
     from labrig.analysis.model.identify import THESIS_POINTS
     from labrig.analysis.model.response import daq_view, identified_cycle

@@ -22,7 +22,7 @@ linearised law  F ≈ (π/4) E* ℓ δ  for comparison.
 
 Parameter sets: ``ContactLaw()`` is the bare literature law (Flores, eq. 21, e = 0.5, frictionless);
 :func:`rig_contact_law` is the rig's law used by ``steady_state_cycle`` (the same with dry friction
-mu = ``RIG_FRICTION`` from labrig.rig; docs/model.md §D2, §D8).
+mu = ``RIG_FRICTION`` from labrig.rig; docs/model.md §D2, §D9).
 
 All scalar kernels are numba-compiled so that they can be inlined in the joint's right-hand side.
 """

@@ -1,4 +1,4 @@
-"""Identification of the rig's unknowns against every number the thesis reports (docs/model.md §D8).
+"""Identification of the rig's unknowns against every number the thesis reports (docs/model.md §D9).
 
 The model has facts the thesis does not give (:mod:`labrig.rig`, "what the thesis leaves open") and contact
 parameters nobody measured. Instead of calibrating one of them on one point, all of them are fitted at once
