@@ -33,7 +33,8 @@ from labrig.drivers.sensors import (
 )
 from labrig.analysis.model.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
-from labrig.rig import (NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown, MOTOR_NO_LOAD_CURRENT_A,
+from labrig.rig import (DAQ_BANDWIDTH_HZ, NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown,
+                        MOTOR_NO_LOAD_CURRENT_A,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
                         SAMPLE_PERIOD_S)
 
@@ -198,9 +199,11 @@ class RigSignals:
     # --- model ----------------------------------------------------------------------------
     @cached_property
     def cycle(self):
-        from labrig.analysis.model.response import steady_state_cycle
+        from labrig.analysis.model.response import device_cycle
 
-        return steady_state_cycle(self.config.conditions)
+        # the pre-identification model the impact detector is tuned to (see device_cycle)
+        c = self.config.conditions
+        return device_cycle(c.speed_rpm, c.clearance_mm, c.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -223,8 +226,7 @@ class RigSignals:
         """Channel values over the crank-angle grid, anti-alias filtered like the DAQ's input stage."""
         c = self.cycle
         _, _, period = self._angle_table
-        fs = 1.0 / SAMPLE_PERIOD_S
-        cutoff_harmonic = 0.4 * fs * period  # ~1.6 kHz anti-alias filter, in harmonics of the crank frequency
+        cutoff_harmonic = DAQ_BANDWIDTH_HZ * period  # the DAQ's anti-alias filter, in harmonics of the crank frequency
         # the flywheel and the motor's electrical time constant keep impact spikes out of the current:
         # the supply sees the torque demand low-passed to the drive's bandwidth
         bandwidth_harmonic = self.drive.current_bandwidth_Hz * period
