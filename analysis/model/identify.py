@@ -38,30 +38,32 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from labrig.rig import (ACCEL_MASS_KG, CRANK_DIRECTION, DAQ_BANDWIDTH_HZ, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
-                        IDENTIFIED_RIG, JOURNAL_ON, SAMPLE_RATE_HZ)
+                        IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_SPEEDS_RPM, SAMPLE_RATE_HZ)
 
 from .contact import RIG_FRICTION, RIG_RESTITUTION
 
+_S1, _S2, _S3 = NOMINAL_SPEEDS_RPM  # 277, 415, 554 rpm
+
 #: (kind, coupler, clearance_mm, speed_rpm, thesis value, where in the thesis)
 THESIS_POINTS: tuple[tuple[str, str, float, float, float, str], ...] = (
-    ("accel", "steel-5mm", 0.0, 277.0, 100.0, "§5.1.3 Fig. 49"),
-    ("accel", "steel-5mm", 0.0, 415.0, 250.0, "§5.1.3 Fig. 49"),
-    ("accel", "steel-5mm", 0.0, 554.0, 500.0, "§5.1.3 Fig. 49"),
-    ("accel", "steel-5mm", 0.5, 277.0, 250.0, "§5.1.4 Fig. 51"),
-    ("accel", "steel-5mm", 0.5, 415.0, 600.0, "§5.1.4 Fig. 52"),
-    ("accel", "steel-5mm", 1.0, 277.0, 400.0, "§5.1.4 Fig. 51"),
-    ("accel", "steel-5mm", 1.0, 415.0, 1000.0, "§5.1.4 Fig. 52"),
-    ("accel", "steel-5mm", 1.0, 554.0, 1500.0, "§5.1.4 Fig. 53"),
-    ("accel", "steel-2mm", 1.0, 277.0, 200.0, "§5.1.6 Fig. 60"),
-    ("accel", "steel-2mm", 1.0, 415.0, 400.0, "§5.1.6 Fig. 60"),
-    ("accel", "steel-2mm", 1.0, 554.0, 800.0, "§5.1.6 Fig. 60"),
-    ("accel", "steel-1.5mm", 1.0, 277.0, 250.0, "§5.1.5 Fig. 57"),
-    ("accel", "steel-1.5mm", 1.0, 415.0, 500.0, "§5.1.5 Fig. 57"),
-    ("accel", "steel-1.5mm", 1.0, 554.0, 800.0, "§5.1.5 Fig. 57"),
-    ("strain", "aluminium-4mm", 0.0, 277.0, 50.0, "§4.1.1 Fig. 30"),
-    ("strain", "aluminium-4mm", 0.0, 415.0, 100.0, "§4.1.1 Fig. 30"),
-    ("strain", "aluminium-4mm", 0.0, 554.0, 200.0, "§4.1.1 Fig. 30"),
-    ("strain", "steel-1.5mm", 0.0, 554.0, 2000.0, "§4.2.4 (a lower bound: 'high values')"),
+    ("accel", "steel-5mm", 0.0, _S1, 100.0, "§5.1.3 Fig. 49"),
+    ("accel", "steel-5mm", 0.0, _S2, 250.0, "§5.1.3 Fig. 49"),
+    ("accel", "steel-5mm", 0.0, _S3, 500.0, "§5.1.3 Fig. 49"),
+    ("accel", "steel-5mm", 0.5, _S1, 250.0, "§5.1.4 Fig. 51"),
+    ("accel", "steel-5mm", 0.5, _S2, 600.0, "§5.1.4 Fig. 52"),
+    ("accel", "steel-5mm", 1.0, _S1, 400.0, "§5.1.4 Fig. 51"),
+    ("accel", "steel-5mm", 1.0, _S2, 1000.0, "§5.1.4 Fig. 52"),
+    ("accel", "steel-5mm", 1.0, _S3, 1500.0, "§5.1.4 Fig. 53"),
+    ("accel", "steel-2mm", 1.0, _S1, 200.0, "§5.1.6 Fig. 60"),
+    ("accel", "steel-2mm", 1.0, _S2, 400.0, "§5.1.6 Fig. 60"),
+    ("accel", "steel-2mm", 1.0, _S3, 800.0, "§5.1.6 Fig. 60"),
+    ("accel", "steel-1.5mm", 1.0, _S1, 250.0, "§5.1.5 Fig. 57"),
+    ("accel", "steel-1.5mm", 1.0, _S2, 500.0, "§5.1.5 Fig. 57"),
+    ("accel", "steel-1.5mm", 1.0, _S3, 800.0, "§5.1.5 Fig. 57"),
+    ("strain", "aluminium-4mm", 0.0, _S1, 50.0, "§4.1.1 Fig. 30"),
+    ("strain", "aluminium-4mm", 0.0, _S2, 100.0, "§4.1.1 Fig. 30"),
+    ("strain", "aluminium-4mm", 0.0, _S3, 200.0, "§4.1.1 Fig. 30"),
+    ("strain", "steel-1.5mm", 0.0, _S3, 2000.0, "§4.2.4 (a lower bound: 'high values')"),
 )
 
 #: bumped when the model's equations change (part of every cache key)
@@ -214,11 +216,11 @@ def evaluate(params: RigParameters, runs: dict, bandwidth_hz: float) -> Evaluati
         if kind == "accel":
             logs.append(math.log(ratio))
     acc = {(p["coupler"], p["clearance_mm"], p["speed_rpm"]): p["model"] for p in points if p["kind"] == "accel"}
-    ok = all(acc[c, cl, 277.0] < acc[c, cl, 415.0] < acc.get((c, cl, 554.0), math.inf)
+    ok = all(acc[c, cl, _S1] < acc[c, cl, _S2] < acc.get((c, cl, _S3), math.inf)
              for c, cl in {(k[0], k[1]) for k in acc})
-    ok &= all(acc["steel-5mm", 0.0, s] < acc["steel-5mm", 0.5, s] < acc["steel-5mm", 1.0, s] for s in (277.0, 415.0))
+    ok &= all(acc["steel-5mm", 0.0, s] < acc["steel-5mm", 0.5, s] < acc["steel-5mm", 1.0, s] for s in (_S1, _S2))
     ok &= all(acc[f, 1.0, s] < acc["steel-5mm", 1.0, s] for f in ("steel-2mm", "steel-1.5mm")
-              for s in (277.0, 415.0, 554.0))
+              for s in NOMINAL_SPEEDS_RPM)
     logs_a = np.array(logs)
     return Evaluation(params, bandwidth_hz, float(np.mean(logs_a**2)), points, float(np.exp(np.abs(logs_a).max())),
                       bool(ok))
