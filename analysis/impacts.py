@@ -23,7 +23,7 @@ on data within ``overlap_s`` of a sample only and the noise level is taken from 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Iterable, Iterator
 
@@ -37,7 +37,7 @@ from labrig.errors import AnalysisError
 MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4): MAD of a normal distribution -> standard deviation
 
 IMPACT_COLUMNS = ("t_s", "sample", "revolution", "crank_angle_deg", "peak_m_s2", "prominence_m_s2", "envelope_m_s2",
-                  "excess_m_s2")
+                  "excess_m_s2", "peak_sample", "size_m_s2", "floor_m_s2", "snr")
 
 
 @dataclass(frozen=True)
@@ -71,9 +71,19 @@ class ImpactParams:
         Minimum prominence / height of the envelope peak: a new impact rises from (near) the noise floor,
         a bump in the decaying ringing tail of a larger impact does not.
     noise_m_s2 : float or None
-        Fixed noise sigma (m/s^2); ``None`` estimates it (MAD) from the first ``noise_window_s`` seconds.
-    noise_window_s : float
-        Length of the noise calibration window (s) at the start of the signal.
+        Fixed noise floor sigma (m/s^2); ``None`` (default) estimates it from the data, block by block.
+    noise_block_s : float
+        Length of the blocks (s) of the sliding noise floor: the floor of each block of ``noise_block_s``
+        (aligned to absolute sample indices, so chunking cannot change it) is the robust sigma (MAD with the
+        loud bursts masked, see :func:`estimate_noise`) of the band-passed samples of that block that no gap
+        touches. 4 s = 18-37 revolutions at 277-554 rpm: long enough for a stable MAD (~16 000 samples,
+        ~1 % standard error) even with 20 % of the samples inside bursts, short enough to follow drifting
+        noise, a warming amplifier or a hum that comes and goes.
+    gap_guard_s : float
+        Guard band (s) beside every masked (gap) sample, on each side: samples there take no part in the noise
+        floor and an impact whose onset or peak lies there is not reported (its count is unknown, not zero).
+        5 ms: the zero-phase 4th-order 700 Hz high-pass answers a step at a gap's edge with a transient that
+        has decayed below 1e-3 of its size within 2.2 ms (docs/analysis.md §2), plus the envelope window.
     peak_window_s : float
         Half-width of the window in which the raw peak ``peak_m_s2`` is searched (s).
     locate : {"onset", "peak"}
@@ -101,7 +111,7 @@ class ImpactParams:
         0.85: see docs/analysis.md §2 (physical argument and sensitivity scan).
     """
 
-    highpass_hz: float | None = 700.0
+    highpass_hz: float | None = 600.0
     filter_order: int = 4
     envelope_s: float = 0.00125
     threshold_sigma: float = 4.0
@@ -111,12 +121,13 @@ class ImpactParams:
     min_width_s: float = 0.0
     min_relative_prominence: float = 0.5
     noise_m_s2: float | None = None
-    noise_window_s: float = 10.0
+    noise_block_s: float = 4.0
     peak_window_s: float = 0.002
     locate: str = "onset"
     onset_fraction: float = 0.5
     ideal_peak_m_s2: float | None = None
     min_excess_fraction: float = 0.85
+    gap_guard_s: float = 0.005
 
     def context_samples(self, fs: float) -> int:
         """Samples of context each side of a sample on which its detection depends (for chunk overlap)."""
@@ -127,11 +138,14 @@ class ImpactParams:
 class ImpactTable:
     """Detected impacts (one row per impact), columns as numpy arrays.
 
-    ``t_s`` (s, absolute sample / fs), ``sample`` (absolute index), ``revolution`` (-1 if no crank angle),
-    ``crank_angle_deg`` (0..360, NaN if no crank angle), ``peak_m_s2`` (max |raw acceleration| near the
-    impact), ``prominence_m_s2`` (envelope prominence above the high-passed baseline), ``envelope_m_s2``,
-    ``excess_m_s2`` (max |accel - baseline| over the burst, or max |high-passed| without a baseline).
-    Also: ``noise_m_s2`` (sigma used), ``n_samples`` and ``sample_offset`` of the analysed signal.
+    ``t_s`` (s, absolute sample / fs) and ``sample`` (absolute index): the burst **onset**; ``peak_sample``:
+    the sample of the burst's largest band-passed |a| (onset <= peak_sample); ``revolution`` (-1 if no crank
+    angle), ``crank_angle_deg`` (0..360 at the onset, NaN if no crank angle); ``size_m_s2``: that largest
+    band-passed |a| (m/s^2, the impact's size in the detection band); ``floor_m_s2``: the local noise floor
+    sigma of the band (m/s^2, the block's); ``snr``: envelope peak / floor (the threshold is stated in it);
+    ``peak_m_s2`` (max |raw acceleration| over the burst, smooth curve included), ``prominence_m_s2``
+    (envelope prominence), ``envelope_m_s2`` (envelope peak), ``excess_m_s2`` (max |accel - baseline| over the
+    burst, or max |band-passed| without a baseline). Also: ``noise_m_s2`` (median floor over the blocks).
     """
 
     t_s: np.ndarray
@@ -142,6 +156,10 @@ class ImpactTable:
     prominence_m_s2: np.ndarray
     envelope_m_s2: np.ndarray
     excess_m_s2: np.ndarray
+    peak_sample: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    size_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    floor_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    snr: np.ndarray = field(default_factory=lambda: np.zeros(0))
     noise_m_s2: float = float("nan")
     fs: float = FS
 
@@ -161,7 +179,8 @@ class ImpactTable:
     def empty(cls, fs: float = FS, noise_m_s2: float = float("nan")) -> "ImpactTable":
         z = np.zeros(0)
         zi = np.zeros(0, dtype=np.int64)
-        return cls(z, zi, zi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), noise_m_s2, fs)
+        return cls(z, zi, zi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), zi.copy(), z.copy(), z.copy(),
+                   z.copy(), noise_m_s2, fs)
 
     @classmethod
     def concatenate(cls, tables: list["ImpactTable"]) -> "ImpactTable":
@@ -203,14 +222,11 @@ def robust_sigma(x: np.ndarray) -> float:
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
 
 
-def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams(), *,
-                   baseline: np.ndarray | None = None) -> float:
-    """Noise sigma (m/s^2) of the high-passed acceleration over the first ``params.noise_window_s`` seconds."""
-    n = min(np.asarray(accel_m_s2).size, max(int(round(params.noise_window_s * fs)), 1))
-    x = np.asarray(accel_m_s2[:n], dtype=float)
-    if baseline is not None:
-        x = x - np.asarray(baseline[:n], dtype=float)
-    hp = highpass(x, fs, params)
+def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams) -> float:
+    """Robust noise sigma (m/s^2) of band-passed samples: MAD, re-estimated twice with the samples near loud
+    bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the samples away from anything above
+    6 sigma if that is larger (heavy-tailed noise)."""
+    hp = np.asarray(hp, dtype=float)
     sigma = robust_sigma(hp)
     # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
     # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
@@ -235,20 +251,35 @@ def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams 
     return sigma
 
 
-def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
+def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams(), *,
+                   baseline: np.ndarray | None = None) -> float:
+    """Noise floor sigma (m/s^2) of the band-passed acceleration over its first ``params.noise_block_s`` seconds.
+
+    The detector itself estimates this floor per block of ``noise_block_s`` (a sliding noise floor); this
+    function gives the floor of the first block, e.g. to fix ``ImpactParams.noise_m_s2``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.random.default_rng(0).normal(0.0, 2.0, 40_000)
+    >>> float(round(estimate_noise(x) / (2.0 * np.sqrt(1 - 700 / (FS / 2))), 1))  # white noise: the band share
+    1.0
+    """
+    n = min(np.asarray(accel_m_s2).size, max(int(round(params.noise_block_s * fs)), 1))
+    x = np.asarray(accel_m_s2[:n], dtype=float)
+    if baseline is not None:
+        x = x - np.asarray(baseline[:n], dtype=float)
+    return _noise_from_hp(highpass(x, fs, params), fs, params)
+
+
+def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float,
                  raw_residual: bool = False) -> tuple[np.ndarray, ...]:
-    """Impacts of an in-memory residual signal ``x`` (baseline already removed): local indices and values.
+    """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
     ``raw_residual``: ``x`` is ``accel - baseline`` (the excess is measured on it, else on the high-pass)."""
-    hp = highpass(x, fs, params)
     mag = np.abs(hp)
     env_n = max(int(round(params.envelope_s * fs)), 1)
-    # RMS envelope (short-time energy detector): sums the burst energy over ~1 ms, noise averages down
-    if env_n > 1:
-        env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
-        np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
-    else:
-        env = mag
+    env = _envelope(hp, env_n)
     height = max(params.threshold_sigma * noise, params.min_height_m_s2)
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
@@ -316,6 +347,15 @@ def _detect_core(x: np.ndarray, fs: float, params: ImpactParams, noise: float,
     return peaks_fine, prom, heights, peaks, excess
 
 
+def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
+    """RMS envelope sqrt(moving mean of hp^2) over ``env_n`` samples (short-time energy detector)."""
+    if env_n <= 1:
+        return np.abs(hp)
+    env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
+    np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
+    return env
+
+
 def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height: float,
                   distance: int, half: int, params: ImpactParams) -> np.ndarray:
     """Start of each ringing burst: walk back from the envelope peak (at most ``distance`` samples, never past
@@ -378,8 +418,13 @@ def detect_impacts(
     baseline: np.ndarray | None = None,
     params: ImpactParams = ImpactParams(),
     sample_offset: int = 0,
+    mask: np.ndarray | None = None,
 ) -> ImpactTable:
     """Detect impacts in a follower acceleration signal held in memory.
+
+    Model-free: band-pass (``params.highpass_hz``), RMS envelope, a noise floor estimated from the data per
+    block of ``params.noise_block_s``, detections where the envelope exceeds ``params.threshold_sigma`` times
+    that floor (docs/analysis.md §2). The same as :class:`ImpactStream` fed in any chunks.
 
     Parameters
     ----------
@@ -391,14 +436,31 @@ def detect_impacts(
         Crank angle covering the samples (``crank.sample_offset == sample_offset`` typically); gives each
         impact a revolution and a crank angle.
     baseline : array, shape (n,), optional
-        Smooth ideal-joint acceleration (model, or cycle median via ``cycles.cycle_profile_at``) subtracted first.
+        Smooth ideal-joint acceleration (model, or cycle median via ``cycles.cycle_profile_at``) subtracted
+        first (an optional aid; the detector does not need it).
     params : ImpactParams
     sample_offset : int
         Absolute sample index of ``accel_m_s2[0]``.
+    mask : bool array, shape (n,), optional
+        True where a sample was not recorded (a gap). Masked samples are bridged linearly for the filter,
+        take no part in the noise floor, and no impact is reported whose onset or peak lies within
+        ``params.gap_guard_s`` of one.
 
     Returns
     -------
     ImpactTable
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(1)
+    >>> x = rng.normal(0.0, 2.0, 20_000)                       # 4.9 s of noise, 2 m/s^2 rms
+    >>> t = np.arange(60) / FS
+    >>> for k in (5_000, 12_000):                              # two ringing bursts, 80 m/s^2, 1.3 kHz
+    ...     x[k:k + 60] += 80.0 * np.exp(-t / 0.002) * np.sin(2 * np.pi * 1300.0 * t)
+    >>> found = detect_impacts(x)
+    >>> found.sample.tolist(), bool(np.all(found.snr > 10))
+    ([5001, 12001], True)
     """
     accel = np.asarray(accel_m_s2, dtype=float)
     if accel.ndim != 1:
@@ -407,41 +469,46 @@ def detect_impacts(
         baseline = np.asarray(baseline, dtype=float)
         if baseline.shape != accel.shape:
             raise AnalysisError(f"baseline shape {baseline.shape} differs from the acceleration's {accel.shape}")
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != accel.shape:
+            raise AnalysisError(f"mask shape {mask.shape} differs from the acceleration's {accel.shape}")
     if accel.size < 16:
         return ImpactTable.empty(fs)
-    noise = params.noise_m_s2 if params.noise_m_s2 is not None else estimate_noise(accel, fs, params, baseline=baseline)
-    x = accel - baseline if baseline is not None else accel
-    idx, prom, env, env_pk, excess = _detect_core(x, fs, params, noise, raw_residual=baseline is not None)
-    table = ImpactTable(
-        t_s=(idx + sample_offset) / fs,
-        sample=(idx + sample_offset).astype(np.int64),
-        revolution=np.full(idx.size, -1, dtype=np.int64),
-        crank_angle_deg=np.full(idx.size, np.nan),
-        peak_m_s2=_raw_peaks(accel, idx, fs, params, env_pk),
-        prominence_m_s2=prom,
-        envelope_m_s2=env,
-        excess_m_s2=excess,
-        noise_m_s2=float(noise),
-        fs=float(fs),
-    )
+    stream = ImpactStream(fs, params, sample_offset=sample_offset)
+    table = ImpactTable.concatenate([stream.push(accel, baseline, mask), stream.finish()])
+    table.noise_m_s2 = float(stream.noise) if stream.noise is not None else float("nan")
+    table.fs = float(fs)
     return _annotate(table, crank)
 
 
 class ImpactStream:
     """Chunked impact detection giving the same impacts as :func:`detect_impacts` on the whole signal.
 
-    Feed consecutive chunks with :meth:`push` (and matching baseline chunks if used); each call returns the
-    impacts that are final. :meth:`finish` returns the rest. The noise sigma comes from ``params.noise_m_s2``
-    or, like the in-memory path, from the first ``params.noise_window_s`` seconds (buffered until available).
+    Feed consecutive chunks with :meth:`push` (with matching baseline / gap-mask chunks if used); each call
+    returns the impacts that are final. :meth:`finish` returns the rest.
+
+    The signal is processed in **canonical blocks**: the blocks of ``params.noise_block_s`` aligned to absolute
+    sample indices (``k * B .. (k+1) * B``), each with ``overlap_s`` of context on both sides. Every block is
+    band-passed on exactly the same samples whatever the chunking, gets its own noise floor and emits the
+    impacts whose envelope peak lies in it — so the result does not depend on the chunk sizes, bit for bit.
 
     Parameters
     ----------
     fs : float
+        Sample rate (Hz).
     params : ImpactParams
     overlap_s : float, optional
-        Context kept on each side of the emitted region; default ``params.context_samples(fs) / fs``.
+        Context kept on each side of a block (s); default ``params.context_samples(fs) / fs``.
     sample_offset : int
         Absolute index of the first sample pushed.
+
+    Attributes
+    ----------
+    floors : list of float
+        Noise floor sigma (m/s^2) of each block processed so far.
+    noise : float or None
+        Median of ``floors`` (``params.noise_m_s2`` if fixed); None before the first block.
     """
 
     def __init__(self, fs: float = FS, params: ImpactParams = ImpactParams(), *, overlap_s: float | None = None,
@@ -449,89 +516,152 @@ class ImpactStream:
         self.fs = float(fs)
         self.params = params
         self.overlap = int(np.ceil(overlap_s * fs)) if overlap_s is not None else params.context_samples(fs)
-        self.noise = params.noise_m_s2
-        self._n_noise = max(int(round(params.noise_window_s * fs)), 1)
+        self.block = max(int(round(params.noise_block_s * fs)), 64)
+        self._guard = max(int(round(params.gap_guard_s * fs)), 0) + max(int(round(params.envelope_s * fs)), 1) // 2 + 1
         self._buf = np.zeros(0)
         self._base: np.ndarray | None = None
+        self._mask = np.zeros(0, dtype=bool)
         self._buf_start = int(sample_offset)  # absolute index of _buf[0]
-        self._emitted = int(sample_offset)  # impacts before this absolute index have been emitted
-        self._start = int(sample_offset)
-        self._noise_parts: list[np.ndarray] = []
-        self._noise_base: list[np.ndarray] = []
-        self._n_noise_have = 0
+        self._start = int(sample_offset)  # first sample of the record
+        self._next = int(sample_offset)  # first sample of the next block core to process
+        self._with_base: bool | None = None
+        self.floors: list[float] = []
 
-    def _gather_noise(self, chunk: np.ndarray, base: np.ndarray | None) -> None:
-        if self.noise is not None or self._n_noise_have >= self._n_noise:
-            return
-        take = min(self._n_noise - self._n_noise_have, chunk.size)
-        self._noise_parts.append(chunk[:take])
-        if base is not None:
-            self._noise_base.append(base[:take])
-        self._n_noise_have += take
+    @property
+    def emitted_up_to(self) -> int:
+        """Absolute sample up to which the blocks have been processed (later impacts have envelope peaks at or
+        after it, onsets at most ``overlap`` before it)."""
+        return self._next
 
-    def _ensure_noise(self, final: bool) -> bool:
-        if self.noise is not None:
-            return True
-        if self._n_noise_have >= self._n_noise or final:
-            x = np.concatenate(self._noise_parts) if self._noise_parts else np.zeros(0)
-            b = np.concatenate(self._noise_base) if self._noise_base else None
-            self.noise = estimate_noise(x, self.fs, self.params, baseline=b)
-            self._noise_parts, self._noise_base = [], []
-            return True
-        return False
+    @property
+    def guard_samples(self) -> int:
+        """Samples masked beside a gap on each side (``gap_guard_s`` plus half the envelope window)."""
+        return self._guard
 
-    def push(self, accel_chunk: np.ndarray, baseline_chunk: np.ndarray | None = None) -> ImpactTable:
+    @property
+    def noise(self) -> float | None:
+        if self.params.noise_m_s2 is not None:
+            return float(self.params.noise_m_s2)
+        return float(np.median(self.floors)) if self.floors else None
+
+    def push(self, accel_chunk: np.ndarray, baseline_chunk: np.ndarray | None = None,
+             mask_chunk: np.ndarray | None = None) -> ImpactTable:
+        """Add the next chunk (and its baseline / gap mask); returns the impacts that became final."""
         chunk = np.asarray(accel_chunk, dtype=float)
         base = None if baseline_chunk is None else np.asarray(baseline_chunk, dtype=float)
         if base is not None and base.shape != chunk.shape:
             raise AnalysisError("baseline chunk must have the shape of the acceleration chunk")
-        if (base is None) != (self._base is None) and self._buf.size:
+        if self._with_base is None:
+            self._with_base = base is not None
+        elif self._with_base != (base is not None):
             raise AnalysisError("give a baseline with every chunk or with none")
-        self._gather_noise(chunk, base)
+        m = np.zeros(chunk.size, dtype=bool) if mask_chunk is None else np.asarray(mask_chunk, dtype=bool)
+        if m.shape != chunk.shape:
+            raise AnalysisError("mask chunk must have the shape of the acceleration chunk")
         self._buf = np.concatenate((self._buf, chunk))
+        self._mask = np.concatenate((self._mask, m))
         if base is not None:
             self._base = base if self._base is None else np.concatenate((self._base, base))
         return self._process(final=False)
 
     def finish(self) -> ImpactTable:
+        """Process what is left (the last block with the context there is); returns its impacts."""
         return self._process(final=True)
 
     def _process(self, final: bool) -> ImpactTable:
-        if not self._ensure_noise(final):
-            return ImpactTable.empty(self.fs)
+        parts = []
         buf_end = self._buf_start + self._buf.size
-        emit_end = buf_end if final else buf_end - self.overlap
-        if emit_end <= self._emitted or self._buf.size < 16:
-            return ImpactTable.empty(self.fs, float(self.noise))
-        params = replace(self.params, noise_m_s2=float(self.noise))
-        x = self._buf - self._base if self._base is not None else self._buf
-        idx, prom, env, env_pk, excess = _detect_core(x, self.fs, params, float(self.noise),
-                                                      raw_residual=self._base is not None)
-        absolute = idx + self._buf_start
-        keep = (absolute >= self._emitted) & (absolute < emit_end)
-        idx, prom, env, env_pk, absolute = idx[keep], prom[keep], env[keep], env_pk[keep], absolute[keep]
-        excess = excess[keep]
-        table = ImpactTable(
-            t_s=absolute / self.fs,
+        while self._next < buf_end:
+            core_hi = min((self._next // self.block + 1) * self.block, buf_end)
+            if not final and (core_hi == buf_end or core_hi + self.overlap > buf_end):
+                break  # wait for the whole block and its right context
+            parts.append(self._block(self._next, core_hi, buf_end))
+            self._next = core_hi
+        # keep the left context of the next block
+        keep_from = max(self._start, self._next - self.overlap)
+        cut = keep_from - self._buf_start
+        if cut > 0:
+            self._buf, self._mask = self._buf[cut:], self._mask[cut:]
+            if self._base is not None:
+                self._base = self._base[cut:]
+            self._buf_start = keep_from
+        if not parts:
+            return ImpactTable.empty(self.fs, float(self.noise) if self.noise is not None else float("nan"))
+        table = ImpactTable.concatenate(parts)
+        table.noise_m_s2 = float(self.noise) if self.noise is not None else float("nan")
+        table.fs = self.fs
+        return table
+
+    def _block(self, core_lo: int, core_hi: int, buf_end: int) -> ImpactTable:
+        p, fs = self.params, self.fs
+        lo = max(self._start, core_lo - self.overlap)
+        hi = min(buf_end, core_hi + self.overlap)
+        s0 = lo - self._buf_start
+        raw = self._buf[s0:s0 + hi - lo]
+        m = self._mask[s0:s0 + hi - lo]
+        empty = ImpactTable.empty(fs)
+        if raw.size - int(m.sum()) < 16:
+            return empty
+        x = raw - self._base[s0:s0 + hi - lo] if self._base is not None else raw
+        raw_filled = raw
+        if m.any():  # bridge the gaps linearly (the filters need samples; nothing there is trusted)
+            good = np.flatnonzero(~m)
+            bad = np.flatnonzero(m)
+            x = x.copy()
+            x[bad] = np.interp(bad, good, x[good])
+            raw_filled = raw.copy()
+            raw_filled[bad] = np.interp(bad, good, raw[good])
+            guard = ndimage.maximum_filter1d(m.view(np.uint8), size=2 * self._guard + 1) > 0
+        else:
+            guard = None
+        hp = highpass(x, fs, p)
+        c0, c1 = core_lo - lo, core_hi - lo
+        if p.noise_m_s2 is not None:
+            floor = float(p.noise_m_s2)
+        else:
+            core = hp[c0:c1] if guard is None else hp[c0:c1][~guard[c0:c1]]
+            if core.size < max(self.block // 4, 256):  # a short last block or one mostly in a gap: use the context
+                core = hp if guard is None else hp[~guard]
+            floor = _noise_from_hp(core, fs, p)
+            if not np.isfinite(floor) or floor <= 0:
+                return empty
+            self.floors.append(floor)
+        idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, floor, raw_residual=self._base is not None)
+        keep = (env_pk >= c0) & (env_pk < c1)
+        idx, prom, env, env_pk, excess = idx[keep], prom[keep], env[keep], env_pk[keep], excess[keep]
+        mag = np.abs(hp)
+        pk = _burst_peaks(mag, idx, env_pk, max(int(round(p.envelope_s * fs)), 1) // 2)
+        if guard is not None and idx.size:
+            ok = ~(guard[idx] | guard[pk] | guard[env_pk])
+            idx, prom, env, env_pk, excess, pk = idx[ok], prom[ok], env[ok], env_pk[ok], excess[ok], pk[ok]
+        absolute = idx + lo
+        return ImpactTable(
+            t_s=absolute / fs,
             sample=absolute.astype(np.int64),
             revolution=np.full(idx.size, -1, dtype=np.int64),
             crank_angle_deg=np.full(idx.size, np.nan),
-            peak_m_s2=_raw_peaks(self._buf, idx, self.fs, params, env_pk),
+            peak_m_s2=_raw_peaks(raw_filled, idx, fs, p, env_pk),
             prominence_m_s2=prom,
             envelope_m_s2=env,
             excess_m_s2=excess,
-            noise_m_s2=float(self.noise),
-            fs=self.fs,
+            peak_sample=(pk + lo).astype(np.int64),
+            size_m_s2=mag[pk],
+            floor_m_s2=np.full(idx.size, floor),
+            snr=env / floor,
+            noise_m_s2=floor,
+            fs=fs,
         )
-        self._emitted = emit_end
-        # keep enough context left of the next emitted region (and the samples not yet emitted)
-        new_start = max(self._start, emit_end - self.overlap)
-        cut = new_start - self._buf_start
-        self._buf = self._buf[cut:]
-        if self._base is not None:
-            self._base = self._base[cut:]
-        self._buf_start = new_start
-        return table
+
+
+def _burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: int) -> np.ndarray:
+    """Sample of the largest |band-passed a| from each burst's onset to its envelope peak + half a window."""
+    if onset.size == 0:
+        return onset.astype(np.int64)
+    hi = np.maximum(env_peak + half, onset)
+    span = int((hi - onset).max()) + 1
+    cand = onset[:, None] + np.arange(span)[None, :]
+    cand = np.clip(np.where(cand <= hi[:, None], cand, onset[:, None]), 0, mag.size - 1)
+    return cand[np.arange(onset.size), np.argmax(mag[cand], axis=1)].astype(np.int64)
 
 
 def detect_impacts_chunked(
@@ -690,8 +820,9 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
     Returns
     -------
     dict with ``n_impacts``, ``n_revolutions``, ``impacts_per_revolution``, ``clusters`` (list of dicts with
-    ``angle_deg`` (circular mean), ``std_deg``, ``n``, ``per_revolution``, ``peak_mean_m_s2``,
-    ``peak_max_m_s2``), ``peak_m_s2`` stats (mean, median, p95, max, std).
+    ``angle_deg`` (circular mean), ``std_deg`` (circular std, the spread), ``n``, ``per_revolution`` (rate),
+    ``peak_mean_m_s2``, ``peak_max_m_s2``, ``size_median_m_s2`` and ``size_iqr_m_s2`` (band-passed size, its
+    spread), ``snr_median``), ``peak_m_s2`` stats (mean, median, p95, max, std).
     """
     n = len(table)
     revs = table.revolution[table.revolution >= 0]
@@ -711,8 +842,11 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
     if finite.any():
         centres, labels = cluster_angles(angles[finite], **cluster_kw)
         pk = peaks[finite]
+        size = table.size_m_s2[finite] if table.size_m_s2.size == n else np.full(int(finite.sum()), np.nan)
+        snr = table.snr[finite] if table.snr.size == n else np.full(int(finite.sum()), np.nan)
         for k, c in enumerate(centres):
             sel = labels == k
+            q25, q50, q75 = np.percentile(size[sel], [25, 50, 75])
             clusters.append({
                 "angle_deg": float(c),
                 "std_deg": circular_std_deg(angles[finite][sel]),
@@ -720,6 +854,9 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
                 "per_revolution": float(sel.sum() / n_revolutions) if n_revolutions else float("nan"),
                 "peak_mean_m_s2": float(pk[sel].mean()),
                 "peak_max_m_s2": float(pk[sel].max()),
+                "size_median_m_s2": float(q50),
+                "size_iqr_m_s2": float(q75 - q25),
+                "snr_median": float(np.median(snr[sel])),
             })
     return {
         "n_impacts": n,
@@ -730,6 +867,76 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
         "peak_m_s2": stats,
         "noise_m_s2": float(table.noise_m_s2),
     }
+
+
+def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25, min_rate: float = 0.0,
+                      n_revolutions: int | None = None, max_offset_deg: float = 10.0, **cluster_kw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which detected transients belong to impact clusters (by crank angle) and which are minor.
+
+    The transients (every burst above the noise threshold) are clustered by crank angle
+    (:func:`cluster_angles`); a cluster is an **impact cluster** if its median band-passed size is at least
+    ``min_cluster_fraction`` times the median size of the largest cluster (and its rate per revolution at least
+    ``min_rate``). The others are minor transients — real signal, reported with rate and size, not impacts.
+    No model is involved: the scale is the session's own strongest recurring transient.
+
+    Why 0.25: the two impacts per revolution the thesis reports are of comparable size (a second one down to
+    0.3 x the first is detected, tests/independent_signals.py), while the stick-slip chatter of the journal
+    sliding round the sleeve during contact is a train of jolts of 0.03-0.22 x the impact (simulated grid,
+    docs/analysis.md §2).
+
+    Parameters
+    ----------
+    table : ImpactTable
+        Transients with crank angles (rows without an angle are minor).
+    min_cluster_fraction : float
+        Minimum median size of an impact cluster relative to the largest cluster's median size.
+    min_rate : float
+        Minimum transients per revolution of an impact cluster (needs ``n_revolutions``).
+    n_revolutions : int, optional
+        Revolutions analysed (for ``min_rate``).
+    max_offset_deg : float
+        A transient belongs to its cluster only within ``max(4 x the cluster's robust angular spread,
+        max_offset_deg)`` of the centre (deg); farther ones (isolated transients) are minor.
+
+    Returns
+    -------
+    is_impact : bool array, one per row
+    centres_deg : array, the clusters' circular mean angles (deg)
+    cluster_is_impact : bool array, one per cluster
+
+    Examples
+    --------
+    >>> t = ImpactTable.empty()
+    >>> ang = np.array([90.0, 91.0, 89.0, 250.0, 251.0, 249.0, 30.0, 31.0, 29.0])
+    >>> size = np.array([100.0, 110.0, 90.0, 35.0, 30.0, 40.0, 8.0, 9.0, 7.0])   # 1x, 0.35x, 0.08x
+    >>> t = replace(t, crank_angle_deg=ang, size_m_s2=size, sample=np.arange(9), t_s=np.arange(9.0),
+    ...             revolution=np.zeros(9, dtype=np.int64), peak_m_s2=size, prominence_m_s2=size,
+    ...             envelope_m_s2=size, excess_m_s2=size, peak_sample=np.arange(9), floor_m_s2=np.ones(9),
+    ...             snr=size)
+    >>> is_impact, centres, kind = classify_clusters(t)
+    >>> centres.round().tolist(), kind.tolist()
+    ([30.0, 90.0, 250.0], [False, True, True])
+    """
+    n = len(table)
+    angles = np.asarray(table.crank_angle_deg, dtype=float)
+    finite = np.isfinite(angles)
+    is_impact = np.zeros(n, dtype=bool)
+    if not finite.any():
+        return is_impact, np.zeros(0), np.zeros(0, dtype=bool)
+    centres, labels = cluster_angles(angles[finite], **cluster_kw)
+    size = np.asarray(table.size_m_s2, dtype=float)[finite]
+    med = np.array([np.median(size[labels == k]) if np.any(labels == k) else 0.0 for k in range(centres.size)])
+    counts = np.bincount(labels, minlength=centres.size)
+    kind = med >= min_cluster_fraction * med.max()
+    if min_rate > 0 and n_revolutions:
+        kind &= counts / n_revolutions >= min_rate
+    # a transient far from its cluster's centre (an isolated one) belongs to none: minor
+    dev = np.abs(_wrap180(angles[finite] - centres[labels]))
+    spread = np.array([MAD_TO_SIGMA * np.median(dev[labels == k]) if np.any(labels == k) else 0.0
+                       for k in range(centres.size)])
+    near = dev <= np.maximum(4.0 * spread[labels], max_offset_deg)
+    is_impact[np.flatnonzero(finite)] = kind[labels] & near
+    return is_impact, centres, kind
 
 
 def compare_with_prediction(impact_angles_deg: np.ndarray, predicted_angles_deg: np.ndarray,

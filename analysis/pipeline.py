@@ -41,8 +41,8 @@ import pandas as pd
 
 from labrig.analysis.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
     per_revolution_reduce
-from labrig.analysis.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts, score_impacts, \
-    summarise_impacts
+from labrig.analysis.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts, classify_clusters, \
+    score_impacts, summarise_impacts
 from labrig.analysis.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
@@ -78,9 +78,17 @@ class PipelineParams:
         Crank-angle grid of the cycle profiles (points per revolution).
     speed_weighted_angle : bool
         Use the tachometer between index pulses (falls back to linear where the speed is not positive).
-    gap_guard_s : float
-        Impacts (detected and true) within this time of a gap or of the record's first or last sample are
-        dropped: zero-filled gap samples ring the high-pass, and a burst cut by an edge cannot be dated.
+    edge_guard_s : float
+        Impacts (detected and true) within this time of the record's first or last sample are dropped: a burst
+        cut by an edge cannot be dated. (Gaps mask locally instead: ``impacts.gap_guard_s``.)
+    min_revolution_coverage : float
+        A revolution counts in the per-revolution tables and the impact rates if at least this fraction of its
+        samples was recorded (gaps bridged linearly); its coverage is reported.
+    min_cluster_fraction, min_cluster_rate : float
+        Impact clusters vs minor transients (:func:`labrig.analysis.impacts.classify_clusters`): an impact
+        cluster's median size is at least ``min_cluster_fraction`` x the strongest cluster's, and it recurs in
+        at least ``min_cluster_rate`` of the revolutions (a clearance joint knocks at the same crank angle
+        revolution after revolution; a handful of transients at one angle is not an impact pattern).
     score_tolerance_s : float
         Matching tolerance against the truth (s).
     model_comparison : bool
@@ -91,12 +99,11 @@ class PipelineParams:
         Accumulate the cycle-average curves over crank angle (needed by the overlay and campaign figures;
         about a quarter of the pipeline's time).
     ideal_joint_baseline : bool
-        With the session's speed and coupler known: subtract the ideal-joint (rigid-body) sensor-axis
-        acceleration ``steady_state_cycle(speed, 0, coupler).follower_accel_m_s2`` at the crank angle (linear
-        between the index pulses) before impact detection, and set ``impacts.ideal_peak_m_s2`` to its peak
-        |a| (unless given), so an impact is a spike above that curve of at least
-        ``impacts.min_excess_fraction`` x its peak (docs/analysis.md §2). Off, or without conditions: the
-        noise thresholds only.
+        Optional aid, off by default (the detector needs no model). On, with the session's coupler known:
+        subtract the ideal-joint (rigid-body) sensor-axis acceleration at the **measured** mean crank speed
+        (index pulses) and the crank angle (linear between the pulses) before impact detection, and set
+        ``impacts.ideal_peak_m_s2`` to its peak |a| (unless given), so an impact must also stand out of that
+        curve by ``impacts.min_excess_fraction`` x its peak (the former rigid-body scale, docs/analysis.md §2).
     """
 
     impacts: ImpactParams = field(default_factory=ImpactParams)
@@ -109,12 +116,15 @@ class PipelineParams:
     vibration_revolutions: int = 16
     n_bins: int = 720
     speed_weighted_angle: bool = True
-    gap_guard_s: float = 0.05
+    edge_guard_s: float = 0.05
+    min_revolution_coverage: float = 0.5
+    min_cluster_fraction: float = 0.25
+    min_cluster_rate: float = 0.2
     score_tolerance_s: float = 0.003
     model_comparison: bool = True
     keep_revolutions: int = 12
     cycle_profiles: bool = True
-    ideal_joint_baseline: bool = True
+    ideal_joint_baseline: bool = False
 
 
 # ----------------------------------------------------------------------------------------------- helpers
@@ -205,6 +215,46 @@ def _gap_mask(gaps: np.ndarray, lo: int, hi: int) -> np.ndarray:
     return mask
 
 
+def _bridge(x: np.ndarray, mask: np.ndarray, last_valid: dict, name: str) -> np.ndarray:
+    """``x`` with its masked (gap) samples bridged linearly between the recorded neighbours in the chunk (held
+    at the nearest recorded value at a chunk edge, or the last recorded value of the previous chunk)."""
+    x = x.copy()
+    good = np.flatnonzero(~mask)
+    bad = np.flatnonzero(mask)
+    if good.size:
+        x[bad] = np.interp(bad, good, x[good])
+        last_valid[name] = float(x[good[-1]])
+    else:
+        x[bad] = last_valid.get(name, 0.0)
+    return x
+
+
+def _unknown_slots(summary: dict, revs: pd.DataFrame, masked_lo: np.ndarray, masked_hi: np.ndarray) -> int:
+    """Per impact cluster: the revolutions whose cluster window (centre +- max(4 std, 3 deg)) a masked zone
+    touches. There the count is unknown: the cluster's rate is taken over the other revolutions. Updates the
+    clusters (``unknown_revolutions``, ``per_revolution``) and ``impacts_per_revolution``; returns the total."""
+    clusters = summary.get("clusters", [])
+    if not clusters or len(revs) == 0:
+        return 0
+    start = revs["start_sample"].to_numpy(dtype=float)
+    n = revs["n_samples"].to_numpy(dtype=float)
+    total = 0
+    for c in clusters:  # loop over clusters (a handful)
+        w = max(4.0 * c["std_deg"], 3.0)
+        lo = start + (c["angle_deg"] - w) / 360.0 * n
+        hi = start + (c["angle_deg"] + w) / 360.0 * n
+        unknown = 0
+        if masked_lo.size:
+            unknown = int(np.count_nonzero(np.searchsorted(masked_lo, hi, side="left")
+                                           > np.searchsorted(masked_hi, lo, side="right")))
+        known = len(revs) - unknown
+        c["unknown_revolutions"] = unknown
+        c["per_revolution"] = c["n"] / known if known > 0 else float("nan")
+        total += unknown
+    summary["impacts_per_revolution"] = float(sum(c["per_revolution"] for c in clusters))
+    return total
+
+
 def _circ_diff(a_deg: float, b_deg: float) -> float:
     return float((a_deg - b_deg + 180.0) % 360.0 - 180.0)
 
@@ -234,6 +284,7 @@ class SessionAnalysis:
     revolutions_accel: np.ndarray
     params: PipelineParams
     truth_impacts: dict | None = None
+    transients: ImpactTable | None = None
 
     @property
     def duration_s(self) -> float:
@@ -401,7 +452,10 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     names = ["accel"] + [n for n in (speed_name, strain_name, torque_name) if n]
     rails = {n: _rails(channels[n]) for n in names}
 
-    ideal = _ideal_joint_curve(dict(reader.conditions or {})) if p.ideal_joint_baseline else None
+    measured_rpm = float(60.0 * fs * (pulses.size - 1) / (pulses[-1] - pulses[0]))
+    # the optional model aid plays the ideal-joint curve at the measured crank speed, never the nominal one
+    ideal = _ideal_joint_curve({**dict(reader.conditions or {}), "speed_rpm": measured_rpm}) \
+        if p.ideal_joint_baseline else None
     impact_params = p.impacts
     if ideal is not None and impact_params.ideal_peak_m_s2 is None:
         impact_params = replace(impact_params, ideal_peak_m_s2=ideal[2])
@@ -449,20 +503,30 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     buf: dict[str, np.ndarray] = {n: np.zeros(0) for n in names}
     buf_gap = np.zeros(0, dtype=bool)
     buf_start = 0
+    last_valid: dict[str, float] = {}
+    n_rev_seen = [0]
+
+    cranks: list[tuple[int, int, CrankAngle]] = []  # recent crank angles and the sample range each is final for
 
     def annotate_pending(crank: CrankAngle, upto: int | None) -> None:
-        """Annotate pending impacts with sample in [crank start, upto) (all inside the crank if upto is None)."""
+        """Annotate pending impacts with the crank angles of the recent buffers (``crank`` final up to ``upto``,
+        all of it if None). The detector emits an impact up to a noise block after its sample, so the crank
+        angles of the buffers since are kept (a few MB) until no later impact can fall into them."""
         nonlocal pending
-        if not pending:
-            return
-        tab = ImpactTable.concatenate(pending)
         lo = crank.sample_offset
-        hi = lo + crank.n_samples if upto is None else upto
-        sel = (tab.sample >= lo) & (tab.sample < hi)
-        if sel.any():
-            impact_parts.append(annotate_impacts(tab.take(sel), crank))
-        rest = tab.take(~sel)
-        pending = [rest] if len(rest) else []
+        cranks.append((lo, lo + crank.n_samples if upto is None else upto, crank))
+        if pending:
+            tab = ImpactTable.concatenate(pending)
+            done = np.zeros(len(tab), dtype=bool)
+            for c_lo, c_hi, c in cranks:  # a handful of recent buffers
+                sel = (tab.sample >= c_lo) & (tab.sample < c_hi) & ~done
+                if sel.any():
+                    impact_parts.append(annotate_impacts(tab.take(sel), c))
+                    done |= sel
+            rest = tab.take(~done)
+            pending = [rest] if len(rest) else []
+        oldest = stream.emitted_up_to - stream.overlap - 1  # no impact emitted from now on lies before this
+        cranks[:] = [e for e in cranks if e[1] > oldest]
 
     def process_buffer(final: bool) -> None:
         nonlocal buf, buf_gap, buf_start, zero_V, vib_df
@@ -474,24 +538,27 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         if b1 <= b0:
             return
         spd = buf[speed_name] if speed_name else None
-        use_speed = p.speed_weighted_angle and spd is not None and inside.size >= 1 and np.all(spd[~buf_gap] > 0) \
-            and not buf_gap.any()
+        # gap samples are bridged linearly (the tachometer too), so the speed-weighted angle holds across them
+        use_speed = p.speed_weighted_angle and spd is not None and inside.size >= 1 and np.all(spd > 0)
         crank = crank_angle(b1 - b0, pulses, speed_rpm=spd if use_speed else None, fs=fs, sample_offset=b0,
                             clean=False)
         angle_mode["speed" if use_speed else "linear"] += 1
         last_pulse = int(inside[-1]) if inside.size else b0
         annotate_pending(crank, None if final else last_pulse)
         if inside.size >= 2:
-            # revolutions touching a gap are left out of the per-revolution tables
+            # a revolution counts if enough of it was recorded (gaps bridged); its coverage is reported
             red = per_revolution_reduce(buf["accel"], crank)
-            gap_rev = np.zeros(red["n"].size, dtype=bool)
+            coverage = np.ones(red["n"].size)
             if buf_gap.any():
                 gcum = np.concatenate(([0], np.cumsum(buf_gap)))
                 st = red["start"] - b0
-                gap_rev = (gcum[st + red["n"]] - gcum[st]) > 0
+                coverage = 1.0 - (gcum[st + red["n"]] - gcum[st]) / np.maximum(red["n"], 1)
+            gap_rev = coverage < p.min_revolution_coverage
             good = ~gap_rev
             per_rev_accel.append(pd.DataFrame({"revolution": red["revolution"][good], "start_sample": red["start"][good],
+                                               "n_samples": red["n"][good], "coverage": coverage[good],
                                                "max_abs_m_s2": np.maximum(red["max"], -red["min"])[good]}))
+            n_rev_seen[0] += int(red["n"].size)
             good_revs = red["revolution"][good].astype(np.int64)
             curves: dict[str, np.ndarray] = {"accel": buf["accel"]}
             if strain_kind is not None:
@@ -545,14 +612,14 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
             if r is not None:
                 x = data[n][~gmask]
                 sat_counts[n] += int(np.count_nonzero((x <= r[0]) | (x >= r[1])))
-        accel = data["accel"]
-        if gmask.any():
-            accel = accel.copy()
-            accel[gmask] = 0.0  # zero-filled raw counts would read as -1 g... bursts; impacts near gaps dropped below
-        if ideal is not None:
-            got = stream.push(accel, ideal_at(lo, hi))
+        if gmask.any():  # bridge the gap samples linearly (raw 0 counts would read as the negative rail)
+            data = {n: _bridge(np.asarray(data[n], dtype=float), gmask, last_valid, n) for n in names}
         else:
-            got = stream.push(accel)
+            for n in names:
+                last_valid[n] = float(data[n][-1]) if len(data[n]) else last_valid.get(n, 0.0)
+        accel = data["accel"]
+        # the detector masks the gap samples and a guard band beside them itself (ImpactParams.gap_guard_s)
+        got = stream.push(accel, ideal_at(lo, hi) if ideal is not None else None, gmask)
         if len(got):
             pending.append(got)
         buf = {n: np.concatenate((buf[n], data[n] if n != "accel" else accel)) for n in names}
@@ -571,24 +638,37 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     impacts = impacts.take(order)
     impacts.noise_m_s2 = float(stream.noise) if stream.noise is not None else float("nan")
     impacts.fs = fs
-    n_dropped = 0
-    # the record's two ends cut bursts like gaps do (a burst ringing at sample 0 began before the record)
-    edges = np.concatenate((np.asarray(gaps, dtype=np.int64).reshape(-1, 2), [[0, 0], [n_total, 0]]))
+    # the record's two ends cut bursts (a burst ringing at sample 0 began before the record); gaps mask locally
+    # in the detector (gap samples + ImpactParams.gap_guard_s)
+    edge = int(round(p.edge_guard_s * fs))
+    n_edge_dropped = 0
     if len(impacts):
-        guard = int(round(p.gap_guard_s * fs))
-        near = np.zeros(len(impacts), dtype=bool)
-        for first, count in edges:  # loop over gaps and the two ends
-            near |= (impacts.sample >= first - guard) & (impacts.sample < first + count + guard)
-        n_dropped = int(near.sum())
+        near = (impacts.sample < edge) | (impacts.sample >= n_total - edge)
+        n_edge_dropped = int(near.sum())
         impacts = impacts.take(~near)
+    g = stream.guard_samples
+    masked_lo = (gaps[:, 0] - g).astype(np.int64) if gaps.size else np.zeros(0, dtype=np.int64)
+    masked_hi = (gaps[:, 0] + gaps[:, 1] + g).astype(np.int64) if gaps.size else np.zeros(0, dtype=np.int64)
 
     # --- per-revolution tables and summaries
     acc_rev = pd.concat(per_rev_accel, ignore_index=True) if per_rev_accel else pd.DataFrame(
-        columns=["revolution", "start_sample", "max_abs_m_s2"])
+        columns=["revolution", "start_sample", "n_samples", "coverage", "max_abs_m_s2"])
     complete_revs = acc_rev["revolution"].to_numpy(dtype=np.int64)
+    # every burst above the noise threshold is a transient; those in impact clusters (by crank angle, size
+    # relative to the session's strongest cluster) are impacts, the rest minor transients
+    transients = impacts
+    is_impact, _, _ = classify_clusters(transients, min_cluster_fraction=p.min_cluster_fraction,
+                                        min_rate=p.min_cluster_rate, n_revolutions=max(int(complete_revs.size), 1))
+    impacts = transients.take(is_impact)
+    minor = transients.take(~is_impact)
     in_complete = np.isin(impacts.revolution, complete_revs)
     counts = impacts.per_revolution_counts(complete_revs)
     summary = summarise_impacts(impacts.take(in_complete), n_revolutions=int(complete_revs.size))
+    n_unknown = _unknown_slots(summary, acc_rev, masked_lo, masked_hi)
+    summary["n_unknown"] = n_unknown
+    minor_summary = summarise_impacts(minor.take(np.isin(minor.revolution, complete_revs)),
+                                      n_revolutions=int(complete_revs.size))
+    summary["minor_transients"] = {"n": minor_summary["n_impacts"], "clusters": minor_summary["clusters"]}
     summary["n_impacts_total"] = len(impacts)
     summary["per_revolution_max_abs_accel_m_s2"] = _stats(acc_rev["max_abs_m_s2"].to_numpy(dtype=float))
     summary["peak_accel_m_s2"] = float(acc_rev["max_abs_m_s2"].max()) if len(acc_rev) else float("nan")
@@ -653,7 +733,14 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         "gap_fraction": gap_samples / n_total if n_total else 0.0,
         "gaps": gaps.tolist(),
         "saturation_fraction": {n: (sat_counts[n] / valid_counts if valid_counts else 0.0) for n in names},
-        "impacts_dropped_near_gaps": n_dropped,
+        "impacts_dropped_near_edges": n_edge_dropped,
+        "impact_slots_unknown": n_unknown,
+        "gap_guard_s": g / fs,
+        "revolutions_seen": n_rev_seen[0],
+        "revolutions_kept": int(complete_revs.size),
+        "revolutions_kept_fraction": complete_revs.size / n_rev_seen[0] if n_rev_seen[0] else float("nan"),
+        "revolutions_partial": int((acc_rev["coverage"].to_numpy(dtype=float) < 1.0).sum()) if len(acc_rev) else 0,
+        "revolution_coverage_min": float(acc_rev["coverage"].min()) if len(acc_rev) else float("nan"),
         "status": getattr(reader, "status", None),
         "index_pulses_missed": len(missed), "index_pulses_spurious": len(spurious),
     }
@@ -666,11 +753,10 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     if truth is not None and "impact_t_s" in truth:
         true_t = np.asarray(truth["impact_t_s"], dtype=float)
         # only the truth the analysed samples can show (away from gaps and the record's ends)
-        gs = true_t * fs
-        keep = np.ones(true_t.size, dtype=bool)
-        guard = p.gap_guard_s * fs
-        for first, count in edges:
-            keep &= ~((gs >= first - guard) & (gs < first + count + guard))
+        gs = np.round(true_t * fs)
+        keep = (gs >= edge) & (gs < n_total - edge)
+        if masked_lo.size:  # an impact in a gap (or its guard band) is unknown, not absent
+            keep &= ~(np.searchsorted(masked_lo, gs, side="right") > np.searchsorted(masked_hi, gs, side="right"))
         true_t = true_t[keep]
         score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s)
         true_ang = truth.get("impact_crank_angle_deg")
@@ -687,7 +773,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         impacts_per_revolution_counts=counts, impact_summary=summary, score=score, predictions=predictions,
         strain=strain_info, torque=torque_info, speed=speed_info, quality=quality, profiles=prof,
         revolutions_accel=np.asarray(kept_rev) if kept_rev else np.zeros((0, p.n_bins)), params=p,
-        truth_impacts=truth_impacts,
+        truth_impacts=truth_impacts, transients=transients,
     )
 
 

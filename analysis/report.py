@@ -49,7 +49,10 @@ def _session_section(a, reader=None) -> str:
     parts.append("<h3>Data quality</h3>" + _table(
         [("status", q.get("status")), ("gaps", f"{q['n_gaps']} ({q['gap_samples']} samples, {q['gap_fraction']:.3%})"),
          ("index pulses missed / doubled", f"{q['index_pulses_missed']} / {q['index_pulses_spurious']}"),
-         ("impacts dropped near gaps or the record's ends", q["impacts_dropped_near_gaps"])]
+         ("revolutions kept / partial (with a gap)", f"{q['revolutions_kept']} of {q['revolutions_seen']} / "
+                                                      f"{q['revolutions_partial']}"),
+         ("impact slots unknown (in a gap)", q["impact_slots_unknown"]),
+         ("impacts dropped near the record's ends", q["impacts_dropped_near_edges"])]
         + [(f"saturation {k}", f"{v:.3%}") for k, v in q["saturation_fraction"].items()]))
     rows = [("impacts", s.get("n_impacts")), ("impacts per revolution", s.get("impacts_per_revolution")),
             ("peak |a| median / max (m/s²)", f"{_fmt(s['peak_m_s2']['median'])} / {_fmt(s['peak_m_s2']['max'])}"),

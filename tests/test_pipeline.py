@@ -12,6 +12,7 @@ import pytest
 
 from labrig.acquisition import acquire
 from labrig.analysis.cycles import resample_to_angle, crank_angle
+from labrig.analysis.impacts import score_impacts
 from labrig.analysis.pipeline import PipelineParams, analyse_session, write_outputs
 from labrig.errors import AnalysisError, SessionFormatError, UsageError
 from labrig.session import SessionWriter, open_session
@@ -105,16 +106,25 @@ def test_ideal_joint_has_almost_no_false_impacts(analysed, key):
 
 
 def test_ripple_is_signal_but_not_an_impact(analysed, sessions):
-    """Without the ideal-joint scale (noise thresholds only) the journal's stick-slip ripple is detected too:
-    the precision target fails; with it (the default) every detection stands out of the ideal-joint curve by
-    at least min_excess_fraction x its peak."""
+    """The journal's stick-slip chatter is found as transients above the noise floor (it is signal) but forms
+    minor clusters (median size below min_cluster_fraction x the impact cluster's): counting every transient
+    misses the precision target, the impact clusters meet it — with no model. The model stays available as an
+    optional aid (the former rigid-body scale, at the measured crank speed) and then gives the same impacts."""
     a = analysed["s554_1.0"]
-    peak = a.params.impacts.ideal_peak_m_s2
-    assert peak == pytest.approx(481.0, rel=0.02)  # steel-5mm, 554 rpm: alpha4 (L4 - 20 mm) peak
-    assert np.all(a.impacts.excess_m_s2 >= a.params.impacts.min_excess_fraction * peak)
-    plain = analyse_session(sessions["s554_1.0"], params=PipelineParams(ideal_joint_baseline=False))
-    assert plain.params.impacts.ideal_peak_m_s2 is None
-    assert plain.score["recall"] >= 0.95 and plain.score["precision"] < 0.8, plain.score
+    assert a.params.impacts.ideal_peak_m_s2 is None  # model-free by default
+    every = score_impacts(a.transients.t_s, a.truth_impacts["t_s"])
+    assert every["recall"] >= 0.95 and every["precision"] < 0.8, every
+    assert a.score["precision"] >= 0.95 and a.score["recall"] >= 0.95, a.score
+    minor = a.impact_summary["minor_transients"]["clusters"]
+    assert minor and max(c["per_revolution"] for c in minor) > 0.9  # chatter in every revolution
+    big = max(c["size_median_m_s2"] for c in a.impact_summary["clusters"])
+    assert all(c["size_median_m_s2"] < a.params.min_cluster_fraction * big for c in minor)
+    aided = analyse_session(sessions["s554_1.0"], params=PipelineParams(ideal_joint_baseline=True))
+    peak = aided.params.impacts.ideal_peak_m_s2
+    assert peak == pytest.approx(481.0, rel=0.02)  # steel-5mm at the measured ~554 rpm: alpha4 (L4 - 20 mm) peak
+    assert np.all(aided.transients.excess_m_s2 >= aided.params.impacts.min_excess_fraction * peak)
+    assert aided.score["precision"] >= 0.95 and aided.score["recall"] >= 0.95, aided.score
+    np.testing.assert_array_equal(aided.impacts.revolution, a.impacts.revolution)
 
 
 def test_ideal_joint_curve_is_the_models():
@@ -221,7 +231,13 @@ def test_quality_reports_gap_missed_and_doubled_pulse(damaged):
     assert len(a.crank["missed_pulses"]) == 1 and abs(a.crank["missed_pulses"][0] - removed) <= 3
     # gap samples (raw 0 = the negative rail) are not counted as saturation, and do not make impacts
     assert q["saturation_fraction"]["accel"] == 0.0
-    assert not np.any((a.impacts.sample > g0 - 200) & (a.impacts.sample < g0 + gn + 200))
+    # the gap masks locally: nothing is reported inside it or its guard band, and what is reported beside it
+    # (within 200 samples) is a true impact, not a ringing of the gap's edges
+    g = a.quality["gap_guard_s"] * FS
+    assert 0 < g < 40
+    assert not np.any((a.transients.sample >= g0 - g) & (a.transients.sample < g0 + gn + g))
+    near = np.flatnonzero((a.impacts.sample > g0 - 200) & (a.impacts.sample < g0 + gn + 200))
+    assert set(near.tolist()) <= set(a.score["pairs"][:, 0].tolist())
     assert a.score["precision"] >= 0.95 and a.score["recall"] >= 0.95
     assert a.crank["n_revolutions"] < analyse_session(path).crank["n_pulses"]  # revolutions with the gap left out
 
