@@ -229,28 +229,32 @@ def _bridge(x: np.ndarray, mask: np.ndarray, last_valid: dict, name: str) -> np.
     return x
 
 
-def _unknown_slots(summary: dict, revs: pd.DataFrame, masked_lo: np.ndarray, masked_hi: np.ndarray) -> int:
+def _unknown_slots(summary: dict, revs: pd.DataFrame, masked_lo: np.ndarray, masked_hi: np.ndarray,
+                   impacts: ImpactTable) -> int:
     """Per impact cluster: the revolutions whose cluster window (centre +- max(4 std, 3 deg)) a masked zone
-    touches. There the count is unknown: the cluster's rate is taken over the other revolutions. Updates the
-    clusters (``unknown_revolutions``, ``per_revolution``) and ``impacts_per_revolution``; returns the total."""
+    touches. There the count is unknown: the cluster's rate is its impacts in the other revolutions over their
+    number. Updates the clusters (``unknown_revolutions``, ``per_revolution``) and ``impacts_per_revolution``;
+    returns the total of unknown (revolution, cluster) slots."""
     clusters = summary.get("clusters", [])
     if not clusters or len(revs) == 0:
         return 0
+    rev_no = revs["revolution"].to_numpy(dtype=np.int64)
     start = revs["start_sample"].to_numpy(dtype=float)
     n = revs["n_samples"].to_numpy(dtype=float)
     total = 0
     for c in clusters:  # loop over clusters (a handful)
         w = max(4.0 * c["std_deg"], 3.0)
-        lo = start + (c["angle_deg"] - w) / 360.0 * n
-        hi = start + (c["angle_deg"] + w) / 360.0 * n
-        unknown = 0
+        unknown = np.zeros(rev_no.size, dtype=bool)
         if masked_lo.size:
-            unknown = int(np.count_nonzero(np.searchsorted(masked_lo, hi, side="left")
-                                           > np.searchsorted(masked_hi, lo, side="right")))
-        known = len(revs) - unknown
-        c["unknown_revolutions"] = unknown
-        c["per_revolution"] = c["n"] / known if known > 0 else float("nan")
-        total += unknown
+            lo = start + (c["angle_deg"] - w) / 360.0 * n
+            hi = start + (c["angle_deg"] + w) / 360.0 * n
+            unknown = np.searchsorted(masked_lo, hi, side="left") > np.searchsorted(masked_hi, lo, side="right")
+        dev = np.abs((impacts.crank_angle_deg - c["angle_deg"] + 180.0) % 360.0 - 180.0)
+        mine = (dev <= w) & np.isin(impacts.revolution, rev_no[~unknown])
+        known = int((~unknown).sum())
+        c["unknown_revolutions"] = int(unknown.sum())
+        c["per_revolution"] = int(mine.sum()) / known if known > 0 else float("nan")
+        total += int(unknown.sum())
     summary["impacts_per_revolution"] = float(sum(c["per_revolution"] for c in clusters))
     return total
 
@@ -664,7 +668,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     in_complete = np.isin(impacts.revolution, complete_revs)
     counts = impacts.per_revolution_counts(complete_revs)
     summary = summarise_impacts(impacts.take(in_complete), n_revolutions=int(complete_revs.size))
-    n_unknown = _unknown_slots(summary, acc_rev, masked_lo, masked_hi)
+    n_unknown = _unknown_slots(summary, acc_rev, masked_lo, masked_hi, impacts.take(in_complete))
     summary["n_unknown"] = n_unknown
     minor_summary = summarise_impacts(minor.take(np.isin(minor.revolution, complete_revs)),
                                       n_revolutions=int(complete_revs.size))
