@@ -1,25 +1,28 @@
-"""Impact detection in the follower acceleration near the clearance joint.
+"""Impact detection in the follower acceleration near the clearance joint — from the signal alone, no model.
 
-Method (docs/analysis.md):
+Method (docs/analysis.md §2):
 
-1. optional baseline subtraction (the model's ideal-joint acceleration, or the cycle median over crank angle);
-2. zero-phase Butterworth high-pass (``scipy.signal.butter`` + ``sosfiltfilt``) that removes the smooth
-   ideal-joint curve (harmonics of the crank frequency, < ~150 Hz) and keeps the impact ringing (~1-3 kHz);
-3. envelope = RMS of the high-passed signal over ~1.25 ms (short-time energy; bridges the zero crossings
-   of the ringing and averages the noise down);
-4. robust noise level sigma = 1.4826 * MAD of the high-passed signal, re-estimated with the samples near
-   loud bursts (> 5 sigma) masked out (bursts can cover ~20 % of the samples at 554 rpm); raised to the RMS
-   of the samples away from loud ones if that is larger (heavy-tailed noise);
-5. ``scipy.signal.find_peaks`` on the envelope with height and prominence >= k * sigma and a refractory
-   distance (one ringing burst = one impact);
-6. with the ideal-joint peak acceleration (``ImpactParams.ideal_peak_m_s2``; the pipeline gives it): only
-   bursts whose excess over the baseline reaches ``min_excess_fraction`` x that peak (an impact is a transient
-   on the rigid-body acceleration scale, not any ripple above the noise). Without it: step 5 alone.
+1. the band where impact energy lies: zero-phase Butterworth high-pass at 600 Hz (``sosfiltfilt``), which
+   removes the smooth ideal-joint curve, mains hum to its 11th harmonic and the coupler's bending modes,
+   and keeps the ringing of the local structural modes an impact excites (~0.9-1.8 kHz);
+2. envelope = RMS of the band-passed signal over 1.25 ms (short-time energy; bridges the zero crossings of
+   the ringing and averages the noise down);
+3. noise floor: per block of 4 s (a sliding window aligned to absolute sample indices), 1.4826 x median
+   |band| with the samples near loud bursts masked (bursts cover up to ~20 % of the samples at 554 rpm),
+   raised to the RMS away from loud ones if larger (heavy-tailed noise); gap samples take no part;
+4. ``scipy.signal.find_peaks`` on the envelope: height >= 4 x the floor, prominence >= 3 x, refractory
+   10 ms, prominence >= 0.5 x height (one ringing burst = one impact);
+5. each burst's onset (where its envelope last rose through half its peak; the first sample there above
+   that level) and its peak sample (largest |band|), its size (that |band|) and SNR (envelope / floor);
+6. optional aid, off by default: a baseline (model or cycle median) subtracted first, and the former
+   rigid-body scale (``ImpactParams.ideal_peak_m_s2``: an impact must also stand out by
+   ``min_excess_fraction`` x the ideal-joint peak).
 
-Streaming: :class:`ImpactStream` / :func:`detect_impacts_chunked` process a long signal in chunks with an
-overlap and give the same impacts as :func:`detect_impacts` on the whole array, because every step depends
-on data within ``overlap_s`` of a sample only and the noise level is taken from a fixed calibration window
-(the first ``noise_window_s`` seconds) in both paths.
+Which transients are impacts — clusters by crank angle whose size is comparable to the strongest cluster's,
+recurring revolution after revolution — is :func:`classify_clusters`, applied by the session pipeline.
+
+Streaming: :class:`ImpactStream` processes canonical blocks (the noise blocks with context on both sides),
+so :func:`detect_impacts` and any chunking give the same impacts bit for bit.
 """
 from __future__ import annotations
 
@@ -47,18 +50,27 @@ class ImpactParams:
     Attributes
     ----------
     highpass_hz : float or None
-        Corner of the zero-phase Butterworth high-pass (Hz); ``None`` skips filtering (then give a baseline).
-        700 Hz: above the coupler's bending modes (steel-5mm 81 / 323 Hz, the flexible couplers lower), which
-        ring for tens of ms after an impact and while the journal stays in contact (at 300 Hz the second mode
-        passed and made bursts at 20-80 deg crank in simulated 415/554 rpm sessions); the impact itself is a
-        contact shorter than one sample, i.e. broadband up to the DAQ's ~1.6 kHz anti-alias corner.
+        Corner of the zero-phase Butterworth high-pass (Hz) — the band where the impact energy lies; ``None``
+        skips filtering (then give a baseline). 600 Hz (docs/analysis.md §2): an impact is a contact much
+        shorter than the structure's periods, so it rings the structure's local modes (bracket, sensor mount,
+        follower: ~0.9-1.8 kHz) up to the DAQ's ~1.6 kHz anti-alias corner; below the corner lie the smooth
+        ideal-joint curve (harmonics of the 4.6-9.2 Hz crank frequency, < 200 Hz: attenuated 1e-4 in power and
+        more), mains hum and its harmonics to the 11th (550 Hz) and the coupler's bending modes (steel-5mm
+        81 / 323 Hz, the flexible couplers lower: 323 Hz is attenuated to 0.005 in power), which ring for tens
+        of ms after an impact. 700 Hz (the former corner) lost the soft impacts of the flexible couplers at
+        small clearance (steel-2mm, 277 rpm, 0.5 mm: 4 sigma, recall 0.38); 450-550 Hz let the 323 Hz mode's
+        ringing grow into clusters of 0.25-0.37 x the impact.
     filter_order : int
         Butterworth order (applied forwards and backwards by sosfiltfilt: effective order doubles).
     envelope_s : float
         Window of the RMS envelope sqrt(moving mean of hp^2) (s).
     threshold_sigma : float
-        Minimum envelope height as a multiple of the robust noise sigma (the RMS envelope of white noise
-        is ~1 sigma; with a 5-sample window P(env > 4 sigma) = P(chi2_5 > 80) ~ 1e-15 per sample).
+        Minimum envelope height as a multiple of the local noise floor sigma (the RMS envelope of white noise
+        is ~1 sigma; with a 5-sample window P(env > 4 sigma) = P(chi2_5 > 80) ~ 1e-15 per sample, so Gaussian
+        noise alone gives no false impact in years of recording, and Laplace noise ~0.006 per revolution).
+        4: as low as that allows, because a burst's envelope peak is only ~0.5-0.7 x its peak |a| and part of
+        its energy lies below the band: a burst 10 x the noise rms reaches ~6 sigma of the band (recall 1.00
+        from 8 x on the independent corpus, docs/analysis.md §2).
     prominence_sigma : float
         Minimum prominence as a multiple of the robust noise sigma.
     min_height_m_s2 : float
@@ -82,8 +94,10 @@ class ImpactParams:
     gap_guard_s : float
         Guard band (s) beside every masked (gap) sample, on each side: samples there take no part in the noise
         floor and an impact whose onset or peak lies there is not reported (its count is unknown, not zero).
-        5 ms: the zero-phase 4th-order 700 Hz high-pass answers a step at a gap's edge with a transient that
-        has decayed below 1e-3 of its size within 2.2 ms (docs/analysis.md §2), plus the envelope window.
+        5 ms: the gap is bridged linearly, so what is left at its edges is a kink of the smooth curve plus
+        the noise's own step (a few noise sigmas at most); the zero-phase 4th-order 600 Hz high-pass answers a
+        unit step with a transient below 1e-3 beyond 3.7 ms and below 1e-4 beyond 5.6 ms on either side
+        (docs/analysis.md §2), i.e. far below the noise beyond the guard; plus half the envelope window.
     peak_window_s : float
         Half-width of the window in which the raw peak ``peak_m_s2`` is searched (s).
     locate : {"onset", "peak"}
@@ -204,50 +218,103 @@ def _highpass_sos(highpass_hz: float, order: int, fs: float) -> np.ndarray:
     return signal.butter(order, highpass_hz, btype="highpass", fs=fs, output="sos")
 
 
+@lru_cache(maxsize=32)
+def _highpass_zi(highpass_hz: float, order: int, fs: float) -> np.ndarray:
+    return signal.sosfilt_zi(_highpass_sos(highpass_hz, order, fs))
+
+
 def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams()) -> np.ndarray:
-    """Zero-phase Butterworth high-pass of the acceleration (identity if ``params.highpass_hz`` is None)."""
+    """Zero-phase Butterworth high-pass of the acceleration (identity if ``params.highpass_hz`` is None).
+
+    The result of ``scipy.signal.sosfiltfilt`` (odd extension of scipy's default length, steady-state initial
+    conditions), with the filter's initial-condition vector computed once per filter instead of per call.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> x = np.random.default_rng(0).normal(size=5000)
+    >>> sos = signal.butter(4, 600.0, btype="highpass", fs=FS, output="sos")
+    >>> bool(np.allclose(highpass(x), signal.sosfiltfilt(sos, x), rtol=0, atol=1e-12))
+    True
+    """
     x = np.asarray(accel_m_s2, dtype=float)
     if params.highpass_hz is None:
         return x - np.median(x) if x.size else x
-    sos = _highpass_sos(float(params.highpass_hz), int(params.filter_order), float(fs))
-    default_padlen = 3 * (2 * sos.shape[0] + 1)  # scipy's default for sosfiltfilt
-    return signal.sosfiltfilt(sos, x, padlen=min(default_padlen, max(x.size - 1, 0)))
+    key = (float(params.highpass_hz), int(params.filter_order), float(fs))
+    sos = _highpass_sos(*key)
+    pad = min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0))  # scipy's default padlen for sosfiltfilt
+    if pad < 1:
+        return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
+    ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
+    zi = _highpass_zi(*key)
+    y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
+    return y[::-1][pad:-pad]
 
 
 def robust_sigma(x: np.ndarray) -> float:
-    """Robust standard deviation, 1.4826 * median(|x - median(x)|)."""
+    """Robust standard deviation, 1.4826 * median(|x - median(x)|).
+
+    Examples
+    --------
+    >>> round(robust_sigma(np.random.default_rng(1).normal(0.0, 3.0, 100_000)), 1)
+    3.0
+    """
     x = np.asarray(x, dtype=float)
     if x.size == 0:
         return float("nan")
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
 
 
+#: samples the MAD of a noise block is taken from (every k-th sample): ~1.6 % standard error of sigma
+NOISE_SUBSAMPLE = 4096
+
+
+def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
+    """Boolean mask true within ``half`` samples of any true flag (a running maximum; via the flags' indices
+    when they are few, as they are for bursts in noise)."""
+    idx = np.flatnonzero(flags)
+    n = flags.size
+    if idx.size > n // 64:
+        return ndimage.maximum_filter1d(flags.view(np.uint8), size=2 * half + 1) > 0
+    edges = np.zeros(n + 1, dtype=np.int32)
+    np.add.at(edges, np.maximum(idx - half, 0), 1)
+    np.add.at(edges, np.minimum(idx + half + 1, n), -1)
+    return np.cumsum(edges[:-1]) > 0
+
+
 def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams) -> float:
-    """Robust noise sigma (m/s^2) of band-passed samples: MAD, re-estimated twice with the samples near loud
-    bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the samples away from anything above
-    6 sigma if that is larger (heavy-tailed noise)."""
+    """Robust noise sigma (m/s^2) of band-passed (zero-median) samples: 1.4826 x median |hp|, re-estimated
+    twice with the samples near loud bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the
+    samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
+    found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
+    RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them)."""
     hp = np.asarray(hp, dtype=float)
-    sigma = robust_sigma(hp)
+    if hp.size == 0:
+        return float("nan")
+    mag = np.abs(hp)
+    step = max(1, mag.size // NOISE_SUBSAMPLE)
+    sigma = float(MAD_TO_SIGMA * np.median(mag[::step]))
     # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
     # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
-    dil = 2 * max(int(round(params.refractory_s * fs)), 1) + 1
+    half = max(int(round(params.refractory_s * fs)), 1)
     for _ in range(2):
         if not np.isfinite(sigma) or sigma <= 0:
             break
-        loud = ndimage.maximum_filter1d((np.abs(hp) > 5.0 * sigma).astype(np.uint8), size=dil) > 0
-        quiet = hp[~loud]
-        if quiet.size < max(100, hp.size // 5):
+        loud = _dilate(mag > 5.0 * sigma, half)
+        quiet = mag[::step][~loud[::step]]
+        if quiet.size < max(25, mag[::step].size // 5):
             break
         # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
-        sigma = robust_sigma(quiet)
+        sigma = float(MAD_TO_SIGMA * np.median(quiet))
     # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
     # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
     if np.isfinite(sigma) and sigma > 0:
-        dil_rms = 2 * max(int(round(0.003 * fs)), 1) + 1
-        loud = ndimage.maximum_filter1d((np.abs(hp) > 6.0 * sigma).astype(np.uint8), size=dil_rms) > 0
-        quiet = hp[~loud]
-        if quiet.size >= max(100, hp.size // 5):
-            sigma = max(sigma, float(np.sqrt(np.mean((quiet - np.median(quiet)) ** 2))))
+        loud = _dilate(mag > 6.0 * sigma, max(int(round(0.003 * fs)), 1))
+        quiet = hp[::step][~loud[::step]]
+        if quiet.size >= max(25, mag[::step].size // 5):
+            sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
     return sigma
 
 
@@ -611,7 +678,7 @@ class ImpactStream:
             x[bad] = np.interp(bad, good, x[good])
             raw_filled = raw.copy()
             raw_filled[bad] = np.interp(bad, good, raw[good])
-            guard = ndimage.maximum_filter1d(m.view(np.uint8), size=2 * self._guard + 1) > 0
+            guard = _dilate(m, self._guard)
         else:
             guard = None
         hp = highpass(x, fs, p)

@@ -104,6 +104,9 @@ class PipelineParams:
         (index pulses) and the crank angle (linear between the pulses) before impact detection, and set
         ``impacts.ideal_peak_m_s2`` to its peak |a| (unless given), so an impact must also stand out of that
         curve by ``impacts.min_excess_fraction`` x its peak (the former rigid-body scale, docs/analysis.md §2).
+    impacts_only : bool
+        Read and analyse only what the impacts need (acceleration, tachometer for the crank angle, index
+        pulses): no strain, no torque.
     """
 
     impacts: ImpactParams = field(default_factory=ImpactParams)
@@ -125,6 +128,7 @@ class PipelineParams:
     keep_revolutions: int = 12
     cycle_profiles: bool = True
     ideal_joint_baseline: bool = False
+    impacts_only: bool = False
 
 
 # ----------------------------------------------------------------------------------------------- helpers
@@ -442,13 +446,17 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     # --- which channels do what
     strain_name = strain_kind = None
     bridge_cfg: BridgeConfig | None = None
-    if "strain_bridge" in channels:
+    if p.impacts_only:
+        pass  # crank angle, impacts and the per-revolution acceleration only
+    elif "strain_bridge" in channels:
         strain_name, strain_kind = "strain_bridge", "bridge"
         bridge_cfg = _bridge_from_calibration(channels["strain_bridge"].calibration or {})
     elif "strain" in channels and "microstrain" in channels["strain"].units:
         strain_name, strain_kind = "strain", "channel"
     torque_name = torque_kind = None
-    if "current" in channels:
+    if p.impacts_only:
+        pass
+    elif "current" in channels:
         torque_name, torque_kind = "current", "current"
     elif "input_torque" in channels:
         torque_name, torque_kind = "input_torque", "channel"

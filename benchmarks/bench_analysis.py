@@ -179,43 +179,62 @@ def analyse(directory: Path, n_total: int, pulses: np.ndarray, chunk_s: float) -
     }
 
 
-def bench_session(path: Path, repeats: int, chunk_samples: int) -> None:
-    """Pipeline throughput and peak RSS on a real session file."""
+def minimal_pipeline(path: Path, chunk_samples: int, highpass_hz: float = 600.0) -> int:
+    """The impact pipeline a user writes by hand: h5py read of the acceleration counts (scaled to m/s^2),
+    ``sosfiltfilt`` Butterworth high-pass, ``find_peaks`` above 5 x the chunk's standard deviation with a
+    10 ms refractory. Returns the number of peaks (so nothing is optimised away)."""
+    import h5py
+
+    sos = signal.butter(4, highpass_hz, btype="highpass", fs=FS, output="sos")
+    n_peaks = 0
+    with h5py.File(path, "r") as f:
+        ds = f["channels/accel"]
+        scale, offset = float(ds.attrs["scale"]), float(ds.attrs["offset"])
+        for lo in range(0, ds.shape[0], chunk_samples):
+            a = ds[lo:lo + chunk_samples].astype(np.float64) * scale + offset
+            hp = signal.sosfiltfilt(sos, a)
+            mag = np.abs(hp)
+            pk, _ = signal.find_peaks(mag, height=5.0 * hp.std(), distance=41)
+            n_peaks += pk.size
+    return n_peaks
+
+
+def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str, ...] = ("impacts", "full")) -> None:
+    """Pipeline throughput and peak RSS on a real session file, beside the minimal hand-written pipeline."""
     from labrig.analysis.pipeline import PipelineParams, analyse_session
     from labrig.session import open_session
 
     with open_session(path) as s:
         n = s.n_samples
-        t_read, t_fp = [], []
-        for _ in range(repeats):
-            t0 = time.perf_counter()
-            fp = 0.0
-            for lo in range(0, n, chunk_samples):
-                a = s.read("accel", lo, min(lo + chunk_samples, n))["accel"]
-                t = time.perf_counter()
-                signal.find_peaks(a)
-                fp += time.perf_counter() - t
-            t_read.append(time.perf_counter() - t0 - fp)
-            t_fp.append(fp)
-    rss0 = peak_rss_mb()
-    t_full = []
-    res = None
+    med = statistics.median
+    t_min = []
     for _ in range(repeats):
         t = time.perf_counter()
-        res = analyse_session(path, chunk_samples=chunk_samples, params=PipelineParams(model_comparison=False))
-        t_full.append(time.perf_counter() - t)
-    med = statistics.median
-    print(f"session {path}: {n:,} samples ({n * 0.000244 / 3600:.2f} h), {res.crank['n_revolutions']} revolutions, "
-          f"chunk {chunk_samples:,} samples, repeats {repeats}")
-    print(f"  read accel only (HDF5 -> float64):        {n / med(t_read) / 1e6:7.2f} Msamples/s")
-    print(f"  bare find_peaks(accel) on the same chunks: {n / med(t_fp) / 1e6:7.2f} Msamples/s")
-    print(f"  analyse_session (4 channels, I/O incl.):   {n / med(t_full) / 1e6:7.2f} Msamples/s "
-          f"({med(t_full):.1f} s; {n / med(t_full) * 0.000244:,.0f} x real time)")
-    print(f"  ratio analyse_session / bare find_peaks = {med(t_fp) / med(t_full):.3f}   (target >= 0.5)")
-    print(f"  peak RSS {peak_rss_mb():.0f} MB (after the read pass: {rss0:.0f} MB)")
-    s = res.impact_summary
-    print(f"  results: {s['n_impacts']} impacts, {s['impacts_per_revolution']:.3f}/rev at "
-          f"{', '.join(f'{a:.1f}' for a in s['cluster_angles_deg'])} deg; score {res.score and {k: round(res.score[k], 3) for k in ('precision', 'recall')}}")
+        n_min = minimal_pipeline(path, chunk_samples)
+        t_min.append(time.perf_counter() - t)
+    rss0 = peak_rss_mb()
+    print(f"session {path}: {n:,} samples ({n * 0.000244 / 3600:.2f} h), chunk {chunk_samples:,} samples, "
+          f"repeats {repeats}")
+    print(f"  minimal pipeline (h5py read accel, sosfiltfilt 600 Hz high-pass, find_peaks): "
+          f"{n / med(t_min) / 1e6:7.2f} Msamples/s ({med(t_min):.2f} s; {n_min} peaks); peak RSS {rss0:.0f} MB")
+    params = {"impacts": PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False),
+              "full": PipelineParams(model_comparison=False)}
+    for mode in modes:
+        t_full = []
+        res = None
+        for _ in range(repeats):
+            t = time.perf_counter()
+            res = analyse_session(path, chunk_samples=chunk_samples, params=params[mode])
+            t_full.append(time.perf_counter() - t)
+        what = "impacts (crank angle, detector, clusters, gaps)" if mode == "impacts" else "full (+ strain, torque, cycle profiles)"
+        print(f"  analyse_session {what}: {n / med(t_full) / 1e6:7.2f} Msamples/s ({med(t_full):.2f} s; "
+              f"{n / med(t_full) * 0.000244:,.0f} x real time)")
+        print(f"    ratio to the minimal pipeline = {med(t_min) / med(t_full):.3f}   (target >= 0.5)")
+        print(f"    peak RSS so far {peak_rss_mb():.0f} MB  (target <= 300 MB)")
+        s = res.impact_summary
+        print(f"    results: {s['n_impacts']} impacts, {s['impacts_per_revolution']:.3f}/rev at "
+              f"{', '.join(f'{a:.1f}' for a in s['cluster_angles_deg'])} deg over {res.crank['n_revolutions']} "
+              f"revolutions; score {res.score and {k: round(res.score[k], 3) for k in ('precision', 'recall')}}")
 
 
 def main() -> None:
@@ -223,6 +242,8 @@ def main() -> None:
     ap.add_argument("--session", type=Path, default=None, help="benchmark analyse_session on this session file")
     ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
     ap.add_argument("--chunk-samples", type=int, default=1 << 17)  # analyse_session's default
+    ap.add_argument("--modes", default="impacts,full", help="session mode: analyse_session modes, comma-separated "
+                    "(impacts: impacts_only=True, no cycle profiles; full: every channel)")
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
@@ -237,7 +258,7 @@ def main() -> None:
             acquire(simulate=True, rate="max", duration_s=3600 * args.hours, speed_rpm=SPEED_RPM, clearance_mm=1.0,
                     output=args.session)
             print(f"recorded {args.session} in {time.perf_counter() - t:.0f} s")
-        bench_session(args.session, args.repeats, args.chunk_samples)
+        bench_session(args.session, args.repeats, args.chunk_samples, tuple(args.modes.split(",")))
         return
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         d = Path(tmp)
