@@ -1,10 +1,10 @@
-"""Contact laws of the clearance joint (analysis/contact.py): stiffness, single impacts, friction."""
+"""Contact laws of the clearance joint (analysis/model/contact.py): stiffness, single impacts, friction."""
 import math
 
 import numpy as np
 import pytest
 
-from labrig.analysis.contact import (RIG_FRICTION, ContactLaw, cylinder_linear_stiffness, friction_force,
+from labrig.analysis.model.contact import (RIG_FRICTION, ContactLaw, cylinder_linear_stiffness, friction_force,
                                      hertz_stiffness_eq21, normal_force, normal_force_array, rig_contact_law,
                                      single_impact, step_function)
 
@@ -102,7 +102,7 @@ def test_friction_regularised_coulomb():
 
 def test_unknown_model_rejected():
     with pytest.raises(ValueError):
-        ContactLaw(model="bogus").model_id
+        _ = ContactLaw(model="bogus").model_id
 
 
 def test_rig_contact_law_is_the_bare_law_with_dry_friction():

@@ -1,4 +1,4 @@
-"""Flexible coupler (analysis/flexible.py): modes, quasi-static strain, trends, buckling check."""
+"""Flexible coupler (analysis/model/flexible.py): modes, quasi-static strain, trends, buckling check."""
 import math
 import warnings
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from labrig.analysis.flexible import (BucklingWarning, bar_mass_per_length, beam_modes, check_buckling,
+from labrig.analysis.model.flexible import (BucklingWarning, bar_mass_per_length, beam_modes, check_buckling,
                                       ideal_joint_strain, natural_frequencies_fd, strain_midspan)
-from labrig.analysis.kinematics import kinematics
-from labrig.analysis.mechanism import COUPLERS, default_mechanism
-from labrig.analysis.response import steady_state_cycle
+from labrig.analysis.model.kinematics import kinematics
+from labrig.analysis.model.mechanism import COUPLERS, default_mechanism
+from labrig.analysis.model.response import steady_state_cycle
 
 L3 = 0.380
 
@@ -41,7 +41,9 @@ def test_modal_constants_by_quadrature():
     bm = beam_modes(c, L3, 4)
     rhoA = bar_mass_per_length(c)
     for k in range(1, 5):
-        phi = lambda x, k=k: math.sin(k * math.pi * x / L3)
+        def phi(x, k=k):
+            return math.sin(k * math.pi * x / L3)
+
         assert bm.S[k - 1] == pytest.approx(quad(lambda x: rhoA * phi(x), 0, L3)[0], abs=1e-12)
         assert bm.H[k - 1] == pytest.approx(quad(lambda x: rhoA * x * phi(x), 0, L3)[0], abs=1e-12)
         assert bm.modal_mass == pytest.approx(quad(lambda x: rhoA * phi(x) ** 2, 0, L3)[0])
@@ -114,8 +116,8 @@ def test_geometric_stiffness_changes_strain():
 
 
 # ------------------------------------------------- flexible coupler with the clearance joint (energy, pin force)
-from labrig.analysis.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
-from labrig.analysis.contact import rig_contact_law  # noqa: E402
+from labrig.analysis.model.clearance import ClearanceJoint, Drive, simulate  # noqa: E402
+from labrig.analysis.model.contact import rig_contact_law  # noqa: E402
 
 
 @pytest.mark.parametrize("drive", [False, True], ids=["constant-speed", "dc-motor"])
