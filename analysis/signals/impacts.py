@@ -268,6 +268,9 @@ def robust_sigma(x: np.ndarray) -> float:
     return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
 
 
+#: noise blocks per processing segment of ImpactStream (the segment is band-passed and searched as one)
+SEGMENT_BLOCKS = 4
+
 #: samples the MAD of a noise block is taken from (every k-th sample): ~1.6 % standard error of sigma
 NOISE_SUBSAMPLE = 4096
 
@@ -340,22 +343,24 @@ def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams 
     return _noise_from_hp(highpass(x, fs, params), fs, params)
 
 
-def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float,
+def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
                  raw_residual: bool = False) -> tuple[np.ndarray, ...]:
     """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
-    ``raw_residual``: ``x`` is ``accel - baseline`` (the excess is measured on it, else on the high-pass)."""
+    ``noise``: the floor sigma, one value or one per sample. ``raw_residual``: ``x`` is ``accel - baseline``
+    (the excess is measured on it, else on the high-pass)."""
     mag = np.abs(hp)
     env_n = max(int(round(params.envelope_s * fs)), 1)
     env = _envelope(hp, env_n)
-    height = max(params.threshold_sigma * noise, params.min_height_m_s2)
+    noise = np.asarray(noise, dtype=float)
+    height = np.maximum(params.threshold_sigma * noise, params.min_height_m_s2)
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
     scaled = params.ideal_peak_m_s2 is not None
     peaks, props = signal.find_peaks(
         env,
         height=height,
-        prominence=max(params.prominence_sigma * noise, params.min_height_m_s2),
+        prominence=np.maximum(params.prominence_sigma * noise, params.min_height_m_s2),
         # with a rigid-body scale the refractory is applied after the excess test (below), so that a ripple
         # that is no impact cannot suppress a soft impact next to it
         distance=None if scaled else distance,
@@ -368,9 +373,9 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     props = {k: v[rel] for k, v in props.items()}
     slow = np.zeros(0, dtype=np.intp)  # impacts seen in the residual itself, with too little energy above the high-pass
     if scaled:
-        floor = max(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
         if peaks.size:
-            big = _raw_peaks(x if raw_residual else hp, peaks, fs, params, peaks) >= floor
+            big = _raw_peaks(x if raw_residual else hp, peaks, fs, params, peaks) >= (floor[peaks] if floor.ndim else floor)
             peaks, props = peaks[big], {k: v[big] for k, v in props.items()}
         if raw_residual:
             # a soft impact (flexible coupler, small clearance) rises above the rigid-body curve by the same
@@ -397,7 +402,8 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
         cand = np.clip(peaks[:, None] + offs[None, :], 0, mag.size - 1)
         peaks_fine = cand[np.arange(peaks.size), np.argmax(mag[cand], axis=1)]
         if params.locate == "onset":
-            peaks_fine = _burst_onsets(env, mag, peaks, props["peak_heights"], height, distance, half, params)
+            peaks_fine = _burst_onsets(env, mag, peaks, props["peak_heights"],
+                                       height[peaks] if height.ndim else height, distance, half, params)
         elif params.locate != "peak":
             raise AnalysisError(f"ImpactParams.locate must be 'onset' or 'peak', got {params.locate!r}")
     else:
@@ -409,8 +415,8 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     excess = _raw_peaks(x if raw_residual else hp, peaks_fine, fs, params, peaks)
     if params.ideal_peak_m_s2 is not None and peaks.size:
         # an impact is a transient on the scale of the rigid-body acceleration, not any ripple above the noise
-        floor = max(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
-        big = excess >= floor
+        floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        big = excess >= (floor[peaks_fine] if floor.ndim else floor)
         peaks_fine, prom, heights, peaks, excess = peaks_fine[big], prom[big], heights[big], peaks[big], excess[big]
     return peaks_fine, prom, heights, peaks, excess
 
@@ -424,7 +430,7 @@ def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
     return env
 
 
-def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height: float,
+def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height,
                   distance: int, half: int, params: ImpactParams) -> np.ndarray:
     """Start of each ringing burst: walk back from the envelope peak (at most ``distance`` samples, never past
     the previous peak) to the last sample below ``max(height, onset_fraction * peak)``; the onset is the first
@@ -585,6 +591,8 @@ class ImpactStream:
         self.params = params
         self.overlap = int(np.ceil(overlap_s * fs)) if overlap_s is not None else params.context_samples(fs)
         self.block = max(int(round(params.noise_block_s * fs)), 64)
+        #: processing segment: SEGMENT_BLOCKS noise blocks (fewer, longer filter and peak-search calls)
+        self.segment = SEGMENT_BLOCKS * self.block
         self._guard = max(int(round(params.gap_guard_s * fs)), 0) + max(int(round(params.envelope_s * fs)), 1) // 2 + 1
         self._buf = np.zeros(0)
         self._base: np.ndarray | None = None
@@ -640,7 +648,7 @@ class ImpactStream:
         parts = []
         buf_end = self._buf_start + self._buf.size
         while self._next < buf_end:
-            core_hi = min((self._next // self.block + 1) * self.block, buf_end)
+            core_hi = min((self._next // self.segment + 1) * self.segment, buf_end)
             if not final and (core_hi == buf_end or core_hi + self.overlap > buf_end):
                 break  # wait for the whole block and its right context
             parts.append(self._block(self._next, core_hi, buf_end))
@@ -661,6 +669,8 @@ class ImpactStream:
         return table
 
     def _block(self, core_lo: int, core_hi: int, buf_end: int) -> ImpactTable:
+        """Detect in the segment core [core_lo, core_hi) with its context: one band-pass, one noise floor per
+        noise block inside it (per-sample thresholds), one peak search."""
         p, fs = self.params, self.fs
         lo = max(self._start, core_lo - self.overlap)
         hi = min(buf_end, core_hi + self.overlap)
@@ -685,16 +695,29 @@ class ImpactStream:
         hp = highpass(x, fs, p)
         c0, c1 = core_lo - lo, core_hi - lo
         if p.noise_m_s2 is not None:
-            floor = float(p.noise_m_s2)
+            noise = np.float64(p.noise_m_s2)
         else:
-            core = hp[c0:c1] if guard is None else hp[c0:c1][~guard[c0:c1]]
-            if core.size < max(self.block // 4, 256):  # a short last block or one mostly in a gap: use the context
-                core = hp if guard is None else hp[~guard]
-            floor = _noise_from_hp(core, fs, p)
-            if not np.isfinite(floor) or floor <= 0:
-                return empty
-            self.floors.append(floor)
-        idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, floor, raw_residual=self._base is not None)
+            # the noise blocks of this segment (aligned to absolute indices), each with its own floor
+            edges = np.arange((core_lo // self.block + 1) * self.block, core_hi, self.block) - lo
+            edges = np.concatenate(([c0], edges, [c1]))
+            need = max(self.block // 4, 256)
+            floors = []
+            for e0, e1 in zip(edges[:-1], edges[1:]):  # a few noise blocks per segment
+                part = hp[e0:e1] if guard is None else hp[e0:e1][~guard[e0:e1]]
+                floors.append(_noise_from_hp(part, fs, p) if part.size >= need else np.nan)
+            floors = np.asarray(floors)
+            ok = np.isfinite(floors) & (floors > 0)
+            if not ok.all():  # a short last block or one mostly in a gap: the segment's valid samples
+                whole = hp[c0:c1] if guard is None else hp[c0:c1][~guard[c0:c1]]
+                fallback = _noise_from_hp(whole if whole.size >= 256 else (hp if guard is None else hp[~guard]), fs, p)
+                if not (np.isfinite(fallback) and fallback > 0):
+                    return empty
+                floors = np.where(ok, floors, fallback)
+            self.floors.extend(float(f) for f in floors)
+            # per sample: the floor of its block (the context takes the nearest block's)
+            noise = np.repeat(floors, np.diff(edges))
+            noise = np.concatenate((np.full(c0, floors[0]), noise, np.full(hp.size - c1, floors[-1])))
+        idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, noise, raw_residual=self._base is not None)
         keep = (env_pk >= c0) & (env_pk < c1)
         idx, prom, env, env_pk, excess = idx[keep], prom[keep], env[keep], env_pk[keep], excess[keep]
         mag = np.abs(hp)
@@ -703,6 +726,7 @@ class ImpactStream:
             ok = ~(guard[idx] | guard[pk] | guard[env_pk])
             idx, prom, env, env_pk, excess, pk = idx[ok], prom[ok], env[ok], env_pk[ok], excess[ok], pk[ok]
         absolute = idx + lo
+        floor_at = noise[env_pk] if noise.ndim else np.full(idx.size, float(noise))
         return ImpactTable(
             t_s=absolute / fs,
             sample=absolute.astype(np.int64),
@@ -714,9 +738,9 @@ class ImpactStream:
             excess_m_s2=excess,
             peak_sample=(pk + lo).astype(np.int64),
             size_m_s2=mag[pk],
-            floor_m_s2=np.full(idx.size, floor),
-            snr=env / floor,
-            noise_m_s2=floor,
+            floor_m_s2=floor_at,
+            snr=env / floor_at,
+            noise_m_s2=float(np.median(floor_at)) if idx.size else float("nan"),
             fs=fs,
         )
 
