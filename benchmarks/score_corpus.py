@@ -57,7 +57,7 @@ def grid(tmp: Path, duration: float) -> list[dict]:
                     a, sc, lost = run(tmp, f"{speed}_{clearance}_{n_imp}_{loss}", corpus, loss, clearance, 7)
                     q = a.quality
                     rows.append({"speed": speed, "clearance": clearance, "n_imp": n_imp, "loss": loss, "noise": noise,
-                                 "lost": lost, "kept": q["revolutions_kept"] / max(q["revolutions_seen"], 1),
+                                 "lost": lost, "kept": sc["revolutions_kept"],
                                  "unknown": q["impact_slots_unknown"], **sc,
                                  "clusters": [(c["angle_deg"], c["size_median_m_s2"], c["per_revolution"])
                                               for c in a.impact_summary["clusters"]]})
@@ -140,7 +140,7 @@ def main() -> None:
         edges, curve = recall_curve(tmp, args.curve_duration)
     print(f"\n### Grid ({len(rows)} sessions of {args.duration:g} s; first impact 200 m/s² at 1.0 mm, 120 m/s² at "
           "0.5 mm, whatever the speed; second 0.3 × the first)\n")
-    print("| rpm | clearance (mm) | impacts/rev | frame loss | samples lost | noise (m/s²) | revolutions kept | "
+    print("| rpm | clearance (mm) | impacts/rev | frame loss | samples lost | noise (m/s²) | revolutions analysed / true | "
           "unknown slots | precision | recall (≥ 10× noise) | recall (all) | clusters (angle °, size m/s², rate/rev) |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:

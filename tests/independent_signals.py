@@ -314,5 +314,7 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
         "recall_all": float(t_ok.mean()) if t_ok.size else float("nan"),
         "n_true": int(t_true.size), "n_true_big": int(big.sum()), "n_detected": n_det,
         "false": int((~d_ok).sum()), "n_revolutions": int(analysis.crank["n_revolutions"]),
+        # revolutions analysed over the complete revolutions the record really has (its own index pulses)
+        "revolutions_kept": int(analysis.crank["n_revolutions"]) / max(int(corpus.index_samples.size) - 1, 1),
         "matched_true": t_ok, "sizes": corpus.impact_size_m_s2[keep],
     }

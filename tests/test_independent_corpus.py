@@ -36,12 +36,14 @@ def _check(corpus, path, frame_loss):
     sc = ind.score(a, corpus)
     assert sc["n_true_big"] > 30
     assert sc["precision"] >= 0.95 and sc["recall"] >= 0.95, {k: v for k, v in sc.items() if k not in ("matched_true", "sizes")}
+    assert sc["revolutions_kept"] <= 1.0
     q = a.quality
     if frame_loss:
         with open_session(path) as s:
             lost = s.gaps[:, 1].sum() / s.n_samples
         assert 0.4 * frame_loss < lost < 2.0 * frame_loss  # the link really lost about that share
         assert q["revolutions_kept"] >= 0.95 * q["revolutions_seen"], q
+        assert sc["revolutions_kept"] >= 0.95, sc["revolutions_kept"]  # against the record's true revolutions
     # a cluster at the true angle of every impact of the revolution whose sizes are >= 10 x the noise, and
     # every cluster at a true angle: within 1.5 deg plus what the time lag of the DAQ's causal anti-alias
     # filter (0.45 ms) and an onset read up to 2 samples late at low SNR make at this speed
