@@ -294,7 +294,8 @@ def match(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: float = 0
 def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolerance_s: float = 0.003) -> dict:
     """Score a ``SessionAnalysis`` of a corpus session against the corpus truth.
 
-    True impacts inside a gap or its guard band (the analysis reports those slots unknown) and within the
+    True impacts whose burst (onset to 3 ms after) touches a gap or its guard band (the analysis reports
+    those slots unknown: no burst is reported whose onset, peak or envelope maximum lies there) and within the
     analysis' edge guard of the record's ends are left out. Precision: matched detections / detections.
     Recall: over the true impacts of size >= ``min_size_over_noise`` x the noise rms (``recall``) and over all
     (``recall_all``)."""
@@ -302,8 +303,9 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
     s = np.round(corpus.impact_t_s * fs)
     keep = (s >= analysis.params.edge_guard_s * fs) & (s < analysis.n_samples - analysis.params.edge_guard_s * fs)
     g = analysis.quality["gap_guard_s"] * fs
-    for first, count in analysis.quality["gaps"]:  # loop over gaps
-        keep &= ~((s >= first - g) & (s < first + count + g))
+    lag = 0.003 * fs  # a burst's peak and envelope maximum follow its onset by up to ~3 ms
+    for first, count in analysis.quality["gaps"]:  # loop over gaps: an impact whose burst a masked zone touches
+        keep &= ~((s + lag >= first - g) & (s < first + count + g))  # is unknown to the detector
     t_true = corpus.impact_t_s[keep]
     big = corpus.impact_size_m_s2[keep] >= min_size_over_noise * corpus.noise_rms_m_s2
     d_ok, t_ok = match(analysis.impacts.t_s, t_true, tolerance_s)
