@@ -296,7 +296,8 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
 
     True impacts whose burst (onset to 3 ms after) touches a gap or its guard band (the analysis reports
     those slots unknown: no burst is reported whose onset, peak or envelope maximum lies there) and within the
-    analysis' edge guard of the record's ends are left out. Precision: matched detections / detections.
+    analysis' edge guard of the record's ends are left out. Precision: detections matching a true impact
+    (any, left out or not) / detections.
     Recall: over the true impacts of size >= ``min_size_over_noise`` x the noise rms (``recall``) and over all
     (``recall_all``)."""
     fs = analysis.fs
@@ -309,6 +310,8 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
     t_true = corpus.impact_t_s[keep]
     big = corpus.impact_size_m_s2[keep] >= min_size_over_noise * corpus.noise_rms_m_s2
     d_ok, t_ok = match(analysis.impacts.t_s, t_true, tolerance_s)
+    # a detection of an impact the score leaves out (unknown, at an edge) is no false one
+    d_ok |= match(analysis.impacts.t_s, corpus.impact_t_s, tolerance_s)[0]
     n_det = int(d_ok.size)
     return {
         "precision": float(d_ok.mean()) if n_det else (1.0 if t_true.size == 0 else 0.0),
