@@ -44,490 +44,23 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
 
 from labrig.errors import ModelError, UsageError
-from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2,
+from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2, rpm_to_rad_s,
                         MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO)
 
-from .contact import ContactLaw, friction_force, hertz_stiffness_eq21, normal_force
+from .contact import ContactLaw, hertz_stiffness_eq21
 from .kinematics import kinematics
 from .mechanism import Mechanism
 
-MAX_MODES = 4
-FREE, CONTACT, IMPACT = 0, 1, 2
-JOURNAL_RADIUS_M = 3.5e-3  # journal diameter 7 mm (thesis §3.3)
-
-# parameter-vector layout ------------------------------------------------------------------------
-(P_L1, P_L2, P_L3, P_L4, P_TH1, P_TH20, P_W2, P_M2, P_M3, P_M4, P_J2, P_J4, P_M3RG3, P_M4RG4, P_M2RG2,
- P_G, P_C, P_RJ, P_RS, P_MODEL, P_K, P_N, P_E, P_CMAX, P_DMAX, P_MU, P_VEPS, P_KS, P_S0, P_B3, P_B4,
- P_NM, P_RHOA, P_ZETA, P_EI, P_MQ, P_JA) = range(37)
-P_S = 40
-P_H = P_S + MAX_MODES
-P_WK = P_H + MAX_MODES
-P_PK = P_WK + MAX_MODES
-P_PHIB3 = P_PK + MAX_MODES
-P_DRIVE = P_PHIB3 + MAX_MODES     # 1: crank driven by the DC motor through the belt, 0: prescribed speed
-P_JTOT = P_DRIVE + 1              # crank + flywheel + ratio² motor inertia (kg m²)
-P_RATIO = P_DRIVE + 2
-P_KT = P_DRIVE + 3                # motor torque constant = back-emf constant (N m/A)
-P_RES = P_DRIVE + 4               # armature resistance (ohm)
-P_VOLT = P_DRIVE + 5              # supply voltage (V)
-P_MM = P_DRIVE + 6                # the coupler mass matrix itself, (1+MAX_MODES)², row-major
-P_SIZE = P_MM + (1 + MAX_MODES) ** 2
-
-N_AUX = 19
-(A_FX, A_FY, A_DELTA, A_DDOT, A_VT, A_FN, A_FT, A_T2, A_PD, A_PF, A_AL3, A_AL4, A_PAX, A_EX, A_EY, A_FEL,
- A_AL2, A_PM, A_PAXW) = range(N_AUX)
-#: quadrature states after the mechanical ones (4 + 2 n_modes): crank work, contact damping, friction, modal
-#: damping, work of the axial force on the bar's foreshortening (geometric stiffness); the drive's crank angle
-#: and speed follow them
-N_WORK = 5
-
-
-@njit(cache=True)
-def _cross(ax, ay, bx, by):
-    return ax * by - ay * bx
-
-
-@njit(cache=True)
-def _rhs(t, y, p, v0, dy, aux):
-    """Right-hand side dy/dt (in place) and auxiliary quantities (aux) at time t, state y.
-
-    v0 < 0 means "not in a located contact episode": the hysteresis laws then use the local rate.
-    """
-    nm = int(p[P_NM])
-    L2 = p[P_L2]
-    L3 = p[P_L3]
-    L4 = p[P_L4]
-    k0 = 4 + 2 * nm
-    drive = p[P_DRIVE] > 0.5
-    if drive:
-        th2 = y[k0 + N_WORK]
-        w2 = y[k0 + N_WORK + 1]
-    else:
-        w2 = p[P_W2]
-        th2 = p[P_TH20] + w2 * t
-    c2 = math.cos(th2)
-    s2 = math.sin(th2)
-    rax = L2 * c2
-    ray = L2 * s2
-    vax = -L2 * w2 * s2
-    vay = L2 * w2 * c2
-    aax = -L2 * w2 * w2 * c2
-    aay = -L2 * w2 * w2 * s2
-    th3 = y[0]
-    th4 = y[1]
-    w3 = y[2]
-    w4 = y[3]
-    c3 = math.cos(th3)
-    s3 = math.sin(th3)
-    c4 = math.cos(th4)
-    s4 = math.sin(th4)
-    rcx = p[P_L1] * math.cos(p[P_TH1])
-    rcy = p[P_L1] * math.sin(p[P_TH1])
-    # journal (coupler) and sleeve (follower) centres
-    bx3 = rax + L3 * c3
-    by3 = ray + L3 * s3
-    vbx3 = vax - L3 * w3 * s3
-    vby3 = vay + L3 * w3 * c3
-    bx4 = rcx + L4 * c4
-    by4 = rcy + L4 * s4
-    vbx4 = -L4 * w4 * s4
-    vby4 = L4 * w4 * c4
-    ex = bx3 - bx4
-    ey = by3 - by4
-    r = math.sqrt(ex * ex + ey * ey)
-    delta = r - p[P_C]
-    fx = 0.0
-    fy = 0.0
-    fn = 0.0
-    fel = 0.0
-    ft = 0.0
-    ddot = 0.0
-    vt = 0.0
-    if r > 0.0:
-        nx = ex / r
-        ny = ey / r
-        dvx = vbx3 - vbx4
-        dvy = vby3 - vby4
-        ddot = dvx * nx + dvy * ny
-        vt = -dvx * ny + dvy * nx + w3 * p[P_RJ] - w4 * p[P_RS]
-        if delta > 0.0:
-            vloc = v0
-            if vloc < 0.0:
-                vloc = ddot
-            fn, fel = normal_force(delta, ddot, int(p[P_MODEL]), p[P_K], p[P_N], p[P_E], p[P_CMAX],
-                                   p[P_DMAX], vloc)
-            ft = friction_force(fn, vt, p[P_MU], p[P_VEPS])
-            fx = -fn * nx - ft * ny
-            fy = -fn * ny + ft * nx
-    gy = -p[P_G]
-    n = 1 + nm
-    # modal sums: sum S_k q_k, sum S_k q'_k, Mq sum q_k², Mq sum q_k q'_k, deflection w(b3) at the spring point
-    ssq = 0.0
-    ssqd = 0.0
-    qq = 0.0
-    qqd = 0.0
-    wb3 = 0.0
-    for k in range(nm):
-        q = y[4 + k]
-        qd = y[4 + nm + k]
-        ssq += p[P_S + k] * q
-        ssqd += p[P_S + k] * qd
-        qq += q * q
-        qqd += q * qd
-        wb3 += p[P_PHIB3 + k] * q
-    qq *= p[P_MQ]
-    qqd *= p[P_MQ]
-    # spring between coupler point b3 (deflected by w(b3) along n3) and follower point b4 (force on the coupler)
-    fsx = 0.0
-    fsy = 0.0
-    if p[P_KS] > 0.0:
-        sx = rcx + p[P_B4] * c4 - (rax + p[P_B3] * c3 - wb3 * s3)
-        sy = rcy + p[P_B4] * s4 - (ray + p[P_B3] * s3 + wb3 * c3)
-        sl = math.sqrt(sx * sx + sy * sy)
-        fs = p[P_KS] * (sl - p[P_S0])
-        fsx = fs * sx / sl
-        fsy = fs * sy / sl
-    m3rg3 = p[P_M3RG3]
-    aeffx = aax
-    aeffy = aay - gy
-    an = -aeffx * s3 + aeffy * c3           # n3·(a_A - g)
-    ae3 = aeffx * c3 + aeffy * s3           # e3·(a_A - g)
-    # theta3 row (Lagrange, chord frame): moment about A of the applied forces (the spring at its deflected
-    # point) - m3 rg3 n3·(a_A - g) + e3·(a_A - g) sum S q - 2 omega3 Mq sum q q'; (J_A + Mq sum q²) on alpha3
-    M3 = (_cross(L3 * c3, L3 * s3, fx, fy) + p[P_RJ] * ft
-          + _cross(p[P_B3] * c3 - wb3 * s3, p[P_B3] * s3 + wb3 * c3, fsx, fsy)
-          - m3rg3 * an + ssq * ae3 - 2.0 * w3 * qqd)
-    # moment about C on the follower
-    M4 = (-_cross(L4 * c4, L4 * s4, fx, fy) - p[P_RS] * ft - _cross(p[P_B4] * c4, p[P_B4] * s4, fsx, fsy)
-          + p[P_M4RG4] * _cross(c4, s4, 0.0, gy))
-    al4 = M4 / p[P_J4]
-    rhs = np.zeros(n + 1)
-    rhs[0] = M3
-    paxial = -(fx * c3 + fy * s3)          # compression of the coupler from the force at B
-    pmodal = 0.0                           # power dissipated by the modal damping (W)
-    paxw = 0.0                             # power of the axial force on the bar's foreshortening (W)
-    if nm > 0:
-        fs_n = -fsx * s3 + fsy * c3
-        mq = p[P_MQ]
-        for k in range(nm):
-            q = y[4 + k]
-            qd = y[4 + nm + k]
-            wk = p[P_WK + k]
-            cdamp = 2.0 * p[P_ZETA] * wk * mq
-            kgeo = mq * wk * wk / p[P_PK + k]      # = (L3/2)(k pi/L3)²: d/dq of the foreshortening ½∫w'² dx
-            rhs[1 + k] = (-p[P_S + k] * an - mq * wk * wk * q + kgeo * paxial * q - cdamp * qd
-                          + mq * w3 * w3 * q + p[P_PHIB3 + k] * fs_n)
-            pmodal += cdamp * qd * qd
-            paxw += kgeo * paxial * q * qd
-    # coupler mass matrix (theta3, q): constant part + Mq sum q² on theta3
-    A = np.zeros((n + 1, n + 1))
-    for i in range(n):
-        for j in range(n):
-            A[i, j] = p[P_MM + i * (1 + MAX_MODES) + j]
-    A[0, 0] += qq
-    acc = np.zeros(n + 1)
-    al2 = 0.0
-    # pin force of the crank on the coupler at A without the alpha2, alpha3 and q'' parts: the rate of the
-    # coupler's linear momentum m3 v_A + m3 rg3 omega3 n3 + sum S_k (q'_k n3 - q_k omega3 e3) minus the applied
-    # forces, i.e. m3 a_A - m3 rg3 omega3² e3 - 2 omega3 e3 sum S q' - omega3² n3 sum S q - F - F_s - m3 g
-    rA0x = (p[P_M3] * aax - m3rg3 * w3 * w3 * c3 - 2.0 * w3 * ssqd * c3 + w3 * w3 * ssq * s3 - fx - fsx)
-    rA0y = (p[P_M3] * aay - m3rg3 * w3 * w3 * s3 - 2.0 * w3 * ssqd * s3 - w3 * w3 * ssq * c3 - fy - fsy
-            - p[P_M3] * gy)
-    tdrive = 0.0
-    if drive:
-        # unknowns (alpha3, q''_k, alpha2): coupler rows get the alpha2 part of a_A = a_A0 + alpha2 L2 n2
-        wm = p[P_RATIO] * w2
-        tdrive = p[P_RATIO] * p[P_KT] * (p[P_VOLT] - p[P_KT] * wm) / p[P_RES]
-        n2n3 = c3 * c2 + s3 * s2            # n2·n3 = e2·e3 = e2 x n3 = cos(th3 - th2)
-        n2e3 = -c3 * s2 + s3 * c2           # n2·e3 = e2 x e3 = sin(th3 - th2)
-        # symmetric coupling of alpha2 with alpha3 and q'' (kinetic energy cross terms)
-        A[0, n] = m3rg3 * L2 * n2n3 - L2 * n2e3 * ssq
-        A[n, 0] = A[0, n]
-        for k in range(nm):
-            A[1 + k, n] = p[P_S + k] * L2 * n2n3
-            A[n, 1 + k] = A[1 + k, n]
-        A[n, n] = p[P_JTOT] + p[P_M3] * L2 * L2
-        rhs[n] = tdrive - _cross(L2 * c2, L2 * s2, rA0x, rA0y) + p[P_M2RG2] * _cross(c2, s2, 0.0, gy)
-        _solve_small(A, rhs, acc, n + 1)
-        al2 = acc[n]
-    else:
-        _solve_small(A, rhs, acc, n)
-    al3 = acc[0]
-    dy[0] = w3
-    dy[1] = w4
-    dy[2] = al3
-    dy[3] = al4
-    sq = 0.0
-    for k in range(nm):
-        dy[4 + k] = y[4 + nm + k]
-        dy[4 + nm + k] = acc[1 + k]
-        sq += p[P_S + k] * acc[1 + k]
-    # full pin force at A (+ m3 alpha2 L2 n2 + alpha3 (m3 rg3 n3 - e3 sum S q) + n3 sum S q'') and the input
-    # torque at the crank
-    rAx = rA0x + p[P_M3] * al2 * (-L2 * s2) + al3 * (-m3rg3 * s3 - ssq * c3) - sq * s3
-    rAy = rA0y + p[P_M3] * al2 * (L2 * c2) + al3 * (m3rg3 * c3 - ssq * s3) + sq * c3
-    if drive:
-        T2 = tdrive
-    else:
-        T2 = _cross(L2 * c2, L2 * s2, rAx, rAy) - p[P_M2RG2] * _cross(c2, s2, 0.0, gy)
-    pd = (fn - fel) * ddot
-    pf = -ft * vt
-    dy[k0] = T2 * w2
-    dy[k0 + 1] = pd
-    dy[k0 + 2] = pf
-    dy[k0 + 3] = pmodal
-    dy[k0 + 4] = paxw
-    if drive:
-        dy[k0 + N_WORK] = w2
-        dy[k0 + N_WORK + 1] = al2
-    aux[A_FX] = fx
-    aux[A_FY] = fy
-    aux[A_DELTA] = delta
-    aux[A_DDOT] = ddot
-    aux[A_VT] = vt
-    aux[A_FN] = fn
-    aux[A_FT] = ft
-    aux[A_T2] = T2
-    aux[A_PD] = pd
-    aux[A_PF] = pf
-    aux[A_AL3] = al3
-    aux[A_AL4] = al4
-    aux[A_PAX] = paxial
-    aux[A_EX] = ex
-    aux[A_EY] = ey
-    aux[A_FEL] = fel
-    aux[A_AL2] = al2
-    aux[A_PM] = pmodal
-    aux[A_PAXW] = paxw
-
-
-@njit(cache=True)
-def _solve_small(A, b, x, n):
-    """Solve A x = b (n <= 6) by Gaussian elimination with partial pivoting; A and b are overwritten."""
-    for k in range(n):
-        piv = k
-        for i in range(k + 1, n):
-            if abs(A[i, k]) > abs(A[piv, k]):
-                piv = i
-        if piv != k:
-            for j in range(n):
-                tmp = A[k, j]
-                A[k, j] = A[piv, j]
-                A[piv, j] = tmp
-            tmp = b[k]
-            b[k] = b[piv]
-            b[piv] = tmp
-        for i in range(k + 1, n):
-            f = A[i, k] / A[k, k]
-            for j in range(k, n):
-                A[i, j] -= f * A[k, j]
-            b[i] -= f * b[k]
-    for i in range(n - 1, -1, -1):
-        sacc = b[i]
-        for j in range(i + 1, n):
-            sacc -= A[i, j] * x[j]
-        x[i] = sacc / A[i, i]
-
-
-@njit(cache=True)
-def _penetration(t, y, p):
-    L2 = p[P_L2]
-    if p[P_DRIVE] > 0.5:
-        th2 = y[4 + 2 * int(p[P_NM]) + N_WORK]
-    else:
-        th2 = p[P_TH20] + p[P_W2] * t
-    ex = L2 * math.cos(th2) + p[P_L3] * math.cos(y[0]) - p[P_L1] * math.cos(p[P_TH1]) - p[P_L4] * math.cos(y[1])
-    ey = L2 * math.sin(th2) + p[P_L3] * math.sin(y[0]) - p[P_L1] * math.sin(p[P_TH1]) - p[P_L4] * math.sin(y[1])
-    return math.sqrt(ex * ex + ey * ey) - p[P_C]
-
-
-@njit(cache=True)
-def _hermite(y0, f0, y1, f1, h, s, out):
-    s2 = s * s
-    s3 = s2 * s
-    h00 = 2 * s3 - 3 * s2 + 1
-    h10 = s3 - 2 * s2 + s
-    h01 = -2 * s3 + 3 * s2
-    h11 = s3 - s2
-    for i in range(y0.size):
-        out[i] = h00 * y0[i] + h10 * h * f0[i] + h01 * y1[i] + h11 * h * f1[i]
-
-
-# Dormand-Prince 5(4) tableau
-_C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0, 1.0])
-_A = np.array([
-    [0, 0, 0, 0, 0, 0],
-    [1 / 5, 0, 0, 0, 0, 0],
-    [3 / 40, 9 / 40, 0, 0, 0, 0],
-    [44 / 45, -56 / 15, 32 / 9, 0, 0, 0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0, 0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656, 0],
-    [35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84]])
-_B = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84, 0])
-_E = np.array([71 / 57600, 0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40])
-
-
-@njit(cache=True)
-def _integrate(p, y0, t0, t_end, t_out, rtol, atol, n_ctrl, h0, hmax, pen_tol, max_steps, A, B, E, C,
-               max_events):
-    ny = y0.size
-    n_out = t_out.size
-    Y = np.empty((n_out, ny))
-    V0 = np.empty(n_out)
-    ev_t = np.empty(max_events)
-    ev_v = np.empty(max_events)
-    ev_peak = np.zeros(max_events)
-    ev_tpeak = np.zeros(max_events)
-    ev_end = np.full(max_events, np.nan)
-    ev_phi = np.zeros(max_events)
-    ev_phi_end = np.full(max_events, np.nan)
-    n_ev = 0
-    K = np.empty((7, ny))
-    aux = np.empty(N_AUX)
-    y = y0.copy()
-    t = t0
-    ynew = np.empty(ny)
-    ytmp = np.empty(ny)
-    yint = np.empty(ny)
-    fdum = np.empty(ny)
-    d0 = _penetration(t, y, p)
-    in_contact = d0 > 0.0
-    v0 = -1.0
-    f = np.empty(ny)
-    _rhs(t, y, p, -1.0, f, aux)
-    if in_contact:
-        v0 = max(aux[A_DDOT], 1e-3)
-        _rhs(t, y, p, v0, f, aux)
-    j = 0
-    while j < n_out and t_out[j] <= t0:
-        Y[j] = y
-        V0[j] = v0
-        j += 1
-    h = h0
-    n_steps = 0
-    n_rej = 0
-    err_old = 1e-4
-    locating = 0
-    status = 0
-    while t < t_end:
-        if n_steps + n_rej > max_steps:
-            status = 1
-            break
-        if h > hmax:
-            h = hmax
-        if t + h > t_end:
-            h = t_end - t
-        vuse = v0 if in_contact else -1.0
-        for i in range(ny):
-            K[0, i] = f[i]
-        for s in range(1, 7):
-            for i in range(ny):
-                acc = y[i]
-                for r in range(s):
-                    acc += h * A[s, r] * K[r, i]
-                ytmp[i] = acc
-            _rhs(t + C[s] * h, ytmp, p, vuse, fdum, aux)
-            for i in range(ny):
-                K[s, i] = fdum[i]
-        # ynew = ytmp (stage 7 is the 5th-order solution, FSAL)
-        for i in range(ny):
-            ynew[i] = ytmp[i]
-        err = 0.0
-        for i in range(n_ctrl):
-            e = 0.0
-            for s in range(7):
-                e += E[s] * K[s, i]
-            sc = atol[i] + rtol * max(abs(y[i]), abs(ynew[i]))
-            err += (h * e / sc) ** 2
-        err = math.sqrt(err / n_ctrl)
-        if err <= 1.0 or h < 1e-12:
-            dnew = _penetration(t + h, ynew, p)
-            if (not in_contact) and dnew > pen_tol and locating < 30 and h > 1e-12:
-                dold = _penetration(t, y, p)
-                frac = -dold / (dnew - dold)
-                h = h * min(max(frac * 1.0005 + 1e-6, 1e-4), 0.9)
-                locating += 1
-                n_rej += 1
-                continue
-            locating = 0
-            tnew = t + h
-            fnew = np.empty(ny)
-            for i in range(ny):
-                fnew[i] = K[6, i]
-            if (not in_contact) and dnew > 0.0:
-                in_contact = True
-                _rhs(tnew, ynew, p, -1.0, fnew, aux)
-                v0 = max(aux[A_DDOT], 1e-3)
-                _rhs(tnew, ynew, p, v0, fnew, aux)
-                if n_ev < max_events:
-                    ev_t[n_ev] = tnew
-                    ev_v[n_ev] = aux[A_DDOT]
-                    ev_phi[n_ev] = math.atan2(aux[A_EY], aux[A_EX])
-                    n_ev += 1
-            elif in_contact:
-                # peak force within the step: end point and three interior Hermite points
-                for q in range(4):
-                    sfr = 0.25 * (q + 1)
-                    if q < 3:
-                        _hermite(y, f, ynew, fnew, h, sfr, yint)
-                    else:
-                        for i in range(ny):
-                            yint[i] = ynew[i]
-                    _rhs(t + sfr * h, yint, p, v0, fdum, aux)
-                    if n_ev > 0 and aux[A_FN] > ev_peak[n_ev - 1]:
-                        ev_peak[n_ev - 1] = aux[A_FN]
-                        ev_tpeak[n_ev - 1] = t + sfr * h
-                if dnew <= 0.0:
-                    in_contact = False
-                    v0 = -1.0
-                    _rhs(tnew, ynew, p, -1.0, fnew, aux)
-                    if n_ev > 0:
-                        ev_end[n_ev - 1] = tnew
-                        ev_phi_end[n_ev - 1] = math.atan2(aux[A_EY], aux[A_EX])
-            # dense output
-            while j < n_out and t_out[j] <= tnew:
-                sfr = (t_out[j] - t) / h
-                _hermite(y, f, ynew, fnew, h, sfr, yint)
-                for i in range(ny):
-                    Y[j, i] = yint[i]
-                V0[j] = v0 if (in_contact and t_out[j] >= ev_t[max(n_ev - 1, 0)]) else -1.0
-                j += 1
-            t = tnew
-            for i in range(ny):
-                y[i] = ynew[i]
-                f[i] = fnew[i]
-            n_steps += 1
-            # PI controller
-            errc = max(err, 1e-10)
-            fac = 0.9 * errc ** (-0.7 / 5.0) * err_old ** (0.4 / 5.0)
-            fac = min(max(fac, 0.2), 5.0)
-            err_old = errc
-            h = h * fac
-        else:
-            n_rej += 1
-            fac = max(0.9 * err ** (-0.2), 0.1)
-            h = h * fac
-    while j < n_out:
-        Y[j] = y
-        V0[j] = v0
-        j += 1
-    return (Y, V0, n_steps, n_rej, ev_t[:n_ev], ev_v[:n_ev], ev_peak[:n_ev], ev_tpeak[:n_ev], ev_end[:n_ev],
-            ev_phi[:n_ev], ev_phi_end[:n_ev], status)
-
-
-@njit(cache=True)
-def _postprocess(T, Y, V0, p):
-    n = T.size
-    out = np.empty((n, N_AUX))
-    dy = np.empty(Y.shape[1])
-    aux = np.empty(N_AUX)
-    for i in range(n):
-        _rhs(T[i], Y[i], p, V0[i], dy, aux)
-        out[i] = aux
-    return out
+from ._clearance_kernel import (A_AL2, A_AL3, A_AL4, A_DDOT, A_DELTA, A_EX, A_EY, A_FN, A_FT, A_FX, A_FY, A_PAX,
+                                A_T2, A_VT, CONTACT, FREE, IMPACT, JOURNAL_RADIUS_M, MAX_MODES, N_AUX, N_WORK,
+                                P_B3, P_B4, P_C, P_CMAX, P_DMAX, P_DRIVE, P_E, P_EI, P_G, P_GX, P_H, P_J2, P_J4,
+                                P_JA, P_JSIDE, P_JTOT, P_K, P_KS, P_KT, P_L1, P_L2, P_L3, P_L4, P_M2, P_M2RG2,
+                                P_M3, P_M3RG3, P_M4, P_M4RG4, P_MM, P_MODEL, P_MQ, P_MU, P_N, P_NM, P_PHIB3, P_PK,
+                                P_RATIO, P_RES, P_RHOA, P_RJ, P_RS, P_S, P_S0, P_SIZE, P_TH1, P_TH20, P_VEPS,
+                                P_VOLT, P_W2, P_WK, P_ZETA, _A, _B, _C, _E, _integrate, _penetration,
+                                _postprocess, _rhs)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -535,10 +68,13 @@ def _postprocess(T, Y, V0, p):
 # --------------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ClearanceJoint:
-    """Joint B: journal (on the coupler) of radius ``journal_radius_m`` in a sleeve (on the follower).
+    """Joint B: a journal of radius ``journal_radius_m`` in a sleeve.
 
     ``clearance_m`` is the radial clearance c = sleeve radius - journal radius (thesis "1 mm" = 0.5 mm radial).
     Materials default to steel (E = 207 GPa, ν = 0.29). ``law.stiffness=None`` -> thesis eq. 21.
+    ``journal_on`` is the link that carries the journal, ``"coupler"`` (default: the thesis does not say; the
+    coupler bars are the exchangeable parts and carry the pins) or ``"follower"``; it decides which link gets
+    the friction couple R_j F_t and which -R_s F_t.
     """
 
     clearance_m: float = 0.5e-3
@@ -546,6 +82,11 @@ class ClearanceJoint:
     law: ContactLaw = field(default_factory=ContactLaw)
     youngs_modulus_Pa: float = 207e9
     poisson: float = 0.29
+    journal_on: str = "coupler"
+
+    def __post_init__(self) -> None:
+        if self.journal_on not in ("coupler", "follower"):
+            raise UsageError(f"journal_on must be 'coupler' or 'follower', not {self.journal_on!r}")
 
     @property
     def sleeve_radius_m(self) -> float:
@@ -579,14 +120,15 @@ class Drive:
     def supply_voltage(self, speed_rpm: float) -> float:
         if self.voltage_V is not None:
             return float(self.voltage_V)
-        return self.torque_constant_Nm_A * self.pulley_ratio * speed_rpm * 2 * math.pi / 60.0
+        return self.torque_constant_Nm_A * self.pulley_ratio * rpm_to_rad_s(speed_rpm)
 
 
 @dataclass
 class ClearanceResult:
     """Time histories of a clearance-joint simulation (one row per output time).
 
-    Forces are those acting on the journal (coupler) from the sleeve, in the ground frame (N).
+    Forces are those acting on the coupler at B from the follower, in the ground frame (N) (on the journal when
+    the journal is on the coupler, the default).
     ``phase``: 0 free flight, 1 contact, 2 impact (compression phase of a contact episode that started with an
     approach speed above ``impact_speed_m_s``). ``journal_xy_m`` is the eccentricity B3 - B4 (ground frame);
     ``journal_xy_follower_m`` the same in the follower (sleeve) frame (x along C->B).
@@ -666,24 +208,29 @@ class ClearanceResult:
 
 
 def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, theta2_0: float = 0.0,
-                     n_modes: int = 0, drive: "Drive | None" = None) -> np.ndarray:
-    """Pack the model into the float vector used by the compiled kernels."""
+                     n_modes: int = 0, drive: "Drive | None" = None, direction: int = 1) -> np.ndarray:
+    """Pack the model into the float vector used by the compiled kernels (``direction`` -1: the crank turns
+    clockwise)."""
     from .flexible import beam_modes
 
     p = np.zeros(P_SIZE)
     p[P_L1], p[P_L2], p[P_L3], p[P_L4], p[P_TH1] = mech.L1, mech.L2, mech.L3, mech.L4, mech.theta1
     p[P_TH20] = theta2_0
-    p[P_W2] = speed_rpm * 2 * math.pi / 60.0
+    if direction not in (1, -1):
+        raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
+    p[P_W2] = direction * rpm_to_rad_s(speed_rpm)
     p[P_M2], p[P_M3], p[P_M4] = mech.m2, mech.m3, mech.m4
     p[P_J2] = mech.I2 + mech.m2 * mech.rg2**2
     p[P_J4] = mech.I4 + mech.m4 * mech.rg4**2
     p[P_M3RG3], p[P_M4RG4], p[P_M2RG2] = mech.m3 * mech.rg3, mech.m4 * mech.rg4, mech.m2 * mech.rg2
-    p[P_G] = mech.gravity
+    gvec = mech.gravity_vector
+    p[P_GX], p[P_G] = gvec[0], -gvec[1]
     if joint.clearance_m <= 0:
         raise UsageError("the clearance simulation needs clearance_m > 0; use the kinetostatics for the ideal joint")
     p[P_C] = joint.clearance_m
     p[P_RJ] = joint.journal_radius_m
     p[P_RS] = joint.sleeve_radius_m
+    p[P_JSIDE] = 0.0 if joint.journal_on == "coupler" else 1.0
     law = joint.law
     p[P_MODEL] = law.model_id
     p[P_K] = joint.stiffness()
@@ -726,15 +273,15 @@ def build_parameters(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float, t
         p[P_RATIO] = drive.pulley_ratio
         p[P_KT] = drive.torque_constant_Nm_A
         p[P_RES] = drive.resistance_ohm
-        p[P_VOLT] = drive.supply_voltage(speed_rpm)
+        p[P_VOLT] = direction * drive.supply_voltage(speed_rpm)
     return p
 
 
 def rigid_initial_state(mech: Mechanism, speed_rpm: float, theta2_0: float = 0.0, n_modes: int = 0,
-                        drive: bool = False) -> np.ndarray:
+                        drive: bool = False, direction: int = 1) -> np.ndarray:
     """State with the journal centred (ideal-joint kinematics at theta2_0), modes at rest, works zero; with a
     drive the crank angle and speed are appended (theta2_0, nominal speed)."""
-    w2 = speed_rpm * 2 * math.pi / 60.0
+    w2 = direction * rpm_to_rad_s(speed_rpm)
     kin = kinematics(mech, theta2_0, w2)
     y = np.zeros(4 + 2 * n_modes + N_WORK + (2 if drive else 0))
     y[:4] = kin.theta3[0], kin.theta4[0], kin.omega3[0], kin.omega4[0]
@@ -766,12 +313,15 @@ def _mechanical_energy(mech, p, T, Y, n_modes):
         vA_e3 = np.einsum("ij,ij->i", vA, e3)
         ke += (0.5 * p[P_MQ] * qd**2 + w3 * p[P_H + k] * qd + vA_n3 * p[P_S + k] * qd
                - w3 * vA_e3 * p[P_S + k] * q + 0.5 * w3**2 * p[P_MQ] * q**2)
-        pe += 0.5 * p[P_MQ] * p[P_WK + k] ** 2 * q**2 + mech.gravity * np.cos(th3) * p[P_S + k] * q
-    g = mech.gravity
-    if g:
-        yA = L2 * np.sin(th2)
-        pe += g * (mech.m2 * mech.rg2 * np.sin(th2) + mech.m3 * (yA + mech.rg3 * np.sin(th3))
-                   + mech.m4 * mech.rg4 * np.sin(th4))
+        pe += 0.5 * p[P_MQ] * p[P_WK + k] ** 2 * q**2 - (n3 @ mech.gravity_vector) * p[P_S + k] * q
+    gx, gy = mech.gravity_vector
+    if mech.gravity:
+        # -g·r of each link's centre of mass
+        def height(c, s):
+            return -(gx * c + gy * s)
+        pe += (mech.m2 * mech.rg2 * height(np.cos(th2), np.sin(th2))
+               + mech.m3 * (L2 * height(np.cos(th2), np.sin(th2)) + mech.rg3 * height(np.cos(th3), np.sin(th3)))
+               + mech.m4 * mech.rg4 * height(np.cos(th4), np.sin(th4)))
     if mech.spring is not None:
         sp = mech.spring
         rC = mech.L1 * np.array([np.cos(mech.theta1), np.sin(mech.theta1)])
@@ -787,7 +337,7 @@ def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = DEFAULT_
              dt_out: float = 0.244e-3 / 4, method: str = "numba", rtol: float = 1e-7,
              atol_angle: float = 1e-10, atol_rate: float = 1e-6, atol_work: float = 1e-7, n_modes: int = 0, hmax: float = 2e-4,
              pen_tol: float = 1e-9, impact_speed_m_s: float = 0.01, max_steps: int = 20_000_000,
-             max_events: int = 200_000, drive: Drive | None = None) -> ClearanceResult:
+             max_events: int = 200_000, drive: Drive | None = None, direction: int = 1) -> ClearanceResult:
     """Simulate the clearance-joint four-bar for ``duration_s`` at constant crank speed ``speed_rpm``.
 
     Parameters
@@ -802,12 +352,13 @@ def simulate(mech: Mechanism, joint: ClearanceJoint, speed_rpm: float = DEFAULT_
         angle and speed become states (starting at the nominal speed) and ``input_torque_Nm`` is the drive
         torque at the crank
     pen_tol : tolerance (m) on the penetration at a located contact onset
+    direction : 1 = crank counter-clockwise (the default), -1 = clockwise
     """
     if speed_rpm <= 0 or duration_s <= 0:
         raise UsageError("speed_rpm and duration_s must be positive")
-    p = build_parameters(mech, joint, speed_rpm, theta2_0, n_modes, drive)
+    p = build_parameters(mech, joint, speed_rpm, theta2_0, n_modes, drive, direction)
     if y0 is None:
-        y0 = rigid_initial_state(mech, speed_rpm, theta2_0, n_modes, drive is not None)
+        y0 = rigid_initial_state(mech, speed_rpm, theta2_0, n_modes, drive is not None, direction)
     y0 = np.asarray(y0, float).copy()
     if t_out is None:
         t_out = np.arange(0.0, duration_s + 0.5 * dt_out, dt_out)
