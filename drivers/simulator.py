@@ -33,7 +33,8 @@ from labrig.drivers.sensors import (
 )
 from labrig.analysis.model.response import lowpass_periodic
 from labrig.errors import DisconnectedError, UsageError
-from labrig.rig import (NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown, MOTOR_NO_LOAD_CURRENT_A,
+from labrig.rig import (DAQ_BANDWIDTH_HZ, NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown,
+                        MOTOR_NO_LOAD_CURRENT_A,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
                         SAMPLE_PERIOD_S)
 
@@ -198,9 +199,11 @@ class RigSignals:
     # --- model ----------------------------------------------------------------------------
     @cached_property
     def cycle(self):
-        from labrig.analysis.model.response import steady_state_cycle
+        from labrig.analysis.model.response import device_cycle
 
-        return steady_state_cycle(self.config.conditions)
+        # the pre-identification model the impact detector is tuned to (see device_cycle)
+        c = self.config.conditions
+        return device_cycle(c.speed_rpm, c.clearance_mm, c.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -223,8 +226,7 @@ class RigSignals:
         """Channel values over the crank-angle grid, anti-alias filtered like the DAQ's input stage."""
         c = self.cycle
         _, _, period = self._angle_table
-        fs = 1.0 / SAMPLE_PERIOD_S
-        cutoff_harmonic = 0.4 * fs * period  # ~1.6 kHz anti-alias filter, in harmonics of the crank frequency
+        cutoff_harmonic = DAQ_BANDWIDTH_HZ * period  # the DAQ's anti-alias filter, in harmonics of the crank frequency
         # the flywheel and the motor's electrical time constant keep impact spikes out of the current:
         # the supply sees the torque demand low-passed to the drive's bandwidth
         bandwidth_harmonic = self.drive.current_bandwidth_Hz * period
@@ -333,19 +335,8 @@ class RigSignals:
 
     def encoded_frames(self, first: int, n: int, stream_id: int, first_counter: int, samples_per_frame: int) -> bytes:
         """Samples ``first .. first+n-1`` (:meth:`counts`) as the DATA frames
-        ``protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)``,
-        computed and encoded in one compiled call (``n`` >= 1)."""
-        from labrig.drivers import _cobskernel
-
-        if type(self).counts is not RigSignals.counts:  # a subclass with counts of its own (e.g. a dead sensor)
-            return protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)
-        samples = np.empty((n, len(self.sensors) + 1), dtype=np.uint16)
-        out = protocol.data_frames_buffer(n, samples.shape[1], samples_per_frame)
-        used = _kernels().counts_frames(int(first), n, SAMPLE_PERIOD_S, self.revolution_period_s, *self._quantiser,
-                                        self._pulse_angle_rad, 1 << self.digital.index_bit, samples,
-                                        samples_per_frame, protocol.data_header(stream_id),
-                                        int(first_counter) % protocol.COUNTER_MODULUS, out, _cobskernel.CRC_TABLES)
-        return out[:used].tobytes()
+        ``protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)``."""
+        return protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None,
               sample_truth: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
