@@ -55,6 +55,9 @@ def _check_kill_trial(tmp_path: Path, trial: int, delay_s: float) -> None:
         raw = session.read(["accel", "strain_bridge"], raw=True)
         np.testing.assert_array_equal(raw["accel"], expected[:, 0])
         np.testing.assert_array_equal(raw["strain_bridge"], expected[:, 3])
+        # the figure the issue reports (read with `pytest -s`): seconds lost by the kill
+        print(f"\nSIGKILL-FIGURE trial={trial} kill_after_s={t_kill - t_start:.3f} "
+              f"loss_s={(acquired_by_kill - session.n_samples) / FS:.3f}")
 
 
 @pytest.mark.parametrize("trial", range(10))

@@ -460,6 +460,9 @@ def test_sigkill_crash_trials_many(tmp_path, writer_script):
     results = run_crash_trials(tmp_path, writer_script, n_trials=60, seed=98765)
     hows = [h for h, _ in results]
     assert hows.count("recovered") >= 30, hows
+    losses = np.array([loss for _, loss in results]) * PERIOD_S
+    print(f"\nSIGKILL-FIGURE library writers: {len(results)} kills, {hows.count('recovered')} recovered, "
+          f"loss median {np.median(losses):.3f} s, max {losses.max():.3f} s")
 
 
 def test_live_session_readable_from_other_process(tmp_path, writer_script):
