@@ -35,26 +35,10 @@ from labrig.session import (
     recover,
 )
 
+from session_data import expected_raw, rig_channels  # noqa: E402 - shared with the writer subprocesses
+
 PERIOD_S = SAMPLE_PERIOD_NS / 1e9
 MAX_LOSS_SAMPLES = int(0.5 / PERIOD_S)  # 0.5 s of samples
-
-
-def rig_channels() -> list[ChannelSpec]:
-    return [
-        ChannelSpec("accel", "accel_m_s2", "m/s^2", 0.01, -327.68, sensor="ADXL1002",
-                    calibration={"sensitivity_mV_per_g": 40.0, "offset_counts": 32768}),
-        ChannelSpec("tach", "crank_speed_rpm", "rpm", 0.05, 0.0, sensor="encoder"),
-        ChannelSpec("current", "current_A", "A", 0.001, -32.768, sensor="ACS712"),
-        ChannelSpec("strain_bridge", "strain_bridge_V", "V", 5.0 / 65535, -2.5, sensor="HX711"),
-        ChannelSpec("digital", "digital", "bits", 1.0, 0.0),
-    ]
-
-
-def expected_raw(first: int, n: int, n_channels: int = 5) -> np.ndarray:
-    """Deterministic raw counts: sample index and channel encoded so any misplacement shows."""
-    idx = np.arange(first, first + n, dtype=np.int64)[:, None]
-    ch = np.arange(n_channels, dtype=np.int64)[None, :]
-    return ((idx * 7 + ch * 1000 + (idx // 65536) * 13) % 65536).astype(np.uint16)
 
 
 CONDITIONS = {"speed_rpm": 415.0, "clearance_mm": 0.5, "coupler": "aluminium-4mm"}
@@ -520,6 +504,104 @@ def test_recover_keeps_damaged_original(tmp_path, writer_script):
     with open_session(path) as r:
         assert r.status == "interrupted" and r.n_samples >= w.reported
         np.testing.assert_array_equal(r.read(raw=True)["digital"], expected_raw(0, r.n_samples)[:, 4])
+
+
+# ------------------------------------------------------------------ two writers at once (issue 9 #4)
+
+RACE_SCRIPT = textwrap.dedent("""
+    import json, os, sys, time
+    sys.path.insert(0, {tests_dir!r})
+    from session_data import rig_channels, expected_raw
+    from labrig.errors import SessionError
+    from labrig.session import SessionWriter
+
+    print("armed", flush=True)
+    go = float(sys.stdin.readline())
+    while time.time() < go:  # every racer leaves this loop within microseconds of the others
+        pass
+    try:
+        w = SessionWriter(sys.argv[1], rig_channels(), flush_interval_s=0.05)
+    except SessionError as exc:
+        print(json.dumps({{"won": False, "error": str(exc)}}), flush=True)
+        sys.exit(0)
+    w.append(0, expected_raw(0, 5000))
+    w.flush()
+    print(json.dumps({{"won": True}}), flush=True)
+    time.sleep(600)  # recording until killed
+""")
+
+
+def race_writers(tmp_path: Path, path: Path, n: int = 20) -> tuple[subprocess.Popen, list[str]]:
+    """Start ``n`` writer processes on one path at the same instant; returns (the winner, the losers' errors)."""
+    script = tmp_path / "race.py"
+    script.write_text(RACE_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    procs = [subprocess.Popen([sys.executable, str(script), str(path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(n)]
+    for p in procs:
+        assert p.stdout.readline().strip() == "armed", p.stderr.read()
+    go = time.time() + 0.5
+    for p in procs:
+        p.stdin.write(f"{go}\n")
+        p.stdin.flush()
+    results = [(p, json.loads(p.stdout.readline() or '{"won": null}')) for p in procs]
+    winners = [p for p, r in results if r["won"]]
+    errors = [r.get("error", "") for p, r in results if not r["won"]]
+    for p, r in results:
+        if not r["won"]:
+            assert p.wait(timeout=60) == 0, p.stderr.read()
+    assert len(winners) == 1, (len(winners), errors)
+    return winners[0], errors
+
+
+def check_race(tmp_path: Path, k: int) -> None:
+    path = tmp_path / f"race{k}.h5"
+    winner, errors = race_writers(tmp_path, path)
+    try:
+        assert len(errors) == 19
+        for e in errors:  # refused, in one line, for one of the reasons an occupied path has
+            assert "\n" not in e and ("being recorded by another process" in e or "already exists" in e), e
+        # the winner's journal and lock are intact: the lock names it, the file says it is recording
+        assert journal_path(path).exists() and lock_path(path).exists()
+        assert json.loads(lock_path(path).read_text())["pid"] == winner.pid
+        with open_session(path) as r:
+            assert r.status == "recording"
+    finally:
+        winner.kill()
+        winner.wait()
+    summary = recover(path)  # crash protection held: the kill loses nothing that was flushed
+    assert summary["n_samples"] == 5000
+    with open_session(path) as r:
+        assert r.status == "interrupted"
+        raw = r.read(raw=True)
+        for i, name in enumerate(r.channels):
+            np.testing.assert_array_equal(raw[name], expected_raw(0, 5000)[:, i])
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(path.name) and p != path]
+
+
+def test_twenty_writers_at_once_one_wins_and_keeps_its_journal_and_lock(tmp_path):
+    check_race(tmp_path, 0)
+
+
+@pytest.mark.slow
+def test_twenty_writers_at_once_many_rounds(tmp_path):
+    for k in range(10):
+        check_race(tmp_path, k)
+
+
+def test_a_writer_refused_by_a_live_lock_removes_nothing(tmp_path):
+    path = tmp_path / "held.h5"
+    w = SessionWriter(path, rig_channels())
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(SessionError, match="being recorded by another process"):
+        SessionWriter(path, rig_channels())
+    path2 = tmp_path / "lock-only.h5"  # a live lock alone (its writer between lock and journal)
+    lock_path(path2).write_text(lock_path(path).read_text())
+    with pytest.raises(SessionError, match="being recorded by another process"):
+        SessionWriter(path2, rig_channels())
+    assert lock_path(path2).read_text() == lock_path(path).read_text() and not path2.exists()
+    lock_path(path2).unlink()
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    w.close()
 
 
 def _crashed_session(path: Path) -> Path:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import errno
 import os
+import re
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
@@ -15,11 +16,32 @@ from labrig.errors import DiskFullError, SessionError
 from .format import _LIBVER
 
 
+# HDF5's file driver reports the system error in its message as a field ``errno = N`` (a number, not the
+# localised strerror text). h5py >= 3.2 copies it into ``OSError.errno`` -- but only when the error maps to
+# OSError: a failed flush of HDF5's metadata cache arrives as ``RuntimeError("Can't flush cache (file write
+# failed: ..., errno = 28, ...)")`` with no ``errno`` attribute (measured with h5py 3.16 / HDF5 2.0 on a full
+# tmpfs, tests/test_session.py::test_enospc_is_recognised_by_errno). For those the field is read from the text.
+_HDF5_ERRNO_FIELD = re.compile(r"\berrno = (\d+)\b")
+
+
+def _errno_of(exc: BaseException) -> int | None:
+    """The system errno behind ``exc``: ``exc.errno``, else the ``errno = N`` field of an HDF5 driver message."""
+    code = getattr(exc, "errno", None)
+    if isinstance(code, int):
+        return code
+    if isinstance(exc, (OSError, RuntimeError)):
+        match = _HDF5_ERRNO_FIELD.search(str(exc))
+        if match:
+            return int(match.group(1))
+    return None
+
+
 def _is_enospc(exc: BaseException) -> bool:
-    if getattr(exc, "errno", None) == errno.ENOSPC:
-        return True
-    text = str(exc).lower()
-    return "no space left" in text or "errno = 28" in text or "enospc" in text
+    """True for "no space left on device" (ENOSPC) and "disk quota exceeded" (EDQUOT), by errno."""
+    return _errno_of(exc) in _NO_SPACE
+
+
+_NO_SPACE = frozenset(code for code in (errno.ENOSPC, getattr(errno, "EDQUOT", None)) if code is not None)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -3,13 +3,16 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+import sys
+from dataclasses import asdict, dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import h5py
 import numpy as np
+
+from labrig.errors import SessionError
 
 FORMAT_NAME = "labrig-session"
 
@@ -58,6 +61,58 @@ class ChannelSpec:
     raw_dtype: str = "uint16"
     sensor: str = ""
     calibration: dict = field(default_factory=dict)
+
+
+def _check_layout(channels: tuple[ChannelSpec, ...], sample_period_ns: int, chunk_samples: int) -> list[np.dtype]:
+    """The raw dtypes of a new session's channels; SessionError for a layout the format cannot hold."""
+    if not channels:
+        raise SessionError("a session needs at least one channel")
+    names = [c.name for c in channels]
+    if len(set(names)) != len(names):
+        raise SessionError(f"duplicate channel names in {names}")
+    if int(sample_period_ns) <= 0:
+        raise SessionError(f"sample_period_ns must be positive, got {sample_period_ns}")
+    dtypes = [np.dtype(c.raw_dtype) for c in channels]
+    for c, dt in zip(channels, dtypes):
+        if dt.kind not in "iu":
+            raise SessionError(f"channel {c.name}: raw_dtype must be an integer type, got {c.raw_dtype}")
+        if dt.byteorder == ">" or (dt.byteorder == "=" and sys.byteorder == "big"):
+            raise SessionError(f"channel {c.name}: raw_dtype must be little-endian (as on the wire), got {c.raw_dtype}")
+    if int(chunk_samples) <= 0:
+        raise SessionError(f"chunk_samples must be positive, got {chunk_samples}")
+    return dtypes
+
+
+def _session_meta(writer: Any, *, chunk_samples: int, rig: dict | None, conditions: dict | None, operator: str,
+                  notes: str, transport_urls: Sequence[str], simulated: bool) -> dict:
+    """The journal's HEAD record of a new session: its root attributes and layout."""
+    import labrig
+
+    root_attrs = {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "created_utc": _utc_now_iso(),
+        "labrig_version": labrig.__version__,
+        "sample_period_ns": writer.sample_period_ns,
+        "sample_period_s": writer.sample_period_ns / 1e9,
+        "status": "recording",
+        "status_reason": "",
+        "operator": operator,
+        "notes": notes,
+        "transport_urls": list(transport_urls),
+        "simulated": bool(simulated),
+        "rig": dict(rig or {}),
+        "conditions": dict(conditions or {}),
+    }
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "root_attrs": root_attrs,
+        "channels": [asdict(c) for c in writer.channels],
+        "event_names": list(writer.event_names),
+        "chunk_samples": int(chunk_samples),
+        "devices": writer._devices,
+    }
 
 
 def _utc_now_iso() -> str:

@@ -38,7 +38,12 @@ class Journal:
         self.path = path
         self.before_write: Callable[[int], None] | None = None
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_APPEND, 0o644)
-        self._write_all(_JOURNAL_MAGIC)
+        try:
+            self._write_all(_JOURNAL_MAGIC)
+        except BaseException:  # (a full disk) the journal is ours: O_EXCL made it
+            self.close()
+            path.unlink(missing_ok=True)
+            raise
 
     def _write_all(self, data: bytes | memoryview) -> None:
         if self.before_write is not None:

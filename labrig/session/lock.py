@@ -1,12 +1,24 @@
-"""The live-writer marker ``<file>.lock``: which process records a session, and whether it still runs."""
+"""The live-writer marker ``<file>.lock``: which process records a session, and whether it still runs.
+
+The lock is taken with ``O_CREAT | O_EXCL``: of any number of writers started at once on one path,
+exactly one creates it; the others are refused and remove nothing (they made nothing).
+"""
 from __future__ import annotations
 
 import json
 import os
 import socket
+import time
 from pathlib import Path
 
-from .format import lock_path
+from labrig.errors import SessionError
+
+from .files import _disk_full, _is_enospc, _one_line
+from .format import _dumps, lock_path
+
+#: A lock that cannot be parsed yet is counted as alive for this long (s): its writer may be between
+#: creating it and writing its content.
+_YOUNG_LOCK_S = 5.0
 
 
 def _proc_start_ticks(pid: int) -> int | None:
@@ -22,13 +34,25 @@ def _proc_start_ticks(pid: int) -> int | None:
         return None
 
 
-def _writer_alive(path: Path) -> bool:
-    """True when ``<path>.lock`` names a process that is still running."""
+def _lock_info(path: Path) -> dict | None:
+    """The content of ``<path>.lock`` (None when missing or not parseable)."""
     try:
         info = json.loads(lock_path(path).read_text())
-        pid = int(info["pid"])
+        int(info["pid"])
+        return info
     except (OSError, ValueError, KeyError, TypeError):
-        return False
+        return None
+
+
+def _writer_alive(path: Path) -> bool:
+    """True when ``<path>.lock`` names a process that is still running (or is being written right now)."""
+    info = _lock_info(path)
+    if info is None:
+        try:  # created a moment ago, its content still on the way?
+            return time.time() - lock_path(path).stat().st_mtime < _YOUNG_LOCK_S
+        except OSError:
+            return False
+    pid = int(info["pid"])
     if info.get("host") not in (None, socket.gethostname()):
         return True  # cannot check a process on another host: assume it is alive
     try:
@@ -43,3 +67,42 @@ def _writer_alive(path: Path) -> bool:
     if ticks is not None and info.get("start_ticks") is not None and ticks != info["start_ticks"]:
         return False  # PID reused by another process
     return True
+
+
+def _take_lock(path: Path, started_utc: str) -> Path:
+    """Create ``<path>.lock`` exclusively and write this process's identity into it; returns its path.
+
+    Raises
+    ------
+    SessionError
+        Another writer holds the lock (or left it behind); nothing is removed.
+    DiskFullError
+        No room for the lock (the partly written lock, which this call made, is removed).
+    """
+    lp = lock_path(path)
+    content = _dumps({"pid": os.getpid(), "host": socket.gethostname(), "start_ticks": _proc_start_ticks(os.getpid()),
+                      "started_utc": started_utc}).encode()
+    try:
+        fd = os.open(lp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    except FileExistsError:
+        if _writer_alive(path):
+            raise SessionError(f"{path} is being recorded by another process ({lp})") from None
+        info = _lock_info(path) or {}
+        raise SessionError(f"{lp} was left by a writer that is no longer running (pid {info.get('pid', '?')}): "
+                           f"run `labrig recover {path}` if the session exists, else delete the lock") from None
+    except OSError as exc:
+        if _is_enospc(exc):
+            raise _disk_full(path, "the lock") from exc
+        raise SessionError(f"cannot create {lp}: {_one_line(exc)}") from exc
+    try:
+        view = memoryview(content)
+        while view:
+            view = view[os.write(fd, view):]
+    except OSError as exc:
+        os.close(fd)
+        lp.unlink(missing_ok=True)  # ours: O_EXCL made it
+        if _is_enospc(exc):
+            raise _disk_full(path, "the lock") from exc
+        raise SessionError(f"cannot write {lp}: {_one_line(exc)}") from exc
+    os.close(fd)
+    return lp

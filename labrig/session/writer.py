@@ -2,20 +2,16 @@
 from __future__ import annotations
 
 import os
-import socket
 import struct
-import sys
 import threading
 import time
 from concurrent.futures import Future
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import h5py
 import numpy as np
 
-import labrig
 from labrig.errors import DiskFullError, SessionError
 from labrig.rig import SAMPLE_PERIOD_NS
 
@@ -32,19 +28,19 @@ from .files import (
 )
 from .format import (
     _LIBVER,
-    FORMAT_NAME,
-    FORMAT_VERSION,
     STATUSES,
     ChannelSpec,
+    _check_layout,
     _create_layout,
     _dumps,
     _finalize,
-    _utc_now_iso,
+    _session_meta,
     journal_path,
     lock_path,
 )
 from .journal import _BLOCK_HEAD, _GAP_HEAD, Journal, _pack_truth
-from .lock import _proc_start_ticks, _writer_alive
+from .lock import _take_lock, _writer_alive
+from .sync import _FlushTimer, _FsyncRounds
 
 
 class SessionWriter:
@@ -101,36 +97,23 @@ class SessionWriter:
     ):
         self.path = Path(path)
         self.channels = tuple(channels)
-        if not self.channels:
-            raise SessionError("a session needs at least one channel")
-        names = [c.name for c in self.channels]
-        if len(set(names)) != len(names):
-            raise SessionError(f"duplicate channel names in {names}")
-        if int(sample_period_ns) <= 0:
-            raise SessionError(f"sample_period_ns must be positive, got {sample_period_ns}")
-        if self.path.exists():
-            raise SessionError(f"{self.path} already exists: choose a new session file name")
-        if journal_path(self.path).exists():
-            raise SessionError(
-                f"{journal_path(self.path)} exists (an unrecovered session?): run `labrig recover {self.path}` "
-                "or move it away"
-            )
-        if _writer_alive(self.path):
-            raise SessionError(f"{self.path} is being recorded by another process ({lock_path(self.path)})")
-        self._lock = threading.RLock()
-        self._dtypes = [np.dtype(c.raw_dtype) for c in self.channels]
-        for c, dt in zip(self.channels, self._dtypes):
-            if dt.kind not in "iu":
-                raise SessionError(f"channel {c.name}: raw_dtype must be an integer type, got {c.raw_dtype}")
-            if dt.byteorder == ">" or (dt.byteorder == "=" and sys.byteorder == "big"):
-                raise SessionError(f"channel {c.name}: raw_dtype must be little-endian (as on the wire), got {c.raw_dtype}")
-        if int(chunk_samples) <= 0:
-            raise SessionError(f"chunk_samples must be positive, got {chunk_samples}")
-        self._common_dtype = self._dtypes[0] if all(d == self._dtypes[0] for d in self._dtypes) else None
-        self._limits = [(np.iinfo(d).min, np.iinfo(d).max) for d in self._dtypes]
+        self._dtypes = _check_layout(self.channels, sample_period_ns, chunk_samples)
         self.sample_period_ns = int(sample_period_ns)
         self.event_names = tuple(event_names)
         self.flush_interval_s = float(flush_interval_s)
+        self._init_state(devices)
+        self._meta = _session_meta(self, chunk_samples=chunk_samples, rig=rig, conditions=conditions,
+                                   operator=operator, notes=notes, transport_urls=transport_urls,
+                                   simulated=simulated)
+        self._check_free_name()
+        self._create_files(journal)
+        self._timer = _FlushTimer(self, SessionWriter._tick, max(0.02, self.flush_interval_s / 2))
+
+    def _init_state(self, devices: dict | None) -> None:
+        """The writer's bookkeeping before any file exists."""
+        self._lock = threading.RLock()
+        self._common_dtype = self._dtypes[0] if all(d == self._dtypes[0] for d in self._dtypes) else None
+        self._limits = [(np.iinfo(d).min, np.iinfo(d).max) for d in self._dtypes]
         self._n = 0  # logical samples (incl. not yet written to HDF5)
         self._pending_events: dict[str, list[np.ndarray]] = {}
         self._gap_reasons: list = []
@@ -140,55 +123,41 @@ class SessionWriter:
         self._truth: dict | None = None
         self._truth_attrs: dict | None = None
         self._closed = False
-        self._broken: DiskFullError | None = None
+        self._broken: SessionError | None = None  # DiskFullError, or a failed background flush
+        self._unreported: SessionError | None = None  # the flush timer's error, until a call has raised it
         self._last_flush = time.monotonic()
+        self._unflushed = False  # journal records not yet covered by an fsync round that has started
         self._bytes_since_check = 0
-        self._syncing: Future | None = None  # a background fsync round (see _sync)
-
-        root_attrs = {
-            "format": FORMAT_NAME,
-            "format_version": np.int64(FORMAT_VERSION),
-            "created_utc": _utc_now_iso(),
-            "labrig_version": labrig.__version__,
-            "sample_period_ns": np.int64(self.sample_period_ns),
-            "sample_period_s": self.sample_period_ns / 1e9,
-            "status": "recording",
-            "status_reason": "",
-            "operator": operator,
-            "notes": notes,
-            "transport_urls": list(transport_urls),
-            "simulated": bool(simulated),
-            "rig": dict(rig or {}),
-            "conditions": dict(conditions or {}),
-        }
-        self._meta = {
-            "format": FORMAT_NAME,
-            "format_version": FORMAT_VERSION,
-            "root_attrs": {k: (v.item() if isinstance(v, np.generic) else v) for k, v in root_attrs.items()},
-            "channels": [asdict(c) for c in self.channels],
-            "event_names": list(self.event_names),
-            "chunk_samples": int(chunk_samples),
-            "devices": self._devices,
-        }
-        # live-writer marker first, so a reader never sees a recording file without one
-        lock_path(self.path).write_text(
-            _dumps({"pid": os.getpid(), "host": socket.gethostname(), "start_ticks": _proc_start_ticks(os.getpid()),
-                    "started_utc": root_attrs["created_utc"]})
-        )
+        self._made: list[Path] = []  # the files this writer created: the only ones a failed start removes
         self.journal: Journal | None = None
         self._file: h5py.File | None = None
+        self._rounds: _FsyncRounds | None = None
+        #: The status the file holds after :meth:`close` (None until then, and when the close could not write it).
+        self.final_status: str | None = None
+        #: Samples in the closed file (None until closed); less than :attr:`n_samples` when HDF5 lost some.
+        self.samples_in_file: int | None = None
+
+    def _check_free_name(self) -> None:
+        if _writer_alive(self.path):
+            raise SessionError(f"{self.path} is being recorded by another process ({lock_path(self.path)})")
+        if self.path.exists():
+            raise SessionError(f"{self.path} already exists: choose a new session file name")
+        if journal_path(self.path).exists():
+            raise SessionError(
+                f"{journal_path(self.path)} exists (an unrecovered session?): run `labrig recover {self.path}` "
+                "or move it away"
+            )
+
+    def _create_files(self, journal: bool) -> None:
+        """Lock (exclusively: one writer per path), journal with its header, then the SWMR file; the
+        directory fsynced so that all three names survive a power loss. On failure only what this
+        writer made is removed."""
         try:
+            self._made.append(_take_lock(self.path, self._meta["root_attrs"]["created_utc"]))
             if journal:
-                self.journal = Journal(journal_path(self.path))
-                self.journal.write(b"HEAD", _dumps(self._meta).encode())
-                self.journal.sync()
-            self._file = h5py.File(self.path, "w", libver=_LIBVER)
-            _create_layout(self._file, self._meta)
-            self._columns = _ChannelColumns([self._file["channels"][c.name] for c in self.channels])
-            self._ev_ds = {name: self._file["events"][name] for name in self.event_names}
-            self._gaps_ds = self._file["gaps"]
-            self._file.swmr_mode = True
-            self._file.flush()
+                self._create_journal()
+            self._create_h5()
+            _fsync_dir(self.path)
         except (OSError, RuntimeError) as exc:
             self._abort_open()
             if _is_enospc(exc):
@@ -198,6 +167,34 @@ class SessionWriter:
             self._abort_open()
             raise
 
+    def _create_journal(self) -> None:
+        try:
+            self.journal = Journal(journal_path(self.path))
+        except FileExistsError:
+            raise SessionError(f"{journal_path(self.path)} exists (an unrecovered session?): "
+                               f"run `labrig recover {self.path}` or move it away") from None
+        self._made.append(self.journal.path)
+        self.journal.write(b"HEAD", _dumps(self._meta).encode())
+        self.journal.sync()
+        self._rounds = _FsyncRounds(self.journal, self.path)
+
+    def _create_h5(self) -> None:
+        try:
+            self._file = h5py.File(self.path, "x", libver=_LIBVER)  # exclusive: never truncates a file
+        except FileExistsError:
+            raise SessionError(f"{self.path} already exists: choose a new session file name") from None
+        except BaseException:
+            if self.path.exists():  # created by this exclusive open before it failed
+                self._made.append(self.path)
+            raise
+        self._made.append(self.path)
+        _create_layout(self._file, self._meta)
+        self._columns = _ChannelColumns([self._file["channels"][c.name] for c in self.channels])
+        self._ev_ds = {name: self._file["events"][name] for name in self.event_names}
+        self._gaps_ds = self._file["gaps"]
+        self._file.swmr_mode = True
+        self._file.flush()
+
     def _abort_open(self) -> None:
         try:
             if self._file is not None:
@@ -206,11 +203,13 @@ class SessionWriter:
             pass
         if self.journal is not None:
             self.journal.close()
-        for p in (self.path, journal_path(self.path), lock_path(self.path)):
+        for p in reversed(self._made):
             try:
                 p.unlink()
             except OSError:
                 pass
+        if self._made:
+            _fsync_dir(self.path)
         self._closed = True
 
     # -- properties -----------------------------------------------------------------------
@@ -223,6 +222,7 @@ class SessionWriter:
     # -- journal --------------------------------------------------------------------------
 
     def _journal(self, kind: bytes, *parts: bytes | memoryview | np.ndarray) -> None:
+        self._unflushed = True
         if self.journal is None:
             return
         try:
@@ -241,6 +241,7 @@ class SessionWriter:
         if self._closed:
             raise SessionError(f"session {self.path} is closed")
         if self._broken is not None:
+            self._unreported = None
             raise self._broken
 
     # -- HDF5 -----------------------------------------------------------------------------
@@ -296,52 +297,47 @@ class SessionWriter:
         self._check_space()
         self._write_pending()
         self._h5_call(self._file.flush, "flush")
-        self._sync(background)
+        if self._sync(background):
+            self._unflushed = False
         self._last_flush = time.monotonic()
 
-    def _sync(self, background: bool) -> None:
+    def _sync(self, background: bool) -> bool:
         """fsync the journal now; or (``background``, while recording) start a round that fsyncs the
         journal and then the file in a thread of its own, so the writer never waits for the disk and
         the file's write-back is spread over the recording instead of piling up at close. A round
-        still running is left to finish; its error, if any, is raised here next time."""
-        if self.journal is None:
-            return
+        still running is left to finish (returns False: nothing new is covered); its error, if any,
+        is raised here next time."""
+        if self._rounds is None:
+            return True
         try:
-            if self._syncing is not None:
-                if background and not self._syncing.done():
-                    return
-                syncing, self._syncing = self._syncing, None
-                syncing.result()
             if background:
-                self._syncing = _in_thread(self._sync_round, "labrig-fsync")
-            else:
-                self.journal.sync()
+                return self._rounds.start()
+            self._rounds.wait()
+            self.journal.sync()
+            return True
         except DiskFullError as exc:  # from a background round
             self._broken = exc
             raise
         except OSError as exc:
             raise self._journal_failed(exc, "fsync") from exc
 
-    def _sync_round(self) -> None:
-        """One background round: the journal to disk (then out of the page cache), then the file.
-        Raises DiskFullError or SessionError naming the file that failed."""
-        def journal() -> None:
-            self.journal.sync()
-            self.journal.drop_cached()
-
-        for what, sync in (("the journal", journal), ("the session file", lambda: _fsync_path(self.path))):
+    def _tick(self) -> None:
+        """The flush timer (every ``flush_interval_s / 2``): what was appended gets to disk within about
+        ``flush_interval_s`` (plus the fsync) even when no further data arrives, e.g. from a stalled device."""
+        with self._lock:
+            if self._closed or self._broken is not None or not self._unflushed:
+                return
+            if time.monotonic() - self._last_flush < self.flush_interval_s:
+                return
             try:
-                sync()
-            except OSError as exc:
-                if _is_enospc(exc):
-                    raise _disk_full(self.path, what) from exc
-                raise SessionError(f"cannot fsync {what} of session {self.path}: {_one_line(exc)}") from exc
+                self._flush_locked(background=True)
+            except SessionError as exc:  # nobody to tell in this thread: the next call raises it
+                self._broken = self._unreported = exc
 
     def _finish_syncing(self) -> None:
         """Wait for a background round (before the files are closed); its error is raised."""
-        syncing, self._syncing = self._syncing, None
-        if syncing is not None:
-            syncing.result()
+        if self._rounds is not None:
+            self._rounds.wait()
 
     # -- public API -----------------------------------------------------------------------
 
@@ -532,13 +528,14 @@ class SessionWriter:
         """
         if status not in STATUSES or status == "recording":
             raise SessionError(f"close status must be complete, interrupted or failed, got {status!r}")
+        self._timer.stop()  # (outside the lock: a tick may be waiting for it)
         with self._lock:
             if self._closed:
                 return
             self._closed = True
-            was_broken = self._broken is not None
+            error: Exception | None = self._unreported
+            was_broken = self._broken is not None and error is None
             ok = False
-            error: Exception | None = None
             try:
                 self._finish_syncing()
             except SessionError as exc:  # a background fsync failed and nobody has been told yet
@@ -552,13 +549,18 @@ class SessionWriter:
                 data_synced = self._end_swmr(tolerant=tolerant)
                 try:
                     with _open_retry(self.path, "r+") as f:
-                        _finalize(f, status=status, reason=reason, n_samples=self._n, extra_attrs=self._extra_attrs,
+                        in_file = int(min(ds.shape[0] for ds in f["channels"].values()))
+                        if in_file < self._n:  # HDF5 lost the last samples (a full disk); the journal has them
+                            status, reason = "failed", (f"{reason}; only {in_file} of {self._n} samples reached the "
+                                                        f"file: run `labrig recover {self.path}`")
+                        _finalize(f, status=status, reason=reason, n_samples=in_file, extra_attrs=self._extra_attrs,
                                   devices=self._devices, truth=self._truth, truth_attrs=self._truth_attrs,
                                   gap_reasons=self._gap_reasons)
+                    self.final_status, self.samples_in_file = status, in_file
                 finally:
                     _tolerant(tolerant, data_synced.result)
                 _tolerant(tolerant, lambda: _fsync_path(self.path))
-                ok = not tolerant
+                ok = not tolerant and in_file == self._n
             except (OSError, RuntimeError, SessionError) as exc:
                 if error is None:  # (otherwise the first error is the one to report)
                     if isinstance(exc, DiskFullError):
@@ -577,6 +579,16 @@ class SessionWriter:
             self._release(keep_journal=not ok)
             if error is not None and not was_broken:
                 raise error
+
+    def outcome(self) -> str:
+        """What :meth:`close` left, to finish a message: "was closed with the N samples recorded before",
+        or that the file was left unclosed and its journal keeps them."""
+        if self.final_status is None:
+            return f"was left unclosed: its journal keeps the {self._n} samples recorded before"
+        if self.samples_in_file is not None and self.samples_in_file < self._n:
+            return (f"was closed with {self.samples_in_file} of the {self._n} samples recorded before "
+                    f"(the journal keeps all {self._n})")
+        return f"was closed with the {self._n} samples recorded before"
 
     def _end_swmr(self, tolerant: bool) -> Future:
         """Write what is buffered, close the SWMR file and get the journal to disk; returns the running
