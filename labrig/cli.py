@@ -185,7 +185,10 @@ def recover(file: Path = typer.Argument(..., help="Session file whose writer die
     from labrig.session import recover as run_recover
 
     summary = run_recover(file)
-    typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status {summary.get('status')}")
+    lost = (f"; {summary['lost_samples']} samples could not be restored ({summary['damaged_records']} damaged "
+            f"journal record(s), {summary['damaged_bytes']} bytes, skipped)" if summary.get("damaged_records") else "")
+    typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status "
+               f"{summary.get('status')}{lost}")
 
 
 @app.command()

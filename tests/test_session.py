@@ -626,14 +626,96 @@ def test_recover_discards_torn_journal_tail(tmp_path):
     with open_session(path) as r:
         assert r.status == "interrupted" and "900 samples" in r.status_reason
         np.testing.assert_array_equal(r.read(raw=True)["tach"], expected_raw(0, 900)[:, 1])
-    # a corrupted byte inside a record stops the replay at that record (CRC)
+    # a corrupted byte inside a record: that record is skipped, the replay goes on after it (CRC)
     path2 = tmp_path / "c.h5"
     jp = _crashed_session(path2)
     data = bytearray(jp.read_bytes())
     data[len(data) // 2] ^= 0xFF
     jp.write_bytes(bytes(data))
     summary = recover(path2)
-    assert 0 < summary["n_samples"] < 1000 and summary["n_samples"] % 100 == 0
+    assert summary["n_samples"] == 1000 and summary["lost_samples"] == 100 and summary["damaged_records"] == 1
+
+
+def _long_crashed_session(path: Path, n_blocks: int = 200, block: int = 100) -> Path:
+    """``n_blocks`` blocks with crank events between them, flushed, then the writer "dies"."""
+    w = SessionWriter(path, rig_channels(), flush_interval_s=60.0)
+    for k in range(n_blocks):
+        w.append(k * block, expected_raw(k * block, block))
+        w.add_events("crank_index", [k * block + 7])
+    w.flush()
+    w._timer.stop()
+    w._file.close()
+    w.journal.close()
+    lock_path(path).unlink()
+    return journal_path(path)
+
+
+def _block_spans(journal: Path) -> list[tuple[int, int, int]]:
+    """(first byte, end byte, first sample) of every BLCK record of an intact journal."""
+    from labrig.session.journal import _BLOCK_HEAD, _JOURNAL_MAGIC, _REC_HEAD
+
+    data = journal.read_bytes()
+    pos, spans = len(_JOURNAL_MAGIC), []
+    while pos < len(data):
+        kind, length, _ = _REC_HEAD.unpack_from(data, pos)
+        end = pos + _REC_HEAD.size + length
+        if kind == b"BLCK":
+            spans.append((pos, end, _BLOCK_HEAD.unpack_from(data, pos + _REC_HEAD.size)[0]))
+        pos = end
+    return spans
+
+
+@pytest.mark.parametrize("where", ["payload", "length field", "kind"])
+def test_recover_skips_a_damaged_record_and_keeps_everything_after_it(tmp_path, where):
+    """One flipped bit at 10 % of the journal: everything but the damaged block is restored, in place,
+    and recover, the CLI and the file's status_reason say how many samples could not be restored."""
+    from typer.testing import CliRunner
+
+    from labrig.cli import app
+
+    path = tmp_path / "flip.h5"
+    jp = _long_crashed_session(path)
+    data = bytearray(jp.read_bytes())
+    spans = _block_spans(jp)
+    first_byte, end_byte, first_sample = next(sp for sp in spans if sp[0] <= len(data) // 10 < sp[1])
+    flip = {"payload": len(data) // 10 if len(data) // 10 > first_byte + 32 else first_byte + 40,
+            "length field": first_byte + 4, "kind": first_byte}[where]
+    data[flip] ^= 0x10  # one bit
+    jp.write_bytes(bytes(data))
+    result = CliRunner().invoke(app, ["recover", str(path)])
+    assert result.exit_code == 0, result.output
+    line = result.output.strip()
+    assert "\n" not in line and "20000 samples" in line and "100 samples could not be restored" in line, line
+    with open_session(path) as r:
+        assert r.status == "interrupted" and r.n_samples == 20000
+        assert "100 samples not restored" in r.status_reason and "damaged journal record" in r.status_reason
+        np.testing.assert_array_equal(r.gaps, [[first_sample, 100]])
+        assert "damaged" in r.gap_reasons[0]
+        raw = r.read(raw=True)
+        keep = np.ones(20000, bool)
+        keep[first_sample : first_sample + 100] = False
+        exp = expected_raw(0, 20000)
+        for i, name in enumerate(r.channels):
+            np.testing.assert_array_equal(raw[name][keep], exp[keep, i])
+            assert not raw[name][~keep].any()  # the lost block reads as the gap fill
+        np.testing.assert_array_equal(r.events(), np.arange(200) * 100 + 7)
+
+
+def test_recover_return_dict_counts_what_it_could_not_restore(tmp_path):
+    path = tmp_path / "two.h5"
+    jp = _long_crashed_session(path)
+    data = bytearray(jp.read_bytes())
+    spans = _block_spans(jp)
+    for k in (30, 31, 150):  # two neighbouring blocks and one further on
+        data[(spans[k][0] + spans[k][1]) // 2] ^= 0x01
+    jp.write_bytes(bytes(data))
+    summary = recover(path)
+    assert summary["n_samples"] == 20000 and summary["lost_samples"] == 300
+    assert summary["damaged_records"] == 3  # (an intact event record lies between the neighbours)
+    assert summary["damaged_bytes"] == sum(spans[k][1] - spans[k][0] for k in (30, 31, 150))
+    assert "300 samples not restored" in summary["reason"]
+    with open_session(path) as r:
+        np.testing.assert_array_equal(r.gaps, [[3000, 200], [15000, 100]])
 
 
 # ------------------------------------------------------------------ disk full

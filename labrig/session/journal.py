@@ -86,29 +86,75 @@ class Journal:
             self._fd = -1
 
 
-def _read_journal(path: Path) -> tuple[list[tuple[bytes, bytes]], int, int]:
-    """Parse a journal; returns (records, valid length in bytes, discarded tail bytes).
+#: Record kinds a journal holds; with the CRC they mark where records start (see :func:`_read_journal`).
+_KINDS = (b"HEAD", b"BLCK", b"GAP_", b"EVNT", b"ATTR", b"DEVS", b"TRUT")
 
-    Parsing stops at the first torn or corrupt record (short read or CRC mismatch).
+
+#: Pseudo-record that :func:`_read_journal` puts where it skipped damaged bytes: payload (first, end) offsets.
+DAMAGED = b"DMGD"
+
+
+_DAMAGED_SPAN = struct.Struct("<qq")
+
+
+def _record_at(data: bytes, pos: int) -> tuple[bytes, bytes, int] | None:
+    """The intact record that starts at byte ``pos``: (kind, payload, end offset), or None."""
+    if pos + _REC_HEAD.size > len(data):
+        return None
+    kind, length, crc = _REC_HEAD.unpack_from(data, pos)
+    start = pos + _REC_HEAD.size
+    end = start + length
+    if kind not in _KINDS or end > len(data):
+        return None
+    payload = memoryview(data)[start:end]
+    if zlib.crc32(payload, zlib.crc32(kind)) != crc:
+        return None
+    return kind, bytes(payload), end
+
+
+def _next_record(data: bytes, pos: int) -> int | None:
+    """Offset of the first intact record after ``pos``: the next place where a known kind begins a
+    record whose CRC matches (a false match inside a payload needs a 32-bit CRC collision)."""
+    while True:
+        hits = [h for h in (data.find(kind, pos) for kind in _KINDS) if h >= 0]
+        if not hits:
+            return None
+        pos = min(hits)
+        if _record_at(data, pos) is not None:
+            return pos
+        pos += 1
+
+
+def _read_journal(path: Path) -> tuple[list[tuple[bytes, bytes]], int]:
+    """Parse a journal; returns (records, discarded tail bytes).
+
+    A record that is damaged (CRC mismatch, impossible length, unknown kind) is skipped: parsing
+    resynchronises on the next intact record, and a :data:`DAMAGED` pseudo-record with the skipped
+    byte range (first, end) stands in the list where the damaged bytes were. Bytes after the last intact
+    record (a record torn by the crash) are the discarded tail.
     """
     data = path.read_bytes()
     if not data.startswith(_JOURNAL_MAGIC):
         raise SessionError(f"{path} is not a labrig journal (bad magic): cannot recover from it")
     pos = len(_JOURNAL_MAGIC)
     records: list[tuple[bytes, bytes]] = []
-    view = memoryview(data)
-    while pos + _REC_HEAD.size <= len(data):
-        kind, length, crc = _REC_HEAD.unpack_from(data, pos)
-        start = pos + _REC_HEAD.size
-        end = start + length
-        if end > len(data):
-            break
-        payload = bytes(view[start:end])
-        if zlib.crc32(payload, zlib.crc32(kind)) != crc:
-            break
+    while pos < len(data):
+        rec = _record_at(data, pos)
+        if rec is None:
+            nxt = _next_record(data, pos + 1)
+            if nxt is None:
+                break
+            records.append((DAMAGED, _DAMAGED_SPAN.pack(pos, nxt)))
+            pos = nxt
+            continue
+        kind, payload, pos = rec
         records.append((kind, payload))
-        pos = end
-    return records, pos, len(data) - pos
+    return records, len(data) - pos
+
+
+def _damaged_span(payload: bytes) -> tuple[int, int]:
+    """(first, end) byte offsets of a :data:`DAMAGED` pseudo-record."""
+    return _DAMAGED_SPAN.unpack(payload)
 
 
 def _pack_truth(arrays: dict[str, np.ndarray], attrs: dict | None) -> bytes:

@@ -24,7 +24,7 @@ from .format import (
     journal_path,
     lock_path,
 )
-from .journal import _BLOCK_HEAD, _GAP_HEAD, _read_journal, _unpack_truth
+from .journal import _BLOCK_HEAD, _GAP_HEAD, DAMAGED, _damaged_span, _read_journal, _unpack_truth
 from .lock import _writer_alive
 from .reader import SessionReader, _open_for_read
 
@@ -45,6 +45,97 @@ def _file_opens(path: Path) -> tuple[bool, str | None]:
         f.close()
 
 
+class _Replay:
+    """Journal records replayed into a new file: samples into ``columns``, the rest collected."""
+
+    def __init__(self, meta: dict, columns: _ChannelColumns) -> None:
+        self.columns = columns
+        self.dtypes = [np.dtype(c["raw_dtype"]) for c in meta["channels"]]
+        self.gaps: list[list[int]] = []
+        self.reasons: list[str] = []
+        self.events: dict[str, list[np.ndarray]] = {name: [] for name in meta["event_names"]}
+        self.extra: dict = {}
+        self.devices: dict = dict(meta.get("devices") or {})
+        self.truth = self.truth_attrs = None
+        self.lost = self.damaged = self.damaged_bytes = 0
+        self._after_damage = False  # samples missing before the next block were in the damaged bytes
+
+    def _gap(self, first: int, count: int, reason: str) -> None:
+        if count <= 0:
+            return
+        if self.gaps and self.gaps[-1][0] + self.gaps[-1][1] == first:
+            self.gaps[-1][1] += count
+            if self.reasons[-1] != reason:
+                self.reasons[-1] = f"{self.reasons[-1]}; {reason}"
+        else:
+            self.gaps.append([first, count])
+            self.reasons.append(reason)
+        self.columns.skip(first + count - self.columns.n)
+
+    def _missing_before(self, first: int) -> None:
+        """Samples between the last one restored and ``first``: lost with a damaged record, or a gap."""
+        count = first - self.columns.n
+        if count <= 0:
+            return
+        if self._after_damage:
+            self.lost += count
+            self._gap(self.columns.n, count, "journal record damaged: samples not restored")
+        else:
+            self._gap(self.columns.n, count, "missing samples")
+
+    def record(self, kind: bytes, payload: bytes) -> None:
+        if kind == DAMAGED:
+            first, end = _damaged_span(payload)
+            self.damaged += 1
+            self.damaged_bytes += end - first
+            self._after_damage = True
+            return
+        if kind == b"BLCK":
+            first, m = _BLOCK_HEAD.unpack_from(payload, 0)
+            pos = _BLOCK_HEAD.size
+            cols = []
+            for dt in self.dtypes:
+                cols.append(np.frombuffer(payload, dtype=dt, count=m, offset=pos))
+                pos += m * dt.itemsize
+            self._missing_before(first)
+            self._after_damage = False
+            skip = self.columns.n - first  # overlap should not happen; keep the first copy
+            if skip < m:
+                self.columns.append([col[skip:] for col in cols])
+        elif kind == b"GAP_":
+            first, count = _GAP_HEAD.unpack_from(payload, 0)
+            reason = payload[_GAP_HEAD.size :].decode(errors="replace")
+            self._missing_before(first)
+            self._after_damage = False
+            start = max(first, self.columns.n)
+            self._gap(start, first + count - start, reason)
+        elif kind == b"EVNT":
+            (ln,) = struct.unpack_from("<H", payload, 0)
+            name = payload[2 : 2 + ln].decode()
+            self.events.setdefault(name, []).append(np.frombuffer(payload, dtype=np.int64, offset=2 + ln))
+        elif kind == b"ATTR":
+            self.extra.update(json.loads(payload.decode()))
+        elif kind == b"DEVS":
+            self.devices.update(json.loads(payload.decode()))
+        elif kind == b"TRUT":
+            self.truth, self.truth_attrs = _unpack_truth(payload)
+
+    def write(self, f: h5py.File) -> int:
+        """Samples, gaps and events to ``f``; returns the number of samples."""
+        self.columns.sync()
+        if self.gaps:
+            f["gaps"].resize((len(self.gaps), 2))
+            f["gaps"][:] = np.asarray(self.gaps, dtype=np.int64)
+        for name, parts in self.events.items():
+            if name not in f["events"]:
+                f["events"].create_dataset(name, shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
+            if parts:
+                arr = np.concatenate(parts)
+                f["events"][name].resize((arr.size,))
+                f["events"][name][:] = arr
+        return self.columns.n
+
+
 def recover(path: str | os.PathLike) -> dict:
     """Rebuild a complete, closed session from ``<file>.journal``.
 
@@ -55,9 +146,12 @@ def recover(path: str | os.PathLike) -> dict:
     Returns
     -------
     dict
-        ``{"path", "n_samples", "status", "recovered_from", "discarded_tail_bytes"}``;
-        ``recovered_from`` is ``"journal"`` (or ``"file"`` when the file was already closed
-        complete and only a stale journal was removed).
+        ``{"path", "n_samples", "status", "recovered_from", "discarded_tail_bytes", "lost_samples",
+        "damaged_records", "damaged_bytes", "reason"}``; ``recovered_from`` is ``"journal"`` (or ``"file"``
+        when the file was already closed complete and only a stale journal was removed).  Damaged journal
+        records are skipped (replay resumes at the next intact record): ``lost_samples`` is how many
+        samples they held (a gap in the rebuilt file, reason ``journal record damaged``), ``reason`` the
+        file's ``status_reason``.
 
     Raises
     ------
@@ -80,89 +174,32 @@ def recover(path: str | os.PathLike) -> dict:
         jpath.unlink()
         lock_path(path).unlink(missing_ok=True)
         return {"path": str(path), "n_samples": n, "status": stored, "recovered_from": "file",
-                "discarded_tail_bytes": 0}
+                "discarded_tail_bytes": 0, "lost_samples": 0, "damaged_records": 0, "damaged_bytes": 0,
+                "reason": "the file was closed complete; only its stale journal was removed"}
 
-    records, valid, tail = _read_journal(jpath)
+    records, tail = _read_journal(jpath)
     if not records or records[0][0] != b"HEAD":
         raise SessionError(f"{jpath}: journal has no complete header record; nothing to recover")
     meta = json.loads(records[0][1].decode())
-    chans = meta["channels"]
-    dtypes = [np.dtype(c["raw_dtype"]) for c in chans]
     tmp = Path(str(path) + ".recovering")
     tmp.unlink(missing_ok=True)
-    gaps: list[list[int]] = []
-    reasons: list[str] = []
-    events: dict[str, list[np.ndarray]] = {name: [] for name in meta["event_names"]}
-    extra: dict = {}
-    devices: dict = dict(meta.get("devices") or {})
-    truth = truth_attrs = None
     try:
         with h5py.File(tmp, "w", libver=_LIBVER) as f:
             _create_layout(f, meta)
-            columns = _ChannelColumns([f["channels"][c["name"]] for c in chans])
-
-            def add_gap(first: int, count: int, reason: str) -> None:
-                if count <= 0:
-                    return
-                if gaps and gaps[-1][0] + gaps[-1][1] == first:
-                    gaps[-1][1] += count
-                    if reasons[-1] != reason:
-                        reasons[-1] = f"{reasons[-1]}; {reason}"
-                else:
-                    gaps.append([first, count])
-                    reasons.append(reason)
-                columns.skip(first + count - columns.n)
-
+            replay = _Replay(meta, _ChannelColumns([f["channels"][c["name"]] for c in meta["channels"]]))
             for kind, payload in records[1:]:
-                if kind == b"BLCK":
-                    first, m = _BLOCK_HEAD.unpack_from(payload, 0)
-                    pos = _BLOCK_HEAD.size
-                    cols = []
-                    for dt in dtypes:
-                        size = m * dt.itemsize
-                        cols.append(np.frombuffer(payload, dtype=dt, count=m, offset=pos))
-                        pos += size
-                    if first > columns.n:
-                        add_gap(columns.n, first - columns.n, "missing samples")
-                    skip = columns.n - first  # overlap should not happen; keep the first copy
-                    if skip >= m:
-                        continue
-                    columns.append([col[skip:] for col in cols])
-                elif kind == b"GAP_":
-                    first, count = _GAP_HEAD.unpack_from(payload, 0)
-                    reason = payload[_GAP_HEAD.size :].decode(errors="replace")
-                    if first > columns.n:
-                        add_gap(columns.n, first - columns.n, "missing samples")
-                    add_gap(max(first, columns.n), first + count - max(first, columns.n), reason)
-                elif kind == b"EVNT":
-                    (ln,) = struct.unpack_from("<H", payload, 0)
-                    name = payload[2 : 2 + ln].decode()
-                    events.setdefault(name, []).append(np.frombuffer(payload, dtype=np.int64, offset=2 + ln))
-                elif kind == b"ATTR":
-                    extra.update(json.loads(payload.decode()))
-                elif kind == b"DEVS":
-                    devices.update(json.loads(payload.decode()))
-                elif kind == b"TRUT":
-                    truth, truth_attrs = _unpack_truth(payload)
-            columns.sync()
-            n = columns.n
-            if gaps:
-                f["gaps"].resize((len(gaps), 2))
-                f["gaps"][:] = np.asarray(gaps, dtype=np.int64)
-            for name, parts in events.items():
-                if name not in f["events"]:
-                    f["events"].create_dataset(name, shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
-                if parts:
-                    arr = np.concatenate(parts)
-                    f["events"][name].resize((arr.size,))
-                    f["events"][name][:] = arr
+                replay.record(kind, payload)
+            n = replay.write(f)
             duration = n * int(meta["root_attrs"]["sample_period_ns"]) / 1e9
             reason = (f"recovered from journal by labrig {labrig.__version__} at {_utc_now_iso()}: "
                       f"{n} samples ({duration:.3f} s) restored"
+                      + (f"; {replay.lost} samples not restored: {replay.damaged} damaged journal record(s) "
+                         f"({replay.damaged_bytes} bytes) skipped" if replay.damaged else "")
                       + (f", torn tail of {tail} bytes discarded" if tail else "")
                       + (f"; the file itself said status {stored!r}" if stored and stored != "recording" else ""))
-            _finalize(f, status="interrupted", reason=reason, n_samples=n, extra_attrs=extra, devices=devices,
-                      truth=truth, truth_attrs=truth_attrs, gap_reasons=reasons)
+            _finalize(f, status="interrupted", reason=reason, n_samples=n, extra_attrs=replay.extra,
+                      devices=replay.devices, truth=replay.truth, truth_attrs=replay.truth_attrs,
+                      gap_reasons=replay.reasons)
             f.attrs["recovered_utc"] = _utc_now_iso()
         _fsync_path(tmp)
     except (OSError, RuntimeError) as exc:
@@ -181,7 +218,8 @@ def recover(path: str | os.PathLike) -> dict:
     lock_path(path).unlink(missing_ok=True)
     _fsync_dir(path)
     return {"path": str(path), "n_samples": n, "status": "interrupted", "recovered_from": recovered_from,
-            "discarded_tail_bytes": tail}
+            "discarded_tail_bytes": tail, "lost_samples": replay.lost, "damaged_records": replay.damaged,
+            "damaged_bytes": replay.damaged_bytes, "reason": reason}
 
 
 def recalibrate(path: str | os.PathLike, channel: str, *, scale: float, offset: float,
