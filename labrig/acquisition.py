@@ -402,7 +402,7 @@ class Acquisition:
             achieved_rate_hz=achieved, warnings=self.warnings,
         )
         if error is not None:
-            raise type(error)(f"{error} — the session {self.output} was closed with the {writer.n_samples} samples recorded before") from None
+            raise type(error)(f"{error} — the session {self.output} {writer.outcome()}") from None
         return result
 
     def _write(self, writer: SessionWriter, first_index: int, raw: np.ndarray, valid: np.ndarray,

@@ -897,6 +897,150 @@ def test_disk_full_real_tmpfs_enospc(tiny_fs, tmp_path, journal):
     check_after_disk_full(path, journal, res["n_ok"])
 
 
+def fill_to_the_last_byte(fs: Path) -> Path:
+    """Write a ballast file until the file system says ENOSPC; returns it (delete it to free the space)."""
+    ballast = fs / "ballast.bin"
+    fd = os.open(ballast, os.O_WRONLY | os.O_CREAT)
+    try:
+        for size in (1 << 16, 4096, 512, 1):
+            try:
+                while True:
+                    os.write(fd, b"\0" * size)
+            except OSError as exc:
+                assert exc.errno == errno.ENOSPC
+    finally:
+        os.close(fd)
+    assert os.statvfs(fs).f_bavail == 0
+    return ballast
+
+
+ENOSPC_PROBE_SCRIPT = textwrap.dedent("""
+    import errno, json, os, sys
+    import h5py
+    sys.path.insert(0, {tests_dir!r})
+    from pathlib import Path
+    from test_session import fill_to_the_last_byte
+    from labrig.session.files import _errno_of, _is_enospc
+
+    fs = Path(sys.argv[1])
+    f = h5py.File(fs / "probe.h5", "w", libver=("v110", "v110"))
+    ds = f.create_dataset("a", shape=(0,), maxshape=(None,), chunks=(16384,), dtype="u2")
+    fill_to_the_last_byte(fs)
+    seen = []
+    for k in range(1, 4):
+        try:
+            ds.resize((16384 * k,))
+            ds[:] = 1
+            f.flush()
+        except (OSError, RuntimeError) as exc:
+            seen.append(exc)
+    try:
+        os.write(os.open(fs / "more.bin", os.O_WRONLY | os.O_CREAT), b"x" * 4096)
+    except OSError as exc:
+        seen.append(exc)
+    print(json.dumps([{{"type": type(e).__name__, "errno": getattr(e, "errno", None), "errno_of": _errno_of(e),
+                        "is_enospc": _is_enospc(e)}} for e in seen]), flush=True)
+    os._exit(0)  # (HDF5 cannot close a file it cannot flush)
+""")
+
+
+def test_enospc_is_recognised_by_errno_also_where_h5py_leaves_it_out(tiny_fs, tmp_path):
+    """h5py sets OSError.errno from HDF5's file-driver message, but a failed flush of HDF5's metadata cache
+    comes as a RuntimeError without errno: its numeric ``errno = 28`` field is what identifies it.
+    (In a subprocess: HDF5 objects of a file that cannot be flushed may crash the interpreter later.)"""
+    from labrig.session.files import _is_enospc
+
+    script = tmp_path / "probe.py"
+    script.write_text(ENOSPC_PROBE_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    out = subprocess.run([sys.executable, str(script), str(tiny_fs)], capture_output=True, text=True, timeout=120)
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(seen) >= 2, out.stderr[-2000:]
+    assert any(e["type"] == "RuntimeError" and e["errno"] is None for e in seen), seen  # h5py's gap
+    assert any(e["type"] == "OSError" and e["errno"] == errno.ENOSPC for e in seen), seen
+    assert all(e["errno_of"] == errno.ENOSPC and e["is_enospc"] for e in seen), seen
+    # the text alone is not the test: a message saying so without an errno is not taken for ENOSPC
+    assert not _is_enospc(OSError("No space left on device")) and not _is_enospc(RuntimeError("ENOSPC"))
+    assert not _is_enospc(OSError(errno.EIO, "Input/output error, errno = 5"))
+
+
+def test_no_free_space_at_all_is_one_disk_full_line_and_leaves_no_file(tiny_fs):
+    """0 bytes free: the library raises DiskFullError, the CLI prints one line (no "internal error"), exit 1,
+    and neither a 0-byte lock nor any other file of the session is left behind."""
+    ballast = fill_to_the_last_byte(tiny_fs)
+    path = tiny_fs / "none.h5"
+    with pytest.raises(DiskFullError) as ei:
+        SessionWriter(path, rig_channels())
+    assert "disk full" in str(ei.value) and "\n" not in str(ei.value)
+    assert sorted(p.name for p in tiny_fs.iterdir()) == ["ballast.bin"]
+    proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "1", "--output",
+                           str(path), "--no-progress"], capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("labrig: error: disk full") and "internal error" not in lines[0], lines
+    assert sorted(p.name for p in tiny_fs.iterdir()) == ["ballast.bin"]
+    ballast.unlink()
+
+
+def check_outcome_against_the_file(path: Path, message: str) -> None:
+    """What a disk-full message says the session was left as must be what the file holds."""
+    import re
+
+    closed = re.search(r"was closed with (?:(\d+) of )?the (\d+) samples recorded before", message)
+    unclosed = re.search(r"was left unclosed: its journal keeps the (\d+) samples recorded before", message)
+    assert bool(closed) != bool(unclosed), message
+    if closed:
+        in_file = int(closed.group(1) or closed.group(2))
+        with open_session(path) as r:
+            assert r.status == "failed" and r.n_samples == in_file, (r.status, r.n_samples, message)
+            assert "disk full" in r.status_reason
+    else:
+        try:
+            with open_session(path) as r:
+                assert r.status in ("interrupted", "recording") and "closed_utc" not in r._file.attrs
+        except SessionFormatError as exc:
+            assert "labrig recover" in str(exc)
+        n = int(unclosed.group(1))
+        (path.parent / "ballast.bin").unlink(missing_ok=True)
+        assert recover(path)["n_samples"] >= n
+
+
+def test_a_disk_full_acquisition_says_what_it_left_and_the_file_agrees(tiny_fs):
+    """The CLI's disk-full line says "closed with N samples" only for a file closed with N samples."""
+    (tiny_fs / "ballast.bin").write_bytes(b"\0" * (1 << 20))
+    out = tiny_fs / "full.h5"
+    proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--duration", "600",
+                           "--output", str(out), "--no-progress"], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("labrig:")]
+    assert proc.returncode == 1 and len(lines) == 1 and "disk full" in lines[0], proc.stderr
+    check_outcome_against_the_file(out, lines[0])
+
+
+OUTCOME_SCRIPT = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {tests_dir!r})
+    from test_session import fill_until_full
+    from labrig.errors import DiskFullError
+    from pathlib import Path
+    n_ok, msg, w = fill_until_full(Path(sys.argv[1]), True, reserve_bytes=0)
+    try:
+        w.close()
+    except DiskFullError:
+        pass
+    print(json.dumps({{"msg": msg + " — the session " + sys.argv[1] + " " + w.outcome()}}), flush=True)
+""")
+
+
+def test_after_a_real_enospc_the_writer_says_what_it_left_and_the_file_agrees(tiny_fs, tmp_path):
+    (tiny_fs / "ballast.bin").write_bytes(b"\0" * (2 << 20))
+    path = tiny_fs / "full.h5"
+    script = tmp_path / "outcome.py"
+    script.write_text(OUTCOME_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    out = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    assert line, (out.returncode, out.stderr[-2000:])
+    check_outcome_against_the_file(path, json.loads(line[0])["msg"])
+
+
 # ------------------------------------------------------------------ property: journal replay == direct write
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
