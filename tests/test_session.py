@@ -1179,3 +1179,63 @@ def test_block_bigger_than_the_space_left_is_recorded_as_far_as_it_fits(tiny_fs)
         np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n_ok)[:, 0])
     ballast.unlink()
     assert recover(path)["n_samples"] == n_ok
+
+
+# ------------------------------------------------------------------ fsyncs on a timer, the directory fsynced (issue 9 #2)
+
+
+def test_a_stalled_device_still_gets_its_samples_to_disk_on_the_flush_timer(tmp_path):
+    """After the last append nothing calls the writer (the device went silent): within about
+    ``flush_interval_s`` the journal is fsynced all the same, and the HDF5 file flushed, so another
+    process reads the samples."""
+    path = tmp_path / "stall.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.3)
+    fsyncs: list[float] = []
+    journal_sync = w.journal.sync
+
+    def observed_sync() -> None:
+        fsyncs.append(time.monotonic())  # when the fsync started
+        journal_sync()
+
+    w.journal.sync = observed_sync
+    w.flush()  # (so that the append below does not itself start a flush)
+    w.append(0, expected_raw(0, 1000))
+    t_append = time.monotonic()
+    deadline = t_append + 5.0
+    while not [t for t in fsyncs if t > t_append] and time.monotonic() < deadline:
+        time.sleep(0.02)
+    try:
+        assert [t for t in fsyncs if t > t_append], "nothing was fsynced while the device was silent"
+        code = f"from labrig.session import open_session; print(open_session({str(path)!r}).n_samples)"
+        seen = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+        assert seen.stdout.strip() == "1000", seen.stderr[-1500:]
+    finally:
+        w.close()
+    assert not [t for t in threading.enumerate() if t.name == "labrig-flush-timer"]
+
+
+def test_the_directory_is_fsynced_once_the_lock_and_journal_exist(tmp_path):
+    """Their names must survive a power loss too: strace shows the directory opened and fsynced after the
+    lock and the journal were created, before the writer returns (the process then dies without a close)."""
+    strace = shutil.which("strace")
+    if strace is None:
+        pytest.skip("needs strace")
+    path = tmp_path / "d.h5"
+    log = tmp_path / "strace.log"
+    code = ("import os; from session_data import rig_channels; from labrig.session import SessionWriter; "
+            f"SessionWriter({str(path)!r}, rig_channels()); os._exit(0)")
+    res = subprocess.run([strace, "-f", "-e", "trace=openat,fsync", "-o", str(log), sys.executable, "-c", code],
+                         cwd=Path(__file__).parent, capture_output=True, text=True, timeout=120)
+    if res.returncode != 0 and "ptrace" in res.stderr:
+        pytest.skip(f"strace not permitted here: {res.stderr.strip()[:200]}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = log.read_text().splitlines()
+
+    def opened(name: str) -> int:
+        return next(i for i, ln in enumerate(lines) if "openat(" in ln and f'"{name}"' in ln)
+
+    created = max(opened(str(lock_path(path))), opened(str(journal_path(path))))
+    dir_fds = {ln.rsplit("= ", 1)[1]: i for i, ln in enumerate(lines)
+               if "openat(" in ln and f'"{tmp_path}"' in ln and i > created and "= " in ln}
+    synced = [i for i, ln in enumerate(lines) for fd, at in dir_fds.items() if ln.split(None, 1)[-1].startswith(f"fsync({fd})") and i > at]
+    assert synced, "the directory was not fsynced after the lock and the journal were created"
