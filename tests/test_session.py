@@ -684,7 +684,7 @@ def test_recover_skips_a_damaged_record_and_keeps_everything_after_it(tmp_path, 
     jp.write_bytes(bytes(data))
     result = CliRunner().invoke(app, ["recover", str(path)])
     assert result.exit_code == 0, result.output
-    line = result.output.strip()
+    line = result.stdout.strip()
     assert "\n" not in line and "20000 samples" in line and "100 samples could not be restored" in line, line
     with open_session(path) as r:
         assert r.status == "interrupted" and r.n_samples == 20000
@@ -1094,7 +1094,9 @@ def test_property_recover_equals_model(tmp_path_factory, ops, crash, seed):
         elif kind == "gap":
             w.add_gap(n + x, y, reason="test")
             model_gap(n, x + y)
-        else:
+        else:  # events: recorded sample indices, in order
+            last = events[-1] if events else 0
+            x = sorted(last + v % (n - last) for v in x) if n > last else []
             w.add_events("crank_index", x)
             events.extend(x)
         assert w.n_samples == n

@@ -10,7 +10,6 @@ import h5py
 import numpy as np
 
 from labrig.errors import SessionError, SessionFormatError
-from labrig.rig import SAMPLE_PERIOD_NS
 
 from .files import _one_line
 from .format import (
@@ -18,12 +17,12 @@ from .format import (
     FORMAT_NAME,
     FORMAT_VERSION,
     ChannelSpec,
-    _load_json_attr,
     _py,
     _str_attr,
     journal_path,
     lock_path,
 )
+from . import schema
 from .lock import _writer_alive
 
 
@@ -110,54 +109,53 @@ class SessionReader:
         if fmt != FORMAT_NAME:
             raise SessionFormatError(f"{self.path}: not a labrig session (format attribute {fmt or 'missing'!r})")
         self.format = fmt
-        self.format_version = int(a.get("format_version", 0))
+        if "channels" not in f or not isinstance(f["channels"], h5py.Group):
+            raise SessionFormatError(f"{self.path}: damaged session (no /channels group)")
+        try:
+            self._load_checked(f)
+        except schema.Invalid as exc:
+            raise self._fail(f"invalid session: {exc}") from None
+
+    def _load_checked(self, f: h5py.File) -> None:
+        """Every attribute and table the reader uses, each checked (:mod:`labrig.session.schema`)."""
+        a = f.attrs
+        top = schema.root(a)
+        self.format_version = top["format_version"]
         if self.format_version > FORMAT_VERSION:
             raise SessionFormatError(
                 f"{self.path}: session format version {self.format_version} is newer than this labrig "
                 f"({FORMAT_VERSION}); upgrade labrig"
             )
-        if "channels" not in f:
-            raise SessionFormatError(f"{self.path}: damaged session (no /channels group)")
-        self._stored_status = _str_attr(a, "status", "recording")
-        self._stored_reason = _str_attr(a, "status_reason")
-        self.created_utc = _str_attr(a, "created_utc")
-        self.labrig_version = _str_attr(a, "labrig_version")
-        self.sample_period_ns = int(a.get("sample_period_ns", SAMPLE_PERIOD_NS))
+        self._stored_status = top["status"]
+        self._stored_reason = schema.text_attr(a, "status_reason", "root")
+        self.created_utc = schema.text_attr(a, "created_utc", "root")
+        self.labrig_version = schema.text_attr(a, "labrig_version", "root")
+        self.sample_period_ns = top["sample_period_ns"]
         self.sample_period_s = self.sample_period_ns / 1e9
-        self.operator = _str_attr(a, "operator")
-        self.notes = _str_attr(a, "notes")
-        self.transport_urls = list(_load_json_attr(a, "transport_urls", []))
+        self.operator = schema.text_attr(a, "operator", "root")
+        self.notes = schema.text_attr(a, "notes", "root")
+        self.transport_urls = top["transport_urls"]
         self.simulated = bool(a.get("simulated", False))
-        self.rig = dict(_load_json_attr(a, "rig", {}) or {})
-        self.conditions = dict(_load_json_attr(a, "conditions", {}) or {})
-        for key in _FLAT_CONDITION_KEYS:
-            if key not in self.conditions and key in a:
-                self.conditions[key] = _py(a[key])
-        self.devices = {k: _load_json_attr(f["devices"].attrs, k, {}) for k in f["devices"].attrs} \
-            if "devices" in f else {}
+        self.rig = top["rig"]
+        self.conditions = top["conditions"]
+        self.devices = schema.devices(f)
         self.channels: dict[str, ChannelSpec] = {}
         self._ds: dict[str, h5py.Dataset] = {}
         grp = f["channels"]
-        order = [n for n in _load_json_attr(grp.attrs, "order", []) if n in grp]
+        order = [n for n in schema.json_attr(grp.attrs, "order", "/channels", list, []) if n in grp]
         order += sorted(n for n in grp if n not in order)
         for name in order:
-            ds = grp[name]
-            ca = ds.attrs
-            self.channels[name] = ChannelSpec(
-                name=name,
-                physical_name=_str_attr(ca, "physical_name", name),
-                units=_str_attr(ca, "units"),
-                scale=float(ca.get("scale", 1.0)),
-                offset=float(ca.get("offset", 0.0)),
-                raw_dtype=ds.dtype.name,
-                sensor=_str_attr(ca, "sensor"),
-                calibration=dict(_load_json_attr(ca, "calibration", {}) or {}),
-            )
-            self._ds[name] = ds
+            self.channels[name] = schema.channel(name, grp[name])
+            self._ds[name] = grp[name]
+        closed = self._stored_status != "recording"
+        schema.lengths(self._ds, a, closed)
+        n = self.n_samples
         self._ev = dict(f["events"].items()) if "events" in f else {}
+        schema.events(self._ev, n, closed)
         self._gaps_ds = f["gaps"] if "gaps" in f else None
-        self.gap_reasons = list(_load_json_attr(self._gaps_ds.attrs, "reasons", [])) if self._gaps_ds is not None \
-            else []
+        schema.gaps(self._gaps_ds, n, closed)
+        self.gap_reasons = schema.json_attr(self._gaps_ds.attrs, "reasons", "/gaps", list, []) \
+            if self._gaps_ds is not None else []
         self._truth_cache: dict | None = None
 
     # -- status ---------------------------------------------------------------------------

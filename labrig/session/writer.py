@@ -116,6 +116,7 @@ class SessionWriter:
         self._limits = [(np.iinfo(d).min, np.iinfo(d).max) for d in self._dtypes]
         self._n = 0  # logical samples (incl. not yet written to HDF5)
         self._pending_events: dict[str, list[np.ndarray]] = {}
+        self._last_event: dict[str, int] = {}  # per event series: the last index added
         self._gap_reasons: list = []
         self._gaps_last: list[int] | None = None  # last gap row [first, count] (for merging)
         self._extra_attrs: dict = {}
@@ -465,6 +466,11 @@ class SessionWriter:
                 raise SessionError(f"unknown event series {name!r}; declare it in event_names={self.event_names}")
             if idx.size == 0:
                 return
+            last = self._last_event.get(name, 0)
+            if idx[0] < last or (np.diff(idx) < 0).any() or idx[-1] >= self._n:
+                raise SessionError(f"events {name} must be recorded sample indices in increasing order "
+                                   f"(>= {last}, < {self._n}), got {idx.min()}..{idx.max()}")
+            self._last_event[name] = int(idx[-1])
             enc = name.encode()
             self._journal(b"EVNT", struct.pack("<H", len(enc)) + enc + idx.tobytes())
             # HDF5 gets the events with the next batch of samples (journal first, as for samples)
