@@ -1,0 +1,129 @@
+"""Tampered session files (real h5py edits of a real recording): every attribute and table the reader uses
+is checked on open, and info, export and the analysis refuse the file with one line naming the problem,
+exit 2, never a traceback (issue 9 #10, session part)."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from labrig.cli import app
+from labrig.errors import SessionFormatError
+from labrig.session import open_session
+
+
+@pytest.fixture(scope="module")
+def recording(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("tamper") / "good.h5"
+    proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--duration", "2",
+                           "--output", str(out), "--no-progress"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    with open_session(out) as s:
+        assert s.status == "complete" and s.n_samples > 0 and len(s.events()) > 2
+    return out
+
+
+def _regaps(f: h5py.File, data: np.ndarray) -> None:
+    del f["gaps"]
+    f.create_dataset("gaps", data=data)
+
+
+def _reevents(f: h5py.File, data: np.ndarray) -> None:
+    del f["events/crank_index"]
+    f["events"].create_dataset("crank_index", data=data)
+
+
+def _shorten(f: h5py.File, names: list[str] | None, n: int) -> None:
+    for name in names or list(f["channels"]):
+        f["channels"][name].resize((n,))
+
+
+TAMPERS = {
+    "1-D gaps": (lambda f: _regaps(f, np.arange(4, dtype=np.int64)), "/gaps must be (k, 2)"),
+    "gaps of 3 columns": (lambda f: _regaps(f, np.zeros((2, 3), np.int64)), "/gaps must be (k, 2)"),
+    "gap past the end": (lambda f: _regaps(f, np.array([[10, 10**9]], np.int64)), "/gaps reaches sample"),
+    "sample_period_ns 0": (lambda f: f.attrs.__setitem__("sample_period_ns", np.int64(0)), "sample_period_ns"),
+    "sample_period_ns negative": (lambda f: f.attrs.__setitem__("sample_period_ns", np.int64(-244000)),
+                                  "sample_period_ns"),
+    "sample_period_ns not an integer": (lambda f: f.attrs.__setitem__("sample_period_ns", 244000.5),
+                                        "sample_period_ns must be a positive integer"),
+    "speed_rpm fast (flat)": (lambda f: f.attrs.__setitem__("speed_rpm", "fast"), "speed_rpm"),
+    "speed_rpm fast (JSON)": (lambda f: (f.attrs.__setitem__("conditions", json.dumps({"speed_rpm": "fast"})),
+                                         f.attrs.__delitem__("speed_rpm")), "speed must be a crank speed"),
+    "clearance out of range": (lambda f: (f.attrs.__setitem__("conditions", json.dumps({"clearance_mm": 7.0})),
+                                          f.attrs.__delitem__("clearance_mm")), "clearance must be"),
+    "conditions not JSON": (lambda f: f.attrs.__setitem__("conditions", "{speed: 277"), "'conditions' is not valid JSON"),
+    "zero-length channels": (lambda f: _shorten(f, None, 0), "channels hold 0 samples but n_samples says"),
+    "unequal channels": (lambda f: _shorten(f, ["accel"], 100), "channels of unequal length"),
+    "bad /devices JSON": (lambda f: f["devices"].attrs.__setitem__("stream0", "{not json"),
+                          "/devices attribute 'stream0' is not valid JSON"),
+    "/devices not an object": (lambda f: f["devices"].attrs.__setitem__("stream0", "[1, 2]"),
+                               "/devices attribute 'stream0' must be a JSON object"),
+    "events not monotonic": (lambda f: _reevents(f, f["events/crank_index"][()][::-1].copy()),
+                             "/events/crank_index is not in increasing order"),
+    "events out of range": (lambda f: _reevents(f, np.append(f["events/crank_index"][()], 10**9)),
+                            "/events/crank_index holds sample indices outside"),
+    "missing scale": (lambda f: f["channels/accel"].attrs.__delitem__("scale"), "has no attribute 'scale'"),
+    "missing units": (lambda f: f["channels/tach"].attrs.__delitem__("units"), "has no attribute 'units'"),
+    "scale nan": (lambda f: f["channels/accel"].attrs.__setitem__("scale", np.nan), "'scale' must be a finite"),
+    "float channel": (lambda f: (f["channels"].__delitem__("digital"),
+                                 f["channels"].create_dataset("digital", data=np.zeros(f.attrs["n_samples"]))),
+                      "must hold integer raw counts"),
+    "unknown status": (lambda f: f.attrs.__setitem__("status", "done"), "status must be one of"),
+}
+
+
+@pytest.fixture(params=sorted(TAMPERS))
+def tampered(request, recording, tmp_path) -> tuple[Path, str]:
+    edit, expected = TAMPERS[request.param]
+    path = tmp_path / "tampered.h5"
+    shutil.copy(recording, path)
+    with h5py.File(path, "r+") as f:
+        edit(f)
+    return path, expected
+
+
+def test_a_tampered_session_is_one_session_format_error(tampered):
+    path, expected = tampered
+    with pytest.raises(SessionFormatError) as ei:
+        open_session(path)
+    msg = str(ei.value)
+    assert "\n" not in msg and str(path) in msg and expected in msg, msg
+
+
+@pytest.mark.parametrize("command", [["info"], ["info", "--json"], ["export", "--csv", "{tmp}/out.csv"],
+                                     ["analyze", "impacts", "--json"], ["analyze", "strain"], ["report"]])
+def test_every_command_refuses_a_tampered_session_in_one_line(tampered, command, tmp_path):
+    path, expected = tampered
+    args = [a.replace("{tmp}", str(tmp_path)) for a in command]
+    args = args[:1] + ([args[1], str(path)] + args[2:] if args[0] == "analyze" else [str(path)] + args[1:])
+    if args[0] == "report":
+        args += ["-o", str(tmp_path / "report.html")]
+    result = CliRunner().invoke(app, args)
+    err = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert result.exit_code == 2, (result.exit_code, result.stderr, result.stdout)
+    assert len(err) == 1 and err[0].startswith("labrig: error:") and expected in err[0], err
+    assert "Traceback" not in result.output and "internal error" not in result.output
+    assert not (tmp_path / "out.csv").exists()
+
+
+def test_a_session_with_unknown_conditions_still_opens(recording, tmp_path):
+    """A recording from a real port may not know its conditions: missing or null is accepted."""
+    path = tmp_path / "unknown.h5"
+    shutil.copy(recording, path)
+    with h5py.File(path, "r+") as f:
+        f.attrs["conditions"] = json.dumps({"speed_rpm": None, "coupler": None})
+        for key in ("speed_rpm", "clearance_mm", "coupler"):
+            del f.attrs[key]
+    with open_session(path) as s:
+        assert s.conditions["speed_rpm"] is None and "clearance_mm" not in s.conditions
+        assert s.n_samples > 0
+    result = CliRunner().invoke(app, ["info", str(path)])
+    assert result.exit_code == 0, result.output
