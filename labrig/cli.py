@@ -253,7 +253,11 @@ def export(file: Path = typer.Argument(..., help="Session file."),
            channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable).")) -> None:
     """Export a session to CSV in physical units, one column per channel."""
     from labrig.export import export_csv
+    from labrig.session import recording_warning
 
+    warning = recording_warning(file)
+    if warning:
+        typer.echo(f"warning: {warning}", err=True)
     rows = export_csv(file, csv, channels=channel)
     typer.echo(f"{csv}: {rows} rows")
 

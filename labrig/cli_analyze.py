@@ -35,10 +35,22 @@ def _echo_json(data) -> None:
     typer.echo(dumps(data, indent=2, sort_keys=False))
 
 
+def _partial(file: str | Path) -> bool:
+    """Warn (one line on stderr) when ``file`` is still being recorded; True then (its data is partial)."""
+    from labrig.session import recording_warning
+
+    warning = recording_warning(file)
+    if warning:
+        typer.echo(f"warning: {warning}", err=True)
+    return warning is not None
+
+
 def _analyse(file: Path, chunk_samples: int):
+    """(analysis, partial): the analysis of ``file`` and whether the session was still being recorded."""
     from labrig.analysis.pipeline import analyse_session
 
-    return analyse_session(file, chunk_samples=chunk_samples)
+    partial = _partial(file)
+    return analyse_session(file, chunk_samples=chunk_samples), partial
 
 
 @analyze_app.command("impacts")
@@ -46,7 +58,7 @@ def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optiona
                     chunk_samples: int = ChunkOpt) -> None:
     """Detect impacts; score them against the truth of simulated sessions; compare with the impact rule."""
     _check_plot(plot)
-    a = _analyse(file, chunk_samples)
+    a, partial = _analyse(file, chunk_samples)
     d = a.as_dict()
     if plot is not None:
         from labrig.analysis.pipeline import plot_impacts
@@ -56,7 +68,7 @@ def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optiona
         keys = ("path", "conditions", "impacts", "impacts_per_revolution", "impact_summary",
                 "per_revolution_impact_counts", "predicted_impact_angles_deg", "model_impact_angles_deg",
                 "predictions", "score", "crank", "quality")
-        _echo_json({k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)})
+        _echo_json({**{k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)}, "partial": partial})
         return
     s = a.impact_summary
     typer.echo(f"{file}: {s['n_impacts']} impacts in {s['n_revolutions']} revolutions "
@@ -82,7 +94,7 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
     from labrig.errors import AnalysisError
 
     _check_plot(plot)
-    a = _analyse(file, chunk_samples)
+    a, partial = _analyse(file, chunk_samples)
     st = a.strain
     if not st.get("source"):
         raise AnalysisError(f"{file}: no strain channel (strain_bridge in V or strain in microstrain)")
@@ -93,7 +105,8 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
     d = a.as_dict()
     if as_json:
         out = {"path": d["path"], "conditions": d["conditions"], **d["strain"],
-               "per_revolution": {k: v for k, v in st["per_revolution"].to_dict(orient="list").items()}}
+               "per_revolution": {k: v for k, v in st["per_revolution"].to_dict(orient="list").items()},
+               "partial": partial}
 
         _echo_json((out))
         return
@@ -115,7 +128,7 @@ def overlay_command(file: Path = FileArg,
     from labrig.analysis.overlay import plot_overlay
 
     _check_plot(plot)
-    a = _analyse(file, chunk_samples)
+    a, partial = _analyse(file, chunk_samples)
     plot_overlay(a, path=plot)
     typer.echo(f"{plot}")
 
@@ -133,6 +146,7 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
     _check_plot(plot)
     analyses = analyse_campaign([str(f) for f in files])
     df = campaign_table(analyses)
+    partial = [p for p in df["path"] if _partial(p)] if "path" in df else []
     if csv is not None:
         csv.parent.mkdir(parents=True, exist_ok=True)
         df.to_csv(csv, index=False)
@@ -145,7 +159,8 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
                 written.append(target)
     if as_json:
 
-        _echo_json(({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written]}))
+        _echo_json(({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written],
+                     "partial": partial}))
         return
     typer.echo(df.drop(columns=["path"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
     for p in written:

@@ -127,3 +127,45 @@ def test_a_session_with_unknown_conditions_still_opens(recording, tmp_path):
         assert s.n_samples > 0
     result = CliRunner().invoke(app, ["info", str(path)])
     assert result.exit_code == 0, result.output
+
+
+# ------------------------------------------------------------------ a session still being recorded (issue 9 #11)
+
+
+def test_export_and_analyze_on_a_live_session_say_the_data_is_partial(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "live.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "60", "-o", str(out),
+                             "--no-progress"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    runner = CliRunner()
+    try:
+        deadline = time.monotonic() + 60
+        n = 0
+        while n < 2.5 * 4098:  # a few revolutions flushed
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.3)
+            try:
+                with open_session(out) as s:
+                    n = s.n_samples
+            except SessionFormatError:
+                pass
+        live = {"export": runner.invoke(app, ["export", str(out), "--csv", str(tmp_path / "live.csv")]),
+                "impacts": runner.invoke(app, ["analyze", "impacts", str(out), "--json"]),
+                "strain": runner.invoke(app, ["analyze", "strain", str(out), "--json"]),
+                "compare": runner.invoke(app, ["analyze", "compare", str(out), "--json"])}
+        assert proc.poll() is None  # still recording throughout
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    for name, result in live.items():
+        assert result.exit_code == 0, (name, result.output)
+        warnings = [ln for ln in result.stderr.splitlines() if ln.startswith("warning:")]
+        assert len(warnings) == 1 and str(out) in warnings[0] and "still being recorded" in warnings[0] \
+            and "partial" in warnings[0], (name, result.stderr)
+    assert json.loads(live["impacts"].stdout)["partial"] is True
+    assert json.loads(live["strain"].stdout)["partial"] is True
+    assert json.loads(live["compare"].stdout)["partial"] == [str(out)]
+    done = runner.invoke(app, ["analyze", "impacts", str(out), "--json"])  # closed now: no warning, not partial
+    assert done.exit_code == 0 and "warning:" not in done.stderr and json.loads(done.stdout)["partial"] is False

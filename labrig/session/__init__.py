@@ -49,7 +49,7 @@ from .format import (
     journal_path,
     lock_path,
 )
-from .reader import SessionReader, open_session
+from .reader import SessionReader, open_session, recording_warning
 from .recover import recalibrate, recover
 from .writer import SessionWriter
 
@@ -63,6 +63,7 @@ __all__ = [
     "SessionWriter",
     "SessionReader",
     "open_session",
+    "recording_warning",
     "recover",
     "recalibrate",
     "journal_path",

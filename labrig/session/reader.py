@@ -371,3 +371,15 @@ class SessionReader:
 def open_session(path: str | os.PathLike) -> SessionReader:
     """Open a session for reading (see :class:`SessionReader`)."""
     return SessionReader(path)
+
+
+def recording_warning(path: str | os.PathLike) -> str | None:
+    """One line saying that session ``path`` is still being recorded, so that what is read from it now is
+    partial; None for a session that is not being recorded. (Raises SessionFormatError like
+    :func:`open_session` for a file that is not a readable session.)"""
+    with SessionReader(path) as s:
+        if s.status != "recording":
+            return None
+        return (f"{s.path} is still being recorded: this covers only the {s.n_samples} samples "
+                f"({s.duration_s:.1f} s) written so far (partial data)")
+
