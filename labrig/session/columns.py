@@ -8,6 +8,8 @@ import numpy as np
 
 from labrig.errors import SessionError
 
+from .format import ChannelSpec
+
 
 class _ChannelColumns:
     """Equal-length, chunked, unfiltered 1-D datasets (one per channel), written by whole chunks.
@@ -100,3 +102,37 @@ class _ChannelColumns:
         if self.n > self._tail_start:
             self._write_tail()
         self._grow(self.n)
+
+
+def _check_block(raw: np.ndarray, channels: Sequence[ChannelSpec]) -> np.ndarray:
+    """A block of raw counts as an (n, n_channels) integer array; SessionError for any other shape or type."""
+    raw = np.asarray(raw)
+    if raw.ndim == 1 and len(channels) == 1:
+        raw = raw[:, None]
+    if raw.ndim != 2 or raw.shape[1] != len(channels):
+        raise SessionError(f"block must have shape (n, {len(channels)}) in channel order, got {raw.shape}")
+    if raw.dtype.kind not in "iub":
+        raise SessionError(f"raw counts must be integers, got dtype {raw.dtype}")
+    return raw
+
+
+def _block_columns(raw: np.ndarray, channels: Sequence[ChannelSpec], dtypes: Sequence[np.dtype]):
+    """The columns of an (n, n_channels) block in the channels' raw dtypes: one (n_channels, n) array when
+    all channels share a dtype (the journal's layout and the HDF5 columns in one), else a list of 1-D
+    arrays. SessionError for counts outside a channel's dtype."""
+    if all(d == dtypes[0] for d in dtypes):
+        common = dtypes[0]
+        if raw.dtype != common:
+            lo, hi = np.iinfo(common).min, np.iinfo(common).max
+            if not np.can_cast(raw.dtype, common) and (raw.min() < lo or raw.max() > hi):
+                raise SessionError(f"raw counts outside the range of {common} ({lo}..{hi})")
+            raw = raw.astype(common)
+        return np.ascontiguousarray(raw.T)
+    columns = []
+    for i, (c, dt) in enumerate(zip(channels, dtypes)):
+        col = raw[:, i]
+        if col.min() < np.iinfo(dt).min or col.max() > np.iinfo(dt).max:
+            raise SessionError(f"channel {c.name}: raw counts outside {dt} range")
+        columns.append(col.astype(dt))
+    return columns
+

@@ -56,6 +56,15 @@ def _disk_full(path: Path, what: str) -> DiskFullError:
     )
 
 
+def _free_bytes(path: Path) -> int | None:
+    """Bytes free for unprivileged writes on the file system of ``path`` (None if unknown)."""
+    try:
+        st = os.statvfs(path.parent if str(path.parent) else ".")
+    except OSError:
+        return None
+    return st.f_bavail * st.f_frsize
+
+
 def _fsync_path(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:

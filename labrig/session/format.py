@@ -112,6 +112,19 @@ def _session_meta(writer: Any, *, chunk_samples: int, rig: dict | None, conditio
     }
 
 
+def _add_gap_row(rows: list[list[int]], reasons: list[str], first: int, count: int, reason: str) -> int:
+    """Add a gap to the gap table ``rows`` / ``reasons`` (merged into the last row when adjacent, the
+    reasons joined with "; "); returns the index of the row that holds it."""
+    if rows and rows[-1][0] + rows[-1][1] == first:
+        rows[-1][1] += count
+        if reasons[-1] != reason:
+            reasons[-1] = f"{reasons[-1]}; {reason}"
+    else:
+        rows.append([first, count])
+        reasons.append(reason)
+    return len(rows) - 1
+
+
 def _utc_now_iso() -> str:
     return datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ")
 

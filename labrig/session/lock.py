@@ -14,7 +14,7 @@ from pathlib import Path
 from labrig.errors import SessionError
 
 from .files import _disk_full, _is_enospc, _one_line
-from .format import _dumps, lock_path
+from .format import _dumps, journal_path, lock_path
 
 #: A lock that cannot be parsed yet is counted as alive for this long (s): its writer may be between
 #: creating it and writing its content.
@@ -67,6 +67,21 @@ def _writer_alive(path: Path) -> bool:
     if ticks is not None and info.get("start_ticks") is not None and ticks != info["start_ticks"]:
         return False  # PID reused by another process
     return True
+
+
+def _check_free(path: Path) -> None:
+    """SessionError unless a new session may be written at ``path``: no live writer, no file, no journal."""
+    if _writer_alive(path):
+        raise SessionError(f"{path} is being recorded by another process ({lock_path(path)})")
+    if path.exists():
+        raise SessionError(f"{path} already exists: choose a new session file name")
+    if journal_path(path).exists():
+        raise _journal_exists(path)
+
+
+def _journal_exists(path: Path) -> SessionError:
+    return SessionError(f"{journal_path(path)} exists (an unrecovered session?): run `labrig recover {path}` "
+                        "or move it away")
 
 
 def _take_lock(path: Path, started_utc: str) -> Path:

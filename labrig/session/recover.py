@@ -17,6 +17,7 @@ from .columns import _ChannelColumns
 from .files import _fsync_dir, _fsync_path, _is_enospc, _one_line, _open_retry
 from .format import (
     _LIBVER,
+    _add_gap_row,
     _create_layout,
     _dumps,
     _finalize,
@@ -66,13 +67,7 @@ class _Replay:
     def _gap(self, first: int, count: int, reason: str) -> None:
         if count <= 0:
             return
-        if self.gaps and self.gaps[-1][0] + self.gaps[-1][1] == first:
-            self.gaps[-1][1] += count
-            if self.reasons[-1] != reason:
-                self.reasons[-1] = f"{self.reasons[-1]}; {reason}"
-        else:
-            self.gaps.append([first, count])
-            self.reasons.append(reason)
+        _add_gap_row(self.gaps, self.reasons, first, count, reason)
         self.columns.skip(first + count - self.columns.n)
 
     def _missing_before(self, first: int) -> None:

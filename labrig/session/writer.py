@@ -15,10 +15,11 @@ import numpy as np
 from labrig.errors import DiskFullError, SessionError
 from labrig.rig import SAMPLE_PERIOD_NS
 
-from .columns import _ChannelColumns
+from .columns import _block_columns, _ChannelColumns, _check_block
 from .files import (
     _disk_full,
     _fsync_dir,
+    _free_bytes,
     _fsync_path,
     _in_thread,
     _is_enospc,
@@ -29,6 +30,7 @@ from .files import (
 from .format import (
     _LIBVER,
     STATUSES,
+    _add_gap_row,
     ChannelSpec,
     _check_layout,
     _create_layout,
@@ -39,7 +41,7 @@ from .format import (
     lock_path,
 )
 from .journal import _BLOCK_HEAD, _GAP_HEAD, Journal, _pack_truth
-from .lock import _take_lock, _writer_alive
+from .lock import _check_free, _journal_exists, _take_lock
 from .sync import _FlushTimer, _FsyncRounds
 
 
@@ -105,20 +107,18 @@ class SessionWriter:
         self._meta = _session_meta(self, chunk_samples=chunk_samples, rig=rig, conditions=conditions,
                                    operator=operator, notes=notes, transport_urls=transport_urls,
                                    simulated=simulated)
-        self._check_free_name()
+        _check_free(self.path)
         self._create_files(journal)
         self._timer = _FlushTimer(self, SessionWriter._tick, max(0.02, self.flush_interval_s / 2))
 
     def _init_state(self, devices: dict | None) -> None:
         """The writer's bookkeeping before any file exists."""
         self._lock = threading.RLock()
-        self._common_dtype = self._dtypes[0] if all(d == self._dtypes[0] for d in self._dtypes) else None
-        self._limits = [(np.iinfo(d).min, np.iinfo(d).max) for d in self._dtypes]
         self._n = 0  # logical samples (incl. not yet written to HDF5)
         self._pending_events: dict[str, list[np.ndarray]] = {}
         self._last_event: dict[str, int] = {}  # per event series: the last index added
         self._gap_reasons: list = []
-        self._gaps_last: list[int] | None = None  # last gap row [first, count] (for merging)
+        self._gap_rows: list[list[int]] = []  # the gap table as written to /gaps
         self._extra_attrs: dict = {}
         self._devices: dict = dict(devices or {})
         self._truth: dict | None = None
@@ -137,17 +137,6 @@ class SessionWriter:
         self.final_status: str | None = None
         #: Samples in the closed file (None until closed); less than :attr:`n_samples` when HDF5 lost some.
         self.samples_in_file: int | None = None
-
-    def _check_free_name(self) -> None:
-        if _writer_alive(self.path):
-            raise SessionError(f"{self.path} is being recorded by another process ({lock_path(self.path)})")
-        if self.path.exists():
-            raise SessionError(f"{self.path} already exists: choose a new session file name")
-        if journal_path(self.path).exists():
-            raise SessionError(
-                f"{journal_path(self.path)} exists (an unrecovered session?): run `labrig recover {self.path}` "
-                "or move it away"
-            )
 
     def _create_files(self, journal: bool) -> None:
         """Lock (exclusively: one writer per path), journal with its header, then the SWMR file; the
@@ -172,8 +161,7 @@ class SessionWriter:
         try:
             self.journal = Journal(journal_path(self.path))
         except FileExistsError:
-            raise SessionError(f"{journal_path(self.path)} exists (an unrecovered session?): "
-                               f"run `labrig recover {self.path}` or move it away") from None
+            raise _journal_exists(self.path) from None
         self._made.append(self.journal.path)
         self.journal.write(b"HEAD", _dumps(self._meta).encode())
         self.journal.sync()
@@ -265,11 +253,7 @@ class SessionWriter:
     def _free_bytes(self) -> int | None:
         """Bytes free on the session's file system (None if unknown); restarts the count between checks."""
         self._bytes_since_check = 0
-        try:
-            st = os.statvfs(self.path.parent if str(self.path.parent) else ".")
-        except OSError:
-            return None
-        return st.f_bavail * st.f_frsize
+        return _free_bytes(self.path)
 
     def _reserve_reached(self, free: int) -> DiskFullError:
         self._broken = DiskFullError(
@@ -354,15 +338,7 @@ class SessionWriter:
         raw : ndarray, shape (n, n_channels)
             Integer raw counts in channel order.
         """
-        raw = np.asarray(raw)
-        if raw.ndim == 1 and len(self.channels) == 1:
-            raw = raw[:, None]
-        if raw.ndim != 2 or raw.shape[1] != len(self.channels):
-            raise SessionError(
-                f"block must have shape (n, {len(self.channels)}) in channel order, got {raw.shape}"
-            )
-        if raw.dtype.kind not in "iub":
-            raise SessionError(f"raw counts must be integers, got dtype {raw.dtype}")
+        raw = _check_block(raw, self.channels)
         first_sample = int(first_sample)
         with self._lock:
             self._check_open()
@@ -373,20 +349,7 @@ class SessionWriter:
             n = raw.shape[0]
             if n == 0:
                 return
-            if self._common_dtype is not None:
-                if raw.dtype != self._common_dtype:
-                    lo, hi = self._limits[0]
-                    if not np.can_cast(raw.dtype, self._common_dtype) and (raw.min() < lo or raw.max() > hi):
-                        raise SessionError(f"raw counts outside the range of {self._common_dtype} ({lo}..{hi})")
-                    raw = raw.astype(self._common_dtype)
-                columns = np.ascontiguousarray(raw.T)  # (n_channels, n): journal layout and HDF5 columns
-            else:
-                columns = []
-                for i, (dt, (lo, hi)) in enumerate(zip(self._dtypes, self._limits)):
-                    col = raw[:, i]
-                    if col.min() < lo or col.max() > hi:
-                        raise SessionError(f"channel {self.channels[i].name}: raw counts outside {dt} range")
-                    columns.append(col.astype(dt))
+            columns = _block_columns(raw, self.channels, self._dtypes)
             self._record(first_sample, n, columns)
 
     def _record(self, first_sample: int, n: int, columns: Sequence[np.ndarray]) -> None:
@@ -420,17 +383,8 @@ class SessionWriter:
         self._journal(b"GAP_", _GAP_HEAD.pack(first, count) + reason.encode())
         self._n = first + count
         self._h5_call(lambda: self._columns.skip(self._n - self._columns.n), "gap fill")
-        last = self._gaps_last
-        if last is not None and last[0] + last[1] == first:
-            last[1] += count
-            row = self._gaps_ds.shape[0] - 1
-            self._gap_reasons[-1] = self._gap_reasons[-1] if self._gap_reasons[-1] == reason else \
-                f"{self._gap_reasons[-1]}; {reason}"
-        else:
-            last = [first, count]
-            self._gaps_last = last
-            row = self._gaps_ds.shape[0]
-            self._gap_reasons.append(reason)
+        row = _add_gap_row(self._gap_rows, self._gap_reasons, first, count, reason)
+        last = list(self._gap_rows[row])
 
         def do() -> None:
             if row >= self._gaps_ds.shape[0]:
