@@ -14,6 +14,7 @@ import numpy as np
 
 from labrig._json import dumps
 from labrig.errors import SessionError
+from labrig.rig import Conditions
 
 FORMAT_NAME = "labrig-session"
 FORMAT_VERSION = 1
@@ -80,8 +81,8 @@ def _check_layout(channels: tuple[ChannelSpec, ...], sample_period_ns: int, chun
     return dtypes
 
 
-def _session_meta(writer: Any, *, chunk_samples: int, rig: dict | None, conditions: dict | None, operator: str,
-                  notes: str, transport_urls: Sequence[str], simulated: bool) -> dict:
+def _session_meta(writer: Any, *, chunk_samples: int, rig: dict | None, conditions: Conditions | dict | None,
+                  operator: str, notes: str, transport_urls: Sequence[str], simulated: bool) -> dict:
     """The journal's HEAD record of a new session: its root attributes and layout."""
     import labrig
 
@@ -99,7 +100,7 @@ def _session_meta(writer: Any, *, chunk_samples: int, rig: dict | None, conditio
         "transport_urls": list(transport_urls),
         "simulated": bool(simulated),
         "rig": dict(rig or {}),
-        "conditions": dict(conditions or {}),
+        "conditions": conditions.as_dict() if isinstance(conditions, Conditions) else dict(conditions or {}),
     }
     return {
         "format": FORMAT_NAME,
