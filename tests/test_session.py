@@ -970,7 +970,7 @@ def test_no_free_space_at_all_is_one_disk_full_line_and_leaves_no_file(tiny_fs):
     path = tiny_fs / "none.h5"
     with pytest.raises(DiskFullError) as ei:
         SessionWriter(path, rig_channels())
-    assert "disk full" in str(ei.value) and "\n" not in str(ei.value)
+    assert "disk full" in str(ei.value) and "\n" not in str(ei.value) and "recover" not in str(ei.value)
     assert sorted(p.name for p in tiny_fs.iterdir()) == ["ballast.bin"]
     proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "1", "--output",
                            str(path), "--no-progress"], capture_output=True, text=True, timeout=120)

@@ -65,6 +65,11 @@ def _free_bytes(path: Path) -> int | None:
     return st.f_bavail * st.f_frsize
 
 
+def _no_room(path: Path) -> DiskFullError:
+    """Disk full before anything was recorded (the lock, the journal's header, the empty file)."""
+    return DiskFullError(f"disk full: no room to create session {path}; free space, then start the recording again")
+
+
 def _fsync_path(path: Path) -> None:
     fd = os.open(path, os.O_RDONLY)
     try:

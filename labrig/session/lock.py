@@ -13,7 +13,7 @@ from pathlib import Path
 
 from labrig.errors import SessionError
 
-from .files import _disk_full, _is_enospc, _one_line
+from .files import _is_enospc, _no_room, _one_line
 from .format import _dumps, journal_path, lock_path
 
 #: A lock that cannot be parsed yet is counted as alive for this long (s): its writer may be between
@@ -107,7 +107,7 @@ def _take_lock(path: Path, started_utc: str) -> Path:
                            f"run `labrig recover {path}` if the session exists, else delete the lock") from None
     except OSError as exc:
         if _is_enospc(exc):
-            raise _disk_full(path, "the lock") from exc
+            raise _no_room(path) from exc
         raise SessionError(f"cannot create {lp}: {_one_line(exc)}") from exc
     try:
         view = memoryview(content)
@@ -117,7 +117,7 @@ def _take_lock(path: Path, started_utc: str) -> Path:
         os.close(fd)
         lp.unlink(missing_ok=True)  # ours: O_EXCL made it
         if _is_enospc(exc):
-            raise _disk_full(path, "the lock") from exc
+            raise _no_room(path) from exc
         raise SessionError(f"cannot write {lp}: {_one_line(exc)}") from exc
     os.close(fd)
     return lp

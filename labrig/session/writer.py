@@ -23,6 +23,7 @@ from .files import (
     _fsync_path,
     _in_thread,
     _is_enospc,
+    _no_room,
     _one_line,
     _open_retry,
     _tolerant,
@@ -152,7 +153,7 @@ class SessionWriter:
         except (OSError, RuntimeError) as exc:
             self._abort_open()
             if _is_enospc(exc):
-                raise _disk_full(self.path, "the header") from exc
+                raise _no_room(self.path) from exc
             raise SessionError(f"cannot create session {self.path}: {_one_line(exc)}") from exc
         except BaseException:
             self._abort_open()
