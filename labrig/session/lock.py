@@ -71,11 +71,12 @@ def _writer_alive(path: Path) -> bool:
 
 def _check_free(path: Path) -> None:
     """SessionError unless a new session may be written at ``path``: no live writer, no file, no journal."""
+    file, journal = path.exists(), journal_path(path).exists()  # first: a writer makes its lock before them
     if _writer_alive(path):
         raise SessionError(f"{path} is being recorded by another process ({lock_path(path)})")
-    if path.exists():
+    if file:
         raise SessionError(f"{path} already exists: choose a new session file name")
-    if journal_path(path).exists():
+    if journal:
         raise _journal_exists(path)
 
 
