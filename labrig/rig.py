@@ -90,6 +90,64 @@ def coupler_thickness_m(coupler: str) -> float:
     return float(coupler.split("-")[1].removesuffix("mm")) * 1e-3
 
 
+#: Bending modes of the flexible bars, chosen by the convergence check
+#: labrig.analysis.model.response.mode_convergence (every peak within 3 % of the 8-mode value) (docs/model.md, "Number of modes"; re-run by
+#: tests/test_flexible.py). The rigid reference bar has none.
+COUPLER_BENDING_MODES: dict[str, int] = {"aluminium-4mm": 3, "aluminium-3mm": 3, "steel-2mm": 3, "steel-1.5mm": 3}
+#: End fittings (bearing housing at A, journal at B, bolts): the thesis gives only each coupler's total mass.
+#: Default: the listed mass minus the plain bar (85-90 g for the four flexible bars, ~0 for steel-5mm, whose
+#: Table 1 mass is the plain bar's), half lumped at each pin — the same hardware at both ends. Their own
+#: inertia about the pins is left out: a 45 g hub of 10 mm radius has ~2e-6 kg·m², < 0.1 % of I3.
+COUPLER_FITTINGS_SPLIT_AT_A: float = 0.5
+
+# ----------------------------------------------------------------------------- what the thesis leaves open
+# Each fact below moves the model's answer; the thesis does not state it. Default and reason beside it;
+# docs/model.md ("Rig facts the thesis leaves open") lists what each does to the peaks.
+# Defaults: the thesis' own model (§3.2: no gravity, crank angle increasing counter-clockwise). The set
+# identified against all the thesis' acceleration points (docs/model.md §D9) is IDENTIFIED_RIG below.
+#: Gravity in the mechanism plane (m/s²). Default 0: the thesis' own model applies "only inertia forces and
+#: the input torque" (§3.2) and does not say whether the mechanism plane is vertical.
+GRAVITY_M_S2: float = 0.0
+#: Direction of gravity in the mechanism plane when it is on (rad from the ground line O->C, ccw, in the
+#: frame where the crank angle is measured): -π/2 = perpendicular to OC, the rig standing with its ground link
+#: horizontal below the links (as drawn, Fig. 12).
+GRAVITY_ANGLE_RAD: float = -math.pi / 2
+#: Crank direction of rotation: +1 counter-clockwise (the thesis' angle convention: Figs 5-9 plot the
+#: kinematics for an increasing crank angle), -1 clockwise.
+CRANK_DIRECTION: int = 1
+#: The link that carries the journal at joint B: "coupler" (the bars are the exchangeable parts; the thesis'
+#: Fig. 3 shows the journal centre relative to the sleeve without naming the links) or "follower".
+JOURNAL_ON: str = "coupler"
+#: Accelerometer and mount added to the follower at the sensor (kg). Default 0: Table 1's m4 = 0.106 kg is
+#: taken as the follower as run (the thesis names no sensor model or mass).
+ACCEL_MASS_KG: float = 0.0
+#: Tilt of the accelerometer axis from the follower normal toward C (rad). Default 0: mounted flat on the
+#: follower, measuring perpendicular to it (thesis §5.1: "attached to the follower link near the joint").
+ACCEL_TILT_RAD: float = 0.0
+#: The DAQ's anti-alias bandwidth (Hz). Default 0.4 x the sample rate (1639 Hz): the usual cut-off of a
+#: sampling card; the thesis gives the sample period (0.244 ms) only.
+DAQ_BANDWIDTH_HZ: float = 0.4 * SAMPLE_RATE_HZ
+#: Contact law of joint B as calibrated before the identification (one point: steel-5mm, 277 rpm, 1 mm, with the
+#: coupler then modelled flexible): Coulomb friction and restitution of the Flores law.
+CONTACT_FRICTION: float = 0.33
+CONTACT_RESTITUTION: float = 0.5
+
+#: The rig as identified (docs/model.md §D9, labrig.analysis.model.identify): one parameter set fitted to all
+#: 14 acceleration points of the thesis at once (objective: mean squared log ratio, 0.009; every point within
+#: -11 % / +22 %, the thesis' ordering kept). What it says about the open facts:
+#: * gravity acts in the mechanism plane (the plane is vertical): without it no friction/restitution/bandwidth
+#:   brings every point within ±30 % (best worst-point ratio 1.40);
+#: * gravity at +π/2 from the ground line in the crank-angle frame (from the ground line toward the coupler
+#:   side), crank clockwise, journal on the coupler: the next combinations (journal on the follower; crank
+#:   counter-clockwise with the journal on the follower) fit 1.7-2.4x worse and touch 1.3 on their worst point;
+#:   gravity at -π/2 fits 6-13x worse and breaks the thesis' ordering;
+#: * friction 0.05 (a greased pin; dry steel 0.3-0.4 fits 2.6x worse), restitution 0.9 (0.7-0.95 within 1.5x:
+#:   weakly determined), DAQ bandwidth 900 Hz (800-1000 Hz within 1.3x).
+IDENTIFIED_RIG: dict[str, Any] = {
+    "gravity_m_s2": 9.81, "gravity_angle_rad": math.pi / 2, "direction": -1, "journal_on": "coupler",
+    "friction": 0.05, "restitution": 0.9, "bandwidth_hz": 900.0, "accel_mass_kg": 0.0,
+}
+
 # ----------------------------------------------------------------------------- drive
 #: Motor rpm / crank rpm (thesis §3.5).
 PULLEY_RATIO: float = 3.0

@@ -23,6 +23,8 @@ import numpy as np
 
 from labrig.errors import ModelError, UsageError
 
+from labrig.rig import rpm_to_rad_s  # noqa: F401 - re-exported for the model's users
+
 from .mechanism import Mechanism
 
 #: Relative tolerance on the assembly condition |L3 - L4| <= |AC| <= L3 + L4.
@@ -132,6 +134,13 @@ def _solve_rates(mech: Mechanism, theta3, theta4, R: np.ndarray) -> tuple[np.nda
 def kinematics(mech: Mechanism, theta2, omega2, alpha2=0.0) -> Kinematics:
     """Full rigid-body kinematics for crank angles ``theta2`` (rad), crank speed ``omega2`` (rad/s)
     and crank acceleration ``alpha2`` (rad/s²); omega2 and alpha2 may be scalars or arrays like theta2.
+
+    The follower angle of the thesis rig at two crank angles (277 rpm):
+
+    >>> from labrig.analysis.model.mechanism import default_mechanism
+    >>> kin = kinematics(default_mechanism(), np.radians([0.0, 90.0]), rpm_to_rad_s(277.0))
+    >>> np.round(np.degrees(kin.theta4), 2)
+    array([ 96.23, 103.63])
     """
     th2 = _as_angles(theta2)
     n = th2.size
@@ -237,13 +246,12 @@ def link_states_cm(mech: Mechanism, kin: Kinematics) -> dict[int, tuple[np.ndarr
             4: point_on_link(mech, kin, 4, mech.rg4)}
 
 
-def rpm_to_rad_s(speed_rpm: float) -> float:
-    """Crank speed conversion rpm -> rad/s."""
-    return float(speed_rpm) * 2.0 * np.pi / 60.0
-
-
 def crank_grid(step_deg: float = 0.4) -> np.ndarray:
-    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing."""
+    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing.
+
+    >>> np.degrees(crank_grid(90.0))
+    array([  0.,  90., 180., 270.])
+    """
     if not (step_deg > 0 and np.isfinite(step_deg)) or step_deg > 90:
         raise UsageError(f"step must be in (0, 90] deg, got {step_deg}")
     n = int(round(360.0 / step_deg))

@@ -35,22 +35,23 @@ import functools
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
 from labrig.errors import UsageError
-from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM, SAMPLE_PERIOD_S,
-                        Conditions)
+from labrig.rig import (ACCEL_MASS_KG, ACCEL_SENSOR_DISTANCE_M, ACCEL_TILT_RAD, CRANK_DIRECTION,
+                        DAQ_BANDWIDTH_HZ, IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM,
+                        SAMPLE_PERIOD_S, Conditions)
 
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
-from .mechanism import Mechanism, default_mechanism
+from .mechanism import COUPLERS, Mechanism, default_mechanism, mirrored, rig_mechanism, with_follower_mass
 
 DEFAULT_SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
-DEFAULT_N_MODES = 2
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
 #: at least this fraction of that curve's own peak |a| (docs/model.md §D5, "Impacts")
 VISIBLE_EXCESS_FRACTION = 1.0
@@ -84,8 +85,10 @@ class CycleResponse:
 def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
                        coupler: str | None = None,
                        mech: Mechanism | None = None, *, settle_revolutions: int = 3, n_grid: int = 3600,
-                       sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int = DEFAULT_N_MODES,
-                       law: ContactLaw | None = None) -> CycleResponse:
+                       sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int | None = None,
+                       law: ContactLaw | None = None, direction: int = CRANK_DIRECTION,
+                       journal_on: str = JOURNAL_ON, accel_mass_kg: float = ACCEL_MASS_KG,
+                       accel_tilt_rad: float = ACCEL_TILT_RAD) -> CycleResponse:
     """Steady-state response over one crank revolution.
 
     Parameters
@@ -95,13 +98,20 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
         ``clearance_mm`` and ``coupler`` (defaults: the nominal ones); the values are validated by
         :class:`~labrig.rig.Conditions` (ConfigError, exit 2). The coupler is ignored when ``mech`` is given
         with a coupler.
-    mech : mechanism (default ``default_mechanism(coupler)``)
+    mech : mechanism (default ``rig_mechanism(coupler)``: the thesis' mechanism with the rig's gravity)
     settle_revolutions : revolutions simulated before the returned one
     n_grid : grid points per revolution (>= 3600)
     sensor_distance_m : accelerometer distance from B toward C (m)
-    n_modes : coupler bending modes (0 = rigid coupler; strain then zero)
+    n_modes : coupler bending modes; None (default) -> the coupler's own (``Coupler.modes``: 0 for the rigid
+        steel-5mm, the converged number for the flexible bars); 0 = rigid coupler, strain then zero
     law : contact law (default :func:`~labrig.analysis.model.contact.rig_contact_law`, the calibrated rig law;
         ``ContactLaw()`` is the bare frictionless literature law)
+    direction : 1 = crank counter-clockwise (default), -1 = clockwise. Computed exactly as the mirror image
+        (:func:`~labrig.analysis.mechanism.mirrored`) turning counter-clockwise; the returned arrays are in the
+        clockwise rig's own frame and crank angle.
+    journal_on : ``"coupler"`` (default) or ``"follower"``: the link that carries the journal at B
+    accel_mass_kg : accelerometer + mount mass added to the follower at the sensor (kg; default 0)
+    accel_tilt_rad : sensor axis tilt from the follower normal n4 toward -e4 (toward C) (rad; default 0)
     """
     if isinstance(conditions, Conditions):
         if clearance_mm is not None or coupler is not None:
@@ -113,23 +123,68 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
             where="model", speed_rpm=conditions,
             clearance_mm=NOMINAL_CONDITIONS.clearance_mm if clearance_mm is None else clearance_mm,
             coupler=NOMINAL_CONDITIONS.coupler if coupler is None else coupler)
-    return _cached_cycle(conditions, mech, int(settle_revolutions),
-                         int(n_grid), float(sensor_distance_m), int(n_modes), law or rig_contact_law())
+    if direction not in (1, -1):
+        raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
+    if mech is None:
+        mech = rig_mechanism(conditions.coupler)
+    if not 0.0 < sensor_distance_m < mech.L4:
+        raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
+    mech = with_follower_mass(mech, float(accel_mass_kg), mech.L4 - sensor_distance_m)
+    if n_modes is None:
+        n_modes = mech.coupler.modes if mech.coupler is not None else 0
+    args = (conditions, mech if direction == 1 else mirrored(mech), int(settle_revolutions), int(n_grid),
+            float(sensor_distance_m), int(n_modes), law or rig_contact_law(), str(journal_on),
+            float(accel_tilt_rad) * direction)   # the mirror image's sensor tilts the other way
+    if direction == 1:
+        return _cached_cycle(*args)
+    return _clockwise(_cached_cycle(*args))
+
+
+def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleResponse:
+    """The rig model the simulated devices run (drivers/simulator.py) and the session analysis compares impact
+    angles with: the pre-identification model — uniform coupler bars with two bending modes each (the rigid
+    reference too) and the one-point contact law. The impact detector and its tests are tuned to its one
+    impact per revolution; the identified rig (:func:`identified_cycle`, docs/model.md §D9) shows several on
+    the rigid bar. Moving the devices to it waits for the detector."""
+    mech = default_mechanism(coupler, uniform_coupler=True)
+    return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
+
+
+def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, **kw) -> CycleResponse:
+    """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
+    gravity in the plane, crank direction, journal side, friction and restitution. Record it with
+    ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``."""
+    r = IDENTIFIED_RIG
+    law = rig_contact_law(friction=r["friction"], restitution=r["restitution"])
+    return steady_state_cycle(speed_rpm, clearance_mm, coupler, rig_mechanism(coupler, identified=True), law=law,
+                              direction=r["direction"], journal_on=r["journal_on"], accel_mass_kg=r["accel_mass_kg"],
+                              **kw)
+
+
+def _clockwise(m: CycleResponse) -> CycleResponse:
+    """The clockwise rig's cycle from its mirror image's: angles negated (grid index i -> -i mod n), the
+    pseudo-scalars (sensor acceleration along the ccw normal, torque) and the y components change sign, the
+    faces swap."""
+    n = m.crank_angle_rad.size
+    idx = (-np.arange(n)) % n
+    force = m.contact_force_N[idx] * np.array([1.0, -1.0])
+    ang = np.sort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
+    order = np.argsort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
+    params = dict(m.params, direction=-1, mirror_of="counter-clockwise mirror image")
+    return CycleResponse(m.speed_rpm, m.clearance_mm, m.coupler, m.crank_angle_rad, -m.follower_accel_m_s2[idx],
+                         -m.input_torque_Nm[idx], m.strain_bottom_microstrain[idx], m.strain_top_microstrain[idx],
+                         force, ang, m.impact_peak_force_N[order], params)
 
 
 @functools.lru_cache(maxsize=64)
 def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
-                  law) -> CycleResponse:
+                  law, journal_on="coupler", accel_tilt_rad=0.0) -> CycleResponse:
     speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
     if n_grid < 3600:
         raise UsageError("n_grid must be >= 3600")
     if settle_revolutions < 0:
         raise UsageError("settle_revolutions must be >= 0")
-    if mech is None:
-        mech = default_mechanism(coupler)
     cname = mech.coupler.name if mech.coupler is not None else coupler
-    if not 0.0 < sensor_distance_m < mech.L4:
-        raise UsageError(f"sensor_distance_m must lie on the follower (0, {mech.L4}) m")
     w2 = conditions.crank_rad_s
     T = 2 * math.pi / w2
     grid = np.arange(n_grid) * (2 * math.pi / n_grid)
@@ -139,7 +194,10 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
               "settle_revolutions": settle_revolutions, "L1": mech.L1, "L2": mech.L2, "L3": mech.L3,
               "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2, "I3": mech.I3,
               "I4": mech.I4, "gravity": mech.gravity, "sensor_axis": "n4 = (-sin th4, cos th4), ccw positive",
-              "accel_filter": "none (ideal joint)" if clearance_mm == 0 else "0.244 ms centred box-car"}
+              "accel_filter": "none (ideal joint)" if clearance_mm == 0 else "0.244 ms centred box-car",
+              "journal_on": journal_on, "accel_tilt_rad": accel_tilt_rad, "direction": 1,
+              "gravity_angle": mech.gravity_angle}
+    ct, st_ = math.cos(accel_tilt_rad), math.sin(accel_tilt_rad)
     if mech.coupler is not None and n_modes > 0:
         bm = beam_modes(mech.coupler, mech.L3, n_modes)
         params["coupler_modes_hz"] = tuple(float(f) for f in bm.frequency_hz)
@@ -147,7 +205,7 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     if clearance_mm == 0.0:
         kin = kinematics(mech, grid, w2)
         fr = kinetostatics(mech, grid, w2)
-        accel = kin.alpha4 * r_sensor
+        accel = (ct * kin.alpha4 - st_ * kin.omega4**2) * r_sensor
         if mech.coupler is not None and n_modes > 0:
             st = ideal_joint_strain(mech, speed_rpm, n_modes=n_modes, n_grid=n_grid)
             top, bot = st.strain_top_microstrain, st.strain_bottom_microstrain
@@ -158,7 +216,8 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
         params["accel_raw_peak_m_s2"] = float(np.abs(accel).max())
         return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, fr.T2, top, bot,
                              np.zeros((n_grid, 2)), np.zeros(0), np.zeros(0), params)
-    joint = ClearanceJoint(clearance_m=conditions.radial_clearance_m, journal_radius_m=JOURNAL_RADIUS_M, law=law)
+    joint = ClearanceJoint(clearance_m=conditions.radial_clearance_m, journal_radius_m=JOURNAL_RADIUS_M, law=law,
+                           journal_on=journal_on)
     nm = n_modes if mech.coupler is not None else 0
     t_start = settle_revolutions * T
     tg = t_start + grid / w2
@@ -173,8 +232,9 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     inv = np.empty_like(order)
     inv[order] = np.arange(order.size)
     i0, im, ip = inv[:n_grid], inv[n_grid:2 * n_grid], inv[2 * n_grid:]
-    accel = r_sensor * (res.omega4[ip] - res.omega4[im]) / SAMPLE_PERIOD_S
-    raw = res.alpha4[i0] * r_sensor
+    # the radial (centripetal) part of a tilted sensor: -omega4² r at the centre of the box-car
+    accel = r_sensor * (ct * (res.omega4[ip] - res.omega4[im]) / SAMPLE_PERIOD_S - st_ * res.omega4[i0] ** 2)
+    raw = (ct * res.alpha4[i0] - st_ * res.omega4[i0] ** 2) * r_sensor
     if nm > 0:
         bm = beam_modes(mech.coupler, mech.L3, nm)
         top, bot = strain_midspan(res.modal_q[i0], bm)
@@ -182,7 +242,8 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     else:
         top = bot = np.zeros(n_grid)
     # impacts as the recorded signal shows them: spikes of the DAQ view over the smooth ideal-joint curve
-    accel_ideal = kinematics(mech, grid, w2).alpha4 * r_sensor
+    kin_i = kinematics(mech, grid, w2)
+    accel_ideal = (ct * kin_i.alpha4 - st_ * kin_i.omega4**2) * r_sensor
     threshold = VISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
     ang, pk, excess = visible_impacts(daq_view(accel, speed_rpm), daq_view(accel_ideal, speed_rpm), threshold,
                                       (res.onset_t_s - t_start) * w2, res.onset_peak_force_N,
@@ -300,6 +361,48 @@ def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float
     return np.asarray(angles)[order], np.asarray(peaks)[order], np.asarray(excess)[order]
 
 
+#: tolerance and mode limit of the convergence check on the number of bending modes
+MODE_TOLERANCE = 0.03
+MAX_CHECKED_MODES = 8
+
+
+def mode_convergence(coupler: str, tol: float = MODE_TOLERANCE, max_modes: int = MAX_CHECKED_MODES,
+                     speeds_rpm: Sequence[float] = NOMINAL_SPEEDS_RPM, clearance_mm: float = 1.0,
+                     law: ContactLaw | None = None) -> tuple[int, dict[int, np.ndarray]]:
+    """Number of bending modes a flexible coupler needs (docs/model.md, "Number of modes").
+
+    For n = 1..``max_modes`` modes the peaks that are compared with the thesis are computed at every speed:
+    the recorded acceleration (:func:`daq_view`) and the mid-span strain at ``clearance_mm``, and the strain
+    with ideal joints. The answer is the smallest n for which the peaks of n, n+1, ..., ``max_modes`` modes all
+    lie within ``tol`` (relative) of the ``max_modes`` values. Returns (n, {modes: peaks}).
+
+    Raises
+    ------
+    UsageError
+        A rigid coupler (it has no modes), or no n converges within ``max_modes``.
+    """
+    mech = default_mechanism(coupler)
+    if mech.coupler.rigid:
+        raise UsageError(f"{coupler} is the rigid reference coupler: it has no bending modes")
+    table = {}
+    for n in range(1, max_modes + 1):
+        row = []
+        for rpm in speeds_rpm:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", BucklingWarning)
+                c = steady_state_cycle(rpm, clearance_mm, coupler, law=law, n_modes=n)
+                i = steady_state_cycle(rpm, 0.0, coupler, n_modes=n)
+            row += [np.abs(daq_view(c.follower_accel_m_s2, rpm)).max(), np.abs(c.strain_top_microstrain).max(),
+                    np.abs(i.strain_top_microstrain).max()]
+        table[n] = np.array(row)
+    ref = table[max_modes]
+    dev = {n: float(np.max(np.abs(v / ref - 1))) for n, v in table.items()}
+    for n in range(1, max_modes + 1):
+        if all(dev[m] <= tol for m in range(n, max_modes + 1)):
+            return n, table
+    raise UsageError(f"{coupler}: the peaks do not converge to {tol:.0%} within {max_modes} modes")
+
+
 #: thesis §5.1.3 / §5.1.5, steel-5mm coupler, peak follower acceleration (m/s²) by (clearance mm, rpm)
 _S1, _S2, _S3 = NOMINAL_SPEEDS_RPM
 THESIS_ACCEL_STEEL5 = {(0.0, _S1): 100.0, (0.0, _S2): 250.0, (0.0, _S3): 500.0, (0.5, _S1): 250.0,
@@ -317,13 +420,17 @@ def lowpass_periodic(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
     return np.fft.irfft(spec * (0.5 - 0.5 * np.cos(np.pi * taper)), n=np.shape(values)[0])
 
 
-def daq_view(accel: np.ndarray, speed_rpm: float, sample_period_s: float = SAMPLE_PERIOD_S) -> np.ndarray:
-    """``follower_accel_m_s2`` as the acquisition records it: the DAQ's anti-alias low-pass at 0.4 fs
-    (~1.6 kHz at 4098 Hz; zero-phase, raised-cosine roll-off from 0.8 of the cutoff), applied to the periodic
-    revolution at constant speed — the same filter drivers/simulator.py applies. Use it to compare with
-    measured peaks."""
+def daq_view(accel: np.ndarray, speed_rpm: float, sample_period_s: float = SAMPLE_PERIOD_S,
+             bandwidth_hz: float = DAQ_BANDWIDTH_HZ) -> np.ndarray:
+    """``follower_accel_m_s2`` as the acquisition records it: the DAQ's anti-alias low-pass at ``bandwidth_hz``
+    (default labrig.rig.DAQ_BANDWIDTH_HZ = 0.4 fs, ~1.6 kHz at 4098 Hz; zero-phase, raised-cosine roll-off from
+    0.8 of the cutoff), applied to the periodic revolution at constant speed — the same filter
+    drivers/simulator.py applies. Use it to compare with measured peaks. ``sample_period_s`` is kept for
+    callers that pass it; the cut-off is ``bandwidth_hz``."""
+    if not bandwidth_hz > 0:
+        raise UsageError(f"the DAQ bandwidth must be > 0 Hz, got {bandwidth_hz}")
     period = 60.0 / speed_rpm
-    return lowpass_periodic(accel, 0.4 / sample_period_s * period)  # cutoff in harmonics of the crank frequency
+    return lowpass_periodic(accel, bandwidth_hz * period)  # cutoff in harmonics of the crank frequency
 
 
 def thesis_table(law: ContactLaw | None = None) -> str:
@@ -351,7 +458,6 @@ def thesis_table(law: ContactLaw | None = None) -> str:
 
 def comparison_table() -> str:
     """Model-vs-thesis numbers used in docs/model.md (``python -m labrig.analysis.model.response``)."""
-    from .mechanism import COUPLERS
 
     lines = [thesis_table(), "",
              "follower acceleration peak |a| (m/s²): through the DAQ anti-alias filter "
