@@ -580,7 +580,7 @@ class Acquisition:
             achieved_rate_hz=achieved, warnings=self.warnings,
         )
         if isinstance(error, LabrigError):
-            raise type(error)(f"{error} — the session {self.output} was closed with the {writer.n_samples} samples recorded before") from None
+            raise type(error)(f"{error} — the session {self.output} {writer.outcome()}") from None
         if error is not None:
             raise error
         return result

@@ -212,7 +212,10 @@ def recover(file: Path = typer.Argument(..., help="Session file whose writer die
     from labrig.session import recover as run_recover
 
     summary = run_recover(file)
-    typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status {summary.get('status')}")
+    lost = (f"; {summary['lost_samples']} samples could not be restored ({summary['damaged_records']} damaged "
+            f"journal record(s), {summary['damaged_bytes']} bytes, skipped)" if summary.get("damaged_records") else "")
+    typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status "
+               f"{summary.get('status')}{lost}")
 
 
 @app.command()
@@ -283,7 +286,11 @@ def export(file: Path = typer.Argument(..., help="Session file."),
            channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable).")) -> None:
     """Export a session to CSV in physical units, one column per channel."""
     from labrig.export import export_csv
+    from labrig.session import recording_warning
 
+    warning = recording_warning(file)
+    if warning:
+        typer.echo(f"warning: {warning}", err=True)
     rows = export_csv(file, csv, channels=channel)
     typer.echo(f"{csv}: {rows} rows")
 

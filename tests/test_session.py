@@ -35,26 +35,10 @@ from labrig.session import (
     recover,
 )
 
+from session_data import expected_raw, rig_channels  # noqa: E402 - shared with the writer subprocesses
+
 PERIOD_S = SAMPLE_PERIOD_NS / 1e9
 MAX_LOSS_SAMPLES = int(0.5 / PERIOD_S)  # 0.5 s of samples
-
-
-def rig_channels() -> list[ChannelSpec]:
-    return [
-        ChannelSpec("accel", "accel_m_s2", "m/s^2", 0.01, -327.68, sensor="ADXL1002",
-                    calibration={"sensitivity_mV_per_g": 40.0, "offset_counts": 32768}),
-        ChannelSpec("tach", "crank_speed_rpm", "rpm", 0.05, 0.0, sensor="encoder"),
-        ChannelSpec("current", "current_A", "A", 0.001, -32.768, sensor="ACS712"),
-        ChannelSpec("strain_bridge", "strain_bridge_V", "V", 5.0 / 65535, -2.5, sensor="HX711"),
-        ChannelSpec("digital", "digital", "bits", 1.0, 0.0),
-    ]
-
-
-def expected_raw(first: int, n: int, n_channels: int = 5) -> np.ndarray:
-    """Deterministic raw counts: sample index and channel encoded so any misplacement shows."""
-    idx = np.arange(first, first + n, dtype=np.int64)[:, None]
-    ch = np.arange(n_channels, dtype=np.int64)[None, :]
-    return ((idx * 7 + ch * 1000 + (idx // 65536) * 13) % 65536).astype(np.uint16)
 
 
 CONDITIONS = {"speed_rpm": 415.0, "clearance_mm": 0.5, "coupler": "aluminium-4mm"}
@@ -471,6 +455,9 @@ def test_sigkill_crash_trials_many(tmp_path, writer_script):
     results = run_crash_trials(tmp_path, writer_script, n_trials=60, seed=98765)
     hows = [h for h, _ in results]
     assert hows.count("recovered") >= 30, hows
+    losses = np.array([loss for _, loss in results]) * PERIOD_S
+    print(f"\nSIGKILL-FIGURE library writers: {len(results)} kills, {hows.count('recovered')} recovered, "
+          f"loss median {np.median(losses):.3f} s, max {losses.max():.3f} s")
 
 
 def test_live_session_readable_from_other_process(tmp_path, writer_script):
@@ -530,6 +517,104 @@ def test_recover_keeps_damaged_original(tmp_path, writer_script):
         np.testing.assert_array_equal(r.read(raw=True)["digital"], expected_raw(0, r.n_samples)[:, 4])
 
 
+# ------------------------------------------------------------------ two writers at once (issue 9 #4)
+
+RACE_SCRIPT = textwrap.dedent("""
+    import json, os, sys, time
+    sys.path.insert(0, {tests_dir!r})
+    from session_data import rig_channels, expected_raw
+    from labrig.errors import SessionError
+    from labrig.session import SessionWriter
+
+    print("armed", flush=True)
+    go = float(sys.stdin.readline())
+    while time.time() < go:  # every racer leaves this loop within microseconds of the others
+        pass
+    try:
+        w = SessionWriter(sys.argv[1], rig_channels(), flush_interval_s=0.05)
+    except SessionError as exc:
+        print(json.dumps({{"won": False, "error": str(exc)}}), flush=True)
+        sys.exit(0)
+    w.append(0, expected_raw(0, 5000))
+    w.flush()
+    print(json.dumps({{"won": True}}), flush=True)
+    time.sleep(600)  # recording until killed
+""")
+
+
+def race_writers(tmp_path: Path, path: Path, n: int = 20) -> tuple[subprocess.Popen, list[str]]:
+    """Start ``n`` writer processes on one path at the same instant; returns (the winner, the losers' errors)."""
+    script = tmp_path / "race.py"
+    script.write_text(RACE_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    procs = [subprocess.Popen([sys.executable, str(script), str(path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(n)]
+    for p in procs:
+        assert p.stdout.readline().strip() == "armed", p.stderr.read()
+    go = time.time() + 0.5
+    for p in procs:
+        p.stdin.write(f"{go}\n")
+        p.stdin.flush()
+    results = [(p, json.loads(p.stdout.readline() or '{"won": null}')) for p in procs]
+    winners = [p for p, r in results if r["won"]]
+    errors = [r.get("error", "") for p, r in results if not r["won"]]
+    for p, r in results:
+        if not r["won"]:
+            assert p.wait(timeout=60) == 0, p.stderr.read()
+    assert len(winners) == 1, (len(winners), errors)
+    return winners[0], errors
+
+
+def check_race(tmp_path: Path, k: int) -> None:
+    path = tmp_path / f"race{k}.h5"
+    winner, errors = race_writers(tmp_path, path)
+    try:
+        assert len(errors) == 19
+        for e in errors:  # refused, in one line, for one of the reasons an occupied path has
+            assert "\n" not in e and ("being recorded by another process" in e or "already exists" in e), e
+        # the winner's journal and lock are intact: the lock names it, the file says it is recording
+        assert journal_path(path).exists() and lock_path(path).exists()
+        assert json.loads(lock_path(path).read_text())["pid"] == winner.pid
+        with open_session(path) as r:
+            assert r.status == "recording"
+    finally:
+        winner.kill()
+        winner.wait()
+    summary = recover(path)  # crash protection held: the kill loses nothing that was flushed
+    assert summary["n_samples"] == 5000
+    with open_session(path) as r:
+        assert r.status == "interrupted"
+        raw = r.read(raw=True)
+        for i, name in enumerate(r.channels):
+            np.testing.assert_array_equal(raw[name], expected_raw(0, 5000)[:, i])
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(path.name) and p != path]
+
+
+def test_twenty_writers_at_once_one_wins_and_keeps_its_journal_and_lock(tmp_path):
+    check_race(tmp_path, 0)
+
+
+@pytest.mark.slow
+def test_twenty_writers_at_once_many_rounds(tmp_path):
+    for k in range(10):
+        check_race(tmp_path, k)
+
+
+def test_a_writer_refused_by_a_live_lock_removes_nothing(tmp_path):
+    path = tmp_path / "held.h5"
+    w = SessionWriter(path, rig_channels())
+    before = sorted(p.name for p in tmp_path.iterdir())
+    with pytest.raises(SessionError, match="being recorded by another process"):
+        SessionWriter(path, rig_channels())
+    path2 = tmp_path / "lock-only.h5"  # a live lock alone (its writer between lock and journal)
+    lock_path(path2).write_text(lock_path(path).read_text())
+    with pytest.raises(SessionError, match="being recorded by another process"):
+        SessionWriter(path2, rig_channels())
+    assert lock_path(path2).read_text() == lock_path(path).read_text() and not path2.exists()
+    lock_path(path2).unlink()
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+    w.close()
+
+
 def _crashed_session(path: Path) -> Path:
     """1000 samples appended and flushed, then the writer "dies" (no close); returns the journal path."""
     w = SessionWriter(path, rig_channels())
@@ -552,14 +637,96 @@ def test_recover_discards_torn_journal_tail(tmp_path):
     with open_session(path) as r:
         assert r.status == "interrupted" and "900 samples" in r.status_reason
         np.testing.assert_array_equal(r.read(raw=True)["tach"], expected_raw(0, 900)[:, 1])
-    # a corrupted byte inside a record stops the replay at that record (CRC)
+    # a corrupted byte inside a record: that record is skipped, the replay goes on after it (CRC)
     path2 = tmp_path / "c.h5"
     jp = _crashed_session(path2)
     data = bytearray(jp.read_bytes())
     data[len(data) // 2] ^= 0xFF
     jp.write_bytes(bytes(data))
     summary = recover(path2)
-    assert 0 < summary["n_samples"] < 1000 and summary["n_samples"] % 100 == 0
+    assert summary["n_samples"] == 1000 and summary["lost_samples"] == 100 and summary["damaged_records"] == 1
+
+
+def _long_crashed_session(path: Path, n_blocks: int = 200, block: int = 100) -> Path:
+    """``n_blocks`` blocks with crank events between them, flushed, then the writer "dies"."""
+    w = SessionWriter(path, rig_channels(), flush_interval_s=60.0)
+    for k in range(n_blocks):
+        w.append(k * block, expected_raw(k * block, block))
+        w.add_events("crank_index", [k * block + 7])
+    w.flush()
+    w._timer.stop()
+    w._file.close()
+    w.journal.close()
+    lock_path(path).unlink()
+    return journal_path(path)
+
+
+def _block_spans(journal: Path) -> list[tuple[int, int, int]]:
+    """(first byte, end byte, first sample) of every BLCK record of an intact journal."""
+    from labrig.session.journal import _BLOCK_HEAD, _JOURNAL_MAGIC, _REC_HEAD
+
+    data = journal.read_bytes()
+    pos, spans = len(_JOURNAL_MAGIC), []
+    while pos < len(data):
+        kind, length, _ = _REC_HEAD.unpack_from(data, pos)
+        end = pos + _REC_HEAD.size + length
+        if kind == b"BLCK":
+            spans.append((pos, end, _BLOCK_HEAD.unpack_from(data, pos + _REC_HEAD.size)[0]))
+        pos = end
+    return spans
+
+
+@pytest.mark.parametrize("where", ["payload", "length field", "kind"])
+def test_recover_skips_a_damaged_record_and_keeps_everything_after_it(tmp_path, where):
+    """One flipped bit at 10 % of the journal: everything but the damaged block is restored, in place,
+    and recover, the CLI and the file's status_reason say how many samples could not be restored."""
+    from typer.testing import CliRunner
+
+    from labrig.cli import app
+
+    path = tmp_path / "flip.h5"
+    jp = _long_crashed_session(path)
+    data = bytearray(jp.read_bytes())
+    spans = _block_spans(jp)
+    first_byte, end_byte, first_sample = next(sp for sp in spans if sp[0] <= len(data) // 10 < sp[1])
+    flip = {"payload": len(data) // 10 if len(data) // 10 > first_byte + 32 else first_byte + 40,
+            "length field": first_byte + 4, "kind": first_byte}[where]
+    data[flip] ^= 0x10  # one bit
+    jp.write_bytes(bytes(data))
+    result = CliRunner().invoke(app, ["recover", str(path)])
+    assert result.exit_code == 0, result.output
+    line = result.stdout.strip()
+    assert "\n" not in line and "20000 samples" in line and "100 samples could not be restored" in line, line
+    with open_session(path) as r:
+        assert r.status == "interrupted" and r.n_samples == 20000
+        assert "100 samples not restored" in r.status_reason and "damaged journal record" in r.status_reason
+        np.testing.assert_array_equal(r.gaps, [[first_sample, 100]])
+        assert "damaged" in r.gap_reasons[0]
+        raw = r.read(raw=True)
+        keep = np.ones(20000, bool)
+        keep[first_sample : first_sample + 100] = False
+        exp = expected_raw(0, 20000)
+        for i, name in enumerate(r.channels):
+            np.testing.assert_array_equal(raw[name][keep], exp[keep, i])
+            assert not raw[name][~keep].any()  # the lost block reads as the gap fill
+        np.testing.assert_array_equal(r.events(), np.arange(200) * 100 + 7)
+
+
+def test_recover_return_dict_counts_what_it_could_not_restore(tmp_path):
+    path = tmp_path / "two.h5"
+    jp = _long_crashed_session(path)
+    data = bytearray(jp.read_bytes())
+    spans = _block_spans(jp)
+    for k in (30, 31, 150):  # two neighbouring blocks and one further on
+        data[(spans[k][0] + spans[k][1]) // 2] ^= 0x01
+    jp.write_bytes(bytes(data))
+    summary = recover(path)
+    assert summary["n_samples"] == 20000 and summary["lost_samples"] == 300
+    assert summary["damaged_records"] == 3  # (an intact event record lies between the neighbours)
+    assert summary["damaged_bytes"] == sum(spans[k][1] - spans[k][0] for k in (30, 31, 150))
+    assert "300 samples not restored" in summary["reason"]
+    with open_session(path) as r:
+        np.testing.assert_array_equal(r.gaps, [[3000, 200], [15000, 100]])
 
 
 # ------------------------------------------------------------------ disk full
@@ -741,6 +908,150 @@ def test_disk_full_real_tmpfs_enospc(tiny_fs, tmp_path, journal):
     check_after_disk_full(path, journal, res["n_ok"])
 
 
+def fill_to_the_last_byte(fs: Path) -> Path:
+    """Write a ballast file until the file system says ENOSPC; returns it (delete it to free the space)."""
+    ballast = fs / "ballast.bin"
+    fd = os.open(ballast, os.O_WRONLY | os.O_CREAT)
+    try:
+        for size in (1 << 16, 4096, 512, 1):
+            try:
+                while True:
+                    os.write(fd, b"\0" * size)
+            except OSError as exc:
+                assert exc.errno == errno.ENOSPC
+    finally:
+        os.close(fd)
+    assert os.statvfs(fs).f_bavail == 0
+    return ballast
+
+
+ENOSPC_PROBE_SCRIPT = textwrap.dedent("""
+    import errno, json, os, sys
+    import h5py
+    sys.path.insert(0, {tests_dir!r})
+    from pathlib import Path
+    from test_session import fill_to_the_last_byte
+    from labrig.session.files import _errno_of, _is_enospc
+
+    fs = Path(sys.argv[1])
+    f = h5py.File(fs / "probe.h5", "w", libver=("v110", "v110"))
+    ds = f.create_dataset("a", shape=(0,), maxshape=(None,), chunks=(16384,), dtype="u2")
+    fill_to_the_last_byte(fs)
+    seen = []
+    for k in range(1, 4):
+        try:
+            ds.resize((16384 * k,))
+            ds[:] = 1
+            f.flush()
+        except (OSError, RuntimeError) as exc:
+            seen.append(exc)
+    try:
+        os.write(os.open(fs / "more.bin", os.O_WRONLY | os.O_CREAT), b"x" * 4096)
+    except OSError as exc:
+        seen.append(exc)
+    print(json.dumps([{{"type": type(e).__name__, "errno": getattr(e, "errno", None), "errno_of": _errno_of(e),
+                        "is_enospc": _is_enospc(e)}} for e in seen]), flush=True)
+    os._exit(0)  # (HDF5 cannot close a file it cannot flush)
+""")
+
+
+def test_enospc_is_recognised_by_errno_also_where_h5py_leaves_it_out(tiny_fs, tmp_path):
+    """h5py sets OSError.errno from HDF5's file-driver message, but a failed flush of HDF5's metadata cache
+    comes as a RuntimeError without errno: its numeric ``errno = 28`` field is what identifies it.
+    (In a subprocess: HDF5 objects of a file that cannot be flushed may crash the interpreter later.)"""
+    from labrig.session.files import _is_enospc
+
+    script = tmp_path / "probe.py"
+    script.write_text(ENOSPC_PROBE_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    out = subprocess.run([sys.executable, str(script), str(tiny_fs)], capture_output=True, text=True, timeout=120)
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(seen) >= 2, out.stderr[-2000:]
+    assert any(e["type"] == "RuntimeError" and e["errno"] is None for e in seen), seen  # h5py's gap
+    assert any(e["type"] == "OSError" and e["errno"] == errno.ENOSPC for e in seen), seen
+    assert all(e["errno_of"] == errno.ENOSPC and e["is_enospc"] for e in seen), seen
+    # the text alone is not the test: a message saying so without an errno is not taken for ENOSPC
+    assert not _is_enospc(OSError("No space left on device")) and not _is_enospc(RuntimeError("ENOSPC"))
+    assert not _is_enospc(OSError(errno.EIO, "Input/output error, errno = 5"))
+
+
+def test_no_free_space_at_all_is_one_disk_full_line_and_leaves_no_file(tiny_fs):
+    """0 bytes free: the library raises DiskFullError, the CLI prints one line (no "internal error"), exit 1,
+    and neither a 0-byte lock nor any other file of the session is left behind."""
+    ballast = fill_to_the_last_byte(tiny_fs)
+    path = tiny_fs / "none.h5"
+    with pytest.raises(DiskFullError) as ei:
+        SessionWriter(path, rig_channels())
+    assert "disk full" in str(ei.value) and "\n" not in str(ei.value) and "recover" not in str(ei.value)
+    assert sorted(p.name for p in tiny_fs.iterdir()) == ["ballast.bin"]
+    proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", "1", "--output",
+                           str(path), "--no-progress"], capture_output=True, text=True, timeout=120)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("labrig: error: disk full") and "internal error" not in lines[0], lines
+    assert sorted(p.name for p in tiny_fs.iterdir()) == ["ballast.bin"]
+    ballast.unlink()
+
+
+def check_outcome_against_the_file(path: Path, message: str) -> None:
+    """What a disk-full message says the session was left as must be what the file holds."""
+    import re
+
+    closed = re.search(r"was closed with (?:(\d+) of )?the (\d+) samples recorded before", message)
+    unclosed = re.search(r"was left unclosed: its journal keeps the (\d+) samples recorded before", message)
+    assert bool(closed) != bool(unclosed), message
+    if closed:
+        in_file = int(closed.group(1) or closed.group(2))
+        with open_session(path) as r:
+            assert r.status == "failed" and r.n_samples == in_file, (r.status, r.n_samples, message)
+            assert "disk full" in r.status_reason
+    else:
+        try:
+            with open_session(path) as r:
+                assert r.status in ("interrupted", "recording") and "closed_utc" not in r._file.attrs
+        except SessionFormatError as exc:
+            assert "labrig recover" in str(exc)
+        n = int(unclosed.group(1))
+        (path.parent / "ballast.bin").unlink(missing_ok=True)
+        assert recover(path)["n_samples"] >= n
+
+
+def test_a_disk_full_acquisition_says_what_it_left_and_the_file_agrees(tiny_fs):
+    """The CLI's disk-full line says "closed with N samples" only for a file closed with N samples."""
+    (tiny_fs / "ballast.bin").write_bytes(b"\0" * (1 << 20))
+    out = tiny_fs / "full.h5"
+    proc = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--duration", "600",
+                           "--output", str(out), "--no-progress"], capture_output=True, text=True, timeout=120)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("labrig:")]
+    assert proc.returncode == 1 and len(lines) == 1 and "disk full" in lines[0], proc.stderr
+    check_outcome_against_the_file(out, lines[0])
+
+
+OUTCOME_SCRIPT = textwrap.dedent("""
+    import json, sys
+    sys.path.insert(0, {tests_dir!r})
+    from test_session import fill_until_full
+    from labrig.errors import DiskFullError
+    from pathlib import Path
+    n_ok, msg, w = fill_until_full(Path(sys.argv[1]), True, reserve_bytes=0)
+    try:
+        w.close()
+    except DiskFullError:
+        pass
+    print(json.dumps({{"msg": msg + " — the session " + sys.argv[1] + " " + w.outcome()}}), flush=True)
+""")
+
+
+def test_after_a_real_enospc_the_writer_says_what_it_left_and_the_file_agrees(tiny_fs, tmp_path):
+    (tiny_fs / "ballast.bin").write_bytes(b"\0" * (2 << 20))
+    path = tiny_fs / "full.h5"
+    script = tmp_path / "outcome.py"
+    script.write_text(OUTCOME_SCRIPT.format(tests_dir=str(Path(__file__).parent)))
+    out = subprocess.run([sys.executable, str(script), str(path)], capture_output=True, text=True, timeout=120)
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("{")]
+    assert line, (out.returncode, out.stderr[-2000:])
+    check_outcome_against_the_file(path, json.loads(line[0])["msg"])
+
+
 # ------------------------------------------------------------------ property: journal replay == direct write
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
@@ -794,7 +1105,9 @@ def test_property_recover_equals_model(tmp_path_factory, ops, crash, seed):
         elif kind == "gap":
             w.add_gap(n + x, y, reason="test")
             model_gap(n, x + y)
-        else:
+        else:  # events: recorded sample indices, in order
+            last = events[-1] if events else 0
+            x = sorted(last + v % (n - last) for v in x) if n > last else []
             w.add_events("crank_index", x)
             events.extend(x)
         assert w.n_samples == n
@@ -879,3 +1192,63 @@ def test_block_bigger_than_the_space_left_is_recorded_as_far_as_it_fits(tiny_fs)
         np.testing.assert_array_equal(r.read(raw=True)["accel"], expected_raw(0, n_ok)[:, 0])
     ballast.unlink()
     assert recover(path)["n_samples"] == n_ok
+
+
+# ------------------------------------------------------------------ fsyncs on a timer, the directory fsynced (issue 9 #2)
+
+
+def test_a_stalled_device_still_gets_its_samples_to_disk_on_the_flush_timer(tmp_path):
+    """After the last append nothing calls the writer (the device went silent): within about
+    ``flush_interval_s`` the journal is fsynced all the same, and the HDF5 file flushed, so another
+    process reads the samples."""
+    path = tmp_path / "stall.h5"
+    w = SessionWriter(path, rig_channels(), flush_interval_s=0.3)
+    fsyncs: list[float] = []
+    journal_sync = w.journal.sync
+
+    def observed_sync() -> None:
+        fsyncs.append(time.monotonic())  # when the fsync started
+        journal_sync()
+
+    w.journal.sync = observed_sync
+    w.flush()  # (so that the append below does not itself start a flush)
+    w.append(0, expected_raw(0, 1000))
+    t_append = time.monotonic()
+    deadline = t_append + 5.0
+    while not [t for t in fsyncs if t > t_append] and time.monotonic() < deadline:
+        time.sleep(0.02)
+    try:
+        assert [t for t in fsyncs if t > t_append], "nothing was fsynced while the device was silent"
+        code = f"from labrig.session import open_session; print(open_session({str(path)!r}).n_samples)"
+        seen = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+        assert seen.stdout.strip() == "1000", seen.stderr[-1500:]
+    finally:
+        w.close()
+    assert not [t for t in threading.enumerate() if t.name == "labrig-flush-timer"]
+
+
+def test_the_directory_is_fsynced_once_the_lock_and_journal_exist(tmp_path):
+    """Their names must survive a power loss too: strace shows the directory opened and fsynced after the
+    lock and the journal were created, before the writer returns (the process then dies without a close)."""
+    strace = shutil.which("strace")
+    if strace is None:
+        pytest.skip("needs strace")
+    path = tmp_path / "d.h5"
+    log = tmp_path / "strace.log"
+    code = ("import os; from session_data import rig_channels; from labrig.session import SessionWriter; "
+            f"SessionWriter({str(path)!r}, rig_channels()); os._exit(0)")
+    res = subprocess.run([strace, "-f", "-e", "trace=openat,fsync", "-o", str(log), sys.executable, "-c", code],
+                         cwd=Path(__file__).parent, capture_output=True, text=True, timeout=120)
+    if res.returncode != 0 and "ptrace" in res.stderr:
+        pytest.skip(f"strace not permitted here: {res.stderr.strip()[:200]}")
+    assert res.returncode == 0, res.stderr[-2000:]
+    lines = log.read_text().splitlines()
+
+    def opened(name: str) -> int:
+        return next(i for i, ln in enumerate(lines) if "openat(" in ln and f'"{name}"' in ln)
+
+    created = max(opened(str(lock_path(path))), opened(str(journal_path(path))))
+    dir_fds = {ln.rsplit("= ", 1)[1]: i for i, ln in enumerate(lines)
+               if "openat(" in ln and f'"{tmp_path}"' in ln and i > created and "= " in ln}
+    synced = [i for i, ln in enumerate(lines) for fd, at in dir_fds.items() if ln.split(None, 1)[-1].startswith(f"fsync({fd})") and i > at]
+    assert synced, "the directory was not fsynced after the lock and the journal were created"
