@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from pathlib import Path
 import time
 from typing import Any
 
@@ -37,12 +38,24 @@ def open_port(url: str, *, baudrate: int = 921_600, timeout: float = DEFAULT_REA
     """
     if not url:
         raise UsageError("no port given: pass --port URL (see `labrig ports`) or --simulate")
+    _check_spy_log(url)
     try:
         return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout)
     except LabrigError:  # a bad option of a labrig URL (sim://, replay://): the user's input, not the cable
         raise
     except (serial.SerialException, ValueError, OSError) as exc:
         raise DeviceError(f"cannot open port {url!r}: {exc}; check the cable and the name (`labrig ports` lists ports)") from None
+
+
+def _check_spy_log(url: str) -> None:
+    """pyserial's ``spy://PORT?file=LOG`` opens LOG with mode "w": refuse an existing LOG (it would be emptied)."""
+    if not url.startswith("spy://"):
+        return
+    import urllib.parse
+
+    for value in urllib.parse.parse_qs(urllib.parse.urlsplit(url).query).get("file", []):
+        if Path(value).exists():
+            raise UsageError(f"spy log file {value} already exists and would be emptied; give a new file name")
 
 
 class DaqDevice:

@@ -19,7 +19,8 @@ from typer.core import TyperGroup
 from labrig import __version__
 from labrig._json import dumps
 from labrig.errors import LabrigError, UsageError
-from labrig.cli_options import CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, speed_option
+from labrig.cli_options import (CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, force_option,
+                                new_output, speed_option)
 from labrig.log import configure as configure_logging
 from labrig.rig import NOMINAL_CONDITIONS, SAMPLE_PERIOD_S, check_number
 
@@ -61,6 +62,13 @@ class LabrigGroup(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("labrig: interrupted", err=True)
             sys.exit(130)
+        except OSError as exc:  # the system refused (disk, permissions, a vanished folder): a runtime fault
+            if debug:
+                traceback.print_exc()
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            typer.echo(f"labrig: error: {where}{exc.strerror or exc}; check the path, its permissions and free space",
+                       err=True)
+            sys.exit(1)
         except Exception as exc:  # noqa: BLE001 - a bug: still one line, but say how to get the traceback
             if debug:
                 traceback.print_exc()
@@ -127,6 +135,7 @@ def acquire(
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record [1.0]."),
     samples: Optional[int] = typer.Option(None, "--samples", help="Number of samples to record (instead of --duration)."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file [sessions/<time>_<conditions>.h5]."),
+    force: bool = force_option(),
     config: Optional[Path] = typer.Option(None, "--config", help="Rig configuration TOML."),
     operator: Optional[str] = typer.Option(None, "--operator", help="Who ran the rig."),
     notes: Optional[str] = typer.Option(None, "--notes", help="Free text stored with the session."),
@@ -145,6 +154,8 @@ def acquire(
 
     if port and simulate:
         raise UsageError("give either --port or --simulate, not both")
+    if output is not None:
+        new_output(output, force=force, session=True)
     cfg = load_config(config)
     # the conditions, built once: the config's, overridden by the options (each message names its option)
     cfg = cfg.with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
@@ -192,8 +203,11 @@ def info(file: Path = typer.Argument(..., help="Session file."),
 @app.command()
 def recover(file: Path = typer.Argument(..., help="Session file whose writer died (its .journal must be beside it).")) -> None:
     """Rebuild a complete session from its journal after a crash or power loss."""
-    from labrig.session import recover as run_recover
+    from labrig.session import journal_path, recover as run_recover
 
+    if not journal_path(file).exists():  # nothing to recover from: the input's fault (exit 2)
+        raise UsageError(f"{file}: no journal {journal_path(file).name} beside it, nothing to recover; "
+                         f"`labrig info {file}` shows the session as it is")
     summary = run_recover(file)
     typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status {summary.get('status')}")
 
@@ -248,13 +262,14 @@ def model_simulate(
     coupler: str = coupler_option(NOMINAL_CONDITIONS.coupler),
     duration: float = typer.Option(1.0, "--duration", help="Simulated seconds."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Model session file [sessions/model_<conditions>.h5]."),
+    force: bool = force_option(),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Simulate the clearance-joint model and write it as a session (analyse and overlay it like a recording)."""
     from labrig.model_session import simulate_model_session
 
     conditions = conditions_from_options(speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
-    output = output or Path("sessions") / f"model_{conditions.label()}.h5"
+    output = new_output(output or Path("sessions") / f"model_{conditions.label()}.h5", force=force, session=True)
     summary = simulate_model_session(output, conditions, duration_s=duration, echo=None if as_json else typer.echo)
     if as_json:
         _echo_json(summary)
@@ -263,10 +278,12 @@ def model_simulate(
 @app.command()
 def export(file: Path = typer.Argument(..., help="Session file."),
            csv: Path = typer.Option(..., "--csv", help="CSV file to write (physical units, units in the header)."),
-           channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable).")) -> None:
+           channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable)."),
+           force: bool = force_option()) -> None:
     """Export a session to CSV in physical units, one column per channel."""
     from labrig.export import export_csv
 
+    new_output(csv, force=force, option="--csv")
     rows = export_csv(file, csv, channels=channel)
     typer.echo(f"{csv}: {rows} rows")
 
@@ -295,8 +312,10 @@ def demo(
     fast: bool = typer.Option(False, "--fast", help="Do not pace the simulator at real time."),
 ) -> None:
     """The main job on built-in defaults: a simulated acquisition followed by its analysis summary."""
+    from labrig.acquisition import samples_of_duration
     from labrig.demo import run_demo
 
+    samples_of_duration(duration)  # before the folder is made
     run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo)
 
 

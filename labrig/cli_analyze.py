@@ -13,9 +13,9 @@ from typing import List, Optional
 import typer
 
 from labrig._json import dumps
+from labrig.cli_options import force_option, new_output
+from labrig.cli_options import check_plot as _check_plot
 from labrig.errors import UsageError
-
-PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 
 analyze_app = typer.Typer(no_args_is_help=True, add_completion=False,
                           help="Analyse sessions: impacts, strain, measured-vs-model overlays, campaign comparison.")
@@ -24,11 +24,7 @@ FileArg = typer.Argument(..., help="Session file (.h5).")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON document.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a figure (PNG, SVG or PDF by extension).")
 ChunkOpt = typer.Option(1 << 20, "--chunk-samples", help="Samples read per chunk (memory bound).")
-
-
-def _check_plot(path: Optional[Path]) -> None:
-    if path is not None and path.suffix.lower() not in PLOT_SUFFIXES:
-        raise UsageError(f"cannot write a plot as '{path.suffix or path.name}'; use .png, .svg or .pdf")
+ForceOpt = force_option()
 
 
 def _echo_json(data) -> None:
@@ -43,9 +39,9 @@ def _analyse(file: Path, chunk_samples: int):
 
 @analyze_app.command("impacts")
 def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
-                    chunk_samples: int = ChunkOpt) -> None:
+                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
     """Detect impacts; score them against the truth of simulated sessions; compare with the impact rule."""
-    _check_plot(plot)
+    _check_plot(plot, force)
     a = _analyse(file, chunk_samples)
     d = a.as_dict()
     if plot is not None:
@@ -77,11 +73,11 @@ def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optiona
 
 @analyze_app.command("strain")
 def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
-                   chunk_samples: int = ChunkOpt) -> None:
+                   chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
     """Coupler strain: bridge volts to microstrain with the recorded calibration, per-revolution peaks."""
     from labrig.errors import AnalysisError
 
-    _check_plot(plot)
+    _check_plot(plot, force)
     a = _analyse(file, chunk_samples)
     st = a.strain
     if not st.get("source"):
@@ -110,11 +106,11 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
 @analyze_app.command("overlay")
 def overlay_command(file: Path = FileArg,
                     plot: Path = typer.Option(Path("overlay.png"), "--plot", help="Figure to write (PNG, SVG or PDF)."),
-                    chunk_samples: int = ChunkOpt) -> None:
+                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
     """Measured vs model over crank angle: acceleration, strain, torque, predicted impact angles."""
     from labrig.analysis.overlay import plot_overlay
 
-    _check_plot(plot)
+    _check_plot(plot, force)
     a = _analyse(file, chunk_samples)
     plot_overlay(a, path=plot)
     typer.echo(f"{plot}")
@@ -125,12 +121,16 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
                     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the table as CSV."),
                     plot: Optional[Path] = typer.Option(None, "--plot", help="Comparison grid figure(s); '-clearances', "
                                                         "'-couplers', '-strain' are added before the extension."),
-                    as_json: bool = JsonOpt) -> None:
+                    as_json: bool = JsonOpt, force: bool = ForceOpt) -> None:
     """Many sessions: conditions vs peak acceleration, impacts per revolution, peak strain, peak torque."""
     from labrig.analysis.campaign import analyse_campaign, campaign_table, plot_clearance_grid, \
         plot_coupler_comparison, plot_strain_grid
 
-    _check_plot(plot)
+    _check_plot(plot, write=False)  # the suffix: the figures have derived names, checked below
+    for label in (("clearances", "couplers", "strain") if plot is not None else ()):
+        new_output(plot.with_name(f"{plot.stem}-{label}{plot.suffix}"), force=force, option="--plot")
+    if csv is not None:
+        new_output(csv, force=force, option="--csv")
     analyses = analyse_campaign([str(f) for f in files])
     df = campaign_table(analyses)
     if csv is not None:
@@ -155,12 +155,14 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
 
 
 def report_command(files: List[Path] = typer.Argument(..., help="Session files, folders or glob patterns."),
-                   output: Path = typer.Option(Path("report.html"), "--output", "-o", help="HTML file to write.")) -> None:
+                   output: Path = typer.Option(Path("report.html"), "--output", "-o", help="HTML file to write."),
+                   force: bool = ForceOpt) -> None:
     """One self-contained HTML report (figures embedded) for one session or a campaign."""
     from labrig.analysis.report import write_report
 
     if output.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"the report is HTML; give --output a .html name, not '{output.name}'")
+    new_output(output, force=force)
     path = write_report([str(f) for f in files], output)
     typer.echo(f"{path}")
 

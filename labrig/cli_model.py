@@ -8,7 +8,6 @@ codes 2 / 1).
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 from typing import Optional
 
@@ -20,15 +19,17 @@ from labrig.analysis.model.kinetostatics import forces_from_kinematics, sign_cha
 from labrig.analysis.model.mechanism import (COUPLERS, THESIS_OPTIMUM_SPRING, Mechanism, check_consistency,
                                        default_mechanism, load_params_toml, mid_link_spring, parse_params)
 from labrig.analysis.model.spring import evaluate_spring, optimise_spring
+from labrig.cli_options import check_plot, conditions_from_options, force_option, speed_option
+from labrig.config import check_mechanism_values
 from labrig.errors import UsageError
 from labrig.rig import DEFAULT_COUPLER, DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
 
-PLOT_SUFFIXES = (".png", ".svg", ".pdf")
 
 model_app = typer.Typer(no_args_is_help=True, add_completion=False,
                         help="Rigid four-bar model: kinematics, pin forces, impact prediction, spring optimisation.")
 
-SpeedOpt = typer.Option(DEFAULT_SPEED_RPM, "--speed", help="Crank speed (rpm).")
+SpeedOpt = speed_option(DEFAULT_SPEED_RPM)
+ForceOpt = force_option()
 SpringOpt = typer.Option(None, "--spring", help="Attach the spring at b3,b4 (m from A along AB, from C along CB).")
 ParamOpt = typer.Option(None, "--param", help="Override a parameter, NAME=VALUE (repeatable), e.g. I3=3.4e-3, g=9.81.")
 FileOpt = typer.Option(None, "--params-file", help="TOML file of NAME = VALUE overrides (--param wins).")
@@ -53,21 +54,16 @@ def build_mechanism(coupler: str, params: Optional[list[str]], params_file: Opti
             overrides["b3"], overrides["b4"] = (float(p) for p in parts)
         except ValueError:
             raise UsageError(f"--spring needs two numbers b3,b4 in m, got {spring!r}") from None
+    check_mechanism_values(overrides, where="--param")
     mech = default_mechanism(overrides.pop("coupler", coupler), **overrides)
     for w in check_consistency(mech):
         typer.echo(f"warning: {w}", err=True)
     return mech
 
 
-def _check_speed(speed_rpm: float) -> float:
-    if not math.isfinite(speed_rpm):
-        raise UsageError(f"--speed must be a finite number of rpm, got {speed_rpm}")
-    return speed_rpm
-
-
-def _check_plot(plot: Optional[Path]) -> None:
-    if plot is not None and plot.suffix.lower() not in PLOT_SUFFIXES:
-        raise UsageError(f"--plot {plot}: use a .png, .svg or .pdf file name")
+def _check_speed(speed_rpm: float | str) -> float:
+    """The crank speed (rpm) by the rules of :class:`labrig.rig.Conditions` (one message wherever it is typed)."""
+    return conditions_from_options(speed_rpm=speed_rpm).speed_rpm
 
 
 def _csv(header: list[str], columns: list[np.ndarray]) -> str:
@@ -125,15 +121,16 @@ def _figure(nrows: int):
 
 
 @model_app.command("kinematics")
-def kinematics_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
+def kinematics_cmd(speed: str = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
                    params_file: Optional[Path] = FileOpt, coupler: str = CouplerOpt, step_deg: float = StepOpt,
                    point_mm: float = typer.Option(20.0, "--point-mm", help="Follower point distance from B (mm)."),
-                   json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt) -> None:
+                   json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt, force: bool = ForceOpt) -> None:
     """Link angular velocities/accelerations and the follower-point acceleration over one revolution."""
-    _check_plot(plot)
+    check_plot(plot, force)
+    speed = _check_speed(speed)
     mech = build_mechanism(coupler, param, params_file, spring)
     th = crank_grid(step_deg)
-    kin = kinematics(mech, th, rpm_to_rad_s(_check_speed(speed)))
+    kin = kinematics(mech, th, rpm_to_rad_s(speed))
     _, _, acc = follower_point(mech, kin, point_mm * 1e-3)
     amag = np.hypot(acc[:, 0], acc[:, 1])
     deg = np.degrees(th)
@@ -168,18 +165,19 @@ def kinematics_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, p
 
 def _forces(mech, speed, step_deg):
     th = crank_grid(step_deg)
-    kin = kinematics(mech, th, rpm_to_rad_s(_check_speed(speed)))
+    kin = kinematics(mech, th, rpm_to_rad_s(speed))
     f = forces_from_kinematics(mech, kin)
     z = sign_changes(th, f.moment_A, periodic=True)
     return th, f, z
 
 
 @model_app.command("forces")
-def forces_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
+def forces_cmd(speed: str = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
                params_file: Optional[Path] = FileOpt, coupler: str = CouplerOpt, step_deg: float = StepOpt,
-               json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt) -> None:
+               json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt, force: bool = ForceOpt) -> None:
     """Drive torque T2, pin forces and the moment M_A = AB x R34 over one revolution (thesis Figs 7, 9, 16-20)."""
-    _check_plot(plot)
+    check_plot(plot, force)
+    speed = _check_speed(speed)
     mech = build_mechanism(coupler, param, params_file, spring)
     th, f, z = _forces(mech, speed, step_deg)
     deg = np.degrees(th)
@@ -214,11 +212,12 @@ def forces_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, param
 
 
 @model_app.command("impacts")
-def impacts_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
+def impacts_cmd(speed: str = SpeedOpt, spring: Optional[str] = SpringOpt, param: Optional[list[str]] = ParamOpt,
                 params_file: Optional[Path] = FileOpt, coupler: str = CouplerOpt, step_deg: float = StepOpt,
-                json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt) -> None:
+                json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt, force: bool = ForceOpt) -> None:
     """Predicted impacts in joint B: crank angles where M_A changes sign (thesis section 3.3)."""
-    _check_plot(plot)
+    check_plot(plot, force)
+    speed = _check_speed(speed)
     mech = build_mechanism(coupler, param, params_file, spring)
     th, f, z = _forces(mech, speed, step_deg)
     w = rpm_to_rad_s(speed)
@@ -260,7 +259,7 @@ def impacts_cmd(speed: float = SpeedOpt, spring: Optional[str] = SpringOpt, para
 
 
 @model_app.command("spring-optimise")
-def spring_optimise_cmd(speed: float = SpeedOpt, seed: int = typer.Option(0, "--seed", help="Optimiser seed."),
+def spring_optimise_cmd(speed: str = SpeedOpt, seed: int = typer.Option(0, "--seed", help="Optimiser seed."),
                         param: Optional[list[str]] = ParamOpt, params_file: Optional[Path] = FileOpt,
                         coupler: str = CouplerOpt,
                         optimise_k_s0: bool = typer.Option(False, "--optimise-k-s0",
@@ -268,14 +267,14 @@ def spring_optimise_cmd(speed: float = SpeedOpt, seed: int = typer.Option(0, "--
                         sign: str = typer.Option("either", "--sign",
                                                  help="Sign M_A must keep: either, negative (thesis), positive."),
                         margin: float = typer.Option(0.1, "--margin-Nm", help="Required min |M_A| (N·m)."),
-                        json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt) -> None:
+                        json_out: bool = JsonOpt, plot: Optional[Path] = PlotOpt, force: bool = ForceOpt) -> None:
     """Optimise the spring attachment (min peak |T2| with M_A one-signed) and compare with the thesis cases."""
-    _check_plot(plot)
+    check_plot(plot, force)
+    speed = _check_speed(speed)
     signs = {"either": None, "negative": -1, "positive": 1}
     if sign not in signs:
         raise UsageError(f"--sign must be either, negative or positive, not {sign!r}")
     mech = build_mechanism(coupler, param, params_file, None)
-    _check_speed(speed)
     base_spring = mech.spring
     opt = optimise_spring(mech, speed, optimise_k_s0=optimise_k_s0, seed=seed, sign=signs[sign], margin_Nm=margin)
     k = base_spring.k if base_spring else 279.0

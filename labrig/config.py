@@ -229,16 +229,27 @@ def _streams(data: dict, path: Path) -> list[str]:
     return urls
 
 
+#: largest magnitude of a mechanism parameter in SI units (1 km, 1000 t, ...): anything above is a typo
+MAX_MECHANISM_VALUE = 1e6
+
+
+def check_mechanism_values(values: dict[str, Any], *, where: str) -> None:
+    """Every number among mechanism overrides finite and within ±:data:`MAX_MECHANISM_VALUE` (ConfigError,
+    exit 2, prefixed with ``where``); the mechanism itself checks what the values mean."""
+    for key, value in values.items():
+        if _is_number(value) and not in_range(value, -MAX_MECHANISM_VALUE, MAX_MECHANISM_VALUE):
+            raise ConfigError(f"{where} {key} must be a finite number in SI units, |value| <= {MAX_MECHANISM_VALUE:g}, "
+                              f"got {shown(value)}")
+
+
 def _check_mechanism(mechanism: dict, coupler: str, path: Path) -> None:
     """Build the mechanism once so that a bad [mechanism] parameter fails at load time."""
     if not mechanism:
         return
     for key, value in mechanism.items():
         if isinstance(value, (dict, list)):
-            raise ConfigError(f"{path}: [mechanism] {key} must be a single value, got {value!r}")
-        if _is_number(value) and not in_range(value, -1e12, 1e12):
-            raise ConfigError(f"{path}: [mechanism] {key} must be a finite number in SI units (|value| <= 1e12), "
-                              f"got {shown(value)}")
+            raise ConfigError(f"{path}: [mechanism] {key} must be a single value, got {shown(value)}")
+    check_mechanism_values(mechanism, where=f"{path}: [mechanism]")
     from labrig.analysis.model.mechanism import default_mechanism
 
     try:

@@ -387,8 +387,11 @@ def replay_command(
     loop: bool = typer.Option(False, "--loop", help="Repeat the session endlessly."),
     to: Optional[Path] = typer.Option(None, "--to", help="Re-acquire the replay into this new session file."),
     as_json: bool = typer.Option(False, "--json", help="With --to: print the result as JSON."),
+    force: bool = typer.Option(False, "--force", help="With --to: overwrite an existing (finished) session file."),
 ) -> None:
     """Replay a recorded session: as a device on a pty (--pty), or re-acquired into a new session (--to)."""
+    from labrig.cli_options import new_output
+
     if rate not in ("real", "max"):
         raise UsageError(f"--rate must be 'real' or 'max', got {rate!r}")
     if pty == (to is not None):
@@ -396,6 +399,9 @@ def replay_command(
     if pty:
         serve_replay_pty(file, rate=rate, loop=loop)
         return
+    if to.resolve() == file.resolve():
+        raise UsageError(f"replay output {to} is the recorded session itself; choose a new file")
+    new_output(to, force=force, option="--to", session=True)
     result = replay_to(file, to, rate=rate, loop=loop)
     if as_json:
         import json

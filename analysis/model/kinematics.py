@@ -242,10 +242,16 @@ def rpm_to_rad_s(speed_rpm: float) -> float:
     return float(speed_rpm) * 2.0 * np.pi / 60.0
 
 
+#: finest crank grid (deg): 360 000 points per revolution (the CLI tables hold ~20 columns of them)
+MIN_STEP_DEG = 1e-3
+
+
 def crank_grid(step_deg: float = 0.4) -> np.ndarray:
-    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing."""
-    if not (step_deg > 0 and np.isfinite(step_deg)) or step_deg > 90:
-        raise UsageError(f"step must be in (0, 90] deg, got {step_deg}")
+    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing
+    (:data:`MIN_STEP_DEG` <= step <= 90; refused before anything is allocated)."""
+    if not (np.isfinite(step_deg) and MIN_STEP_DEG <= step_deg <= 90):
+        raise UsageError(f"step must be {MIN_STEP_DEG:g} .. 90 deg (at most {360 / MIN_STEP_DEG:.0f} crank angles), "
+                         f"got {step_deg}")
     n = int(round(360.0 / step_deg))
     return np.arange(n) * (2.0 * np.pi / n)
 
