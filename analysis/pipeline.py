@@ -46,7 +46,8 @@ from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, 
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
 from labrig._json import to_jsonable
-from labrig.errors import AnalysisError, LabrigError, UsageError
+from labrig.errors import AnalysisError, ConfigError, LabrigError, SessionFormatError, UsageError
+from labrig.rig import MAX_SPEED_RPM, RIGID_COUPLER, Conditions
 
 #: defaults of the drive (the simulator's ``MotorDrive``: MAGMOTOR C/S 40 Z2 500, pulley 3:1)
 DEFAULT_KT_NM_PER_A = 0.085
@@ -216,6 +217,8 @@ class SessionAnalysis:
     revolutions_accel: np.ndarray
     params: PipelineParams
     truth_impacts: dict | None = None
+    #: what the analysis had to assume or found inconsistent (one line each; the CLI prints them)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -263,6 +266,7 @@ class SessionAnalysis:
             "torque": torque,
             "speed": speed,
             "quality": self.quality,
+            "warnings": list(self.warnings),
             "params": {**{k: v for k, v in asdict(self.params).items() if k != "impacts"},
                        "impacts": asdict(self.params.impacts)},
         }
@@ -273,7 +277,7 @@ class SessionAnalysis:
 
     def text_lines(self) -> list[str]:
         """A short human summary."""
-        c = self.conditions
+        c = {k: ("unknown" if v is None else v) for k, v in self.conditions.items()}
         s = self.impact_summary
         lines = [f"conditions {c.get('speed_rpm')} rpm, clearance {c.get('clearance_mm')} mm, coupler {c.get('coupler')}"
                  f"{' (simulated)' if self.simulated else ''}; {self.duration_s:.2f} s, "
@@ -365,6 +369,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     if pulses.size < 2:
         raise AnalysisError(f"{path}: {pulses.size} crank index pulse(s); need at least 2 (record more than one revolution)")
     gaps = np.asarray(reader.gaps, dtype=np.int64).reshape(-1, 2)
+    recorded, model_conditions, speed_notes = _conditions_for_analysis(reader, path, pulses, fs)
 
     # --- which channels do what
     strain_name = strain_kind = None
@@ -383,7 +388,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     names = ["accel"] + [n for n in (speed_name, strain_name, torque_name) if n]
     rails = {n: _rails(channels[n]) for n in names}
 
-    ideal = _ideal_joint_curve(dict(reader.conditions or {})) if p.ideal_joint_baseline else None
+    ideal = _ideal_joint_curve(model_conditions) if p.ideal_joint_baseline else None
     impact_params = p.impacts
     if ideal is not None and impact_params.ideal_peak_m_s2 is None:
         impact_params = replace(impact_params, ideal_peak_m_s2=ideal[2])
@@ -640,8 +645,11 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         "index_pulses_missed": len(missed), "index_pulses_spurious": len(spurious),
     }
 
-    conditions = dict(reader.conditions or {})
-    predictions = _predictions(conditions, summary, p)
+    conditions = recorded.as_dict()
+    predictions = _predictions(model_conditions, summary, p)
+    predictions["notes"][:0] = speed_notes["notes"]
+    crank_info["model_speed_rpm"] = model_conditions.get("speed_rpm")
+    crank_info["model_speed_source"] = speed_notes["source"]
     truth = _impact_truth(reader)
     score = None
     truth_impacts = None
@@ -669,8 +677,46 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         impacts_per_revolution_counts=counts, impact_summary=summary, score=score, predictions=predictions,
         strain=strain_info, torque=torque_info, speed=speed_info, quality=quality, profiles=prof,
         revolutions_accel=np.asarray(kept_rev) if kept_rev else np.zeros((0, p.n_bins)), params=p,
-        truth_impacts=truth_impacts,
+        truth_impacts=truth_impacts, warnings=speed_notes["warnings"],
     )
+
+
+#: the recorded nominal crank speed and the measured one may differ by this fraction before the analysis warns
+SPEED_MISMATCH_FRACTION = 0.02
+
+
+def _conditions_for_analysis(reader, path, pulses: np.ndarray, fs: float) -> tuple[Conditions, dict, dict]:
+    """(recorded conditions, conditions for the model curves, {"source", "notes", "warnings"}).
+
+    The model curves use the crank speed measured from the index pulses, not the recorded nominal one
+    (which may be unknown, or wrong); a recorded speed more than :data:`SPEED_MISMATCH_FRACTION` away from the
+    measured one is a warning. Recorded values that the rig cannot have are a SessionFormatError (exit 2).
+    """
+    try:
+        recorded = Conditions.from_record(dict(reader.conditions or {}), where=f"{path}: recorded conditions")
+    except ConfigError as exc:
+        raise SessionFormatError(f"{exc}; correct them with `labrig annotate {path}`") from None
+    measured = float(60.0 * fs * (pulses.size - 1) / (pulses[-1] - pulses[0]))
+    notes: list[str] = []
+    warnings: list[str] = []
+    nominal = recorded.speed_rpm
+    if nominal is None:
+        warnings.append(f"{path}: no recorded crank speed; the analysis uses the measured {measured:.1f} rpm "
+                        f"(index pulses); record it with `labrig annotate {path} --speed RPM`")
+    elif abs(nominal - measured) > SPEED_MISMATCH_FRACTION * measured:
+        warnings.append(f"{path}: recorded nominal speed {nominal:g} rpm differs from the measured {measured:.1f} rpm "
+                        f"by {abs(nominal - measured) / measured:.0%}; the analysis uses the measured speed "
+                        f"(correct the session with `labrig annotate {path} --speed RPM`)")
+    notes.append(f"model curves at the measured crank speed {measured:.1f} rpm (index pulses)"
+                 + ("" if nominal is None else f"; recorded nominal {nominal:g} rpm"))
+    model = recorded.as_dict()
+    model["speed_rpm"] = measured if 0 < measured <= MAX_SPEED_RPM else None
+    # the clearance model is expensive and cached by speed: the nominal speed when it agrees with the measured
+    model["model_speed_rpm"] = nominal if nominal is not None and not warnings else (
+        None if model["speed_rpm"] is None else float(round(measured)))
+    if recorded.coupler is None:  # the kinematics (ideal-joint curve) do not depend on the coupler; the forces do
+        model["coupler_for_kinematics"] = RIGID_COUPLER
+    return recorded, model, {"source": "index pulses", "notes": notes, "warnings": warnings}
 
 
 #: accelerometer position: distance from B toward C on the follower (= response.DEFAULT_SENSOR_DISTANCE_M)
@@ -684,7 +730,7 @@ def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray
     alpha4 (L4 - d) at constant crank speed — the same curve as ``steady_state_cycle(speed, 0, coupler)
     .follower_accel_m_s2`` (test_pipeline), computed from the kinematics alone (importing the clearance model
     would load numba: +100 MB peak RSS)."""
-    speed, coupler = conditions.get("speed_rpm"), conditions.get("coupler")
+    speed, coupler = conditions.get("speed_rpm"), conditions.get("coupler") or conditions.get("coupler_for_kinematics")
     if speed is None or coupler is None:
         return None
     try:
@@ -741,7 +787,8 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
         try:
             from labrig.analysis.model.response import steady_state_cycle
 
-            cyc = steady_state_cycle(float(speed), float(clearance), str(coupler))
+            cyc = steady_state_cycle(Conditions(float(conditions.get("model_speed_rpm") or speed), float(clearance),
+                                                str(coupler)))
             out["model_deg"] = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
             out["model_params"] = {k: v for k, v in cyc.params.items()
                                    if isinstance(v, (int, float, str)) and k in (

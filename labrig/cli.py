@@ -187,7 +187,7 @@ def info(file: Path = typer.Argument(..., help="Session file."),
     if as_json:
         _echo_json(data)
         return
-    cond = data.get("conditions", {})
+    cond = {k: _shown(v) for k, v in (data.get("conditions") or {}).items()}
     typer.echo(f"{file}")
     typer.echo(f"  format      {data['format']} v{data['format_version']}   status {data['status']}"
                f"{' — ' + data['status_reason'] if data.get('status_reason') else ''}")
@@ -210,6 +210,33 @@ def recover(file: Path = typer.Argument(..., help="Session file whose writer die
                          f"`labrig info {file}` shows the session as it is")
     summary = run_recover(file)
     typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status {summary.get('status')}")
+
+
+@app.command()
+def annotate(file: Path = typer.Argument(..., help="Session file (finished: no .lock or .journal beside it)."),
+             speed: Optional[str] = speed_option(), clearance: Optional[str] = clearance_option(),
+             coupler: Optional[str] = coupler_option(),
+             operator: Optional[str] = typer.Option(None, "--operator", help="Who ran the rig."),
+             notes: Optional[str] = typer.Option(None, "--notes", help="Free text stored with the session."),
+             as_json: bool = typer.Option(False, "--json", help="Print the changes as JSON.")) -> None:
+    """Correct a session's conditions, operator or notes (attributes only; the change and its time are kept in the file)."""
+    from labrig.session import annotate_session
+
+    if all(v is None for v in (speed, clearance, coupler, operator, notes)):
+        raise UsageError("nothing to change: give --speed, --clearance, --coupler, --operator or --notes")
+    changes = annotate_session(file, conditions={"speed_rpm": speed, "clearance_mm": clearance, "coupler": coupler},
+                               where=CONDITION_FLAGS, operator=operator, notes=notes)
+    if as_json:
+        _echo_json({"path": str(file), "changes": changes})
+        return
+    if not changes:
+        typer.echo(f"{file}: unchanged (the values given are the recorded ones)")
+    for key, (before, after) in changes.items():
+        typer.echo(f"{file}: {key} {_shown(before)} -> {_shown(after)}")
+
+
+def _shown(value: Any) -> str:
+    return "unknown" if value is None else str(value)
 
 
 @app.command()

@@ -34,7 +34,10 @@ def _echo_json(data) -> None:
 def _analyse(file: Path, chunk_samples: int):
     from labrig.analysis.pipeline import analyse_session
 
-    return analyse_session(file, chunk_samples=chunk_samples)
+    analysis = analyse_session(file, chunk_samples=chunk_samples)
+    for warning in analysis.warnings:
+        typer.echo(f"warning: {warning}", err=True)
+    return analysis
 
 
 @analyze_app.command("impacts")

@@ -35,6 +35,7 @@ Modules (one object each, like h5py's ``_hl``)::
     writer    SessionWriter
     reader    SessionReader, open_session
     recover   recover, recalibrate
+    annotate  annotate_session: corrected conditions / operator / notes, with their history
 """
 from __future__ import annotations
 
@@ -49,6 +50,7 @@ from .format import (
     journal_path,
     lock_path,
 )
+from .annotate import annotate_session
 from .reader import SessionReader, open_session
 from .recover import recalibrate, recover
 from .writer import SessionWriter
@@ -67,4 +69,5 @@ __all__ = [
     "recalibrate",
     "journal_path",
     "lock_path",
+    "annotate_session",
 ]
