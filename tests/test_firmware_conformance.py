@@ -13,7 +13,6 @@ import subprocess
 import zlib
 
 import numpy as np
-import pytest
 
 from labrig.drivers import protocol
 from labrig.errors import ProtocolError
