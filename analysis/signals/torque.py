@@ -13,13 +13,17 @@ import pandas as pd
 
 from labrig.analysis.signals.cycles import FS, CrankAngle, clean_index_pulses, per_revolution_reduce
 from labrig.errors import AnalysisError, UsageError
-from labrig.rig import PULLEY_RATIO
+from labrig.rig import PULLEY_RATIO, rpm_to_rad_s
 
 
 
 def crank_torque_from_current(current_A: np.ndarray, *, kt_Nm_per_A: float, noload_current_A: float = 0.0,
                               ratio: float = PULLEY_RATIO, efficiency: float = 1.0) -> np.ndarray:
-    """Crank input torque (N·m) from motor current (A): ``ratio * efficiency * Kt * (I - I_noload)``."""
+    """Crank input torque (N·m) from motor current (A): ``ratio * efficiency * Kt * (I - I_noload)``.
+
+    >>> crank_torque_from_current(np.array([1.2, 3.2]), kt_Nm_per_A=0.085, noload_current_A=1.2)
+    array([0.  , 0.51])
+    """
     if not kt_Nm_per_A > 0:
         raise UsageError(f"torque constant must be positive, got {kt_Nm_per_A} N·m/A")
     if not ratio > 0 or not 0 < efficiency <= 1:
@@ -107,6 +111,6 @@ def torque_per_revolution(torque_Nm: np.ndarray, crank: CrankAngle, speed_rpm: n
     df = pd.DataFrame({"revolution": red["revolution"], "start_sample": red["start"], "mean_Nm": red["mean"],
                        "min_Nm": red["min"], "max_Nm": red["max"]})
     if speed_rpm is not None:
-        power = np.asarray(torque_Nm, dtype=float) * np.asarray(speed_rpm, dtype=float) * (2 * np.pi / 60.0)
+        power = np.asarray(torque_Nm, dtype=float) * rpm_to_rad_s(np.asarray(speed_rpm, dtype=float))
         df["mean_power_W"] = per_revolution_reduce(power, crank)["mean"]
     return df
