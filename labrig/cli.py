@@ -19,7 +19,8 @@ from typer.core import TyperGroup
 from labrig import __version__
 from labrig._json import dumps
 from labrig.errors import LabrigError, UsageError
-from labrig.cli_options import CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, speed_option
+from labrig.cli_options import (CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, force_option,
+                                new_output, speed_option)
 from labrig.log import configure as configure_logging
 from labrig.rig import NOMINAL_CONDITIONS, SAMPLE_PERIOD_S, check_number
 
@@ -76,6 +77,13 @@ class LabrigGroup(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("labrig: interrupted", err=True)
             sys.exit(130)
+        except OSError as exc:  # the system refused (disk, permissions, a vanished folder): a runtime fault
+            if debug:
+                traceback.print_exc()
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            typer.echo(f"labrig: error: {where}{exc.strerror or exc}; check the path, its permissions and free space",
+                       err=True)
+            sys.exit(1)
         except Exception as exc:  # noqa: BLE001 - a bug: still one line, but say how to get the traceback
             if debug:
                 traceback.print_exc()
@@ -142,6 +150,7 @@ def acquire(
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to record [1.0]."),
     samples: Optional[int] = typer.Option(None, "--samples", help="Number of samples to record (instead of --duration)."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file [sessions/<time>_<conditions>.h5]."),
+    force: bool = force_option(),
     config: Optional[Path] = typer.Option(None, "--config", help="Rig configuration TOML."),
     operator: Optional[str] = typer.Option(None, "--operator", help="Who ran the rig."),
     notes: Optional[str] = typer.Option(None, "--notes", help="Free text stored with the session."),
@@ -161,6 +170,8 @@ def acquire(
 
     if port and simulate:
         raise UsageError("give either --port or --simulate, not both")
+    if output is not None:
+        new_output(output, force=force, session=True)
     cfg = load_config(config)
     # the conditions, built once: the config's, overridden by the options (each message names its option)
     cfg = cfg.with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
@@ -193,7 +204,7 @@ def info(file: Path = typer.Argument(..., help="Session file."),
     if as_json:
         _echo_json(data)
         return
-    cond = data.get("conditions", {})
+    cond = {k: _shown(v) for k, v in (data.get("conditions") or {}).items()}
     typer.echo(f"{file}")
     typer.echo(f"  format      {data['format']} v{data['format_version']}   status {data['status']}"
                f"{' — ' + data['status_reason'] if data.get('status_reason') else ''}")
@@ -209,13 +220,43 @@ def info(file: Path = typer.Argument(..., help="Session file."),
 @app.command()
 def recover(file: Path = typer.Argument(..., help="Session file whose writer died (its .journal must be beside it).")) -> None:
     """Rebuild a complete session from its journal after a crash or power loss."""
-    from labrig.session import recover as run_recover
+    from labrig.session import journal_path, recover as run_recover
 
+    if not journal_path(file).exists():  # nothing to recover from: the input's fault (exit 2)
+        raise UsageError(f"{file}: no journal {journal_path(file).name} beside it, nothing to recover; "
+                         f"`labrig info {file}` shows the session as it is")
     summary = run_recover(file)
     lost = (f"; {summary['lost_samples']} samples could not be restored ({summary['damaged_records']} damaged "
             f"journal record(s), {summary['damaged_bytes']} bytes, skipped)" if summary.get("damaged_records") else "")
     typer.echo(f"{summary.get('path', file)}: recovered {summary.get('n_samples')} samples, status "
                f"{summary.get('status')}{lost}")
+
+
+@app.command()
+def annotate(file: Path = typer.Argument(..., help="Session file (finished: no .lock or .journal beside it)."),
+             speed: Optional[str] = speed_option(), clearance: Optional[str] = clearance_option(),
+             coupler: Optional[str] = coupler_option(),
+             operator: Optional[str] = typer.Option(None, "--operator", help="Who ran the rig."),
+             notes: Optional[str] = typer.Option(None, "--notes", help="Free text stored with the session."),
+             as_json: bool = typer.Option(False, "--json", help="Print the changes as JSON.")) -> None:
+    """Correct a session's conditions, operator or notes (attributes only; the change and its time are kept in the file)."""
+    from labrig.session import annotate_session
+
+    if all(v is None for v in (speed, clearance, coupler, operator, notes)):
+        raise UsageError("nothing to change: give --speed, --clearance, --coupler, --operator or --notes")
+    changes = annotate_session(file, conditions={"speed_rpm": speed, "clearance_mm": clearance, "coupler": coupler},
+                               where=CONDITION_FLAGS, operator=operator, notes=notes)
+    if as_json:
+        _echo_json({"path": str(file), "changes": changes})
+        return
+    if not changes:
+        typer.echo(f"{file}: unchanged (the values given are the recorded ones)")
+    for key, (before, after) in changes.items():
+        typer.echo(f"{file}: {key} {_shown(before)} -> {_shown(after)}")
+
+
+def _shown(value: Any) -> str:
+    return "unknown" if value is None else str(value)
 
 
 @app.command()
@@ -268,13 +309,14 @@ def model_simulate(
     coupler: str = coupler_option(NOMINAL_CONDITIONS.coupler),
     duration: float = typer.Option(1.0, "--duration", help="Simulated seconds."),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="Model session file [sessions/model_<conditions>.h5]."),
+    force: bool = force_option(),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON."),
 ) -> None:
     """Simulate the clearance-joint model and write it as a session (analyse and overlay it like a recording)."""
     from labrig.model_session import simulate_model_session
 
     conditions = conditions_from_options(speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
-    output = output or Path("sessions") / f"model_{conditions.label()}.h5"
+    output = new_output(output or Path("sessions") / f"model_{conditions.label()}.h5", force=force, session=True)
     summary = simulate_model_session(output, conditions, duration_s=duration, echo=None if as_json else typer.echo)
     if as_json:
         _echo_json(summary)
@@ -283,11 +325,13 @@ def model_simulate(
 @app.command()
 def export(file: Path = typer.Argument(..., help="Session file."),
            csv: Path = typer.Option(..., "--csv", help="CSV file to write (physical units, units in the header)."),
-           channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable).")) -> None:
+           channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable)."),
+           force: bool = force_option()) -> None:
     """Export a session to CSV in physical units, one column per channel."""
     from labrig.export import export_csv
     from labrig.session import recording_warning
 
+    new_output(csv, force=force, option="--csv")
     warning = recording_warning(file)
     if warning:
         typer.echo(f"warning: {warning}", err=True)
@@ -319,8 +363,10 @@ def demo(
     fast: bool = typer.Option(False, "--fast", help="Do not pace the simulator at real time."),
 ) -> None:
     """The main job on built-in defaults: a simulated acquisition followed by its analysis summary."""
+    from labrig.acquisition import samples_of_duration
     from labrig.demo import run_demo
 
+    samples_of_duration(duration)  # before the folder is made
     run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo)
 
 

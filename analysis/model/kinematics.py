@@ -246,14 +246,20 @@ def link_states_cm(mech: Mechanism, kin: Kinematics) -> dict[int, tuple[np.ndarr
             4: point_on_link(mech, kin, 4, mech.rg4)}
 
 
+#: finest crank grid (deg): 360 000 points per revolution (the CLI tables hold ~20 columns of them)
+MIN_STEP_DEG = 1e-3
+
+
 def crank_grid(step_deg: float = 0.4) -> np.ndarray:
-    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing.
+    """Crank angles (rad) over one revolution [0, 2 pi) at ``step_deg`` spacing
+    (:data:`MIN_STEP_DEG` <= step <= 90; refused before anything is allocated).
 
     >>> np.degrees(crank_grid(90.0))
     array([  0.,  90., 180., 270.])
     """
-    if not (step_deg > 0 and np.isfinite(step_deg)) or step_deg > 90:
-        raise UsageError(f"step must be in (0, 90] deg, got {step_deg}")
+    if not (np.isfinite(step_deg) and MIN_STEP_DEG <= step_deg <= 90):
+        raise UsageError(f"step must be {MIN_STEP_DEG:g} .. 90 deg (at most {360 / MIN_STEP_DEG:.0f} crank angles), "
+                         f"got {step_deg}")
     n = int(round(360.0 / step_deg))
     return np.arange(n) * (2.0 * np.pi / n)
 
