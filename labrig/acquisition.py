@@ -170,12 +170,15 @@ class Acquisition:
     config : rig configuration (conditions, mechanism, calibration overrides, operator)
     progress : optional callback receiving :class:`Progress`
     handle_signals : stop cleanly on SIGTERM (only from the main thread)
+    monitor : optional live view (:class:`labrig.live.LiveSource`): ``monitor.begin(specs, sample_period_s)``
+        once the channels are known, then ``monitor.block(first_index, raw, valid)`` for every block written
+        (it must return at once: it only queues)
     """
 
     def __init__(self, devices: DaqDevice | Sequence[DaqDevice], output: str | Path, *,
                  n_samples: int | None = None, config: RigConfig | None = None,
                  progress: Callable[[Progress], None] | None = None, handle_signals: bool = True,
-                 queue_blocks: int = QUEUE_BLOCKS) -> None:
+                 queue_blocks: int = QUEUE_BLOCKS, monitor: Any = None) -> None:
         self.devices = [devices] if isinstance(devices, DaqDevice) else list(devices)
         if not self.devices:
             raise UsageError("an acquisition needs at least one stream")
@@ -186,6 +189,7 @@ class Acquisition:
         self.config = config or RigConfig()
         self.progress = progress
         self.handle_signals = handle_signals
+        self.monitor = monitor
         self.queue: queue.Queue = queue.Queue(maxsize=queue_blocks)
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -275,6 +279,8 @@ class Acquisition:
             operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
             simulated=simulated, devices=idents, flush_interval_s=FLUSH_INTERVAL_S,
         )
+        if self.monitor is not None:
+            self.monitor.begin(specs, SAMPLE_PERIOD_S)
         digital_col = next((i for i, s in enumerate(specs) if s.name == "digital"), None)
         tach_col = next((i for i, s in enumerate(specs) if s.name == "tach"), None)
         aligner = _Aligner(widths)
@@ -410,6 +416,8 @@ class Acquisition:
         """Append a block, turning invalid runs into gaps with a reason; returns samples lost."""
         if not len(raw):
             return 0
+        if self.monitor is not None:
+            self.monitor.block(first_index, raw, valid)
         if valid.all():
             writer.append(first_index, raw)
             return 0
@@ -481,7 +489,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
             n_samples: int | None = None, output: str | Path | None = None, config: RigConfig | str | Path | None = None,
             operator: str | None = None, notes: str | None = None, seed: int = 1, rate: str = "real",
             sim_options: dict[str, Any] | None = None, progress: Callable[[Progress], None] | None = None,
-            handle_signals: bool = True) -> AcquisitionResult:
+            handle_signals: bool = True, monitor: Any = None) -> AcquisitionResult:
     """Record a session: the one-call library API behind ``labrig acquire``.
 
     Parameters
@@ -493,6 +501,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     output : session file (default: ``sessions/<UTC time>_<conditions>.h5``)
     config : RigConfig or a TOML path
     seed, rate, sim_options : simulator noise seed, pacing (``"real"``/``"max"``) and extra sim:// options
+    monitor : live view fed with every block (see :class:`Acquisition`)
     """
     cfg = config if isinstance(config, RigConfig) else load_config(config)
     cfg.speed_rpm = cfg.speed_rpm if speed_rpm is None else speed_rpm
@@ -524,7 +533,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     devices = [DaqDevice(open_port(url), url=url) for url in urls]
     try:
         return Acquisition(devices, path, n_samples=n_samples, config=cfg, progress=progress,
-                           handle_signals=handle_signals).run()
+                           handle_signals=handle_signals, monitor=monitor).run()
     finally:
         for dev in devices:
             dev.close()

@@ -131,6 +131,8 @@ def acquire(
     fast: bool = typer.Option(False, "--fast", help="Simulator only: run as fast as possible (rate=max) instead of real time."),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Live progress line [on when stderr is a terminal]."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    live: bool = typer.Option(False, "--live", help="Show the recording in a live view on a local web page (URL printed)."),
+    live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
 ) -> None:
     """Record a session from the rig (or the simulated rig) into an HDF5 file."""
     from labrig.acquisition import acquire as run_acquire
@@ -138,10 +140,21 @@ def acquire(
     if port and simulate:
         raise UsageError("give either --port or --simulate, not both")
     bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
+    def record(monitor=None, progress=bar):
+        return run_acquire(port or None, simulate=simulate or not port, speed_rpm=speed, clearance_mm=clearance,
+                           coupler=coupler, duration_s=duration, n_samples=samples, output=output, config=config,
+                           operator=operator, notes=notes, seed=seed, rate="max" if fast else "real",
+                           progress=progress, monitor=monitor)
+
     try:
-        result = run_acquire(port or None, simulate=simulate or not port, speed_rpm=speed, clearance_mm=clearance,
-                             coupler=coupler, duration_s=duration, n_samples=samples, output=output, config=config,
-                             operator=operator, notes=notes, seed=seed, rate="max" if fast else "real", progress=bar)
+        if live:
+            from labrig.live import record_live
+            from labrig.live.run import chain
+
+            result = record_live(lambda src: record(src, chain(bar, src.progress)), port=live_port,
+                                 title="acquisition" + (f" to {output}" if output else ""))
+        else:
+            result = record()
     finally:
         bar.close()
     if as_json:
@@ -176,6 +189,18 @@ def info(file: Path = typer.Argument(..., help="Session file."),
     typer.echo(f"  gaps        {len(data['gaps'])}" + (f"  first {data['gaps'][:3]}" if data["gaps"] else ""))
     for name, count in data.get("events", {}).items():
         typer.echo(f"  events      {name}: {count}")
+
+
+@app.command()
+def view(file: Path = typer.Argument(..., help="Session file, being recorded by another process or finished."),
+         live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
+         window: float = typer.Option(10.0, "--window", help="Seconds of every channel shown.")) -> None:
+    """Show a session in a live view on a local web page (URL printed) until Ctrl-C: while another process records it (SWMR), or its last seconds."""
+    from labrig.live import view_session
+
+    if not window > 0:
+        raise UsageError(f"--window must be positive seconds, got {window}")
+    view_session(file, port=live_port, window_s=window)
 
 
 @app.command()

@@ -331,7 +331,7 @@ def serve_replay_pty(path: str | Path, rate: str = "real", loop: bool = False, *
 # --- re-acquisition ------------------------------------------------------------------------------
 def replay_to(path: str | Path, output: str | Path, *, rate: str = "max", loop: bool = False,
               n_samples: int | None = None, progress: Callable | None = None, handle_signals: bool = True,
-              **options: Any):
+              monitor: Any = None, **options: Any):
     """Re-acquire session ``path`` into a new session ``output`` through replay://, the decoder and
     :class:`labrig.acquisition.Acquisition` (the same chain as a live recording).
 
@@ -344,6 +344,7 @@ def replay_to(path: str | Path, output: str | Path, *, rate: str = "max", loop: 
     rate : ``"max"`` (as fast as the chain goes) or ``"real"`` (4098 samples/s)
     loop : repeat the session until ``n_samples`` (or Ctrl-C / SIGTERM without it)
     n_samples : samples to record; default the whole session up to its last recorded sample
+    monitor : live view fed with every block (see :class:`labrig.acquisition.Acquisition`)
 
     Returns
     -------
@@ -374,7 +375,7 @@ def replay_to(path: str | Path, output: str | Path, *, rate: str = "max", loop: 
     device = DaqDevice(open_port(url), url=url)
     try:
         return Acquisition(device, output, n_samples=target, config=cfg, progress=progress,
-                           handle_signals=handle_signals).run()
+                           handle_signals=handle_signals, monitor=monitor).run()
     finally:
         device.close()
 
@@ -386,16 +387,26 @@ def replay_command(
     loop: bool = typer.Option(False, "--loop", help="Repeat the session endlessly."),
     to: Optional[Path] = typer.Option(None, "--to", help="Re-acquire the replay into this new session file."),
     as_json: bool = typer.Option(False, "--json", help="With --to: print the result as JSON."),
+    live: bool = typer.Option(False, "--live", help="With --to: show the replay in a live view on a local web page (URL printed)."),
+    live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
 ) -> None:
     """Replay a recorded session: as a device on a pty (--pty), or re-acquired into a new session (--to)."""
     if rate not in ("real", "max"):
         raise UsageError(f"--rate must be 'real' or 'max', got {rate!r}")
     if pty == (to is not None):
         raise UsageError("give exactly one of --pty (serve the replay on a pseudo-terminal) or --to OUT.h5 (re-acquire it)")
+    if live and to is None:
+        raise UsageError("--live shows a re-acquisition: give --to OUT.h5 (or watch a session with `labrig view FILE`)")
     if pty:
         serve_replay_pty(file, rate=rate, loop=loop)
         return
-    result = replay_to(file, to, rate=rate, loop=loop)
+    if live:
+        from labrig.live import record_live
+
+        result = record_live(lambda src: replay_to(file, to, rate=rate, loop=loop, monitor=src, progress=src.progress),
+                             port=live_port, title=f"replay of {file} into {to}")
+    else:
+        result = replay_to(file, to, rate=rate, loop=loop)
     if as_json:
         import json
 

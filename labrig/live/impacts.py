@@ -1,0 +1,60 @@
+"""Impacts found while the samples arrive: the live view's one coupling to the impact detector.
+
+:func:`impact_detector` is the only place in :mod:`labrig.live` that knows the detector's API
+(:mod:`labrig.analysis.impacts`); swap the detector here and nothing else changes.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["ImpactDetector", "impact_detector", "NOISE_WINDOW_S"]
+
+#: seconds of acceleration the detector measures its noise floor on before it reports impacts
+NOISE_WINDOW_S = 1.0
+
+#: ``detect(first_sample, accel_m_s2) -> (sample indices, peak |a| m/s^2)`` of the impacts now final
+ImpactDetector = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def impact_detector(fs: float) -> ImpactDetector:
+    """A streaming detector for consecutive blocks of the follower acceleration.
+
+    Parameters
+    ----------
+    fs : sample rate (Hz)
+
+    Returns
+    -------
+    detect(first_sample, accel_m_s2)
+        Give it the blocks in order (``first_sample``: absolute sample index of ``accel_m_s2[0]``,
+        m/s^2). It returns the absolute sample indices (int64) and the peak |acceleration| (m/s^2) of
+        the impacts that became final; an impact is reported once, a few hundred ms after it
+        happened (the detector's context). After a gap (a block that does not follow the previous
+        one) detection restarts at the new block, keeping the measured noise floor.
+    """
+    from labrig.analysis.impacts import ImpactParams, ImpactStream
+
+    params = ImpactParams(noise_window_s=NOISE_WINDOW_S)
+    state: dict = {"stream": None, "next": None}
+
+    def detect(first_sample: int, accel_m_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        stream = state["stream"]
+        found = []
+        if stream is not None and first_sample != state["next"]:
+            found.append(stream.finish())
+            params_now = params if stream.noise is None else ImpactParams(noise_window_s=NOISE_WINDOW_S,
+                                                                            noise_m_s2=float(stream.noise))
+            stream = None
+        else:
+            params_now = params
+        if stream is None:
+            stream = state["stream"] = ImpactStream(fs, params_now, sample_offset=int(first_sample))
+        found.append(stream.push(np.asarray(accel_m_s2, dtype=float)))
+        state["next"] = int(first_sample) + len(accel_m_s2)
+        samples = np.concatenate([t.sample for t in found]).astype(np.int64)
+        peaks = np.concatenate([t.peak_m_s2 for t in found]).astype(float)
+        return samples, peaks
+
+    return detect

@@ -1,0 +1,354 @@
+"""What the live view shows, fed block by block: envelopes, crank speed, impacts, revolutions, gaps.
+
+A :class:`LiveSource` is fed raw counts exactly as the acquisition writes them (``first_sample``, a
+``(n, n_channels)`` uint16 block and its valid mask) — in-process by the recorder (it is an
+acquisition *monitor*: :meth:`begin` with the channel specs, then :meth:`block` per written block,
+which only queues the block so the writer never waits), or by a SWMR tailer thread
+(:mod:`labrig.live.tail`). A worker thread turns the queued blocks into physical units, a min/max
+envelope (:class:`~labrig.live.envelope.EnvelopeRing`), crank index pulses, impacts and gaps, a few
+times a second. Everything is held in bounded buffers sized from the display window.
+"""
+from __future__ import annotations
+
+import collections
+import math
+import queue
+import threading
+import time
+import warnings
+from contextlib import contextmanager
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+
+from labrig.live.envelope import EnvelopeRing
+from labrig.live.impacts import impact_detector
+
+__all__ = ["LiveSource", "DEFAULT_WINDOW_S"]
+
+DEFAULT_WINDOW_S = 10.0
+#: blocks waiting for the worker; a full queue drops display blocks (never recorded data) and says so
+QUEUE_BLOCKS = 4096
+PROCESS_INTERVAL_S = 0.1
+REVOLUTIONS_KEPT = 40
+WARNINGS_KEPT = 20
+#: channels that are not drawn as a trace (the digital bit field carries the crank index pulse)
+_DIGITAL = "digital"
+_ACCEL = "accel"
+_TACH = "tach"
+
+
+def _runs(mask: np.ndarray) -> np.ndarray:
+    """(k, 2) rows (start, stop) of the runs of True in a boolean mask."""
+    edges = np.flatnonzero(np.diff(np.concatenate(([0], mask.view(np.int8), [0]))))
+    return edges.reshape(-1, 2)
+
+
+class LiveSource:
+    """State of the live view, fed with raw blocks; thread-safe.
+
+    Parameters
+    ----------
+    window_s : seconds of every channel kept for display
+    max_points : envelope buckets over the window (display resolution)
+    title : what is being watched (shown in the page header)
+    """
+
+    def __init__(self, *, window_s: float = DEFAULT_WINDOW_S, max_points: int = 1500, title: str = "") -> None:
+        if not window_s > 0:
+            raise ValueError(f"display window must be positive seconds, got {window_s}")
+        self.window_s = float(window_s)
+        self.max_points = int(max_points)
+        self.title = title
+        self.status = "waiting"
+        self.status_reason = ""
+        self._lock = threading.Lock()
+        self._queue: queue.Queue = queue.Queue(maxsize=QUEUE_BLOCKS)
+        self._ready = threading.Event()
+        self._stop = threading.Event()
+        self._worker: threading.Thread | None = None
+        self.dropped_blocks = 0
+        self._stats: dict[str, Any] = {}
+        self._warnings: collections.deque[str] = collections.deque(maxlen=WARNINGS_KEPT)
+        self._n_warnings = 0
+        self.ring: EnvelopeRing | None = None
+
+    # --- configuration ----------------------------------------------------------------------
+    def begin(self, specs: Sequence[Any], sample_period_s: float = 0.000244) -> None:
+        """Set the channels (``ChannelSpec``-like: name, physical_name, units, scale, offset, calibration).
+
+        Called by the acquisition once its channels are known, or by the SWMR tailer.
+        """
+        from labrig.drivers.sensors import DigitalChannel
+
+        with self._lock:
+            self.sample_period_s = float(sample_period_s)
+            self.fs = 1.0 / self.sample_period_s
+            names = [s.name for s in specs]
+            self._cols = [i for i, s in enumerate(specs) if s.name != _DIGITAL]
+            self.channels = [{"name": specs[i].name, "physical_name": specs[i].physical_name,
+                              "units": specs[i].units} for i in self._cols]
+            self._scale = np.array([specs[i].scale for i in self._cols], dtype=np.float64)
+            self._offset = np.array([specs[i].offset for i in self._cols], dtype=np.float64)
+            self._digital_col = names.index(_DIGITAL) if _DIGITAL in names else None
+            self._digital = DigitalChannel(**{k: v for k, v in (specs[self._digital_col].calibration or {}).items()
+                                              if k == "index_bit"}) if self._digital_col is not None else None
+            trace_names = [c["name"] for c in self.channels]
+            self._accel = trace_names.index(_ACCEL) if _ACCEL in trace_names else None
+            self._tach = trace_names.index(_TACH) if _TACH in trace_names else None
+            window_samples = int(math.ceil(self.window_s * self.fs))
+            self.ring = EnvelopeRing(len(self._cols), window_samples, self.max_points)
+            kept_s = self.ring.n_buckets * self.ring.bucket_samples * self.sample_period_s
+            # pulses, impacts and gaps within the window (bounded by their own deques)
+            self._index: collections.deque[int] = collections.deque(maxlen=4 * REVOLUTIONS_KEPT + 64)
+            self._impacts: collections.deque[tuple[int, float]] = collections.deque(maxlen=max(256, int(200 * kept_s)))
+            self._gaps: collections.deque[tuple[int, int]] = collections.deque(maxlen=256)
+            self._revs: collections.deque[list[int]] = collections.deque(maxlen=REVOLUTIONS_KEPT)  # [rev, start, count]
+            self._n_index = 0
+            self._n_impacts = 0
+            self._n_gaps = 0
+            self._lost = 0
+            self._previous_word = 0
+            self._detect = impact_detector(self.fs)
+            self._crank_rpm = float("nan")
+            self._t_begin = time.monotonic()
+            self.status = "recording"
+        self._ready.set()
+
+    # --- feeding ----------------------------------------------------------------------------
+    def block(self, first_sample: int, raw: np.ndarray, valid: np.ndarray | None = None, *,
+              wait: bool = False) -> None:
+        """Queue a block of raw counts ``(n, n_channels)`` starting at ``first_sample``.
+
+        ``valid`` marks the samples that arrived (False: lost, a gap). With ``wait=False`` (the
+        recorder) a full queue drops the block from the display (counted, shown as a warning); the
+        SWMR tailer waits instead.
+        """
+        item = (int(first_sample), np.array(raw, copy=True), None if valid is None else np.array(valid, copy=True))
+        if wait:
+            while not self._stop.is_set():
+                try:
+                    self._queue.put(item, timeout=0.1)
+                    return
+                except queue.Full:
+                    continue
+            return
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped_blocks += 1
+
+    def progress(self, p: Any) -> None:
+        """Take the acquisition's progress snapshot (rate, lost samples, corrupt frames)."""
+        self.update_stats(rate_hz=float(p.rate_hz), lost_samples=int(p.lost_samples),
+                          corrupt_frames=int(p.corrupt_frames), target_samples=p.target_samples)
+
+    def update_stats(self, **stats: Any) -> None:
+        """Numbers shown in the page header as they are (``rate_hz``, ``lost_samples``, ...)."""
+        with self._lock:
+            self._stats.update(stats)
+
+    def warn(self, message: str) -> None:
+        """Show a warning in the page (the last :data:`WARNINGS_KEPT` are kept)."""
+        with self._lock:
+            self._warnings.append(str(message))
+            self._n_warnings += 1
+
+    @contextmanager
+    def capture_warnings(self) -> Iterator[None]:
+        """Within the block, Python warnings (e.g. sensor health) also go to the page."""
+        with warnings.catch_warnings():
+            shown = warnings.showwarning
+
+            def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001
+                self.warn(f"{category.__name__}: {message}")
+                shown(message, category, filename, lineno, file, line)
+
+            warnings.showwarning = show
+            yield
+
+    def finish(self, status: str, reason: str = "") -> None:
+        """The recording ended (``status`` as in the session: complete, interrupted, failed)."""
+        self.drain()
+        with self._lock:
+            self.status, self.status_reason = status, reason
+
+    # --- worker -----------------------------------------------------------------------------
+    def start(self) -> "LiveSource":
+        """Start the worker thread that processes the queued blocks."""
+        if self._worker is None:
+            self._worker = threading.Thread(target=self._run, name="labrig-live-source", daemon=True)
+            self._worker.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._worker is not None:
+            self._worker.join(timeout=5)
+            self._worker = None
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._stop.wait(PROCESS_INTERVAL_S)
+            try:
+                self.drain()
+            except Exception as exc:  # noqa: BLE001 - the display must never take the recording down
+                self.warn(f"live view: {type(exc).__name__}: {exc}")
+
+    def drain(self) -> int:
+        """Process every queued block now; returns the samples processed."""
+        items = []
+        while True:
+            try:
+                items.append(self._queue.get_nowait())
+            except queue.Empty:
+                break
+        if not items or not self._ready.is_set():
+            return 0
+        accel_parts: list[tuple[int, np.ndarray]] = []
+        n = 0
+        with self._lock:
+            for first, raw, valid in items:
+                n += self._process(first, raw, valid, accel_parts)
+            # one detector call per contiguous run of what was drained
+            for first, accel in _contiguous(accel_parts):
+                samples, peaks = self._detect(first, accel)
+                self._add_impacts(samples, peaks)
+        return n
+
+    def _process(self, first: int, raw: np.ndarray, valid: np.ndarray | None,
+                 accel_parts: list[tuple[int, np.ndarray]]) -> int:
+        raw = raw.reshape(len(raw), -1)
+        if valid is None or valid.all():
+            runs = np.array([[0, len(raw)]]) if len(raw) else np.zeros((0, 2), dtype=np.int64)
+        else:
+            runs = _runs(valid)
+            for a, b in _runs(~valid):
+                self._add_gap(first + int(a), int(b - a))
+        for a, b in runs:
+            a, b = int(a), int(b)
+            if first + a < self.ring.next_sample:  # already seen (a tailer re-read): skip
+                a = min(b, self.ring.next_sample - first)
+                if a >= b:
+                    continue
+            elif first + a > self.ring.next_sample and self.ring.next_sample > 0 and not self._covered(first + a):
+                self._add_gap(self.ring.next_sample, first + a - self.ring.next_sample)
+            block = raw[a:b]
+            phys = block[:, self._cols].astype(np.float64) * self._scale + self._offset
+            self.ring.push(first + a, phys)
+            if self._accel is not None:
+                accel_parts.append((first + a, phys[:, self._accel]))
+            if self._tach is not None:
+                self._crank_rpm = float(phys[-256:, self._tach].mean())
+            if self._digital is not None:
+                words = block[:, self._digital_col]
+                previous = self._previous_word if first + a == self._word_at else 0
+                for e in self._digital.rising_edges(words, previous):
+                    self._add_index(first + a + int(e))
+                self._previous_word, self._word_at = int(words[-1]), first + b
+        return int(sum(b - a for a, b in runs))
+
+    _word_at = 0
+
+    def _covered(self, sample: int) -> bool:
+        """Whether the samples up to ``sample`` are already accounted for as a gap."""
+        return bool(self._gaps) and self._gaps[-1][0] + self._gaps[-1][1] >= sample
+
+    def _add_gap(self, first: int, count: int) -> None:
+        if count <= 0:
+            return
+        if self._gaps and self._gaps[-1][0] + self._gaps[-1][1] == first:
+            self._gaps[-1] = (self._gaps[-1][0], self._gaps[-1][1] + count)
+        else:
+            self._gaps.append((first, count))
+            self._n_gaps += 1
+        self._lost += count
+
+    def _add_index(self, sample: int) -> None:
+        self._index.append(sample)
+        self._n_index += 1
+        self._revs.append([self._n_index, sample, 0])  # the detector lags the pulses: its impacts come later
+
+    def _add_impacts(self, samples: np.ndarray, peaks: np.ndarray) -> None:
+        for s, p in zip(samples.tolist(), peaks.tolist()):
+            self._impacts.append((int(s), float(p)))
+            self._n_impacts += 1
+            for rev in reversed(self._revs):  # the revolution that holds the impact
+                if rev[1] <= s:
+                    rev[2] += 1
+                    break
+
+    # --- reading ----------------------------------------------------------------------------
+    def meta(self) -> dict[str, Any]:
+        """Channels, units and display window (JSON-able)."""
+        self._ready.wait(timeout=0)
+        with self._lock:
+            if self.ring is None:
+                return {"ready": False, "title": self.title, "window_s": self.window_s}
+            return {"ready": True, "title": self.title, "window_s": self.window_s, "channels": self.channels,
+                    "sample_period_s": self.sample_period_s,
+                    "bucket_s": self.ring.bucket_samples * self.sample_period_s, "n_buckets": self.ring.n_buckets}
+
+    def snapshot(self, since_bucket: int = -1) -> dict[str, Any]:
+        """The display state (JSON-able): envelope buckets from ``since_bucket`` on, and the window's
+        impacts, crank index pulses, revolutions, gaps, warnings and statistics. Times in s of the
+        session clock; NaN (no data) as None."""
+        with self._lock:
+            if self.ring is None:
+                return {"ready": False, "status": self.status}
+            ring, T = self.ring, self.sample_period_s
+            env = ring.since(since_bucket)
+            end = ring.next_sample
+            start = max(0, end - ring.n_buckets * ring.bucket_samples)
+            stats = dict(self._stats)
+            stats.update(n_samples=int(end), crank_rpm=_num(self._crank_rpm), impacts=self._n_impacts,
+                         revolutions=self._n_index, gaps=self._n_gaps, gap_samples=self._lost,
+                         display_dropped_blocks=self.dropped_blocks, warnings=self._n_warnings,
+                         elapsed_s=time.monotonic() - self._t_begin)
+            warn = list(self._warnings)
+            if self.dropped_blocks:
+                warn.append(f"live view fell behind: {self.dropped_blocks} block(s) not drawn (all are recorded)")
+            return {
+                "ready": True,
+                "status": self.status,
+                "status_reason": self.status_reason,
+                "last_bucket": int(ring.last_bucket),
+                "t_end_s": end * T,
+                "envelope": {"first_bucket": int(env.bucket[0]) if len(env.bucket) else 0,
+                             "lo": [_nulls(env.lo[:, c]) for c in range(ring.n_channels)],
+                             "hi": [_nulls(env.hi[:, c]) for c in range(ring.n_channels)]},
+                "impacts": [[s * T, p] for s, p in self._impacts if s >= start],
+                "index_t_s": [s * T for s in self._index if s >= start],
+                "revolutions": [{"revolution": r, "t_s": s * T, "impacts": c, "complete": i < len(self._revs) - 1}
+                                for i, (r, s, c) in enumerate(self._revs)],
+                "gaps": [[g * T, c * T] for g, c in self._gaps if g + c >= start],
+                "warnings": warn,
+                "stats": stats,
+            }
+
+
+def _contiguous(parts: list[tuple[int, np.ndarray]]) -> Iterator[tuple[int, np.ndarray]]:
+    """Join consecutive (first, values) parts that follow each other without a hole."""
+    run_first, run = None, []
+    for first, values in parts:
+        if run and first != run_first + sum(len(v) for v in run):
+            yield run_first, np.concatenate(run)
+            run = []
+        if not run:
+            run_first = first
+        run.append(values)
+    if run:
+        yield run_first, np.concatenate(run)
+
+
+def _num(x: float) -> float | None:
+    return None if not np.isfinite(x) else float(x)
+
+
+def _nulls(a: np.ndarray) -> list[float | None]:
+    """Floats for JSON, NaN as None (JSON has no NaN), rounded to 6 significant digits."""
+    out = np.asarray(a, dtype=np.float64)
+    finite = np.isfinite(out)
+    if finite.all():
+        return [float(f"{v:.6g}") for v in out.tolist()]
+    return [float(f"{v:.6g}") if ok else None for v, ok in zip(out.tolist(), finite.tolist())]
