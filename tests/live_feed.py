@@ -51,11 +51,12 @@ class RealTimeFeeder(threading.Thread):
     """Feeds a LiveSource at the rig's sample rate, in blocks of ``block`` samples, like a recorder."""
 
     def __init__(self, source, signals, specs, *, impact_sample: int | None = None, amplitude_m_s2: float = 0.0,
-                 block: int = 256) -> None:
+                 block: int = 256, gap: tuple[int, int] | None = None) -> None:
         super().__init__(daemon=True)
         self.source, self.signals, self.specs = source, signals, specs
         self.impact_sample, self.amplitude = impact_sample, amplitude_m_s2
         self.block_samples = block
+        self.gap = gap  # (first, stop) sample indices marked lost
         self.stop_event = threading.Event()
         self.sent = 0
 
@@ -66,7 +67,11 @@ class RealTimeFeeder(threading.Thread):
             while self.sent + self.block_samples <= due:
                 raw = counts_with_impact(self.signals, self.specs, self.sent, self.block_samples,
                                          self.impact_sample, self.amplitude)
-                self.source.block(self.sent, raw, np.ones(len(raw), dtype=bool))
+                valid = np.ones(len(raw), dtype=bool)
+                if self.gap is not None:
+                    idx = self.sent + np.arange(len(raw))
+                    valid &= (idx < self.gap[0]) | (idx >= self.gap[1])
+                self.source.block(self.sent, raw, valid)
                 self.sent += self.block_samples
             self.stop_event.wait(0.02)
 

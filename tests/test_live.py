@@ -171,10 +171,11 @@ def test_source_impacts_need_the_noise_floor_first(rig):
     assert source.snapshot()["impacts"] == []
     from labrig.live import source as source_mod
 
-    raw = signals.counts(0, 16)
-    for i in range(source_mod.QUEUE_BLOCKS + 5):
-        source.block(10_000 + 16 * i, raw)
-    assert source.dropped_blocks == 5
+    raw = signals.counts(0, 1024)
+    fit = int(source_mod.QUEUE_S * FS) // 1024
+    for i in range(fit + 5):
+        source.block(10_000 + 1024 * i, raw)
+    assert source.dropped_blocks == 5 and source.queued_samples == fit * 1024
     assert any("fell behind" in w for w in source.snapshot()["warnings"])
 
 
@@ -281,7 +282,7 @@ def test_cli_acquire_live_serves_the_recording(tmp_path):
 
 def test_cli_view_follows_a_session_another_process_records(tmp_path):
     out = tmp_path / "rec.h5"
-    rec = _labrig("acquire", "--duration", "5", "-o", str(out))
+    rec = _labrig("acquire", "--duration", "8", "-o", str(out))
     view = None
     try:
         deadline = time.monotonic() + 60
@@ -290,10 +291,11 @@ def test_cli_view_follows_a_session_another_process_records(tmp_path):
         view = _labrig("view", str(out), "--live-port", "0")
         url = _url_from(view.stderr)
         first = _poll_until(url, lambda d: d.get("ready") and d["stats"]["n_samples"] > 0)
+        assert first["status"] == "recording"
         later = _poll_until(url, lambda d: d["stats"]["n_samples"] > first["stats"]["n_samples"] + 2000)
         assert later["t_end_s"] > first["t_end_s"]
         done = _poll_until(url, lambda d: d["status"] == "complete", timeout=60)
-        assert done["stats"]["n_samples"] == int(round(5 / 0.000244))
+        assert done["stats"]["n_samples"] == int(round(8 / 0.000244))
         assert rec.wait(timeout=60) == 0
         view.send_signal(signal.SIGINT)
         _, stderr = view.communicate(timeout=20)

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import collections
 import math
-import queue
 import threading
 import time
 import warnings
@@ -27,8 +26,9 @@ from labrig.live.impacts import impact_detector
 __all__ = ["LiveSource", "DEFAULT_WINDOW_S"]
 
 DEFAULT_WINDOW_S = 10.0
-#: blocks waiting for the worker; a full queue drops display blocks (never recorded data) and says so
-QUEUE_BLOCKS = 4096
+#: seconds of samples that may wait for the worker; beyond, the recorder's blocks are dropped from the
+#: display (never from the recording) and the page says so
+QUEUE_S = 4.0
 PROCESS_INTERVAL_S = 0.1
 REVOLUTIONS_KEPT = 40
 WARNINGS_KEPT = 20
@@ -63,7 +63,10 @@ class LiveSource:
         self.status = "waiting"
         self.status_reason = ""
         self._lock = threading.Lock()
-        self._queue: queue.Queue = queue.Queue(maxsize=QUEUE_BLOCKS)
+        self._queue: collections.deque[tuple[int, np.ndarray, np.ndarray | None]] = collections.deque()
+        self._queued = 0  # samples in the queue
+        self._max_queued = int(QUEUE_S / 0.000244)
+        self._wake = threading.Condition()
         self._ready = threading.Event()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
@@ -71,6 +74,7 @@ class LiveSource:
         self._stats: dict[str, Any] = {}
         self._warnings: collections.deque[str] = collections.deque(maxlen=WARNINGS_KEPT)
         self._n_warnings = 0
+        self._arrivals: collections.deque[tuple[float, int]] = collections.deque(maxlen=64)  # (time, samples)
         self.ring: EnvelopeRing | None = None
 
     # --- configuration ----------------------------------------------------------------------
@@ -125,26 +129,33 @@ class LiveSource:
         SWMR tailer waits instead.
         """
         item = (int(first_sample), np.array(raw, copy=True), None if valid is None else np.array(valid, copy=True))
-        if wait:
-            while not self._stop.is_set():
-                try:
-                    self._queue.put(item, timeout=0.1)
+        n = len(item[1])
+        with self._wake:
+            while self._queued + n > self._max_queued and self._queued:
+                if not wait:
+                    self.dropped_blocks += 1
                     return
-                except queue.Full:
-                    continue
-            return
-        try:
-            self._queue.put_nowait(item)
-        except queue.Full:
-            self.dropped_blocks += 1
+                self._wake.notify_all()
+                if self._stop.is_set():
+                    return
+                self._wake.wait(0.1)
+            self._queue.append(item)
+            self._queued += n
+            if self._queued >= self._max_queued // 2:
+                self._wake.notify_all()  # the worker takes it now, not at its next tick
+
+    @property
+    def queued_samples(self) -> int:
+        """Samples waiting for the worker."""
+        return self._queued
 
     def progress(self, p: Any) -> None:
-        """Take the acquisition's progress snapshot (rate, lost samples, corrupt frames)."""
-        self.update_stats(rate_hz=float(p.rate_hz), lost_samples=int(p.lost_samples),
-                          corrupt_frames=int(p.corrupt_frames), target_samples=p.target_samples)
+        """Take the acquisition's progress snapshot (lost samples, corrupt frames, target)."""
+        self.update_stats(lost_samples=int(p.lost_samples), corrupt_frames=int(p.corrupt_frames),
+                          target_samples=p.target_samples)
 
     def update_stats(self, **stats: Any) -> None:
-        """Numbers shown in the page header as they are (``rate_hz``, ``lost_samples``, ...)."""
+        """Numbers shown in the page header as they are (``lost_samples``, ``corrupt_frames``, ...)."""
         with self._lock:
             self._stats.update(stats)
 
@@ -183,13 +194,17 @@ class LiveSource:
 
     def stop(self) -> None:
         self._stop.set()
+        with self._wake:
+            self._wake.notify_all()
         if self._worker is not None:
             self._worker.join(timeout=5)
             self._worker = None
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            self._stop.wait(PROCESS_INTERVAL_S)
+            with self._wake:
+                if self._queued < self._max_queued // 2:
+                    self._wake.wait(PROCESS_INTERVAL_S)
             try:
                 self.drain()
             except Exception as exc:  # noqa: BLE001 - the display must never take the recording down
@@ -197,12 +212,11 @@ class LiveSource:
 
     def drain(self) -> int:
         """Process every queued block now; returns the samples processed."""
-        items = []
-        while True:
-            try:
-                items.append(self._queue.get_nowait())
-            except queue.Empty:
-                break
+        with self._wake:
+            items = list(self._queue)
+            self._queue.clear()
+            self._queued = 0
+            self._wake.notify_all()  # a waiting tailer may queue again
         if not items or not self._ready.is_set():
             return 0
         accel_parts: list[tuple[int, np.ndarray]] = []
@@ -214,7 +228,16 @@ class LiveSource:
             for first, accel in _contiguous(accel_parts):
                 samples, peaks = self._detect(first, accel)
                 self._add_impacts(samples, peaks)
+            self._arrivals.append((time.monotonic(), self.ring.next_sample))
         return n
+
+    def _rate_hz(self) -> float:
+        """Samples per second arriving, over the last ~2 s (NaN before a second has passed)."""
+        now = time.monotonic()
+        recent = [a for a in self._arrivals if now - a[0] <= 2.5]
+        if len(recent) < 2 or recent[-1][0] - recent[0][0] < 1.0:
+            return float("nan")
+        return (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0])
 
     def _process(self, first: int, raw: np.ndarray, valid: np.ndarray | None,
                  accel_parts: list[tuple[int, np.ndarray]]) -> int:
@@ -301,7 +324,7 @@ class LiveSource:
             end = ring.next_sample
             start = max(0, end - ring.n_buckets * ring.bucket_samples)
             stats = dict(self._stats)
-            stats.update(n_samples=int(end), crank_rpm=_num(self._crank_rpm), impacts=self._n_impacts,
+            stats.update(n_samples=int(end), rate_hz=_num(self._rate_hz()), crank_rpm=_num(self._crank_rpm), impacts=self._n_impacts,
                          revolutions=self._n_index, gaps=self._n_gaps, gap_samples=self._lost,
                          display_dropped_blocks=self.dropped_blocks, warnings=self._n_warnings,
                          elapsed_s=time.monotonic() - self._t_begin)

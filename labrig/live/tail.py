@@ -6,7 +6,6 @@ in-process (:meth:`LiveSource.block`); this tailer is for ``labrig view FILE`` i
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -53,16 +52,11 @@ class SessionTailer(threading.Thread):
 
     def run(self) -> None:
         src = self.source
-        last_t, last_n = time.monotonic(), self.position
         try:
             while not self._stop_event.is_set():
                 recording = self.reader.status == "recording"
                 self.reader.refresh()
                 self._read_new()
-                now = time.monotonic()
-                if now - last_t >= 1.0:
-                    src.update_stats(rate_hz=(self.position - last_n) / (now - last_t))
-                    last_t, last_n = now, self.position
                 if not recording:  # the writer had finished before this last read: all is in
                     src.finish(self.reader.status, self.reader.status_reason)
                     return

@@ -16,6 +16,8 @@
 
   let ring = null;  // {n, ids: Float64Array, lo: [Float64Array], hi: [Float64Array]}
   const panels = [];
+  // the envelope the page holds for channel c, bucket id (NaN if it has none): for the browser test
+  state.ringLow = function (c, id) { return ring && ring.ids[id % ring.n] === id ? ring.lo[c][id % ring.n] : NaN; };
 
   function el(id) { return document.getElementById(id); }
 
@@ -186,7 +188,7 @@
         const t = imp[0];
         if (t < t0 || t > t1) return;
         const x = X(t);
-        ctx.strokeStyle = "rgba(214,39,40,0.55)"; ctx.lineWidth = 1;
+        ctx.strokeStyle = "rgba(214,39,40,0.35)"; ctx.lineWidth = 1;
         ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke();
         // the marker sits on the envelope's extreme in that column, clipped to the plot
         const col = Math.min(pw - 1, Math.max(0, Math.floor(x - x0)));

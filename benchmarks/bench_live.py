@@ -1,0 +1,179 @@
+"""Live view benchmarks: CPU share of ``acquire --live`` at real time, memory over an hour of data.
+
+Run: ``python benchmarks/bench_live.py [--only cpu,memory] [--seconds S] [--repeats R] [--hours H]``
+
+* **cpu** — the real CLI in a subprocess, recording the simulated rig at real time (4098 Hz) for
+  ``--seconds`` (default 20 s): ``labrig acquire`` against ``labrig acquire --live`` with a client
+  polling ``/api/data`` every 250 ms exactly as the page does (the client's own CPU is not counted).
+  CPU time (user + system) of each child comes from ``os.wait4``'s rusage (no psutil); the live
+  view's share is (CPU live - CPU plain) / recorded seconds, median of ``--repeats`` (default 3)
+  interleaved pairs. Target <= 5 % of one core on top of the acquisition.
+* **memory** — in-process: a :class:`LiveSource` with its worker thread and HTTP server, fed an hour
+  (``--hours``) of simulated rig counts as fast as it takes them (blocks of 2048 samples, the
+  simulator's batch), a client polling every 250 ms. RSS (``/proc/self/status`` VmRSS) after every
+  5 minutes of data; flat means the buffers are bounded. Also the CPU seconds the source used per
+  second of data (its CPU share at real time, without the recorder) and how many times faster than
+  real time it went.
+
+No assertions: figures are printed.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import urllib.request
+from pathlib import Path
+
+FS = 1 / 0.000244
+
+
+class Poller(threading.Thread):
+    """Polls the live view like the page: /api/meta once, then /api/data?since=<last bucket> every 250 ms."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(daemon=True)
+        self.url, self.stop_event = url, threading.Event()
+        self.polls, self.bytes, self.last = 0, 0, -1
+
+    def run(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                with urllib.request.urlopen(f"{self.url}api/data?since={self.last}", timeout=5) as r:
+                    body = r.read()
+                d = json.loads(body)
+                self.polls += 1
+                self.bytes += len(body)
+                if d.get("ready"):
+                    self.last = d["last_bucket"]
+            except OSError:
+                pass
+            self.stop_event.wait(0.25)
+
+
+def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, int, int]:
+    """(CPU s, polls, bytes) of one ``labrig acquire`` child recording ``seconds`` at real time."""
+    out = folder / f"{'live' if live else 'plain'}.h5"
+    out.unlink(missing_ok=True)
+    cmd = [sys.executable, "-m", "labrig", "acquire", "--duration", str(seconds), "-o", str(out), "--no-progress"]
+    if live:
+        cmd += ["--live", "--live-port", "0"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    poller = None
+    if live:
+        line = proc.stderr.readline()
+        poller = Poller(line.split("live view: ", 1)[1].strip())
+        poller.start()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    if poller is not None:
+        poller.stop_event.set()
+        poller.join()
+    if proc.returncode != 0:
+        raise SystemExit(f"labrig acquire failed ({proc.returncode}): {proc.stderr.read()}")
+    return usage.ru_utime + usage.ru_stime, (poller.polls if poller else 0), (poller.bytes if poller else 0)
+
+
+def bench_cpu(seconds: float, repeats: int) -> None:
+    print(f"cpu: labrig acquire at real time for {seconds:g} s, with and without --live (+ a client polling "
+          f"every 250 ms), {repeats} interleaved pairs")
+    plain, live, shares = [], [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        _cli_cpu(2.0, False, Path(tmp))  # warm the numba cache and the page cache
+        for i in range(repeats):
+            c_plain, _, _ = _cli_cpu(seconds, False, Path(tmp))
+            c_live, polls, nbytes = _cli_cpu(seconds, True, Path(tmp))
+            plain.append(c_plain)
+            live.append(c_live)
+            shares.append((c_live - c_plain) / seconds)
+            print(f"  pair {i + 1}: plain {c_plain:6.2f} s CPU, live {c_live:6.2f} s CPU "
+                  f"({polls} polls, {nbytes / max(polls, 1) / 1024:.1f} KiB per answer) -> live view "
+                  f"{100 * shares[-1]:5.2f} % of a core")
+    print(f"  median: plain acquisition {100 * statistics.median(plain) / seconds:5.1f} % of a core "
+          f"(whole process, simulator included, start-up included), with --live "
+          f"{100 * statistics.median(live) / seconds:5.1f} %")
+    print(f"  live view share on top of acquisition: {100 * statistics.median(shares):5.2f} % of a core "
+          f"(median; target <= 5 %)")
+
+
+def _rss_mib() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def bench_memory(hours: float) -> None:
+    from labrig.live import LiveServer, LiveSource
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from live_feed import simulated_rig
+
+    signals, specs = simulated_rig()
+    source = LiveSource()
+    source.begin(specs)
+    source.start()
+    total = int(hours * 3600 * FS)
+    block = 2048
+    step = int(300 * FS)  # report every 5 minutes of data
+    print(f"memory: LiveSource + HTTP server fed {hours:g} h of simulated rig data "
+          f"({total:,} samples x {len(specs)} channels) as fast as it takes them, a client polling every 250 ms")
+    with LiveServer(source, 0) as server:
+        poller = Poller(server.url)
+        poller.start()
+        rows = []
+        cpu0, t0 = time.process_time(), time.perf_counter()
+        next_report = step
+        for first in range(0, total, block):
+            source.block(first, signals.counts(first, block), wait=True)
+            if first + block >= next_report:
+                while source.queued_samples:  # let the worker catch up before measuring
+                    time.sleep(0.01)
+                rows.append(((first + block) / FS / 60, _rss_mib()))
+                next_report += step
+        while source.queued_samples:
+            time.sleep(0.01)
+        source.drain()
+        cpu, wall = time.process_time() - cpu0, time.perf_counter() - t0
+        poller.stop_event.set()
+        poller.join()
+        snap = source.snapshot()
+    source.stop()
+    for minute, rss in rows:
+        print(f"  after {minute:5.1f} min of data: RSS {rss:7.1f} MiB")
+    if len(rows) >= 2:
+        print(f"  RSS change from {rows[0][0]:.0f} to {rows[-1][0]:.0f} min of data: "
+              f"{rows[-1][1] - rows[0][1]:+.1f} MiB (flat = bounded); envelope ring {source.ring.nbytes / 1024:.0f} KiB, "
+              f"{len(snap['impacts'])} impacts and {len(snap['revolutions'])} revolutions held "
+              f"(of {snap['stats']['impacts']} / {snap['stats']['revolutions']} seen)")
+    seconds = total / FS
+    print(f"  processed {seconds:.0f} s of data in {wall:.1f} s ({seconds / wall:.0f}x real time); "
+          f"CPU {cpu:.1f} s, incl. generating the data and the polling client = "
+          f"{100 * cpu / seconds:.2f} % of a core at real time; {poller.polls} polls answered, "
+          f"{source.dropped_blocks} blocks dropped")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", default="cpu,memory", help="comma list: cpu, memory")
+    ap.add_argument("--seconds", type=float, default=20.0, help="recording length of each cpu run (s)")
+    ap.add_argument("--repeats", type=int, default=3, help="cpu: pairs of runs")
+    ap.add_argument("--hours", type=float, default=1.0, help="memory: hours of data fed")
+    args = ap.parse_args(argv)
+    chosen = {s.strip() for s in args.only.split(",")}
+    if "cpu" in chosen:
+        bench_cpu(args.seconds, args.repeats)
+    if "memory" in chosen:
+        bench_memory(args.hours)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
