@@ -5,9 +5,12 @@ Run: ``python benchmarks/bench_live.py [--only cpu,memory] [--seconds S] [--repe
 * **cpu** — the real CLI in a subprocess, recording the simulated rig at real time (4098 Hz) for
   ``--seconds`` (default 20 s): ``labrig acquire`` against ``labrig acquire --live`` with a client
   polling ``/api/data`` every 250 ms exactly as the page does (the client's own CPU is not counted).
-  CPU time (user + system) of each child comes from ``os.wait4``'s rusage (no psutil); the live
-  view's share is (CPU live - CPU plain) / recorded seconds, median of ``--repeats`` (default 3)
-  interleaved pairs. Target <= 5 % of one core on top of the acquisition.
+  CPU time (user + system) of each child: over the whole process from ``os.wait4``'s rusage, and in
+  the steady state (``/proc/PID/stat`` utime + stime read 6 s after the start, when the recording
+  runs, and 1 s before its planned end) — no psutil. The live view's share is (CPU live - CPU plain)
+  / seconds, median of ``--repeats`` (default 3) interleaved pairs. Target <= 5 % of one core on top
+  of the acquisition; the steady state is the figure for a long recording (the whole-process one
+  also holds the one-off imports of the HTTP server, about a second of wall time).
 * **memory** — in-process: a :class:`LiveSource` with its worker thread and HTTP server, fed an hour
   (``--hours``) of simulated rig counts as fast as it takes them (blocks of 2048 samples, the
   simulator's batch), a client polling every 250 ms. RSS (``/proc/self/status`` VmRSS) after every
@@ -57,19 +60,35 @@ class Poller(threading.Thread):
             self.stop_event.wait(0.25)
 
 
-def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, int, int]:
-    """(CPU s, polls, bytes) of one ``labrig acquire`` child recording ``seconds`` at real time."""
+def _proc_cpu_s(pid: int) -> float:
+    """utime + stime of a running process (s), from /proc/PID/stat."""
+    with open(f"/proc/{pid}/stat") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+STEADY_FROM_S = 6.0  # after the start of the child: imports done, numba loaded, recording running
+
+
+def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, float, float, int, int]:
+    """(whole CPU s, steady CPU s, steady wall s, polls, bytes) of one ``labrig acquire`` child
+    recording ``seconds`` at real time."""
     out = folder / f"{'live' if live else 'plain'}.h5"
     out.unlink(missing_ok=True)
     cmd = [sys.executable, "-m", "labrig", "acquire", "--duration", str(seconds), "-o", str(out), "--no-progress"]
     if live:
         cmd += ["--live", "--live-port", "0"]
+    t0 = time.monotonic()
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     poller = None
     if live:
         line = proc.stderr.readline()
         poller = Poller(line.split("live view: ", 1)[1].strip())
         poller.start()
+    time.sleep(max(0.0, t0 + STEADY_FROM_S - time.monotonic()))
+    ta, ca = time.monotonic(), _proc_cpu_s(proc.pid)
+    time.sleep(max(0.0, seconds - STEADY_FROM_S + 2.0))  # the recording starts ~3 s in: end 1 s before it stops
+    tb, cb = time.monotonic(), _proc_cpu_s(proc.pid)
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
     if poller is not None:
@@ -77,29 +96,37 @@ def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, int, int]
         poller.join()
     if proc.returncode != 0:
         raise SystemExit(f"labrig acquire failed ({proc.returncode}): {proc.stderr.read()}")
-    return usage.ru_utime + usage.ru_stime, (poller.polls if poller else 0), (poller.bytes if poller else 0)
+    return (usage.ru_utime + usage.ru_stime, cb - ca, tb - ta,
+            (poller.polls if poller else 0), (poller.bytes if poller else 0))
 
 
 def bench_cpu(seconds: float, repeats: int) -> None:
     print(f"cpu: labrig acquire at real time for {seconds:g} s, with and without --live (+ a client polling "
           f"every 250 ms), {repeats} interleaved pairs")
-    plain, live, shares = [], [], []
+    if seconds < STEADY_FROM_S + 4:
+        raise SystemExit(f"--seconds must be >= {STEADY_FROM_S + 4:g} for a steady-state window")
+    plain, live, shares, steady_plain, steady_live, steady_shares = [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        _cli_cpu(2.0, False, Path(tmp))  # warm the numba cache and the page cache
+        _cli_cpu(STEADY_FROM_S + 4, False, Path(tmp))  # warm the numba cache and the page cache
         for i in range(repeats):
-            c_plain, _, _ = _cli_cpu(seconds, False, Path(tmp))
-            c_live, polls, nbytes = _cli_cpu(seconds, True, Path(tmp))
-            plain.append(c_plain)
-            live.append(c_live)
+            c_plain, s_plain, w_plain, _, _ = _cli_cpu(seconds, False, Path(tmp))
+            c_live, s_live, w_live, polls, nbytes = _cli_cpu(seconds, True, Path(tmp))
+            plain.append(c_plain / seconds)
+            live.append(c_live / seconds)
             shares.append((c_live - c_plain) / seconds)
-            print(f"  pair {i + 1}: plain {c_plain:6.2f} s CPU, live {c_live:6.2f} s CPU "
-                  f"({polls} polls, {nbytes / max(polls, 1) / 1024:.1f} KiB per answer) -> live view "
-                  f"{100 * shares[-1]:5.2f} % of a core")
-    print(f"  median: plain acquisition {100 * statistics.median(plain) / seconds:5.1f} % of a core "
-          f"(whole process, simulator included, start-up included), with --live "
-          f"{100 * statistics.median(live) / seconds:5.1f} %")
-    print(f"  live view share on top of acquisition: {100 * statistics.median(shares):5.2f} % of a core "
-          f"(median; target <= 5 %)")
+            steady_plain.append(s_plain / w_plain)
+            steady_live.append(s_live / w_live)
+            steady_shares.append(s_live / w_live - s_plain / w_plain)
+            print(f"  pair {i + 1}: whole process plain {c_plain:6.2f} s CPU, live {c_live:6.2f} s CPU -> "
+                  f"{100 * shares[-1]:5.2f} % of a core; steady state plain {100 * steady_plain[-1]:5.2f} %, "
+                  f"live {100 * steady_live[-1]:5.2f} % -> {100 * steady_shares[-1]:5.2f} % "
+                  f"({polls} polls, {nbytes / max(polls, 1) / 1024:.1f} KiB per answer)")
+    med = statistics.median
+    print(f"  median CPU of the acquiring process (simulator included): plain {100 * med(steady_plain):5.2f} % "
+          f"of a core in the steady state ({100 * med(plain):5.2f} % over the whole process), with --live "
+          f"{100 * med(steady_live):5.2f} % ({100 * med(live):5.2f} %)")
+    print(f"  live view share on top of acquisition: steady state {100 * med(steady_shares):5.2f} % of a core, "
+          f"whole process {100 * med(shares):5.2f} % (medians; target <= 5 %)")
 
 
 def _rss_mib() -> float:

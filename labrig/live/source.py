@@ -29,7 +29,7 @@ DEFAULT_WINDOW_S = 10.0
 #: seconds of samples that may wait for the worker; beyond, the recorder's blocks are dropped from the
 #: display (never from the recording) and the page says so
 QUEUE_S = 4.0
-PROCESS_INTERVAL_S = 0.1
+PROCESS_INTERVAL_S = 0.25  # as often as the page asks
 REVOLUTIONS_KEPT = 40
 WARNINGS_KEPT = 20
 #: channels that are not drawn as a trace (the digital bit field carries the crank index pulse)
@@ -221,11 +221,11 @@ class LiveSource:
             return 0
         accel_parts: list[tuple[int, np.ndarray]] = []
         n = 0
+        blocks = [(first, raw, np.ones(len(raw), dtype=bool) if valid is None else valid) for first, raw, valid in items]
         with self._lock:
-            for first, raw, valid in items:
+            for first, (raw, valid) in _contiguous(blocks):  # one pass per run of blocks that follow each other
                 n += self._process(first, raw, valid, accel_parts)
-            # one detector call per contiguous run of what was drained
-            for first, accel in _contiguous(accel_parts):
+            for first, (accel,) in _contiguous(accel_parts):  # one detector call per contiguous run
                 samples, peaks = self._detect(first, accel)
                 self._add_impacts(samples, peaks)
             self._arrivals.append((time.monotonic(), self.ring.next_sample))
@@ -350,18 +350,20 @@ class LiveSource:
             }
 
 
-def _contiguous(parts: list[tuple[int, np.ndarray]]) -> Iterator[tuple[int, np.ndarray]]:
-    """Join consecutive (first, values) parts that follow each other without a hole."""
-    run_first, run = None, []
-    for first, values in parts:
-        if run and first != run_first + sum(len(v) for v in run):
-            yield run_first, np.concatenate(run)
+def _contiguous(parts: Sequence[tuple]) -> Iterator[tuple[int, list[np.ndarray]]]:
+    """Join consecutive ``(first, array, ...)`` parts whose samples follow each other without a hole:
+    yields ``(first, [joined array, ...])`` per run (the arrays of a part have the same length)."""
+    run_first, run, end = 0, [], None
+    for first, *arrays in parts:
+        if run and first != end:
+            yield run_first, [np.concatenate(col) for col in zip(*run)]
             run = []
         if not run:
             run_first = first
-        run.append(values)
+        run.append(arrays)
+        end = first + len(arrays[0])
     if run:
-        yield run_first, np.concatenate(run)
+        yield run_first, [np.concatenate(col) for col in zip(*run)]
 
 
 def _num(x: float) -> float | None:
