@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from labrig.config import SAMPLE_PERIOD_S
+from labrig.rig import SAMPLE_PERIOD_S
 from labrig.drivers.sensors import DigitalChannel, sensors_from_identification
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.session import ChannelSpec

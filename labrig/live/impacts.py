@@ -1,7 +1,7 @@
 """Impacts found while the samples arrive: the live view's one coupling to the impact detector.
 
 :func:`impact_detector` is the only place in :mod:`labrig.live` that knows the detector's API
-(:mod:`labrig.analysis.impacts`); swap the detector here and nothing else changes.
+(:mod:`labrig.analysis.signals.impacts`); swap the detector here and nothing else changes.
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def impact_detector(fs: float) -> ImpactDetector:
         happened (the detector's context). After a gap (a block that does not follow the previous
         one) detection restarts at the new block, keeping the measured noise floor.
     """
-    from labrig.analysis.impacts import ImpactParams, ImpactStream
+    from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
     params = ImpactParams(noise_window_s=NOISE_WINDOW_S)
     state: dict = {"stream": None, "next": None}

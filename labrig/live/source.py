@@ -22,6 +22,7 @@ import numpy as np
 
 from labrig.live.envelope import EnvelopeRing
 from labrig.live.impacts import impact_detector
+from labrig.rig import SAMPLE_PERIOD_S
 
 __all__ = ["LiveSource", "DEFAULT_WINDOW_S"]
 
@@ -65,7 +66,7 @@ class LiveSource:
         self._lock = threading.Lock()
         self._queue: collections.deque[tuple[int, np.ndarray, np.ndarray | None]] = collections.deque()
         self._queued = 0  # samples in the queue
-        self._max_queued = int(QUEUE_S / 0.000244)
+        self._max_queued = int(QUEUE_S / SAMPLE_PERIOD_S)
         self._wake = threading.Condition()
         self._ready = threading.Event()
         self._stop = threading.Event()
@@ -78,7 +79,7 @@ class LiveSource:
         self.ring: EnvelopeRing | None = None
 
     # --- configuration ----------------------------------------------------------------------
-    def begin(self, specs: Sequence[Any], sample_period_s: float = 0.000244) -> None:
+    def begin(self, specs: Sequence[Any], sample_period_s: float = SAMPLE_PERIOD_S) -> None:
         """Set the channels (``ChannelSpec``-like: name, physical_name, units, scale, offset, calibration).
 
         Called by the acquisition once its channels are known, or by the SWMR tailer.
