@@ -281,26 +281,36 @@ def test_cli_acquire_live_serves_the_recording(tmp_path):
 
 
 def test_cli_view_follows_a_session_another_process_records(tmp_path):
+    """``labrig view`` in one process follows what ``labrig acquire`` records in another (SWMR): the
+    samples grow while it records, and the view shows the end status once the recorder stops."""
     out = tmp_path / "rec.h5"
-    rec = _labrig("acquire", "--duration", "8", "-o", str(out))
+    rec = _labrig("acquire", "--duration", "120", "-o", str(out))  # stopped by SIGTERM below
     view = None
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while not out.exists() and time.monotonic() < deadline:
             time.sleep(0.05)
         view = _labrig("view", str(out), "--live-port", "0")
-        url = _url_from(view.stderr)
+        url = _url_from(view.stderr, timeout=120)
         first = _poll_until(url, lambda d: d.get("ready") and d["stats"]["n_samples"] > 0)
         assert first["status"] == "recording"
         later = _poll_until(url, lambda d: d["stats"]["n_samples"] > first["stats"]["n_samples"] + 2000)
-        assert later["t_end_s"] > first["t_end_s"]
-        done = _poll_until(url, lambda d: d["status"] == "complete", timeout=60)
-        assert done["stats"]["n_samples"] == int(round(8 / 0.000244))
-        assert rec.wait(timeout=60) == 0
+        assert later["t_end_s"] > first["t_end_s"] and later["status"] == "recording"
+        rec.send_signal(signal.SIGTERM)
+        assert rec.wait(timeout=60) == 1  # an interrupted recording: complete file, exit 1
+        done = _poll_until(url, lambda d: d["status"] != "recording", timeout=60)
+        assert done["status"] == "interrupted"
+        from labrig.session import open_session
+
+        with open_session(out) as s:
+            assert done["stats"]["n_samples"] == s.n_samples > later["stats"]["n_samples"]
+        said = view.stderr.readline()  # the viewer says so, and stays open
+        assert "recording interrupted" in said and "Ctrl-C" in said
+        time.sleep(0.5)
+        assert view.poll() is None
         view.send_signal(signal.SIGINT)
         _, stderr = view.communicate(timeout=20)
         assert view.returncode == 0, stderr
-        assert "recording complete" in stderr
     finally:
         for p in (rec, view):
             if p is not None and p.poll() is None:
