@@ -6,8 +6,8 @@ Run: ``python benchmarks/bench_live.py [--only cpu,memory] [--seconds S] [--repe
   ``--seconds`` (default 20 s): ``labrig acquire`` against ``labrig acquire --live`` with a client
   polling ``/api/data`` every 250 ms exactly as the page does (the client's own CPU is not counted).
   CPU time (user + system) of each child: over the whole process from ``os.wait4``'s rusage, and in
-  the steady state (``/proc/PID/stat`` utime + stime read 6 s after the start, when the recording
-  runs, and 1 s before its planned end) — no psutil. The live view's share is (CPU live - CPU plain)
+  the steady state (``/proc/PID/stat`` utime + stime read when the child's progress line says 3 s
+  are recorded and again 1.5 s before the end) — no psutil. The live view's share is (CPU live - CPU plain)
   / seconds, median of ``--repeats`` (default 3) interleaved pairs. Target <= 5 % of one core on top
   of the acquisition; the steady state is the figure for a long recording (the whole-process one
   also holds the one-off imports of the HTTP server, about a second of wall time).
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import statistics
 import subprocess
 import sys
@@ -67,35 +68,69 @@ def _proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-STEADY_FROM_S = 6.0  # after the start of the child: imports done, numba loaded, recording running
+class _Recorded(threading.Thread):
+    """Reads the child's stderr: the live view's URL line, then the progress line's recorded seconds."""
+
+    PATTERN = re.compile(r"(\d+\.\d+)/\s*(\d+\.\d+) s")
+
+    def __init__(self, stream) -> None:
+        super().__init__(daemon=True)
+        self.stream, self.url, self.seconds, self.text = stream, None, 0.0, ""
+        self.changed = threading.Condition()
+
+    def run(self) -> None:
+        buf = ""
+        while True:
+            chunk = os.read(self.stream.fileno(), 4096).decode(errors="replace")
+            if not chunk:
+                break
+            buf = (buf + chunk)[-4096:]
+            self.text = (self.text + chunk)[-2000:]
+            with self.changed:
+                if self.url is None and "live view: " in buf and "\n" in buf.split("live view: ", 1)[1]:
+                    self.url = buf.split("live view: ", 1)[1].split("\n", 1)[0].strip()
+                found = self.PATTERN.findall(buf)
+                if found:
+                    self.seconds = float(found[-1][0])
+                self.changed.notify_all()
+
+    def wait_for(self, predicate, timeout: float = 120.0) -> bool:
+        with self.changed:
+            return self.changed.wait_for(predicate, timeout)
+
+
+#: the steady-state window, in recorded seconds: after the start (imports, model, first blocks), before the end
+STEADY_FROM_S, STEADY_BEFORE_END_S = 3.0, 1.5
 
 
 def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, float, float, int, int]:
     """(whole CPU s, steady CPU s, steady wall s, polls, bytes) of one ``labrig acquire`` child
-    recording ``seconds`` at real time."""
+    recording ``seconds`` at real time; the steady window is taken from its progress line."""
     out = folder / f"{'live' if live else 'plain'}.h5"
     out.unlink(missing_ok=True)
-    cmd = [sys.executable, "-m", "labrig", "acquire", "--duration", str(seconds), "-o", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "labrig", "acquire", "--duration", str(seconds), "-o", str(out), "--progress"]
     if live:
         cmd += ["--live", "--live-port", "0"]
-    t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    watch = _Recorded(proc.stderr)
+    watch.start()
     poller = None
     if live:
-        line = proc.stderr.readline()
-        poller = Poller(line.split("live view: ", 1)[1].strip())
+        watch.wait_for(lambda: watch.url is not None)
+        poller = Poller(watch.url)
         poller.start()
-    time.sleep(max(0.0, t0 + STEADY_FROM_S - time.monotonic()))
+    watch.wait_for(lambda: watch.seconds >= STEADY_FROM_S)
     ta, ca = time.monotonic(), _proc_cpu_s(proc.pid)
-    time.sleep(max(0.0, seconds - STEADY_FROM_S + 2.0))  # the recording starts ~3 s in: end 1 s before it stops
+    watch.wait_for(lambda: watch.seconds >= seconds - STEADY_BEFORE_END_S)
     tb, cb = time.monotonic(), _proc_cpu_s(proc.pid)
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
     if poller is not None:
         poller.stop_event.set()
         poller.join()
+    watch.join(timeout=5)
     if proc.returncode != 0:
-        raise SystemExit(f"labrig acquire failed ({proc.returncode}): {proc.stderr.read()}")
+        raise SystemExit(f"labrig acquire failed ({proc.returncode}): {watch.text[-500:]}")
     return (usage.ru_utime + usage.ru_stime, cb - ca, tb - ta,
             (poller.polls if poller else 0), (poller.bytes if poller else 0))
 
@@ -103,11 +138,11 @@ def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, float, fl
 def bench_cpu(seconds: float, repeats: int) -> None:
     print(f"cpu: labrig acquire at real time for {seconds:g} s, with and without --live (+ a client polling "
           f"every 250 ms), {repeats} interleaved pairs")
-    if seconds < STEADY_FROM_S + 4:
-        raise SystemExit(f"--seconds must be >= {STEADY_FROM_S + 4:g} for a steady-state window")
+    if seconds < STEADY_FROM_S + STEADY_BEFORE_END_S + 5:
+        raise SystemExit(f"--seconds must be >= {STEADY_FROM_S + STEADY_BEFORE_END_S + 5:g} for a steady-state window")
     plain, live, shares, steady_plain, steady_live, steady_shares = [], [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
-        _cli_cpu(STEADY_FROM_S + 4, False, Path(tmp))  # warm the numba cache and the page cache
+        _cli_cpu(STEADY_FROM_S + STEADY_BEFORE_END_S + 5, False, Path(tmp))  # warm the numba cache and the page cache
         for i in range(repeats):
             c_plain, s_plain, w_plain, _, _ = _cli_cpu(seconds, False, Path(tmp))
             c_live, s_live, w_live, polls, nbytes = _cli_cpu(seconds, True, Path(tmp))
@@ -125,8 +160,10 @@ def bench_cpu(seconds: float, repeats: int) -> None:
     print(f"  median CPU of the acquiring process (simulator included): plain {100 * med(steady_plain):5.2f} % "
           f"of a core in the steady state ({100 * med(plain):5.2f} % over the whole process), with --live "
           f"{100 * med(steady_live):5.2f} % ({100 * med(live):5.2f} %)")
-    print(f"  live view share on top of acquisition: steady state {100 * med(steady_shares):5.2f} % of a core, "
-          f"whole process {100 * med(shares):5.2f} % (medians; target <= 5 %)")
+    print(f"  live view share on top of acquisition: steady state {100 * med(steady_shares):5.2f} % of a core "
+          f"(median; target <= 5 %); over the whole {seconds:g} s run {100 * med(shares):5.2f} %, i.e. "
+          f"{med(shares) * seconds:.2f} s of CPU, of which ~{(med(shares) - med(steady_shares)) * seconds:.2f} s once "
+          f"at start-up (importing the HTTP server and the impact detector's pandas/scipy)")
 
 
 def _rss_mib() -> float:

@@ -318,21 +318,27 @@ def test_cli_view_follows_a_session_another_process_records(tmp_path):
 
 
 def test_cli_live_port_taken_and_bad_combinations(tmp_path):
+    """Usage errors are one line and exit 2 (typer's CliRunner: the real CLI, in-process)."""
+    from typer.testing import CliRunner
+
+    from labrig.cli import app
+
+    runner = CliRunner()
     sample = REPO / "sample_data" / "sim_277rpm_1mm_steel-5mm.h5"
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         s.listen()
         port = s.getsockname()[1]
-        res = subprocess.run([sys.executable, "-m", "labrig", "view", str(sample), "--live-port", str(port)],
-                             capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2
-    assert res.stderr.strip().count("\n") == 0 and f"127.0.0.1:{port}" in res.stderr and "--live-port" in res.stderr
-    res = subprocess.run([sys.executable, "-m", "labrig", "replay", str(sample), "--pty", "--live"],
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and "--to" in res.stderr
-    res = subprocess.run([sys.executable, "-m", "labrig", "view", str(tmp_path / "none.h5")],
-                         capture_output=True, text=True, timeout=60)
-    assert res.returncode == 2 and "no such session file" in res.stderr and "Traceback" not in res.stderr
+        res = runner.invoke(app, ["view", str(sample), "--live-port", str(port)])
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and f"127.0.0.1:{port}" in lines[0] and "--live-port" in lines[0]
+    res = runner.invoke(app, ["replay", str(sample), "--pty", "--live"])
+    assert res.exit_code == 2 and "--to" in res.output
+    res = runner.invoke(app, ["view", str(tmp_path / "none.h5")])
+    assert res.exit_code == 2 and "no such session file" in res.output and "Traceback" not in res.output
+    res = runner.invoke(app, ["view", str(sample), "--window", "0"])
+    assert res.exit_code == 2 and "--window" in res.output
 
 
 def test_cli_replay_live_shows_the_reacquisition(tmp_path):

@@ -68,6 +68,7 @@ class LiveSource:
         self._queued = 0  # samples in the queue
         self._max_queued = int(QUEUE_S / SAMPLE_PERIOD_S)
         self._wake = threading.Condition()
+        self._draining = threading.Lock()  # one drain at a time, so blocks are processed in order
         self._ready = threading.Event()
         self._stop = threading.Event()
         self._worker: threading.Thread | None = None
@@ -212,7 +213,11 @@ class LiveSource:
                 self.warn(f"live view: {type(exc).__name__}: {exc}")
 
     def drain(self) -> int:
-        """Process every queued block now; returns the samples processed."""
+        """Process every queued block now (in order, one drain at a time); returns the samples processed."""
+        with self._draining:
+            return self._drain()
+
+    def _drain(self) -> int:
         with self._wake:
             items = list(self._queue)
             self._queue.clear()
