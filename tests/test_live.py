@@ -3,7 +3,6 @@ requests, real subprocesses). The headless-browser test is in test_live_browser.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
