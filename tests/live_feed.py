@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from labrig.rig import SAMPLE_PERIOD_S
+from labrig.rig import SAMPLE_PERIOD_S, Conditions
 from labrig.drivers.sensors import DigitalChannel, sensors_from_identification
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.session import ChannelSpec
@@ -16,7 +16,8 @@ FS = 1.0 / SAMPLE_PERIOD_S
 
 def simulated_rig(speed_rpm: float = 277.0, clearance_mm: float = 1.0, seed: int = 1) -> tuple[RigSignals, list[ChannelSpec]]:
     """The simulator's signals and the channel specs an acquisition would record them with."""
-    signals = RigSignals(SimConfig(speed=speed_rpm, clearance=clearance_mm, coupler="steel-5mm", seed=seed))
+    conditions = Conditions(speed_rpm=speed_rpm, clearance_mm=clearance_mm, coupler="steel-5mm")
+    signals = RigSignals(SimConfig(conditions=conditions, seed=seed))
     signals.prepare()
     channels = signals.identification()["channels"]
     sensors = sensors_from_identification(channels)
