@@ -20,6 +20,7 @@ from labrig.errors import UsageError
 from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, NOMINAL_CONDITIONS, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, Conditions,
                         check_number)
 from labrig.session import ChannelSpec, SessionWriter
+from labrig.rig import DAQ_BANDWIDTH_HZ
 
 #: (name, physical_name, units, scale per count)
 MODEL_CHANNELS = (
@@ -35,7 +36,6 @@ MODEL_CHANNELS = (
     ("phase", "contact_phase", "1", 1.0),
 )
 SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
-N_MODES = 2
 #: longest model session (s): the integrator keeps every half-sample state in memory
 MAX_MODEL_DURATION_S = 600.0
 
@@ -60,14 +60,15 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
     t = np.arange(n) * SAMPLE_PERIOD_S
     w2 = conditions.crank_rad_s
     r_sensor = mech.L4 - SENSOR_DISTANCE_M
-    modes = beam_modes(mech.coupler, mech.L3, N_MODES) if mech.coupler is not None else None
+    n_modes = mech.coupler.modes if mech.coupler is not None else 0      # 0 for the rigid steel-5mm
+    modes = beam_modes(mech.coupler, mech.L3, n_modes) if n_modes > 0 else None
     impacts_t = np.zeros(0)
     energy_residual = None      # ideal joints dissipate nothing: there is no dissipation to measure it against
     if clearance_mm == 0:
         kin = kinematics(mech, w2 * t, w2)
         from labrig.analysis.model.flexible import ideal_joint_strain
 
-        st = ideal_joint_strain(mech, speed_rpm, n_modes=N_MODES) if modes is not None else None
+        st = ideal_joint_strain(mech, speed_rpm, n_modes=n_modes) if modes is not None else None
         phase_angle = np.mod(w2 * t, 2 * math.pi)
         grid = np.linspace(0, 2 * math.pi, st.strain_top_microstrain.size, endpoint=False) if st else None
         from labrig.analysis.model.kinetostatics import kinetostatics
@@ -91,7 +92,7 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", BucklingWarning)
             full = simulate(mech, joint, speed_rpm, t_half[-1], t_out=t_half,
-                            n_modes=N_MODES if modes is not None else 0)
+                            n_modes=n_modes)
         res = full
         at = slice(0, 2 * n, 2)
         v_sensor = full.omega4 * r_sensor
@@ -99,7 +100,7 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
         accel[1:] = (v_sensor[3:2 * n:2] - v_sensor[1:2 * n - 2:2]) / SAMPLE_PERIOD_S
         accel[0] = full.alpha4[0] * r_sensor
         # and behind the DAQ's anti-alias filter (0.4 fs), like a recording (the record wraps at its ends)
-        accel = lowpass_periodic(accel, 0.4 * n)
+        accel = lowpass_periodic(accel, DAQ_BANDWIDTH_HZ * n * SAMPLE_PERIOD_S)
         top, bottom = strain_midspan(res.modal_q[at], modes) if modes is not None else (np.zeros(n), np.zeros(n))
         values = {
             "accel": accel,
@@ -113,7 +114,7 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
         impacts_t = impact_events(res)[1]
         energy_residual = res.energy_residual_fraction
         model = (f"clearance joint ({res.stats.get('method')}, rig contact law, friction {joint.law.friction}), "
-                 f"{N_MODES} coupler modes; accel box-car + 0.4 fs anti-alias like the DAQ")
+                 f"{n_modes} coupler modes; accel box-car + 0.4 fs anti-alias like the DAQ")
     specs = [ChannelSpec(name=name, physical_name=phys, units=units, scale=scale, offset=0.0, raw_dtype="int32",
                          sensor="model", calibration={"scale_per_count": scale, "source": "labrig model"})
              for name, phys, units, scale in MODEL_CHANNELS]
@@ -123,7 +124,7 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
     output = Path(output)
     output.parent.mkdir(parents=True, exist_ok=True)
     params = {"model": model, "speed_rpm": speed_rpm, "clearance_mm": clearance_mm, "coupler": coupler,
-              "sensor_distance_m": SENSOR_DISTANCE_M, "n_modes": N_MODES, "L1": mech.L1, "L2": mech.L2,
+              "sensor_distance_m": SENSOR_DISTANCE_M, "n_modes": n_modes, "L1": mech.L1, "L2": mech.L2,
               "L3": mech.L3, "L4": mech.L4, "m2": mech.m2, "m3": mech.m3, "m4": mech.m4, "I2": mech.I2,
               "I3": mech.I3, "I4": mech.I4}
     with SessionWriter(output, specs, sample_period_ns=SAMPLE_PERIOD_NS, rig=params,
