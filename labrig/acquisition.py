@@ -306,6 +306,9 @@ class Acquisition:
     watchdog_s : a stream that delivers no valid sample for this long (s) ends the acquisition with a
         DeviceError naming its port, the session closed ``interrupted`` with everything received;
         None: wait for ever
+    monitor : optional live view (:class:`labrig.live.LiveSource`): ``monitor.begin(specs, sample_period_s)``
+        once the channels are known, then ``monitor.block(first_index, raw, valid)`` for every block written
+        (it must return at once: it only queues)
     sim_config : the :class:`~labrig.drivers.simulator.SimConfig` of the one simulated device, if the caller
         made it (its ground truth is then computed from it, not from the URL in the device's reply)
 
@@ -318,7 +321,7 @@ class Acquisition:
                  n_samples: int | None = None, config: RigConfig | None = None,
                  progress: Callable[[Progress], None] | None = None, handle_signals: bool = True,
                  queue_blocks: int = QUEUE_BLOCKS, watchdog_s: float | None = WATCHDOG_S,
-                 sim_config: "SimConfig | None" = None) -> None:
+                 sim_config: "SimConfig | None" = None, monitor: Any = None) -> None:
         self.devices = [devices] if isinstance(devices, DaqDevice) else list(devices)
         if not self.devices:
             raise UsageError("an acquisition needs at least one stream")
@@ -333,6 +336,7 @@ class Acquisition:
         self.recorded_conditions = self.config.conditions
         self.progress = progress
         self.handle_signals = handle_signals
+        self.monitor = monitor
         self.queue: queue.Queue = queue.Queue(maxsize=queue_blocks)
         self._stop = threading.Event()
         self._stop_reason = ""
@@ -444,6 +448,8 @@ class Acquisition:
             operator=cfg.operator, notes=cfg.notes, transport_urls=[d.url for d in self.devices],
             simulated=simulated, devices=idents, flush_interval_s=FLUSH_INTERVAL_S,
         )
+        if self.monitor is not None:
+            self.monitor.begin(specs, SAMPLE_PERIOD_S)
         digital_col = next((i for i, s in enumerate(specs) if s.name == "digital"), None)
         tach_col = next((i for i, s in enumerate(specs) if s.name == "tach"), None)
         aligner = _Aligner(widths)
@@ -590,6 +596,8 @@ class Acquisition:
         """Append a block, turning invalid runs into gaps with a reason; returns samples lost."""
         if not len(raw):
             return 0
+        if self.monitor is not None:
+            self.monitor.block(first_index, raw, valid)
         if valid.all():
             writer.append(first_index, raw)
             return 0
@@ -707,7 +715,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
             n_samples: int | None = None, output: str | Path | None = None, config: RigConfig | str | Path | None = None,
             operator: str | None = None, notes: str | None = None, seed: int = 1, rate: str = "real",
             sim_options: dict[str, Any] | None = None, progress: Callable[[Progress], None] | None = None,
-            handle_signals: bool = True, watchdog_s: float | None = WATCHDOG_S) -> AcquisitionResult:
+            handle_signals: bool = True, watchdog_s: float | None = WATCHDOG_S, monitor: Any = None) -> AcquisitionResult:
     """Record a session: the one-call library API behind ``labrig acquire``.
 
     Parameters
@@ -721,6 +729,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     output : session file (default: ``sessions/<UTC time>_<conditions>.h5``)
     config : RigConfig or a TOML path
     seed, rate, sim_options : simulator noise seed, pacing (``"real"``/``"max"``) and extra sim:// options
+    monitor : live view fed with every block (see :class:`Acquisition`)
     watchdog_s : no valid sample from a stream for this long (s) ends the recording with a DeviceError
         naming the port, the session closed ``interrupted`` (None: no watchdog)
 
@@ -758,7 +767,8 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
         for url in urls:
             devices.append(DaqDevice(open_port(url), url=url))
         return Acquisition(devices, path, n_samples=n_samples, config=cfg, progress=progress,
-                           handle_signals=handle_signals, watchdog_s=watchdog_s, sim_config=sim).run()
+                           handle_signals=handle_signals, watchdog_s=watchdog_s, sim_config=sim,
+                           monitor=monitor).run()
     finally:
         for dev in devices:
             dev.close()

@@ -159,6 +159,8 @@ def acquire(
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Live progress line [on when stderr is a terminal]."),
     watchdog: Optional[float] = typer.Option(None, "--watchdog", help="Seconds without valid data from a port that end the recording, the session closed interrupted [5]."),
     as_json: bool = typer.Option(False, "--json", help="Print the result as JSON."),
+    live: bool = typer.Option(False, "--live", help="Show the recording in a live view on a local web page (URL printed)."),
+    live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
 ) -> None:
     """Record a session from the rig (or the simulated rig) into an HDF5 file.
 
@@ -176,11 +178,22 @@ def acquire(
     # the conditions, built once: the config's, overridden by the options (each message names its option)
     cfg = cfg.with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
     bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
+
+    def record(monitor=None, progress=bar):
+        return run_acquire(port or None, simulate=simulate, duration_s=duration,
+                           n_samples=samples, output=output, config=cfg, operator=operator, notes=notes, seed=seed,
+                           rate="max" if fast else "real", progress=progress, monitor=monitor,
+                           watchdog_s=WATCHDOG_S if watchdog is None else watchdog)
+
     try:
-        result = run_acquire(port or None, simulate=simulate, duration_s=duration,
-                             n_samples=samples, output=output, config=cfg, operator=operator, notes=notes, seed=seed,
-                             rate="max" if fast else "real", progress=bar,
-                             watchdog_s=WATCHDOG_S if watchdog is None else watchdog)
+        if live:
+            from labrig.live import record_live
+            from labrig.live.run import chain
+
+            result = record_live(lambda src: record(src, chain(bar, src.progress)), port=live_port,
+                                 title="acquisition" + (f" to {output}" if output else ""))
+        else:
+            result = record()
     finally:
         bar.close()
     if as_json:
@@ -215,6 +228,18 @@ def info(file: Path = typer.Argument(..., help="Session file."),
     typer.echo(f"  gaps        {len(data['gaps'])}" + (f"  first {data['gaps'][:3]}" if data["gaps"] else ""))
     for name, count in data.get("events", {}).items():
         typer.echo(f"  events      {name}: {count}")
+
+
+@app.command()
+def view(file: Path = typer.Argument(..., help="Session file, being recorded by another process or finished."),
+         live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
+         window: float = typer.Option(10.0, "--window", help="Seconds of every channel shown.")) -> None:
+    """Show a session in a live view on a local web page (URL printed) until Ctrl-C: while another process records it (SWMR), or its last seconds."""
+    from labrig.live import view_session
+
+    if not window > 0:
+        raise UsageError(f"--window must be positive seconds, got {window}")
+    view_session(file, port=live_port, window_s=window)
 
 
 @app.command()
