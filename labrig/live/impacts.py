@@ -11,8 +11,9 @@ import numpy as np
 
 __all__ = ["ImpactDetector", "impact_detector", "NOISE_WINDOW_S"]
 
-#: seconds of acceleration the detector measures its noise floor on before it reports impacts
-NOISE_WINDOW_S = 1.0
+#: seconds of acceleration the detector measures its noise floor on before it reports impacts (its first
+#: noise block: the model-free detector's ``ImpactParams.noise_block_s``)
+NOISE_WINDOW_S = 4.0
 
 #: ``detect(first_sample, accel_m_s2) -> (sample indices, peak |a| m/s^2)`` of the impacts now final
 ImpactDetector = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -36,7 +37,7 @@ def impact_detector(fs: float) -> ImpactDetector:
     """
     from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
-    params = ImpactParams(noise_window_s=NOISE_WINDOW_S)
+    params = ImpactParams(noise_block_s=NOISE_WINDOW_S)
     state: dict = {"stream": None, "next": None}
 
     def detect(first_sample: int, accel_m_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +45,7 @@ def impact_detector(fs: float) -> ImpactDetector:
         found = []
         if stream is not None and first_sample != state["next"]:
             found.append(stream.finish())
-            params_now = params if stream.noise is None else ImpactParams(noise_window_s=NOISE_WINDOW_S,
+            params_now = params if stream.noise is None else ImpactParams(noise_block_s=NOISE_WINDOW_S,
                                                                             noise_m_s2=float(stream.noise))
             stream = None
         else:
