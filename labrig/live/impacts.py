@@ -36,7 +36,7 @@ def impact_detector(fs: float) -> ImpactDetector:
     """
     from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
-    params = ImpactParams(noise_window_s=NOISE_WINDOW_S)
+    params = ImpactParams(noise_block_s=NOISE_WINDOW_S)
     state: dict = {"stream": None, "next": None}
 
     def detect(first_sample: int, accel_m_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +44,7 @@ def impact_detector(fs: float) -> ImpactDetector:
         found = []
         if stream is not None and first_sample != state["next"]:
             found.append(stream.finish())
-            params_now = params if stream.noise is None else ImpactParams(noise_window_s=NOISE_WINDOW_S,
+            params_now = params if stream.noise is None else ImpactParams(noise_block_s=NOISE_WINDOW_S,
                                                                             noise_m_s2=float(stream.noise))
             stream = None
         else:
