@@ -736,6 +736,7 @@ def acquire(port: str | Sequence[str] | None = None, *, simulate: bool = False, 
     Ports come from ``port``, else from the config's ``[[streams]]``; only with neither (or with
     ``simulate=True``) is the simulator recorded. A port that cannot be opened is a DeviceError
     before any session file is made.
+    monitor : live view fed with every block (see :class:`Acquisition`)
     """
     cfg = config if isinstance(config, RigConfig) else load_config(config)
     cfg = cfg.with_conditions(where="options", speed_rpm=speed_rpm, clearance_mm=clearance_mm, coupler=coupler)
