@@ -388,12 +388,9 @@ def replay_command(
     loop: bool = typer.Option(False, "--loop", help="Repeat the session endlessly."),
     to: Optional[Path] = typer.Option(None, "--to", help="Re-acquire the replay into this new session file."),
     as_json: bool = typer.Option(False, "--json", help="With --to: print the result as JSON."),
-<<<<<<< HEAD
     force: bool = typer.Option(False, "--force", help="With --to: overwrite an existing (finished) session file."),
-=======
     live: bool = typer.Option(False, "--live", help="With --to: show the replay in a live view on a local web page (URL printed)."),
     live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
->>>>>>> main
 ) -> None:
     """Replay a recorded session: as a device on a pty (--pty), or re-acquired into a new session (--to)."""
     from labrig.cli_options import new_output
@@ -407,12 +404,9 @@ def replay_command(
     if pty:
         serve_replay_pty(file, rate=rate, loop=loop)
         return
-<<<<<<< HEAD
     if to.resolve() == file.resolve():
         raise UsageError(f"replay output {to} is the recorded session itself; choose a new file")
     new_output(to, force=force, option="--to", session=True)
-    result = replay_to(file, to, rate=rate, loop=loop)
-=======
     if live:
         from labrig.live import record_live
 
@@ -420,7 +414,6 @@ def replay_command(
                              port=live_port, title=f"replay of {file} into {to}")
     else:
         result = replay_to(file, to, rate=rate, loop=loop)
->>>>>>> main
     if as_json:
         import json
 
