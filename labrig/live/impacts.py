@@ -11,9 +11,10 @@ import numpy as np
 
 __all__ = ["ImpactDetector", "impact_detector", "NOISE_WINDOW_S"]
 
-#: seconds of acceleration the detector measures its noise floor on before it reports impacts (its first
-#: noise block: the model-free detector's ``ImpactParams.noise_block_s``)
-NOISE_WINDOW_S = 4.0
+#: seconds of acceleration the detector measures its noise floor on before it reports impacts: its noise
+#: block (``ImpactParams.noise_block_s``; 4 s for offline analysis). The display takes 0.5 s (2 revolutions
+#: at 277 rpm): the detector reports per segment of four blocks, so an impact shows about 2 s after it happened.
+NOISE_WINDOW_S = 0.5
 
 #: ``detect(first_sample, accel_m_s2) -> (sample indices, peak |a| m/s^2)`` of the impacts now final
 ImpactDetector = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
