@@ -40,8 +40,8 @@ import pandas as pd
 
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
     per_revolution_reduce
-from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts, \
-    classify_clusters, score_impacts, summarise_impacts
+from labrig.analysis.signals.impact_clusters import classify_clusters, score_impacts, summarise_impacts
+from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
@@ -86,7 +86,7 @@ class PipelineParams:
         A revolution counts in the per-revolution tables and the impact rates if at least this fraction of its
         samples was recorded (gaps bridged linearly); its coverage is reported.
     min_cluster_fraction, min_cluster_rate : float
-        Impact clusters vs minor transients (:func:`labrig.analysis.signals.impacts.classify_clusters`): an impact
+        Impact clusters vs minor transients (:func:`labrig.analysis.signals.impact_clusters.classify_clusters`): an impact
         cluster's median size is at least ``min_cluster_fraction`` x the strongest cluster's, and it recurs in
         at least ``min_cluster_rate`` of the revolutions (a clearance joint knocks at the same crank angle
         revolution after revolution; a handful of transients at one angle is not an impact pattern).

@@ -40,7 +40,8 @@ import numpy as np
 from scipy import signal
 
 from labrig.analysis.signals.cycles import FS, TWO_PI, crank_angle, crank_angle_at, resample_to_angle
-from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, summarise_impacts, ImpactTable, synthetic_acceleration
+from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable
+from labrig.analysis.signals.impact_clusters import summarise_impacts, synthetic_acceleration
 from labrig.analysis.signals.strain import BridgeConfig, microstrain_to_volts, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, torque_per_revolution
 

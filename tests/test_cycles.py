@@ -16,7 +16,7 @@ from labrig.analysis.signals.cycles import (
     per_revolution_reduce,
     resample_to_angle,
 )
-from labrig.analysis.signals.impacts import synthetic_acceleration
+from labrig.analysis.signals.impact_clusters import synthetic_acceleration
 from labrig.errors import AnalysisError
 
 

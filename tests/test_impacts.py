@@ -5,21 +5,8 @@ import numpy as np
 import pytest
 
 from labrig.analysis.signals.cycles import FS, crank_angle, cycle_profile_at, resample_to_angle
-from labrig.analysis.signals.impacts import (
-    ImpactParams,
-    ImpactStream,
-    annotate_impacts,
-    circular_mean_deg,
-    cluster_angles,
-    compare_with_prediction,
-    detect_impacts,
-    detect_impacts_chunked,
-    estimate_noise,
-    robust_sigma,
-    score_impacts,
-    summarise_impacts,
-    synthetic_acceleration,
-)
+from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, annotate_impacts, detect_impacts, detect_impacts_chunked, estimate_noise, robust_sigma
+from labrig.analysis.signals.impact_clusters import circular_mean_deg, cluster_angles, compare_with_prediction, score_impacts, summarise_impacts, synthetic_acceleration
 
 SPEEDS = (277.0, 415.0, 554.0)
 # clearance 0.5 mm -> smaller impacts than 1 mm (thesis §5.1.3: ~250 vs ~400 m/s^2 at 277 rpm, scaling with speed)

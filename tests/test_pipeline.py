@@ -12,7 +12,7 @@ import pytest
 
 from labrig.acquisition import acquire
 from labrig.analysis.signals.cycles import resample_to_angle, crank_angle
-from labrig.analysis.signals.impacts import score_impacts
+from labrig.analysis.signals.impact_clusters import score_impacts
 from labrig.analysis.pipeline import PipelineParams, analyse_session
 from labrig.demo import write_outputs
 from labrig.errors import AnalysisError, SessionFormatError, UsageError

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from labrig.analysis.signals.cycles import FS, crank_angle
-from labrig.analysis.signals.impacts import synthetic_acceleration
+from labrig.analysis.signals.impact_clusters import synthetic_acceleration
 from labrig.analysis.signals.torque import (
     crank_torque_from_current,
     speed_fluctuation_from_index,
