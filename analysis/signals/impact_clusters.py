@@ -220,6 +220,7 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
 
     Examples
     --------
+    >>> from dataclasses import replace
     >>> t = ImpactTable.empty()
     >>> ang = np.array([90.0, 91.0, 89.0, 250.0, 251.0, 249.0, 30.0, 31.0, 29.0])
     >>> size = np.array([100.0, 110.0, 90.0, 35.0, 30.0, 40.0, 8.0, 9.0, 7.0])   # 1x, 0.35x, 0.08x
