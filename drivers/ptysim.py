@@ -71,7 +71,7 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
                 break
             if device.disconnected:
                 _drain(master, backlog, timeout_s=1.0)
-                _wait_until_read(slave, timeout_s=1.0)  # then the cable goes: what was sent has arrived
+                _wait_until_read(slave, timeout_s=3.0)  # then the cable goes: what was sent has arrived
                 disconnected = True
                 break
             if len(backlog) > MAX_BACKLOG_BYTES:
@@ -103,9 +103,10 @@ def _drain(fd: int, backlog: bytearray, timeout_s: float) -> None:
                 pass
 
 
-def _wait_until_read(slave: int, timeout_s: float, quiet_s: float = 0.05) -> None:
+def _wait_until_read(slave: int, timeout_s: float, quiet_s: float = 0.3) -> None:
     """Wait until the reader has taken what is queued on the tty: FIONREAD on the slave side stays 0
-    for ``quiet_s`` (the kernel refills the read buffer from its flip buffer right after each read)."""
+    for ``quiet_s`` (the kernel refills the read buffer from its flip buffer after each read, by a worker
+    thread that a loaded machine can delay for tens of ms: 50 ms lost the last frames under load)."""
     deadline = time.monotonic() + timeout_s
     buf = array.array("i", [0])
     empty_since = None

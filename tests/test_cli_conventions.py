@@ -20,13 +20,32 @@ def test_a_bare_group_prints_its_help_not_a_crushed_error(args):
     assert "error" not in r.stderr
 
 
-def test_no_command_shows_a_python_type_as_metavar():
-    top = _labrig("--help").stdout
-    commands = re.findall(r"^  ([a-z][a-z-]+)\s{2,}", top.split("Commands:")[1], re.M)
-    assert "acquire" in commands and "model" in commands
-    for command in commands:
-        text = _labrig(command, "--help").stdout
-        assert not re.search(r"<(list|float|int|str|path)\b", text), (command, text)
+def _all_commands(group, path=("labrig",)):
+    """Every (path, command) under ``group``, sub-groups included."""
+    for name, command in group.commands.items():
+        yield (*path, name), command
+        if hasattr(command, "commands"):
+            yield from _all_commands(command, (*path, name))
+
+
+def test_no_command_shows_a_python_type_as_metavar(capsys):
+    """Every command's ``--help``, sub-commands included, through the entry point's own ``main`` in-process
+    (a subprocess per command took 14 s; the subprocess path is covered by the bare-group test above)."""
+    import typer
+
+    from labrig.cli import app
+
+    root = typer.main.get_command(app)
+    seen = []
+    for path, _ in _all_commands(root):
+        with pytest.raises(SystemExit) as stop:
+            root.main([*path[1:], "--help"])
+        text = capsys.readouterr().out
+        assert stop.value.code in (0, None) and text.startswith("Usage: labrig"), (path, text)
+        assert not re.search(r"<(list|float|int|str|path)\b", text), (path, text)
+        seen.append(path[-1])
+    assert {"acquire", "model", "analyze", "report"} <= set(seen)
+    assert len(seen) > 12, seen
 
 
 def test_shell_completion_is_on():

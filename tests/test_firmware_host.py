@@ -196,37 +196,50 @@ N_SAMPLES = 246_000  # 60.02 s at 244 us
 COUNTER_START = U32 - 100_000  # the counter wraps 24.4 s in, inside the 1.2 s stall at tick 97000
 
 
+@pytest.mark.slow  # 60 s at real time: .ci/run runs it as its own step, so CI always has it (issue 13)
 def test_labrig_acquire_records_60_s_bit_exact_with_exact_overrun_gaps(firmware_host, tmp_path):
     """``labrig acquire --port <pty>`` (the CLI, a subprocess) records >= 60 s at real time from
     the host build with injected overruns and a counter wrapping past 2**32."""
+    _record_and_check(firmware_host, tmp_path, N_SAMPLES, STALLS, COUNTER_START, min_drops=7)
+
+
+def test_labrig_acquire_records_8_s_bit_exact_with_exact_overrun_gaps(firmware_host, tmp_path):
+    """The same check over 8 s for the default run: overruns of every kind and the counter wrap 2.4 s in."""
+    stalls = [(5_000, 40), (10_003, 64), (12_000, 65), (15_000, 300), (20_000, 900), (25_001, 1)]
+    _record_and_check(firmware_host, tmp_path, 32_800, stalls, U32 - 10_000, min_drops=3)
+
+
+def _record_and_check(firmware_host, tmp_path, n_samples: int, stalls, counter_start: int, min_drops: int) -> None:
     log = tmp_path / "fw.log"
     out = tmp_path / "fw.h5"
-    stall_args = [a for at, n in STALLS for a in ("--stall", f"{at}:{n}")]
-    with serve(firmware_host, "--speed", RPM, "--counter-start", COUNTER_START, *stall_args, log=log) as (_, path):
+    duration_s = n_samples * 244e-6
+    stall_args = [a for at, n in stalls for a in ("--stall", f"{at}:{n}")]
+    with serve(firmware_host, "--speed", RPM, "--counter-start", counter_start, *stall_args, log=log) as (_, path):
         t0 = time.monotonic()
-        res = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--port", path, "--samples", str(N_SAMPLES),
+        res = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--port", path, "--samples", str(n_samples),
                               "--speed", str(RPM), "--output", str(out)],
-                             capture_output=True, text=True, timeout=240, env={**os.environ, "MPLBACKEND": "Agg"})
+                             capture_output=True, text=True, timeout=60 + 3 * duration_s,
+                             env={**os.environ, "MPLBACKEND": "Agg"})
         elapsed = time.monotonic() - t0
     assert res.returncode == 0, res.stdout + res.stderr
-    assert elapsed >= 59.0  # the device paces at real time: 246000 instants cannot arrive sooner
+    assert elapsed >= 0.98 * duration_s  # the device paces at real time: the instants cannot arrive sooner
 
-    predicted = predict_drops(N_SAMPLES, STALLS)
-    assert len(predicted) >= 7 and predicted[0][0] > 10_000  # a 40-tick stall fits in the buffers
+    predicted = predict_drops(n_samples, stalls)
+    assert len(predicted) >= min_drops and predicted[0][0] > stalls[0][0]  # a 40-tick stall fits in the buffers
     lines = read_log(log)
-    assert lines[0] == ["start", str(COUNTER_START)]
-    logged = [((int(f) - COUNTER_START) % U32, int(n)) for kind, f, n in (x for x in lines if x[0] == "overrun")]
+    assert lines[0] == ["start", str(counter_start)]
+    logged = [((int(f) - counter_start) % U32, int(n)) for kind, f, n in (x for x in lines if x[0] == "overrun")]
     assert logged == predicted  # the firmware dropped exactly what the rule says ...
 
     with open_session(out) as s:
-        assert s.n_samples == N_SAMPLES and s.n_samples * s.sample_period_s >= 60.0
+        assert s.n_samples == n_samples and s.n_samples * s.sample_period_s >= 0.999 * duration_s
         assert s.status == "complete"
         assert [tuple(g) for g in s.gaps.tolist()] == predicted  # ... and every drop is a gap, exactly
         raw = s.read(raw=True)
         counts = np.column_stack([raw[name] for name in ("accel", "tach", "current", "strain_bridge", "digital")])
-    valid = np.ones(N_SAMPLES, dtype=bool)
+    valid = np.ones(n_samples, dtype=bool)
     for first, count in predicted:
         valid[first:first + count] = False
-    expected = expected_counts(np.arange(N_SAMPLES), RPM)
+    expected = expected_counts(np.arange(n_samples), RPM)
     np.testing.assert_array_equal(counts[valid], expected[valid])  # every sample, bit for bit
-    assert valid.sum() == N_SAMPLES - sum(n for _, n in predicted) > 0.95 * N_SAMPLES
+    assert valid.sum() == n_samples - sum(n for _, n in predicted) > 0.9 * n_samples

@@ -3,7 +3,8 @@
 
 /* CRC-32/ISO-HDLC, reflected polynomial 0xEDB88320, one table lookup per byte (1 KiB of flash). */
 static const uint32_t crc_table[256] = {
-#define C1(c) (((c) & 1u) ? 0xEDB88320u ^ ((c) >> 1) : ((c) >> 1))
+/* branch-free, so each step names c twice, not three times: 2**8 terms per entry, not 3**8 (compile time) */
+#define C1(c) (((c) >> 1) ^ (0xEDB88320u & (0u - ((c) & 1u))))
 #define C8(c) C1(C1(C1(C1(C1(C1(C1(C1((uint32_t)(c)))))))))
 #define R4(n) C8(n), C8((n) + 1), C8((n) + 2), C8((n) + 3)
 #define R16(n) R4(n), R4((n) + 4), R4((n) + 8), R4((n) + 12)
