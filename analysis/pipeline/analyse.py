@@ -1,0 +1,161 @@
+"""One pass over a session (:func:`analyse_session`) and the impacts figure (:func:`plot_impacts`).
+
+:func:`analyse_session` checks what the session offers, streams it through
+:mod:`labrig.analysis.pipeline.streaming` and hands the accumulated state to
+:mod:`labrig.analysis.pipeline.summary`; :mod:`labrig.analysis.pipeline.conditions` supplies the conditions
+and the model's predictions.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from labrig.analysis.pipeline.conditions import _conditions_for_analysis, _ideal_joint_curve, _impact_truth, \
+    _predictions
+from labrig.analysis.pipeline.params import PipelineParams
+from labrig.analysis.pipeline.result import SessionAnalysis
+from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, IdealBaseline, ImpactCollector, \
+    RevolutionAccumulator
+from labrig.analysis.pipeline.summary import classify, crank_summary, drop_edges, masked_zones, quality_summary, \
+    score_against_truth, speed_summary, strain_summary, torque_summary
+from labrig.analysis.signals.cycles import clean_index_pulses, crank_angle
+from labrig.errors import AnalysisError, LabrigError, UsageError
+
+
+def _open(path_or_reader):
+    if hasattr(path_or_reader, "read") and hasattr(path_or_reader, "channels"):
+        return path_or_reader, False
+    from labrig.session import open_session
+
+    return open_session(path_or_reader), True
+
+
+def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None
+                    ) -> SessionAnalysis:
+    """Analyse a session in chunks (see the module docstring).
+
+    Parameters
+    ----------
+    path_or_reader : str, Path or SessionReader-like
+    chunk_samples : int
+        Samples read per chunk (bounds memory; the result does not depend on it). Default 2**17 (32 s):
+        on a 1 h session 266 MB peak RSS at the same speed as 2**18 (301-313 MB) and 2**20 (453 MB).
+    params : PipelineParams
+
+    Returns
+    -------
+    SessionAnalysis
+
+    Raises
+    ------
+    SessionFormatError
+        The file is not a readable session.
+    AnalysisError
+        The session lacks what the analysis needs (accel channel, index pulses...).
+    """
+    params = params or PipelineParams()
+    if chunk_samples < 1024:
+        raise UsageError(f"chunk_samples must be >= 1024, got {chunk_samples}")
+    reader, owned = _open(path_or_reader)
+    try:
+        return _analyse(reader, int(chunk_samples), params)
+    finally:
+        if owned:
+            reader.close()
+
+
+def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
+    channels = dict(reader.channels)
+    n_total = int(reader.n_samples)
+    fs = 1.0 / float(reader.sample_period_s)
+    path = str(getattr(reader, "path", ""))
+    if "accel" not in channels:
+        raise AnalysisError(f"{path}: no 'accel' channel (have {', '.join(channels)}); cannot detect impacts")
+    try:
+        raw_pulses = np.asarray(reader.events("crank_index"), dtype=np.int64)
+    except LabrigError as exc:
+        raise AnalysisError(f"{path}: no crank index pulses ({exc}); record with the tachometer connected") from exc
+    pulses, missed, spurious = clean_index_pulses(raw_pulses)
+    if pulses.size < 2:
+        raise AnalysisError(f"{path}: {pulses.size} crank index pulse(s); need at least 2 (record more than one revolution)")
+    gaps = np.asarray(reader.gaps, dtype=np.int64).reshape(-1, 2)
+    recorded, model_conditions, speed_notes = _conditions_for_analysis(reader, path, pulses, fs)
+    plan = ChannelPlan.for_channels(channels, p)
+    p, baseline = _with_baseline(p, model_conditions, pulses)
+
+    collector = ImpactCollector(fs, p.impacts)
+    source = ChunkReader(reader, plan.names, channels, gaps, chunk_samples)
+    acc = RevolutionAccumulator(plan, p, pulses, fs, plan.initial_strain_zero(channels, p), collector)
+    for lo, hi, data, gap_mask in source.chunks():
+        collector.push(data["accel"], baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+        acc.append(data, gap_mask)
+    collector.close()
+    acc.process(final=True)
+
+    edge = int(round(p.edge_guard_s * fs))
+    transients, n_edge_dropped = drop_edges(collector.table(pulses, fs), n_total, edge)
+    masked = masked_zones(gaps, collector.stream.guard_samples)
+    acc_rev = acc.revolution_table()
+    impacts, counts, summary = classify(transients, acc_rev, masked, p)
+    crank_info = crank_summary(raw_pulses, pulses, missed, spurious, len(acc_rev), fs, acc.angle_mode)
+    quality = quality_summary(gaps, n_total, source, acc, acc_rev, collector.stream.guard_samples / fs,
+                              n_edge_dropped, summary["n_unknown"], getattr(reader, "status", None),
+                              len(missed), len(spurious))
+    predictions = _predictions(model_conditions, summary, p)
+    predictions["notes"][:0] = speed_notes["notes"]
+    crank_info["model_speed_rpm"] = model_conditions.get("speed_rpm")
+    crank_info["model_speed_source"] = speed_notes["source"]
+    score, truth_impacts, truth_deg = score_against_truth(_impact_truth(reader), impacts, fs, n_total, edge, masked, p)
+    if truth_deg is not None:
+        predictions["truth_deg"] = truth_deg
+    return SessionAnalysis(
+        path=path, conditions=recorded.as_dict(), simulated=bool(getattr(reader, "simulated", False)),
+        n_samples=n_total, sample_period_s=float(reader.sample_period_s), channels=list(channels), crank=crank_info,
+        impacts=impacts, impacts_per_revolution_counts=counts, impact_summary=summary, score=score,
+        predictions=predictions, strain=strain_summary(acc, plan, channels, p), torque=torque_summary(acc, plan, p),
+        speed=speed_summary(acc), quality=quality, profiles={k: v.result() for k, v in acc.profiles.items() if v.n},
+        revolutions_accel=np.asarray(acc.kept_rev) if acc.kept_rev else np.zeros((0, p.n_bins)), params=p,
+        truth_impacts=truth_impacts, transients=transients, warnings=speed_notes["warnings"],
+    )
+
+
+def _with_baseline(p: PipelineParams, model_conditions: dict, pulses: np.ndarray
+                   ) -> tuple[PipelineParams, IdealBaseline | None]:
+    """``p.ideal_joint_baseline``: the ideal-joint curve as the detector's baseline, and its peak |a| as
+    ``impacts.ideal_peak_m_s2`` unless given (the result records the scale used)."""
+    ideal = _ideal_joint_curve(model_conditions) if p.ideal_joint_baseline else None
+    if ideal is None:
+        return p, None
+    if p.impacts.ideal_peak_m_s2 is None:
+        p = replace(p, impacts=replace(p.impacts, ideal_peak_m_s2=ideal[2]))
+    return p, IdealBaseline(ideal[1], pulses)
+
+
+# ----------------------------------------------------------------------------------------------- figures
+def plot_impacts(path_or_reader, summary: SessionAnalysis, path: str | Path, *, max_revolutions: int = 3):
+    """Acceleration of the first few complete revolutions with the detected impacts and predicted angles."""
+    from labrig.analysis.plots import plot_acceleration
+
+    reader, owned = _open(path_or_reader)
+    try:
+        fs = summary.fs
+        pulses = clean_index_pulses(reader.events("crank_index"))[0]
+        start = int(pulses[0]) if pulses.size else 0
+        stop = int(pulses[min(max_revolutions, pulses.size - 1)]) if pulses.size > 1 else min(reader.n_samples, 4096)
+        stop = max(stop, start + 16)
+        a = reader.read("accel", start, stop)["accel"]
+        crank = crank_angle(a.size, pulses, fs=fs, sample_offset=start, clean=False)
+        sel = (summary.impacts.sample >= start) & (summary.impacts.sample < start + a.size)
+        c = summary.conditions
+        title = (f"{Path(summary.path).name}: {c.get('speed_rpm')} rpm, {c.get('clearance_mm')} mm, {c.get('coupler')} — "
+                 f"{summary.impact_summary.get('impacts_per_revolution', float('nan')):.2f} impacts/rev")
+        plot_acceleration(a, fs=fs, sample_offset=start, impacts=summary.impacts.take(sel), crank=crank,
+                          predicted_angles_deg=summary.predictions.get("impact_rule_deg") or None, path=path,
+                          title=title)
+        return Path(path)
+    finally:
+        if owned:
+            reader.close()
+

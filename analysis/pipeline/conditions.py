@@ -1,0 +1,142 @@
+"""The session's test conditions and what the mechanism model predicts under them.
+
+The recorded conditions (checked by :class:`labrig.rig.Conditions`), the conditions the model curves use (the
+measured crank speed), the ideal-joint acceleration curve (an optional detector baseline), the impact-rule and
+clearance-model impact angles, and the session's impact truth. The model is imported inside the functions:
+the clearance model loads numba (+100 MB peak RSS), which an analysis without the comparison does not need.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from labrig.analysis.pipeline.params import PipelineParams
+from labrig.analysis.signals.cycles import TWO_PI
+from labrig.errors import ConfigError, LabrigError, SessionFormatError
+from labrig.rig import MAX_SPEED_RPM, RIGID_COUPLER, Conditions
+
+#: the recorded nominal crank speed and the measured one may differ by this fraction before the analysis warns
+SPEED_MISMATCH_FRACTION = 0.02
+
+
+def _conditions_for_analysis(reader, path, pulses: np.ndarray, fs: float) -> tuple[Conditions, dict, dict]:
+    """(recorded conditions, conditions for the model curves, {"source", "notes", "warnings"}).
+
+    The model curves use the crank speed measured from the index pulses, not the recorded nominal one
+    (which may be unknown, or wrong); a recorded speed more than :data:`SPEED_MISMATCH_FRACTION` away from the
+    measured one is a warning. Recorded values that the rig cannot have are a SessionFormatError (exit 2).
+    """
+    try:
+        recorded = Conditions.from_record(dict(reader.conditions or {}), where=f"{path}: recorded conditions")
+    except ConfigError as exc:
+        raise SessionFormatError(f"{exc}; correct them with `labrig annotate {path}`") from None
+    measured = float(60.0 * fs * (pulses.size - 1) / (pulses[-1] - pulses[0]))
+    notes: list[str] = []
+    warnings: list[str] = []
+    nominal = recorded.speed_rpm
+    if nominal is None:
+        warnings.append(f"{path}: no recorded crank speed; the analysis uses the measured {measured:.1f} rpm "
+                        f"(index pulses); record it with `labrig annotate {path} --speed RPM`")
+    elif abs(nominal - measured) > SPEED_MISMATCH_FRACTION * measured:
+        warnings.append(f"{path}: recorded nominal speed {nominal:g} rpm differs from the measured {measured:.1f} rpm "
+                        f"by {abs(nominal - measured) / measured:.0%}; the analysis uses the measured speed "
+                        f"(correct the session with `labrig annotate {path} --speed RPM`)")
+    notes.append(f"model curves at the measured crank speed {measured:.1f} rpm (index pulses)"
+                 + ("" if nominal is None else f"; recorded nominal {nominal:g} rpm"))
+    model = recorded.as_dict()
+    model["speed_rpm"] = measured if 0 < measured <= MAX_SPEED_RPM else None
+    # the clearance model is expensive and cached by speed: the nominal speed when it agrees with the measured
+    model["model_speed_rpm"] = nominal if nominal is not None and not warnings else (
+        None if model["speed_rpm"] is None else float(round(measured)))
+    if recorded.coupler is None:  # the kinematics (ideal-joint curve) do not depend on the coupler; the forces do
+        model["coupler_for_kinematics"] = RIGID_COUPLER
+    return recorded, model, {"source": "index pulses", "notes": notes, "warnings": warnings}
+
+
+#: accelerometer position: distance from B toward C on the follower (= response.DEFAULT_SENSOR_DISTANCE_M)
+SENSOR_DISTANCE_M = 0.020
+
+
+def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray, np.ndarray, float] | None:
+    """(crank grid, ideal-joint sensor-axis acceleration, its peak |a|) for the conditions, or None.
+
+    The rigid-body acceleration of the follower point ``SENSOR_DISTANCE_M`` from B along the sensor axis n4,
+    alpha4 (L4 - d) at constant crank speed — the same curve as ``steady_state_cycle(speed, 0, coupler)
+    .follower_accel_m_s2`` (test_pipeline), computed from the kinematics alone (importing the clearance model
+    would load numba: +100 MB peak RSS)."""
+    speed, coupler = conditions.get("speed_rpm"), conditions.get("coupler") or conditions.get("coupler_for_kinematics")
+    if speed is None or coupler is None:
+        return None
+    try:
+        from labrig.analysis.model.kinematics import kinematics
+        from labrig.analysis.model.mechanism import default_mechanism
+
+        mech = default_mechanism(str(coupler))
+        grid = np.arange(n_grid) * (TWO_PI / n_grid)
+        a = kinematics(mech, grid, float(speed) * TWO_PI / 60.0).alpha4 * (mech.L4 - SENSOR_DISTANCE_M)
+    except (LabrigError, ValueError, KeyError, TypeError):
+        return None
+    a = np.asarray(a, dtype=float)
+    return grid, a, float(np.abs(a).max())
+
+
+def _impact_truth(reader) -> dict | None:
+    """The impact arrays of the session's truth, without loading the per-sample truth arrays (tens of MB)
+    when the reader is a labrig SessionReader (h5py file at ``_file``); other readers: ``reader.truth``."""
+    f = getattr(reader, "_file", None)
+    try:
+        if f is not None and "truth" in f:
+            grp = f["truth"]
+            return {k: grp[k][()] for k in ("impact_t_s", "impact_crank_angle_deg") if k in grp}
+    except (TypeError, KeyError, AttributeError):
+        pass
+    return getattr(reader, "truth", None)
+
+
+def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
+    """Impact-rule and clearance-model impact angles for the session's conditions, and the comparison."""
+    out: dict = {"impact_rule_deg": [], "model_deg": None, "notes": []}
+    speed, clearance, coupler = conditions.get("speed_rpm"), conditions.get("clearance_mm"), conditions.get("coupler")
+    if speed is None or coupler is None:
+        out["notes"].append("session has no speed/coupler conditions: no predictions")
+        return out
+    try:
+        from labrig.analysis.model.kinetostatics import predicted_impact_angles
+        from labrig.analysis.model.mechanism import default_mechanism
+
+        mech = default_mechanism(str(coupler))
+        out["impact_rule_deg"] = [float(v) for v in np.degrees(predicted_impact_angles(mech, float(speed)))]
+    except LabrigError as exc:
+        out["notes"].append(f"impact rule unavailable: {exc}")
+    if p.model_comparison and clearance is not None:
+        try:
+            from labrig.analysis.model.response import device_cycle
+
+            # the model the simulated devices run (device_cycle: the detector is tuned to it), at the model speed
+            cyc = device_cycle(float(conditions.get("model_speed_rpm") or speed), float(clearance), str(coupler))
+            out["model_deg"] = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
+            out["model_params"] = {k: v for k, v in cyc.params.items()
+                                   if isinstance(v, (int, float, str)) and k in (
+                                       "model", "contact_model", "restitution", "friction", "radial_clearance_m",
+                                       "contact_stiffness_N_per_m_pow_n", "n_modes", "sensor_distance_m")}
+        except (LabrigError, ValueError) as exc:
+            out["notes"].append(f"clearance model unavailable: {exc}")
+    detected = np.asarray(summary.get("cluster_angles_deg", []), dtype=float)
+    clusters = summary.get("clusters", [])
+    for key, name in (("impact_rule_deg", "vs_impact_rule"), ("model_deg", "vs_model")):
+        pred = out.get(key)
+        if not pred or detected.size == 0:
+            out[name] = []
+            continue
+        # nearest detected cluster to each prediction (angles wrap)
+        rows = []
+        for a in pred:  # loop over predicted angles (a handful)
+            d = np.array([_circ_diff(c, a) for c in detected])
+            k = int(np.argmin(np.abs(d)))
+            rows.append({"predicted_deg": a, "detected_deg": float(detected[k]), "offset_deg": float(d[k]),
+                         "per_revolution": clusters[k]["per_revolution"] if k < len(clusters) else None})
+        out[name] = rows
+    return out
+
+
+def _circ_diff(a_deg: float, b_deg: float) -> float:
+    return float((a_deg - b_deg + 180.0) % 360.0 - 180.0)
