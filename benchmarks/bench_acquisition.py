@@ -406,11 +406,11 @@ def _print_top(stats: pstats.Stats, title: str, top: int = 22) -> None:
 #: (label, file name ending, function name) of the pipeline stages, for the cumulative breakdown
 STAGES = (
     ("simulator physics + noise (RigSignals.counts)", "simulator.py", "counts"),
-    ("encode frames (encode_data_frames)", "protocol.py", "encode_data_frames"),
+    ("encode frames (encode_data_frames)", "frames.py", "encode_data_frames"),
     ("device produce() total (counts + encode)", "simulator.py", "produce"),
-    ("decode (StreamDecoder.feed)", "protocol.py", "feed"),
-    ("reader thread read loop (_StreamReader.run)", "acquisition.py", "run"),
-    ("aligner (_Aligner.pop)", "acquisition.py", "pop"),
+    ("decode (StreamDecoder.feed)", "decoder.py", "feed"),
+    ("reader thread read loop (_StreamReader.run)", "stream_readers.py", "run"),
+    ("aligner (_Aligner.pop)", "stream_readers.py", "pop"),
     ("SessionWriter.append (journal + buffer)", "session.py", "append"),
     ("HDF5 writes (_write_pending)", "session.py", "_write_pending"),
     ("journal + HDF5 flush (_flush_locked)", "session.py", "_flush_locked"),

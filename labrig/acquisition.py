@@ -5,20 +5,21 @@ A reader thread per stream decodes frames and hands blocks over a bounded queue 
 blocks are dropped, and recorded and reported as a gap — never silently. Stopping by duration, by
 sample count, by Ctrl-C or by SIGTERM each leaves a complete, closed session.
 
+The reader threads and the aligner are :mod:`labrig.stream_readers`; what an acquisition reports,
+:mod:`labrig.acquisition_result`.
+
 Library use::
 
-    import labrig
-    result = labrig.acquire(simulate=True, speed_rpm=415, clearance_mm=0.5, duration_s=2.0)
+    from labrig.acquisition import acquire
+    result = acquire(simulate=True, speed_rpm=415, clearance_mm=0.5, duration_s=2.0)
     print(result.path, result.n_samples, result.gaps)
 """
 from __future__ import annotations
 
-import collections
 import queue
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable, Sequence
@@ -26,13 +27,14 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 import labrig
+from labrig.acquisition_result import AcquisitionResult, Progress
 from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, load_config
 from labrig.drivers.daq import GAP_WINDOW_SAMPLES, DaqDevice, open_port
-from labrig.drivers.protocol import COUNTER_MODULUS, DataBlock, DecodeResult
 from labrig.drivers.sensors import PULLEY_RATIO, DigitalChannel, Sensor, sensors_from_identification, warn_health
 from labrig.errors import ConfigError, DeviceError, DiskFullError, LabrigError, UsageError
 from labrig.rig import Conditions, check_number
 from labrig.session import ChannelSpec, SessionWriter
+from labrig.stream_readers import _Aligner, _StreamReader
 
 if TYPE_CHECKING:
     from labrig.drivers.simulator import SimConfig
@@ -45,8 +47,6 @@ HEALTH_CHECK_SAMPLES = 1024
 WATCHDOG_S = 5.0
 #: the signals that stop an acquisition cleanly (SIGINT arrives as KeyboardInterrupt)
 STOP_SIGNALS = ("SIGTERM", "SIGHUP", "SIGQUIT")
-#: reads (about 0.25 s each at real time) over which the host clock times a counter discontinuity
-BOUNDARY_READS = 4
 MAX_WATCHDOG_S = 86400.0  #: a day
 #: longest recording one call may ask for: 30 days (10.6 G samples, ~110 GB for the 5 standard channels)
 MAX_DURATION_S = 30 * 86400.0
@@ -54,225 +54,6 @@ MAX_SAMPLES = int(MAX_DURATION_S / SAMPLE_PERIOD_S)
 #: per-sample truth arrays for the first minute (246k samples, ~5 MB; the simulator regenerates any other
 #: range exactly from /truth's sim_url); impact truth always covers the whole session
 MAX_TRUTH_SAMPLES = 60 * 4098
-
-
-@dataclass
-class Progress:
-    """A snapshot handed to the progress callback (about 4 times a second)."""
-
-    n_samples: int
-    target_samples: int | None
-    elapsed_s: float
-    crank_rpm: float
-    rate_hz: float
-    gaps: int
-    lost_samples: int
-    corrupt_frames: int
-
-
-@dataclass
-class AcquisitionResult:
-    """What a finished acquisition produced."""
-
-    path: Path
-    n_samples: int
-    duration_s: float
-    status: str
-    reason: str
-    gaps: list[tuple[int, int]]
-    corrupt_frames: int
-    overrun_samples: int
-    achieved_rate_hz: float
-    warnings: list[str] = field(default_factory=list)
-
-    def describe(self, source: str = "") -> str:
-        """One line for people: path, samples, status, gaps, corrupt frames."""
-        origin = f" replayed from {source}" if source else ""
-        return (f"{self.path}: {self.n_samples} samples ({self.duration_s:.3f} s){origin}, status {self.status}"
-                f"{' (' + self.reason + ')' if self.reason else ''}, {len(self.gaps)} gap(s), "
-                f"{self.corrupt_frames} corrupt frame(s)")
-
-    def summary(self) -> dict[str, Any]:
-        return {
-            "path": str(self.path), "n_samples": self.n_samples, "duration_s": self.duration_s,
-            "status": self.status, "reason": self.reason, "gaps": [list(g) for g in self.gaps],
-            "corrupt_frames": self.corrupt_frames, "overrun_samples": self.overrun_samples,
-            "achieved_rate_hz": self.achieved_rate_hz, "warnings": self.warnings,
-        }
-
-
-class _StreamReader(threading.Thread):
-    """Reads one device and puts (stream, first_index, samples) on the queue.
-
-    Maps the device counter onto the session sample index: ``index = delivered counter + offset``,
-    the offset fixed by the first frame against the start reply and moved only at a counter
-    discontinuity (see :meth:`_boundary`). Ends with ``error`` set when the device fails, sends
-    frames of another width than it identified, or sends no valid sample for ``watchdog_s``.
-    """
-
-    def __init__(self, index: int, device: DaqDevice, first_counter: int | None, out: queue.Queue,
-                 stop: threading.Event, *, width: int, watchdog_s: float | None, started_at: float) -> None:
-        super().__init__(name=f"labrig-reader-{index}", daemon=True)
-        self.index, self.device, self.first_counter = index, device, first_counter
-        self.out, self.stop_event = out, stop
-        self.width, self.watchdog_s, self.started_at = width, watchdog_s, started_at
-        self.error: BaseException | None = None
-        self.error_status = "interrupted"  # the session status an error of this stream leads to
-        self.corrupt_frames = 0  # all received (the live count)
-        #: (session index where the loss they caused begins, corrupt frames): which belong to the session
-        self.corrupt_at: list[tuple[int, int]] = []
-        self.trailing_corrupt = 0  # corrupt frames after the last good one, when the stream ended by itself
-        self.overrun: list[tuple[int, int]] = []
-        self.discontinuities: list[tuple[int, int, str]] = []  # (first index, gap samples, reason)
-        self.warnings: list[str] = []
-        self._offset: int | None = None
-        self._end = 0  # session index after the last sample delivered
-        self._leads: collections.deque[float] = collections.deque(maxlen=8)  # index - host time / period, per read
-        self._held: dict[str, Any] | None = None  # blocks after a discontinuity, while the host clock times it
-
-    def run(self) -> None:
-        last_data = time.monotonic()
-        corrupt_since = 0
-        try:
-            while not self.stop_event.is_set():
-                result = self.device.read()
-                now = self.device.received_at if result.blocks else time.monotonic()
-                self.corrupt_frames += result.corrupt_frames
-                if result.blocks:
-                    last_data, corrupt_since = now, 0
-                    self._deliver(result, now)
-                else:
-                    corrupt_since += result.corrupt_frames
-                    if self.watchdog_s is not None and now - last_data > self.watchdog_s:
-                        raise DeviceError(self._stalled_message(corrupt_since))
-        except LabrigError as exc:
-            self.error = exc
-        except BaseException as exc:  # noqa: BLE001 - a bug: the acquisition closes the session as failed and re-raises it
-            self.error, self.error_status = exc, "failed"
-        finally:
-            if self._held is not None:
-                self._close_boundary()
-            if self.error is not None:
-                self.trailing_corrupt = self.device.decoder.corrupt_pending
-            self.out.put((self.index, None, None))
-
-    def _stalled_message(self, corrupt: int) -> str:
-        what = (f"no valid data for {self.watchdog_s:g} s, only {corrupt} corrupt frame(s) — wrong baud rate, "
-                "a noisy cable or not a labrig DAQ?") if corrupt else \
-            f"no data for {self.watchdog_s:g} s — the device stopped sending"
-        return f"{self.device.url}: {what}; check that it is powered and streaming (or raise --watchdog)"
-
-    def _deliver(self, result: DecodeResult, now: float) -> None:
-        starts = {d.first_sample: d for d in result.discontinuities}
-        for block in result.blocks:
-            width = block.samples.shape[1]
-            if width != self.width:
-                self.error_status = "failed"
-                raise DeviceError(f"{self.device.url}: the device identified {self.width} channels but sends frames of "
-                                  f"{width}; check its firmware and channel configuration")
-            if self._offset is None:
-                self._first_offset(block)
-            elif block.first_sample in starts:
-                self._open_boundary(block, starts.pop(block.first_sample).describe())
-            if self._held is not None:
-                self._held["blocks"].append(block)
-                self._held["after"] += len(block.samples)
-            else:
-                self._put(block.first_sample + self._offset, block.samples, block.corrupt_frames)
-        held = self._held
-        if held is None:
-            self._leads.append(self._end - now / SAMPLE_PERIOD_S)
-            return
-        # where the host clock puts the boundary; a late read only puts it later, so the earliest estimate wins
-        held["estimate"] = min(held["estimate"], now / SAMPLE_PERIOD_S + held["lead"] - held["after"])
-        held["reads"] += 1
-        if held["reads"] >= BOUNDARY_READS:
-            self._close_boundary()
-
-    def _put(self, first: int, samples: np.ndarray, corrupt: int) -> None:
-        self.corrupt_at.append((self._end, corrupt))
-        self._end = first + len(samples)
-        try:
-            self.out.put_nowait((self.index, first, samples))
-        except queue.Full:
-            self.overrun.append((first, len(samples)))
-
-    def _first_offset(self, block: DataBlock) -> None:
-        """The offset from the first frame: a counter past the start reply's first sample by no more than
-        the samples the device can have taken since (plus 1 s) leaves that many samples lost at the start
-        (exact); any other counter disagrees with the reply: a discontinuity before sample 0."""
-        if self.first_counter is None:  # a free-running device: the session starts at its first frame
-            self._offset = -block.first_sample
-            return
-        ahead = (block.first_sample - self.first_counter) % COUNTER_MODULUS
-        if ahead <= (time.monotonic() - self.started_at + 1.0) / SAMPLE_PERIOD_S:
-            self._offset = ahead - block.first_sample
-            return
-        self._offset = -block.first_sample
-        self._open_boundary(block, f"start reply announced first sample {self.first_counter % COUNTER_MODULUS}, "
-                                   f"the first frame has counter {block.first_sample % COUNTER_MODULUS}")
-
-    def _open_boundary(self, block: DataBlock, what: str) -> None:
-        """A counter discontinuity before ``block``: the device clock does not say how much time passed.
-        The blocks from here on are held for BOUNDARY_READS reads while the host clock times the boundary."""
-        if self._held is not None:
-            self._close_boundary()
-        # the most advanced (index - host time) of recent reads is the least delayed: it times samples best
-        lead = max(self._leads) if self._leads else -self.started_at / SAMPLE_PERIOD_S
-        self._held = {"index": block.first_sample + self._offset, "what": what, "lead": lead,
-                      "estimate": float("inf"), "after": 0, "reads": 0, "blocks": []}
-
-    def _close_boundary(self) -> None:
-        """Put the held blocks after a gap of the host clock's estimate (at least one sample, so that
-        the boundary is on record)."""
-        held, self._held = self._held, None
-        index, what = held["index"], held["what"]
-        gap = max(1, int(round(held["estimate"] - index))) if np.isfinite(held["estimate"]) else 1
-        self._offset += gap
-        self.discontinuities.append((index, gap, f"counter discontinuity: {what}; the gap length is the host clock's estimate"))
-        self.warnings.append(f"{self.device.url}: {what} at sample {index}: recorded as a gap of {gap} samples estimated "
-                             "from the host clock; times across it are not the device's")
-        for block in held["blocks"]:
-            self._put(block.first_sample + self._offset, block.samples, block.corrupt_frames)
-
-
-class _Aligner:
-    """Merges the blocks of several streams onto the one session sample index."""
-
-    def __init__(self, widths: Sequence[int]) -> None:
-        self.widths = list(widths)
-        self.cols = np.cumsum([0] + self.widths)
-        self.blocks: list[list[tuple[int, np.ndarray]]] = [[] for _ in widths]
-        self.end = [0] * len(widths)
-        self.done = [False] * len(widths)
-        self.written = 0
-
-    def push(self, stream: int, first: int, samples: np.ndarray) -> None:
-        self.blocks[stream].append((first, samples))
-        self.end[stream] = max(self.end[stream], first + len(samples))
-
-    def pop(self, final: bool = False) -> tuple[np.ndarray, np.ndarray] | None:
-        """Return (combined raw (n, width), valid mask (n,)) from ``written`` up to what all streams have."""
-        ends = [e for e, d in zip(self.end, self.done) if not d] if not final else self.end
-        ready = min(ends) if ends else max(self.end)
-        ready = max(ready, self.written) if not final else max(self.end)
-        n = ready - self.written
-        if n <= 0:
-            return None
-        out = np.zeros((n, self.cols[-1]), dtype=np.uint16)
-        valid = np.zeros((len(self.widths), n), dtype=bool)
-        for s, blocks in enumerate(self.blocks):
-            keep = []
-            for first, samples in blocks:
-                a, b = max(first, self.written), min(first + len(samples), ready)
-                if b > a:
-                    out[a - self.written:b - self.written, self.cols[s]:self.cols[s + 1]] = samples[a - first:b - first]
-                    valid[s, a - self.written:b - self.written] = True
-                if first + len(samples) > ready:
-                    keep.append((first, samples))
-            self.blocks[s] = keep
-        self.written = ready
-        return out, valid.all(axis=0)
 
 
 def default_session_path(output_dir: str | Path, conditions: Conditions) -> Path:
