@@ -21,7 +21,7 @@ from matplotlib.figure import Figure
 
 from labrig.analysis.plots import new_figure, save_figure
 from labrig.errors import AnalysisError, LabrigError
-from labrig.rig import rpm_to_rad_s
+from labrig.rig import ACCEL_SENSOR_DISTANCE_M, rpm_to_rad_s
 
 
 def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
@@ -43,7 +43,7 @@ def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
     out["ideal_strain_microstrain"] = ideal.strain_top_microstrain
     params = {"L1..L4 (m)": f"{mech.L1:g}, {mech.L2:g}, {mech.L3:g}, {mech.L4:g}",
               "m2, m3, m4 (kg)": f"{mech.m2:g}, {mech.m3:.3g}, {mech.m4:.3g}",
-              "sensor from B (m)": f"{ideal.params.get('sensor_distance_m', 0.02):g}"}
+              "sensor from B (m)": f"{ideal.params.get('sensor_distance_m', ACCEL_SENSOR_DISTANCE_M):g}"}
     if clearance_mm > 0:
         try:
             cyc = steady_state_cycle(speed_rpm, clearance_mm, coupler)

@@ -22,7 +22,8 @@ from labrig.analysis.model.spring import evaluate_spring, optimise_spring
 from labrig.cli_options import check_plot, conditions_from_options, force_option, speed_option
 from labrig.config import check_mechanism_values
 from labrig.errors import UsageError
-from labrig.rig import DEFAULT_COUPLER, DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S
+from labrig.rig import DEFAULT_COUPLER, DEFAULT_SPEED_RPM, SAMPLE_PERIOD_S, SPRING_FREE_LENGTH_M, \
+    SPRING_STIFFNESS_N_PER_M
 
 
 model_app = typer.Typer(no_args_is_help=True, add_completion=False,
@@ -277,8 +278,8 @@ def spring_optimise_cmd(speed: str = SpeedOpt, seed: int = typer.Option(0, "--se
     mech = build_mechanism(coupler, param, params_file, None)
     base_spring = mech.spring
     opt = optimise_spring(mech, speed, optimise_k_s0=optimise_k_s0, seed=seed, sign=signs[sign], margin_Nm=margin)
-    k = base_spring.k if base_spring else 279.0
-    s0 = base_spring.s0 if base_spring else 0.110
+    k = base_spring.k if base_spring else SPRING_STIFFNESS_N_PER_M
+    s0 = base_spring.s0 if base_spring else SPRING_FREE_LENGTH_M
     cases = {
         "no_spring": evaluate_spring(mech, None, speed),
         "mid_links": evaluate_spring(mech, mid_link_spring(mech, k, s0), speed),

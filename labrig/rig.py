@@ -100,6 +100,36 @@ COUPLER_BENDING_MODES: dict[str, int] = {"aluminium-4mm": 3, "aluminium-3mm": 3,
 #: inertia about the pins is left out: a 45 g hub of 10 mm radius has ~2e-6 kg·m², < 0.1 % of I3.
 COUPLER_FITTINGS_SPLIT_AT_A: float = 0.5
 
+# ----------------------------------------------------------------------------- the linkage (thesis Table 1)
+# The four-bar O (crank pivot) - A - B - C (follower pivot); the model (labrig.analysis.model.mechanism) reads
+# every length, mass and inertia below and writes none of them again. Coupler masses: COUPLER_MASSES_KG.
+#: Ground link O->C (m) and its angle from the x axis (rad).
+GROUND_LENGTH_M: float = 0.410
+GROUND_ANGLE_RAD: float = 0.0
+#: Crank O->A (m).
+CRANK_LENGTH_M: float = 0.100
+#: Coupler A->B (m), every bar (the couplers differ in material and thickness only).
+COUPLER_LENGTH_M: float = 0.380
+#: Follower C->B (m).
+FOLLOWER_LENGTH_M: float = 0.256
+#: Crank mass (kg), its inertia about its centre of mass (kg·m²) and the centre's distance from O (m; 0: the
+#: crank is balanced about its pivot).
+CRANK_MASS_KG: float = 1.0
+CRANK_INERTIA_KG_M2: float = 0.0023
+CRANK_CG_FROM_O_M: float = 0.0
+#: Follower mass (kg); its inertia is the uniform bar's m L²/12 and its centre of mass at L/2.
+FOLLOWER_MASS_KG: float = 0.106
+#: Table 1's coupler and follower inertias as printed (kg·m²); a 0.284 kg, 0.38 m bar cannot have the first
+#: (docs/model.md), so the model uses them only on request (``thesis_printed_inertias``).
+THESIS_PRINTED_I3_KG_M2: float = 35e-3
+THESIS_PRINTED_I4_KG_M2: float = 6e-3
+#: The spring of thesis §3.6 (linear law, Eq. 16): stiffness (N/m), free length (m), and the optimum
+#: attachments b3 from A along AB and b4 from C along CB (m).
+SPRING_STIFFNESS_N_PER_M: float = 279.0
+SPRING_FREE_LENGTH_M: float = 0.110
+SPRING_OPTIMUM_B3_M: float = 0.362
+SPRING_OPTIMUM_B4_M: float = 0.031
+
 # ----------------------------------------------------------------------------- what the thesis leaves open
 # Each fact below moves the model's answer; the thesis does not state it. Default and reason beside it;
 # docs/model.md ("Rig facts the thesis leaves open") lists what each does to the peaks.

@@ -129,3 +129,66 @@ def test_daq_bandwidth():
     assert np.allclose(daq_view(x, rpm), daq_view(x, rpm, bandwidth_hz=DAQ_BANDWIDTH_HZ))
     with pytest.raises(UsageError):
         daq_view(x, rpm, bandwidth_hz=0)
+
+
+# ---------------------------------------------------------------------------------------------- one home
+#: the linkage's facts in labrig.rig whose values are distinctive enough to find as literals elsewhere
+LINKAGE_FACTS = ("GROUND_LENGTH_M", "COUPLER_LENGTH_M", "FOLLOWER_LENGTH_M", "CRANK_INERTIA_KG_M2", "FOLLOWER_MASS_KG",
+                 "THESIS_PRINTED_I3_KG_M2", "THESIS_PRINTED_I4_KG_M2", "SPRING_STIFFNESS_N_PER_M",
+                 "SPRING_FREE_LENGTH_M", "SPRING_OPTIMUM_B3_M", "SPRING_OPTIMUM_B4_M")
+
+
+def _number_literals(values: dict[float, str]) -> list[str]:
+    """``file:line literal (fact)`` for every number token of the installed package's modules, rig.py aside,
+    whose value is one of ``values`` (comments and docstrings are not number tokens)."""
+    import io
+    import tokenize
+    from pathlib import Path
+
+    import labrig.analysis
+    import labrig.drivers
+
+    hits = []
+    for pkg in (labrig, labrig.drivers, labrig.analysis):
+        for path in Path(pkg.__file__).parent.rglob("*.py"):
+            if path.name == "rig.py" and path.parent == Path(labrig.__file__).parent:
+                continue
+            for tok in tokenize.generate_tokens(io.StringIO(path.read_text()).readline):
+                if tok.type == tokenize.NUMBER and not tok.string.lower().startswith(("0x", "0b", "0o")) \
+                        and float(tok.string.replace("_", "").rstrip("jJ")) in values:
+                    hits.append(f"{path}:{tok.start[0]} {tok.string} ({values[float(tok.string.replace('_', ''))]})")
+    return sorted(set(hits))
+
+
+def test_each_linkage_fact_has_one_home():
+    import labrig.rig as rig
+
+    values = {float(getattr(rig, name)): name for name in LINKAGE_FACTS}
+    values[rig.COUPLER_MASSES_KG[RIGID_COUPLER]] = "COUPLER_MASSES_KG[RIGID_COUPLER]"
+    assert len(values) == len(LINKAGE_FACTS) + 1  # distinct values, so each literal names one fact
+    assert _number_literals(values) == []
+
+
+def test_the_model_reads_the_linkage_from_the_rig():
+    # the same objects, not equal numbers written again (a literal 0.256 elsewhere is another float object)
+    import inspect
+
+    import labrig.rig as rig
+    from labrig.analysis.model.clearance import ClearanceResult
+    from labrig.analysis.model.kinematics import follower_point
+    from labrig.analysis.model.mechanism import THESIS_OPTIMUM_SPRING, Mechanism, Spring
+
+    m = Mechanism()
+    assert (m.L1, m.L2, m.L3, m.L4, m.theta1) == (rig.GROUND_LENGTH_M, rig.CRANK_LENGTH_M, rig.COUPLER_LENGTH_M,
+                                                 rig.FOLLOWER_LENGTH_M, rig.GROUND_ANGLE_RAD)
+    assert m.L1 is rig.GROUND_LENGTH_M and m.L3 is rig.COUPLER_LENGTH_M and m.L4 is rig.FOLLOWER_LENGTH_M
+    assert m.m2 is rig.CRANK_MASS_KG and m.m4 is rig.FOLLOWER_MASS_KG and m.I2 is rig.CRANK_INERTIA_KG_M2
+    assert m.m3 is rig.COUPLER_MASSES_KG[RIGID_COUPLER] and m.rg2 is rig.CRANK_CG_FROM_O_M
+    assert m.gravity_angle is rig.GRAVITY_ANGLE_RAD
+    assert Spring(0.1, 0.1).k is rig.SPRING_STIFFNESS_N_PER_M and Spring(0.1, 0.1).s0 is rig.SPRING_FREE_LENGTH_M
+    assert (THESIS_OPTIMUM_SPRING.b3, THESIS_OPTIMUM_SPRING.b4) == (rig.SPRING_OPTIMUM_B3_M, rig.SPRING_OPTIMUM_B4_M)
+    for fn in (follower_point, ClearanceResult.follower_point_acceleration, ClearanceResult.follower_sensor_acceleration):
+        assert inspect.signature(fn).parameters["distance_from_B"].default is rig.ACCEL_SENSOR_DISTANCE_M
+    # and default_mechanism builds the rig: the uniform follower from its length and mass
+    d = default_mechanism()
+    assert d.I4 == pytest.approx(rig.FOLLOWER_MASS_KG * rig.FOLLOWER_LENGTH_M**2 / 12.0, rel=1e-15)

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from labrig.errors import ModelError, UsageError
-from labrig.rig import (DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2, rpm_to_rad_s,
+from labrig.rig import (ACCEL_SENSOR_DISTANCE_M, DEFAULT_SPEED_RPM, FLYWHEEL_KG_M2, MOTOR_RESISTANCE_OHM, MOTOR_ROTOR_INERTIA_KG_M2, rpm_to_rad_s,
                         MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO)
 
 from .contact import ContactLaw, hertz_stiffness_eq21
@@ -194,14 +194,14 @@ class ClearanceResult:
         r = float(np.max(np.abs(self.energy_residual_J)))
         return r / d if d > 0 else (0.0 if r == 0 else math.inf)
 
-    def follower_point_acceleration(self, distance_from_B: float = 0.020) -> np.ndarray:
+    def follower_point_acceleration(self, distance_from_B: float = ACCEL_SENSOR_DISTANCE_M) -> np.ndarray:
         """Acceleration (N,2) in m/s² (ground frame) of the follower point at ``distance_from_B`` toward C."""
         r = self.mech.L4 - distance_from_B
         e4 = np.stack((np.cos(self.theta4), np.sin(self.theta4)), axis=1)
         n4 = np.stack((-np.sin(self.theta4), np.cos(self.theta4)), axis=1)
         return r * (self.alpha4[:, None] * n4 - (self.omega4**2)[:, None] * e4)
 
-    def follower_sensor_acceleration(self, distance_from_B: float = 0.020) -> np.ndarray:
+    def follower_sensor_acceleration(self, distance_from_B: float = ACCEL_SENSOR_DISTANCE_M) -> np.ndarray:
         """Acceleration along the sensor axis n4 = (-sin θ4, cos θ4) (perpendicular to the follower, positive
         toward increasing θ4, i.e. counter-clockwise), m/s²: α4 (L4 - d)."""
         return self.alpha4 * (self.mech.L4 - distance_from_B)

@@ -23,6 +23,7 @@ import numpy as np
 
 from labrig.errors import ModelError, UsageError
 
+from labrig.rig import ACCEL_SENSOR_DISTANCE_M
 from labrig.rig import rpm_to_rad_s  # noqa: F401 - re-exported for the model's users
 
 from .mechanism import Mechanism
@@ -227,7 +228,7 @@ def point_on_link(mech: Mechanism, kin: Kinematics, link: int, distance: float, 
     return p0 + r, v0 + omega * rp, a0 + alpha * rp - omega**2 * r
 
 
-def follower_point(mech: Mechanism, kin: Kinematics, distance_from_B: float = 0.020):
+def follower_point(mech: Mechanism, kin: Kinematics, distance_from_B: float = ACCEL_SENSOR_DISTANCE_M):
     """Point on the follower, ``distance_from_B`` (m) from B towards C (the accelerometer, thesis point D)."""
     return point_on_link(mech, kin, 4, distance_from_B, origin="B")
 

@@ -1,6 +1,7 @@
 """Description of the rig's four-bar mechanism: links, masses, inertias, couplers, spring.
 
 Lengths in metres, masses in kilograms, inertias in kg·m² about each link's own centre of mass.
+The values are the rig's facts in :mod:`labrig.rig` (thesis Table 1); this module writes none of them again.
 Defaults follow the thesis' Table 1 (see docs/model.md for the provenance of every value and
 for the consistency check of the printed inertias).
 
@@ -22,10 +23,13 @@ from pathlib import Path
 from typing import Any
 
 from labrig.errors import ModelError, UsageError
-from labrig.rig import (BAR_WIDTH_M, COUPLER_BENDING_MODES, COUPLER_DAMPING_RATIO, COUPLER_MASSES_KG,  # noqa: F401
-                        COUPLER_NAMES, DEFAULT_COUPLER, DENSITY_KG_M3, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
-                        IDENTIFIED_RIG, RIGID_COUPLER, YOUNGS_MODULUS_PA,
-                        coupler_material, coupler_thickness_m)
+from labrig.rig import (BAR_WIDTH_M, COUPLER_BENDING_MODES, COUPLER_DAMPING_RATIO, COUPLER_LENGTH_M,  # noqa: F401
+                        COUPLER_MASSES_KG, COUPLER_NAMES, CRANK_CG_FROM_O_M, CRANK_INERTIA_KG_M2, CRANK_LENGTH_M,
+                        CRANK_MASS_KG, DEFAULT_COUPLER, DENSITY_KG_M3, FOLLOWER_LENGTH_M, FOLLOWER_MASS_KG,
+                        GRAVITY_ANGLE_RAD, GRAVITY_M_S2, GROUND_ANGLE_RAD, GROUND_LENGTH_M, IDENTIFIED_RIG,
+                        RIGID_COUPLER, SPRING_FREE_LENGTH_M, SPRING_OPTIMUM_B3_M, SPRING_OPTIMUM_B4_M,
+                        SPRING_STIFFNESS_N_PER_M, THESIS_PRINTED_I3_KG_M2, THESIS_PRINTED_I4_KG_M2,
+                        YOUNGS_MODULUS_PA, coupler_material, coupler_thickness_m)
 
 
 @dataclass(frozen=True)
@@ -61,7 +65,7 @@ class Coupler:
     mass_kg: float
     youngs_modulus_Pa: float
     density_kg_m3: float
-    damping_ratio: float = 0.02
+    damping_ratio: float = COUPLER_DAMPING_RATIO
     rigid: bool = False
     n_modes: int = 2
     fitting_mass_A_kg: float | None = None
@@ -112,8 +116,8 @@ class Spring:
 
     b3: float
     b4: float
-    k: float = 279.0
-    s0: float = 0.110
+    k: float = SPRING_STIFFNESS_N_PER_M
+    s0: float = SPRING_FREE_LENGTH_M
 
 
 @dataclass(frozen=True)
@@ -128,25 +132,25 @@ class Mechanism:
     ``branch`` is ``"open"`` (sin(theta4 - theta3) > 0, the non-crossed quadrilateral) or ``"crossed"``.
     """
 
-    L1: float = 0.410
-    L2: float = 0.100
-    L3: float = 0.380
-    L4: float = 0.256
-    theta1: float = 0.0
-    m2: float = 1.0
-    m3: float = 0.284
-    m4: float = 0.106
-    I2: float = 0.0023
-    I3: float = 0.284 * 0.380**2 / 12.0  # uniform bar; the printed 35e-3 cannot be right (docs/model.md)
-    I4: float = 0.106 * 0.256**2 / 12.0  # uniform bar; the printed 6e-3 cannot be right (docs/model.md)
-    rg2: float = 0.0
-    rg3: float = 0.380 / 2.0
-    rg4: float = 0.256 / 2.0
+    L1: float = GROUND_LENGTH_M
+    L2: float = CRANK_LENGTH_M
+    L3: float = COUPLER_LENGTH_M
+    L4: float = FOLLOWER_LENGTH_M
+    theta1: float = GROUND_ANGLE_RAD
+    m2: float = CRANK_MASS_KG
+    m3: float = COUPLER_MASSES_KG[RIGID_COUPLER]
+    m4: float = FOLLOWER_MASS_KG
+    I2: float = CRANK_INERTIA_KG_M2
+    I3: float = COUPLER_MASSES_KG[RIGID_COUPLER] * COUPLER_LENGTH_M**2 / 12.0  # uniform bar; not the printed I3
+    I4: float = FOLLOWER_MASS_KG * FOLLOWER_LENGTH_M**2 / 12.0  # uniform bar; not the printed I4 (docs/model.md)
+    rg2: float = CRANK_CG_FROM_O_M
+    rg3: float = COUPLER_LENGTH_M / 2.0
+    rg4: float = FOLLOWER_LENGTH_M / 2.0
     branch: str = "open"
     gravity: float = 0.0
     spring: Spring | None = None
     coupler: Coupler | None = None
-    gravity_angle: float = -math.pi / 2
+    gravity_angle: float = GRAVITY_ANGLE_RAD
 
     @property
     def gravity_vector(self) -> "np.ndarray":  # noqa: F821 - numpy imported where used
@@ -164,7 +168,7 @@ class Mechanism:
 # --------------------------------------------------------------------------------------------------
 # Couplers
 # --------------------------------------------------------------------------------------------------
-DEFAULT_L3 = 0.380
+DEFAULT_L3 = COUPLER_LENGTH_M
 DENSITY_STEEL_KG_M3 = DENSITY_KG_M3["steel"]
 DENSITY_ALUMINIUM_KG_M3 = DENSITY_KG_M3["aluminium"]
 E_STEEL_PA = YOUNGS_MODULUS_PA["steel"]
@@ -210,14 +214,15 @@ def coupler_mass_properties(coupler: Coupler, L3: float, m3: float | None = None
     return rg3, i3
 
 #: Thesis Table 1 inertias as printed (kg·m²); see check_consistency and docs/model.md.
-THESIS_PRINTED_I3 = 35e-3
-THESIS_PRINTED_I4 = 6e-3
+THESIS_PRINTED_I3 = THESIS_PRINTED_I3_KG_M2
+THESIS_PRINTED_I4 = THESIS_PRINTED_I4_KG_M2
 
 #: The spring attachments discussed in thesis section 3.6 (m).
-THESIS_OPTIMUM_SPRING = Spring(b3=0.362, b4=0.031, k=279.0, s0=0.110)
+THESIS_OPTIMUM_SPRING = Spring(b3=SPRING_OPTIMUM_B3_M, b4=SPRING_OPTIMUM_B4_M)
 
 
-def mid_link_spring(mech: "Mechanism | None" = None, k: float = 279.0, s0: float = 0.110) -> Spring:
+def mid_link_spring(mech: "Mechanism | None" = None, k: float = SPRING_STIFFNESS_N_PER_M,
+                    s0: float = SPRING_FREE_LENGTH_M) -> Spring:
     """The thesis' 'spring in the middle of the two links' (curve 2 of Figs 16-17)."""
     mech = mech or Mechanism()
     return Spring(b3=mech.L3 / 2.0, b4=mech.L4 / 2.0, k=k, s0=s0)

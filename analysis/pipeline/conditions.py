@@ -12,7 +12,7 @@ import numpy as np
 from labrig.analysis.pipeline.params import PipelineParams
 from labrig.analysis.signals.cycles import TWO_PI
 from labrig.errors import ConfigError, LabrigError, SessionFormatError
-from labrig.rig import MAX_SPEED_RPM, RIGID_COUPLER, Conditions
+from labrig.rig import ACCEL_SENSOR_DISTANCE_M, MAX_SPEED_RPM, RIGID_COUPLER, Conditions
 
 #: the recorded nominal crank speed and the measured one may differ by this fraction before the analysis warns
 SPEED_MISMATCH_FRACTION = 0.02
@@ -52,8 +52,8 @@ def _conditions_for_analysis(reader, path, pulses: np.ndarray, fs: float) -> tup
     return recorded, model, {"source": "index pulses", "notes": notes, "warnings": warnings}
 
 
-#: accelerometer position: distance from B toward C on the follower (= response.DEFAULT_SENSOR_DISTANCE_M)
-SENSOR_DISTANCE_M = 0.020
+#: accelerometer position: distance from B toward C on the follower (m)
+SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 
 
 def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray, np.ndarray, float] | None:
