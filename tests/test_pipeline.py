@@ -1,10 +1,11 @@
-"""Session-aware analysis (analysis/pipeline.py, overlay.py, campaign.py, report.py) on real simulated sessions.
+"""Session-aware analysis (analysis/pipeline/, overlay.py, campaign.py, report.py) on real simulated sessions.
 
 Sessions are recorded once per module with ``acquire(simulate=True, rate="max")`` (real HDF5 files through the
 real wire protocol); one is rewritten with SessionWriter to carry a gap, a missed and a doubled index pulse.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -15,6 +16,7 @@ from labrig.analysis.signals.cycles import resample_to_angle, crank_angle
 from labrig.analysis.signals.impact_clusters import score_impacts
 from labrig.analysis.pipeline import PipelineParams, analyse_session
 from labrig.demo import write_outputs
+from labrig.drivers.simulator import MotorDrive
 from labrig.errors import AnalysisError, SessionFormatError, UsageError
 from labrig.rig import Conditions
 from labrig.session import SessionWriter, open_session
@@ -127,6 +129,11 @@ def test_ripple_is_signal_but_not_an_impact(analysed, sessions):
     assert np.all(aided.transients.excess_m_s2 >= aided.params.impacts.min_excess_fraction * peak)
     assert aided.score["precision"] >= 0.95 and aided.score["recall"] >= 0.95, aided.score
     np.testing.assert_array_equal(aided.impacts.revolution, a.impacts.revolution)
+    # the baseline with a scale given (it was a NameError): subtracted all the same, the given scale kept
+    given = analyse_session(sessions["s554_1.0"], params=PipelineParams(
+        ideal_joint_baseline=True, impacts=dataclasses.replace(a.params.impacts, ideal_peak_m_s2=peak)))
+    assert given.params.impacts.ideal_peak_m_s2 == peak
+    np.testing.assert_array_equal(given.transients.sample, aided.transients.sample)
 
 
 def test_ideal_joint_curve_is_the_models():
@@ -192,9 +199,11 @@ def test_torque_from_current_matches_kinetostatic_truth(analysed, sessions):
     meas = a.profiles["torque"]["mean"]
     # the current follows the torque through a 60 Hz drive bandwidth; the ideal-joint torque has no content there
     assert np.sqrt(np.mean((meas - true_prof) ** 2)) < 0.05 * np.ptp(true_prof)
-    assert a.torque["constants"]["kt_Nm_per_A"] == pytest.approx(0.085)
+    # the default Kt is the motor's, the one the simulated drive draws its current with
+    kt = MotorDrive().torque_constant_Nm_per_A
+    assert a.torque["constants"]["kt_Nm_per_A"] == kt
     # the torque is proportional to Kt: the same current with Kt/2 reads half the torque
-    halved = analyse_session(sessions["415_0"], params=PipelineParams(kt_Nm_per_A=0.0425))
+    halved = analyse_session(sessions["415_0"], params=PipelineParams(kt_Nm_per_A=0.5 * kt))
     assert halved.torque["peak_Nm"] == pytest.approx(0.5 * a.torque["peak_Nm"], rel=1e-9)
 
 

@@ -5,10 +5,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from labrig.analysis.signals.impacts import ImpactParams
-from labrig.rig import MOTOR_NO_LOAD_CURRENT_A, PULLEY_RATIO
+from labrig.rig import MOTOR_NO_LOAD_CURRENT_A, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO
 
 #: defaults of the drive (the simulator's ``MotorDrive``: MAGMOTOR C/S 40 Z2 500, pulley 3:1; labrig.rig)
-DEFAULT_KT_NM_PER_A = 0.085
+DEFAULT_KT_NM_PER_A = MOTOR_TORQUE_CONSTANT_NM_A
 DEFAULT_NOLOAD_CURRENT_A = MOTOR_NO_LOAD_CURRENT_A
 DEFAULT_PULLEY_RATIO = PULLEY_RATIO
 PROFILE_CHANNELS = ("accel", "strain", "torque", "speed")
