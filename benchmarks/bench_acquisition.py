@@ -414,7 +414,7 @@ STAGES = (
     ("SessionWriter.append (journal + buffer)", "session.py", "append"),
     ("HDF5 writes (_write_pending)", "session.py", "_write_pending"),
     ("journal + HDF5 flush (_flush_locked)", "session.py", "_flush_locked"),
-    ("crank index edges (rising_edges)", "sensors.py", "rising_edges"),
+    ("crank index edges (rising_edges)", "sensor_types.py", "rising_edges"),
     ("ground truth (Acquisition._truth)", "acquisition.py", "_truth"),
     ("SessionWriter.close", "session.py", "close"),
     ("identify (DaqDevice.identify)", "daq.py", "identify"),
