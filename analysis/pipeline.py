@@ -32,12 +32,12 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from labrig.analysis.impact_counts import impact_counts
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
     per_revolution_reduce
 from labrig.analysis.signals.impact_clusters import classify_clusters, score_impacts, summarise_impacts
@@ -345,9 +345,8 @@ class SessionAnalysis:
         lines.append(f"data quality: {q['n_gaps']} gap(s) ({q['gap_samples']} samples), index pulses missed "
                      f"{len(self.crank.get('missed_pulses', []))} / doubled {len(self.crank.get('spurious_pulses', []))}, "
                      "saturation " + ", ".join(f"{k} {v:.2%}" for k, v in q["saturation_fraction"].items()))
-        ipr = s.get("impacts_per_revolution", float("nan"))
         peak = s.get("peak_m_s2", {})
-        lines.append(f"impacts: {s.get('n_impacts', 0)} ({ipr:.2f} per revolution), peak |a| median "
+        lines.append(f"impacts: {impact_counts(self).describe()}, peak |a| median "
                      f"{peak.get('median', float('nan')):.0f} / max {peak.get('max', float('nan')):.0f} m/s²")
         if self.score is not None:
             lines.append(f"score against truth: precision {self.score['precision']:.3f}, recall {self.score['recall']:.3f} "
@@ -909,32 +908,5 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
     return out
 
 
-# ----------------------------------------------------------------------------------------------- figures
-def plot_impacts(path_or_reader, summary: SessionAnalysis, path: str | Path, *, max_revolutions: int = 3):
-    """Acceleration of the first few complete revolutions with the detected impacts and predicted angles."""
-    from labrig.analysis.plots import plot_acceleration
-
-    reader, owned = _open(path_or_reader)
-    try:
-        fs = summary.fs
-        pulses = clean_index_pulses(reader.events("crank_index"))[0]
-        start = int(pulses[0]) if pulses.size else 0
-        stop = int(pulses[min(max_revolutions, pulses.size - 1)]) if pulses.size > 1 else min(reader.n_samples, 4096)
-        stop = max(stop, start + 16)
-        a = reader.read("accel", start, stop)["accel"]
-        crank = crank_angle(a.size, pulses, fs=fs, sample_offset=start, clean=False)
-        sel = (summary.impacts.sample >= start) & (summary.impacts.sample < start + a.size)
-        c = summary.conditions
-        title = (f"{Path(summary.path).name}: {c.get('speed_rpm')} rpm, {c.get('clearance_mm')} mm, {c.get('coupler')} — "
-                 f"{summary.impact_summary.get('impacts_per_revolution', float('nan')):.2f} impacts/rev")
-        plot_acceleration(a, fs=fs, sample_offset=start, impacts=summary.impacts.take(sel), crank=crank,
-                          predicted_angles_deg=summary.predictions.get("impact_rule_deg") or None, path=path,
-                          title=title)
-        return Path(path)
-    finally:
-        if owned:
-            reader.close()
-
-
-__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session", "plot_impacts",
+__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session",
            "DEFAULT_KT_NM_PER_A", "DEFAULT_NOLOAD_CURRENT_A", "DEFAULT_PULLEY_RATIO"]

@@ -17,6 +17,7 @@ import numpy as np
 from labrig import __version__
 from labrig.analysis.campaign import (campaign_table, expand_paths, plot_clearance_grid, plot_coupler_comparison,
                                       plot_strain_grid)
+from labrig.analysis.impact_counts import impact_counts
 from labrig.analysis.pipeline import analyse_session
 
 
@@ -57,7 +58,10 @@ def _session_section(a, reader=None) -> str:
          ("impact slots unknown (in a gap)", q["impact_slots_unknown"]),
          ("impacts dropped near the record's ends", q["impacts_dropped_near_edges"])]
         + [(f"saturation {k}", f"{v:.3%}") for k, v in q["saturation_fraction"].items()]))
-    rows = [("impacts", s.get("n_impacts")), ("impacts per revolution", s.get("impacts_per_revolution")),
+    n = impact_counts(a)
+    rows = [("impacts detected", n.detected),
+            (f"impacts in the {n.n_revolutions} complete revolutions", n.in_complete_revolutions),
+            ("impacts per revolution", n.per_revolution),
             ("peak |a| median / max (m/s²)", f"{_fmt(s['peak_m_s2']['median'])} / {_fmt(s['peak_m_s2']['max'])}"),
             ("peak |a| of the signal (m/s²)", s.get("peak_accel_m_s2")),
             ("detected angle clusters (deg)", ", ".join(f"{x:.1f}" for x in s.get("cluster_angles_deg", [])) or "none"),

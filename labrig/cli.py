@@ -210,6 +210,7 @@ def acquire(
 def info(file: Path = typer.Argument(..., help="Session file."),
          as_json: bool = typer.Option(False, "--json", help="Print JSON.")) -> None:
     """Describe a session (also while it is being recorded)."""
+    from labrig.analysis.session_meta import KIND_LABELS, session_kind
     from labrig.session import open_session
 
     with open_session(file) as session:
@@ -221,8 +222,11 @@ def info(file: Path = typer.Argument(..., help="Session file."),
     typer.echo(f"{file}")
     typer.echo(f"  format      {data['format']} v{data['format_version']}   status {data['status']}"
                f"{' — ' + data['status_reason'] if data.get('status_reason') else ''}")
-    typer.echo(f"  conditions  {cond.get('speed_rpm')} rpm, clearance {cond.get('clearance_mm')} mm, coupler {cond.get('coupler')}"
-               f"{'  (simulated)' if data.get('simulated') else ''}")
+    typer.echo(f"  kind        {KIND_LABELS[session_kind(data)]}")
+    typer.echo(f"  conditions  {cond.get('speed_rpm')} rpm, clearance {cond.get('clearance_mm')} mm, coupler {cond.get('coupler')}")
+    typer.echo(f"  created     {data.get('created_utc') or 'not recorded'}   operator {data.get('operator') or 'not given'}")
+    if data.get("notes"):
+        typer.echo(f"  notes       {data['notes']}")
     typer.echo(f"  samples     {data['n_samples']} x {data['sample_period_s'] * 1e3:.3f} ms = {data['duration_s']:.3f} s")
     typer.echo("  channels    " + ", ".join(f"{k} [{v['units']}]" for k, v in data["channels"].items()))
     typer.echo(f"  gaps        {len(data['gaps'])}" + (f"  first {data['gaps'][:3]}" if data["gaps"] else ""))
@@ -325,7 +329,14 @@ def simulate_device(
                         seed=check_number(seed, "seed", 0, 2**63 - 1, integer=True, where="--seed"))
 
     RigSignals(cfg).cycle  # build the model before announcing, so the device answers at once  # noqa: B018
-    serve_pty(cfg, duration_s=duration)
+
+    def announce(tty: str) -> None:  # the path alone on stdout's first line (scripts read it), the hint on stderr
+        typer.echo(tty)
+        sys.stdout.flush()
+        typer.echo(f"simulated rig DAQ on {tty}; record from it in another terminal with "
+                   f"`labrig acquire --port {tty} --duration 3` (Ctrl-C here stops the device)", err=True)
+
+    serve_pty(cfg, duration_s=duration, announce=announce)
 
 
 def model_simulate(

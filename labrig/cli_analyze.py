@@ -56,22 +56,25 @@ def _analyse(file: Path, chunk_samples: int):
 def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
                     chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
     """Detect impacts; score them against the truth of simulated sessions; compare with the impact rule."""
+    from labrig.analysis.impact_counts import impact_counts
+
     _check_plot(plot, force)
     a, partial = _analyse(file, chunk_samples)
     d = a.as_dict()
     if plot is not None:
-        from labrig.analysis.pipeline import plot_impacts
+        from labrig.analysis.plots import plot_impacts
 
         plot_impacts(file, a, plot)
+    counts = impact_counts(a)
     if as_json:
         keys = ("path", "conditions", "impacts", "impacts_per_revolution", "impact_summary",
                 "per_revolution_impact_counts", "predicted_impact_angles_deg", "model_impact_angles_deg",
                 "predictions", "score", "crank", "quality")
-        _echo_json({**{k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)}, "partial": partial})
+        _echo_json({**{k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)},
+                    "impact_counts": counts.as_dict(), "partial": partial})
         return
     s = a.impact_summary
-    typer.echo(f"{file}: {s['n_impacts']} impacts in {s['n_revolutions']} revolutions "
-               f"({s['impacts_per_revolution']:.2f} per revolution)")
+    typer.echo(f"{file}: {counts.describe()}")
     for c in s["clusters"]:
         typer.echo(f"  cluster at {c['angle_deg']:6.1f} deg (std {c['std_deg']:.1f}): {c['per_revolution']:.2f}/rev, "
                    f"peak |a| mean {c['peak_mean_m_s2']:.0f}, max {c['peak_max_m_s2']:.0f} m/s^2")
@@ -122,13 +125,17 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
 @analyze_app.command("overlay")
 def overlay_command(file: Path = FileArg,
                     plot: Path = typer.Option(Path("overlay.png"), "--plot", help="Figure to write (PNG, SVG or PDF)."),
-                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
+                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt, as_json: bool = JsonOpt) -> None:
     """Measured vs model over crank angle: acceleration, strain, torque, predicted impact angles."""
-    from labrig.analysis.overlay import plot_overlay
+    from labrig.analysis.overlay import model_for, overlay_summary, plot_overlay
 
     _check_plot(plot, force)
     a, partial = _analyse(file, chunk_samples)
-    plot_overlay(a, path=plot)
+    model = model_for(a)
+    plot_overlay(a, path=plot, model=model)
+    if as_json:
+        _echo_json({**overlay_summary(a, model), "plot": str(plot), "partial": partial})
+        return
     typer.echo(f"{plot}")
 
 

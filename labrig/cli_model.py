@@ -105,7 +105,7 @@ def _finish(fig, ax, title: str, plot: Path, impact_deg=None) -> None:
         if impact_deg is not None:
             _mark_impacts(a, impact_deg)
         a.grid(True, alpha=0.3)
-        a.legend(loc="best", fontsize=8)
+        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)  # beside, never on the data
     fig.suptitle(title)
     fig.tight_layout()
     _save(fig, plot)
@@ -116,7 +116,7 @@ def _figure(nrows: int):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(nrows, 1, figsize=(8, 2.6 * nrows + 0.6), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(nrows, 1, figsize=(10, 2.6 * nrows + 0.6), sharex=True, squeeze=False)
     return plt, fig, axes[:, 0]
 
 
@@ -137,7 +137,7 @@ def kinematics_cmd(speed: str = SpeedOpt, spring: Optional[str] = SpringOpt, par
     if json_out:
         out = {"mechanism": _mech_summary(mech, speed), "point_mm": point_mm,
                "follower_point_accel_max_m_s2": float(amag.max()),
-               "crank_angle_deg": deg.tolist(), "theta3_rad": kin.theta3.tolist(), "theta4_rad": kin.theta4.tolist(),
+               "crank_angle_deg": deg.tolist(), "theta3_deg": np.degrees(kin.theta3).tolist(), "theta4_deg": np.degrees(kin.theta4).tolist(),
                "omega3_rad_s": kin.omega3.tolist(), "omega4_rad_s": kin.omega4.tolist(),
                "alpha3_rad_s2": kin.alpha3.tolist(), "alpha4_rad_s2": kin.alpha4.tolist(),
                "point_accel_x_m_s2": acc[:, 0].tolist(), "point_accel_y_m_s2": acc[:, 1].tolist(),
@@ -311,10 +311,13 @@ def spring_optimise_cmd(speed: str = SpeedOpt, seed: int = typer.Option(0, "--se
         from labrig.analysis.model.kinetostatics import kinetostatics
         labels = {"no_spring": None, "mid_links": mid_link_spring(mech, k, s0),
                   "thesis_optimum": THESIS_OPTIMUM_SPRING, "optimum": opt.spring}
-        for name, sp in labels.items():
+        # widest first, each case its own dash: a curve drawn over an equal one leaves the one beneath visible
+        styles = ({"lw": 4.0, "alpha": 0.45, "ls": "-"}, {"lw": 2.2, "ls": "--"}, {"lw": 1.6, "ls": "-."},
+                  {"lw": 1.0, "ls": ":"})
+        for (name, sp), style in zip(labels.items(), styles):
             f = kinetostatics(mech.with_params(spring=sp), th, rpm_to_rad_s(speed))
-            ax[0].plot(deg, f.T2, label=name.replace("_", " "))
-            ax[1].plot(deg, f.moment_A, label=name.replace("_", " "))
+            ax[0].plot(deg, f.T2, label=name.replace("_", " "), **style)
+            ax[1].plot(deg, f.moment_A, label=name.replace("_", " "), **style)
         ax[0].set_ylabel("drive torque T2 (N·m)")
         ax[1].set_ylabel("M_A (N·m)")
         ax[1].axhline(0.0, color="k", lw=0.6)

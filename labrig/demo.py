@@ -11,7 +11,8 @@ from typing import Callable
 
 from labrig.acquisition import acquire
 from labrig.analysis.overlay import plot_overlay
-from labrig.analysis.pipeline import SessionAnalysis, analyse_session, plot_impacts
+from labrig.analysis.pipeline import SessionAnalysis, analyse_session
+from labrig.analysis.plots import plot_impacts
 from labrig.analysis.report import write_report
 
 
@@ -48,6 +49,7 @@ def write_outputs(path_or_reader, summary: SessionAnalysis, output_dir: str | Pa
     files: dict[str, Path] = {}
     files["overlay"] = out / f"{stem}-overlay.png"
     plot_overlay(summary, path=files["overlay"])
-    files["impacts"] = plot_impacts(path_or_reader, summary, out / f"{stem}-impacts.png")
+    files["impacts"] = out / f"{stem}-impacts.png"
+    plot_impacts(path_or_reader, summary, files["impacts"])
     files["report"] = write_report([summary], out / f"{stem}-report.html")
     return files

@@ -146,6 +146,7 @@ def simulate_model_session(output: str | Path, conditions: Conditions = NOMINAL_
                "energy_residual_fraction": energy_residual}
     if echo:
         echo(f"{output}: {n} samples of {model}; peak accel {summary['peak_accel_m_s2']:.0f} m/s^2, "
-             f"peak contact force {summary['peak_contact_force_N']:.0f} N, {summary['impacts']} impacts"
+             f"peak contact force {summary['peak_contact_force_N']:.0f} N, "
+             f"{summary['impacts']} model impacts (contact events, stored as the session's truth)"
              + ("" if energy_residual is None else f", energy residual {energy_residual:.1e} of the dissipation"))
     return summary
