@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import glob
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -72,9 +72,14 @@ def row_of(analysis) -> dict:
     }
 
 
-def analyse_campaign(items: Iterable[str | Path], **kw) -> list:
-    """SessionAnalysis of every session (``kw`` go to analyse_session)."""
-    return [analyse_session(p, **kw) for p in expand_paths(items)]
+def analyse_campaign(items: Iterable[str | Path], *, progress: Callable[[str], None] | None = None, **kw) -> list:
+    """SessionAnalysis of every session (``kw`` go to analyse_session); ``progress(path)`` is called as each begins."""
+    out = []
+    for p in expand_paths(items):
+        if progress is not None:
+            progress(str(p))
+        out.append(analyse_session(p, **kw))
+    return out
 
 
 def campaign_table(items_or_analyses: Sequence, **kw) -> pd.DataFrame:

@@ -10,15 +10,14 @@ import base64
 import html
 import io
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
 from labrig import __version__
-from labrig.analysis.campaign import (campaign_table, expand_paths, plot_clearance_grid, plot_coupler_comparison,
+from labrig.analysis.campaign import (analyse_campaign, campaign_table, plot_clearance_grid, plot_coupler_comparison,
                                       plot_strain_grid)
 from labrig.analysis.impact_counts import impact_counts
-from labrig.analysis.pipeline import analyse_session
 
 
 def _png(fig) -> str:
@@ -93,12 +92,14 @@ def _session_section(a, reader=None) -> str:
     return "\n".join(parts)
 
 
-def write_report(paths_or_analyses: Sequence, output_html: str | Path, **analyse_kw) -> Path:
-    """Write one self-contained HTML report; returns its path."""
+def write_report(paths_or_analyses: Sequence, output_html: str | Path, *, progress: Callable[[str], None] | None = None,
+                 **analyse_kw) -> Path:
+    """Write one self-contained HTML report; returns its path. ``progress(path)`` is called as each session's
+    analysis begins."""
     items = list(paths_or_analyses)
     analyses = [x for x in items if hasattr(x, "impact_summary")]
     if len(analyses) != len(items):
-        analyses = [analyse_session(p, **analyse_kw) for p in expand_paths(items)]
+        analyses = analyse_campaign(items, progress=progress, **analyse_kw)
     body = [f"<h1>labrig analysis report</h1><p>{len(analyses)} session(s), labrig {html.escape(__version__)}</p>"]
     if len(analyses) > 1:
         df = campaign_table(analyses)

@@ -22,25 +22,70 @@ from labrig.errors import LabrigError, UsageError
 from labrig.cli_options import (CONDITION_FLAGS, clearance_option, conditions_from_options, coupler_option, force_option,
                                 new_output, speed_option)
 from labrig.log import configure as configure_logging
-from labrig.rig import NOMINAL_CONDITIONS, SAMPLE_PERIOD_S, check_number
+from labrig.progress import ProgressLine, prepare_message
+from labrig.rig import NOMINAL_CONDITIONS, check_number
 
 #: longest ``simulate-device --duration`` (s): a year
 MAX_SERVE_S = 365 * 86400.0
 
 
-def _readable_metavars(group) -> None:
-    """Options without a metavar of their own show their name (``--duration DURATION``), not ``<float>``."""
-    for command in getattr(group, "commands", {}).values():
-        _readable_metavars(command)
-        for param in getattr(command, "params", ()):
-            if getattr(param, "metavar", "") is None and not getattr(param, "is_flag", False) and param.name:
-                param.metavar = param.name.upper()
-            if hasattr(param, "display_type_rich") and getattr(param, "param_type_name", "") == "argument":
-                param.display_type_rich = lambda ctx: None  # "FILE", not "FILE <path>": the help says what it is
+def _readable_metavars(command) -> None:
+    """Options without a metavar of their own show their name (``--duration DURATION``), not ``<float>``;
+    for ``command`` and every command under it."""
+    for param in getattr(command, "params", ()):
+        if getattr(param, "metavar", "") is None and not getattr(param, "is_flag", False) and param.name:
+            param.metavar = param.name.upper()
+        if hasattr(param, "display_type_rich") and getattr(param, "param_type_name", "") == "argument":
+            param.display_type_rich = lambda ctx: None  # "FILE", not "FILE <path>": the help says what it is
+    for sub in getattr(command, "commands", {}).values():
+        _readable_metavars(sub)
+
+
+def _built(name: str, mount) -> Any:
+    """The click command ``name`` as the root app would build it (``mount(parent)`` adds it to a parent app)."""
+    parent = typer.Typer(rich_markup_mode=None, pretty_exceptions_enable=False)
+    parent.command("_")(lambda: None)  # two entries: typer builds a group, not a lone command
+    mount(parent)
+    return typer.main.get_command(parent).commands[name]
+
+
+def _load_replay():
+    from labrig.replay import replay_command
+
+    return _built("replay", lambda parent: parent.command("replay")(replay_command))
+
+
+def _load_model():
+    from labrig.cli_model import model_app
+
+    model_app.command("simulate")(model_simulate)
+    return _built("model", lambda parent: parent.add_typer(model_app, name="model"))
+
+
+#: sub-commands whose modules import the compiled model and the simulator (~1 s): loaded when named, so that
+#: every other command (and the first line of `labrig demo`) starts at once; (loader, help line)
+LAZY_COMMANDS = {
+    "replay": (_load_replay, "Replay a recorded session: as a device on a pty (--pty), or re-acquired into a new session (--to)."),
+    "model": (_load_model, "Mechanism model: kinematics, forces, impacts, spring optimisation, simulation."),
+}
 
 
 class LabrigGroup(TyperGroup):
     """Typer group that turns every error into one line and the right exit code."""
+
+    def list_commands(self, ctx):  # noqa: D102
+        return list(super().list_commands(ctx)) + [n for n in LAZY_COMMANDS if n not in self.commands]
+
+    def get_command(self, ctx, name):  # noqa: D102
+        if name in LAZY_COMMANDS and name not in self.commands:
+            loader, short = LAZY_COMMANDS[name]
+            command = loader()
+            command.name = name
+            command.help = command.help or short
+            command.short_help = short
+            _readable_metavars(command)
+            self.commands[name] = command
+        return super().get_command(ctx, name)
 
     def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):  # noqa: D102
         args = list(sys.argv[1:] if args is None else args)
@@ -116,29 +161,6 @@ def _echo_json(data: Any) -> None:
     typer.echo(dumps(data, indent=2, sort_keys=False))
 
 
-class _ProgressLine:
-    """One live status line on stderr (only when stderr is a terminal, or when forced)."""
-
-    def __init__(self, enabled: bool) -> None:
-        from labrig import log
-
-        self.enabled = enabled and log.verbosity >= 0  # --quiet silences the progress line too
-
-    def __call__(self, p) -> None:
-        if not self.enabled:
-            return
-        frac = p.n_samples / p.target_samples if p.target_samples else 0.0
-        bar = "#" * int(20 * frac) + "." * (20 - int(20 * frac))
-        total = f"/{p.target_samples * SAMPLE_PERIOD_S:.2f}" if p.target_samples else ""
-        sys.stderr.write(f"\r[{bar}] {p.n_samples * SAMPLE_PERIOD_S:6.2f}{total} s  crank {p.crank_rpm:6.1f} rpm  "
-                         f"{p.rate_hz:6.0f} samples/s  gaps {p.gaps}  lost {p.lost_samples}   ")
-        sys.stderr.flush()
-
-    def close(self) -> None:
-        if self.enabled:
-            sys.stderr.write("\n")
-
-
 # --- acquisition ------------------------------------------------------------------------------
 @app.command()
 def acquire(
@@ -177,7 +199,9 @@ def acquire(
     cfg = load_config(config)
     # the conditions, built once: the config's, overridden by the options (each message names its option)
     cfg = cfg.with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance, coupler=coupler)
-    bar = _ProgressLine(sys.stderr.isatty() if progress is None else progress)
+    bar = ProgressLine(progress)
+    if simulate or (not port and not cfg.streams) or any(str(p).startswith("sim://") for p in port or ()):
+        bar.stage(prepare_message())
 
     def record(monitor=None, progress=bar):
         return run_acquire(port or None, simulate=simulate, duration_s=duration,
@@ -376,17 +400,11 @@ def export(file: Path = typer.Argument(..., help="Session file."),
 
 
 def _mount_subapps() -> None:
-    from labrig.cli_model import model_app
-
-    model_app.command("simulate")(model_simulate)
-    from labrig.replay import replay_command
-
-    app.command("replay")(replay_command)
     from labrig.cli_analyze import analyze_app, report_command
 
     app.add_typer(analyze_app, name="analyze", help="Analyse sessions: impacts, strain, measured-vs-model overlays, campaign comparison.")
     app.command("report")(report_command)
-    app.add_typer(model_app, name="model", help="Mechanism model: kinematics, forces, impacts, spring optimisation, simulation.")
+    # `replay` and `model` are loaded when named (LAZY_COMMANDS)
 
 
 _mount_subapps()
@@ -397,13 +415,12 @@ def demo(
     output_dir: Path = typer.Option(Path("labrig-demo"), "--output-dir", help="Where the session, figures and report go."),
     duration: float = typer.Option(1.0, "--duration", help="Seconds to record."),
     fast: bool = typer.Option(False, "--fast", help="Do not pace the simulator at real time."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal]."),
 ) -> None:
     """The main job on built-in defaults: a simulated acquisition followed by its analysis summary."""
-    from labrig.acquisition import samples_of_duration
     from labrig.demo import run_demo
 
-    samples_of_duration(duration)  # before the folder is made
-    run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo)
+    run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo, progress=progress)
 
 
 def main() -> None:

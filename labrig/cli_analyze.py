@@ -25,10 +25,23 @@ JsonOpt = typer.Option(False, "--json", help="Print one JSON document.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a figure (PNG, SVG or PDF by extension).")
 ChunkOpt = typer.Option(1 << 20, "--chunk-samples", help="Samples read per chunk (memory bound).")
 ForceOpt = force_option()
+ProgressOpt = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal].")
 
 
 def _echo_json(data) -> None:
     typer.echo(dumps(data, indent=2, sort_keys=False))
+
+
+def _with_progress(files, enabled: Optional[bool], run):
+    """``run(on_item)`` with "analysing k/n: FILE, ETA" on stderr as each session begins."""
+    from labrig.analysis.campaign import expand_paths
+    from labrig.progress import ItemProgress
+
+    line = ItemProgress("analysing", len(expand_paths([str(f) for f in files])), enabled)
+    try:
+        return run(line)
+    finally:
+        line.close()
 
 
 def _partial(file: str | Path) -> bool:
@@ -144,7 +157,7 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
                     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the table as CSV."),
                     plot: Optional[Path] = typer.Option(None, "--plot", help="Comparison grid figure(s); '-clearances', "
                                                         "'-couplers', '-strain' are added before the extension."),
-                    as_json: bool = JsonOpt, force: bool = ForceOpt) -> None:
+                    as_json: bool = JsonOpt, force: bool = ForceOpt, progress: Optional[bool] = ProgressOpt) -> None:
     """Many sessions: conditions vs peak acceleration, impacts per revolution, peak strain, peak torque."""
     from labrig.analysis.campaign import analyse_campaign, campaign_table, plot_clearance_grid, \
         plot_coupler_comparison, plot_strain_grid
@@ -154,7 +167,7 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
         new_output(plot.with_name(f"{plot.stem}-{label}{plot.suffix}"), force=force, option="--plot")
     if csv is not None:
         new_output(csv, force=force, option="--csv")
-    analyses = analyse_campaign([str(f) for f in files])
+    analyses = _with_progress(files, progress, lambda on_item: analyse_campaign([str(f) for f in files], progress=on_item))
     df = campaign_table(analyses)
     partial = [p for p in df["path"] if _partial(p)] if "path" in df else []
     if csv is not None:
@@ -181,14 +194,14 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
 
 def report_command(files: List[Path] = typer.Argument(..., help="Session files, folders or glob patterns."),
                    output: Path = typer.Option(Path("report.html"), "--output", "-o", help="HTML file to write."),
-                   force: bool = ForceOpt) -> None:
+                   force: bool = ForceOpt, progress: Optional[bool] = ProgressOpt) -> None:
     """One self-contained HTML report (figures embedded) for one session or a campaign."""
     from labrig.analysis.report import write_report
 
     if output.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"the report is HTML; give --output a .html name, not '{output.name}'")
     new_output(output, force=force)
-    path = write_report([str(f) for f in files], output)
+    path = _with_progress(files, progress, lambda on_item: write_report([str(f) for f in files], output, progress=on_item))
     typer.echo(f"{path}")
 
 

@@ -7,28 +7,43 @@ rule, coupler strain, input torque — printed, plotted and written as an HTML r
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
-from labrig.acquisition import acquire
-from labrig.analysis.overlay import plot_overlay
-from labrig.analysis.pipeline import SessionAnalysis, analyse_session
-from labrig.analysis.plots import plot_impacts
-from labrig.analysis.report import write_report
+if TYPE_CHECKING:
+    from labrig.analysis.pipeline import SessionAnalysis
+
+from labrig.progress import ProgressLine, prepare_message
 
 
 def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0, fast: bool = False,
-             echo: Callable[[str], None] = print) -> dict:
-    """Record a simulated session into ``output_dir`` and analyse it; returns the analysis summary."""
+             echo: Callable[[str], None] = print, progress: bool | None = None) -> dict:
+    """Record a simulated session into ``output_dir`` and analyse it; returns the analysis summary.
+
+    Its first line is printed before anything slow is imported or compiled; then the preparation stage and
+    the progress line (``progress``: None = when stderr is a terminal) go to stderr.
+    """
+    echo(f"labrig demo: recording {duration_s:g} s from the simulated rig (277 rpm, clearance 1.0 mm, steel-5mm)...")
+    from labrig.acquisition import samples_of_duration
+
+    samples_of_duration(duration_s)  # a bad duration is refused before the folder is made
     output_dir = Path(output_dir)
     output_dir.mkdir(parents=True, exist_ok=True)
     session_path = output_dir / "demo-session.h5"
     for stale in (session_path, Path(str(session_path) + ".journal")):
         stale.unlink(missing_ok=True)
-    echo(f"labrig demo: recording {duration_s:g} s from the simulated rig (277 rpm, clearance 1.0 mm, steel-5mm)...")
-    result = acquire(simulate=True, duration_s=duration_s, output=session_path, rate="max" if fast else "real",
-                     handle_signals=True)
+    bar = ProgressLine(progress)
+    bar.stage(prepare_message())
+    from labrig.acquisition import acquire
+    from labrig.analysis.pipeline import analyse_session
+
+    try:
+        result = acquire(simulate=True, duration_s=duration_s, output=session_path, rate="max" if fast else "real",
+                         handle_signals=True, progress=bar)
+    finally:
+        bar.close()
+    pace = "as fast as the machine goes (--fast)" if fast else f"{result.achieved_rate_hz:.0f} samples/s from the first sample"
     echo(f"  session  {result.path}: {result.n_samples} samples at 0.244 ms, status {result.status}, "
-         f"{len(result.gaps)} gap(s), {result.achieved_rate_hz:.0f} samples/s achieved")
+         f"{len(result.gaps)} gap(s), {pace}")
     summary = analyse_session(session_path)
     for line in summary.text_lines():
         echo("  " + line)
@@ -38,11 +53,15 @@ def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0,
     return summary.as_dict()
 
 
-def write_outputs(path_or_reader, summary: SessionAnalysis, output_dir: str | Path) -> dict[str, Path]:
+def write_outputs(path_or_reader, summary: "SessionAnalysis", output_dir: str | Path) -> dict[str, Path]:
     """Write the overlay figure, the impacts plot and the HTML report for one session into ``output_dir``.
 
     Returns ``{label: path}`` (labels ``overlay``, ``impacts``, ``report``).
     """
+    from labrig.analysis.overlay import plot_overlay
+    from labrig.analysis.plots import plot_impacts
+    from labrig.analysis.report import write_report
+
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     stem = Path(summary.path).stem or "session"

@@ -391,6 +391,7 @@ def replay_command(
     force: bool = typer.Option(False, "--force", help="With --to: overwrite an existing (finished) session file."),
     live: bool = typer.Option(False, "--live", help="With --to: show the replay in a live view on a local web page (URL printed)."),
     live_port: int = typer.Option(0, "--live-port", help="Port of the live view on 127.0.0.1 (0: a free one)."),
+    progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="With --to: live progress line [on when stderr is a terminal]."),
 ) -> None:
     """Replay a recorded session: as a device on a pty (--pty), or re-acquired into a new session (--to)."""
     from labrig.cli_options import new_output
@@ -407,13 +408,21 @@ def replay_command(
     if to.resolve() == file.resolve():
         raise UsageError(f"replay output {to} is the recorded session itself; choose a new file")
     new_output(to, force=force, option="--to", session=True)
-    if live:
-        from labrig.live import record_live
+    from labrig.progress import ProgressLine
 
-        result = record_live(lambda src: replay_to(file, to, rate=rate, loop=loop, monitor=src, progress=src.progress),
-                             port=live_port, title=f"replay of {file} into {to}")
-    else:
-        result = replay_to(file, to, rate=rate, loop=loop)
+    bar = ProgressLine(progress)
+    try:
+        if live:
+            from labrig.live import record_live
+            from labrig.live.run import chain
+
+            result = record_live(lambda src: replay_to(file, to, rate=rate, loop=loop, monitor=src,
+                                                       progress=chain(bar, src.progress)),
+                                 port=live_port, title=f"replay of {file} into {to}")
+        else:
+            result = replay_to(file, to, rate=rate, loop=loop, progress=bar)
+    finally:
+        bar.close()
     if as_json:
         import json
 

@@ -1,0 +1,202 @@
+"""Issue 14 items 2-4: progress that tells the truth, one impact count everywhere, figures that say what they show."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from labrig.acquisition import Progress
+from labrig.cli import app
+from labrig.progress import ItemProgress, ProgressLine, format_progress, prepare_message
+
+runner = CliRunner()
+
+
+# ------------------------------------------------------------------------------------------- progress
+def _snap(n, rpm=float("nan")):
+    return Progress(n_samples=n, target_samples=4098, elapsed_s=0.0, crank_rpm=rpm, rate_hz=float("nan"),
+                    gaps=0, lost_samples=0, corrupt_frames=0)
+
+
+def test_progress_line_never_shows_nan_and_counts_the_rate_from_the_first_sample():
+    clock = iter([14.5, 15.0, 15.5]).__next__  # 14.5 s of preparation before the first sample
+    out = io.StringIO()
+    line = ProgressLine(True, stream=out, clock=clock)
+    line(_snap(1000))                # first sample(s) arrive
+    line(_snap(3049, rpm=277.0))     # 2049 samples in 0.5 s later
+    text = out.getvalue()
+    assert "nan" not in text.lower(), text
+    assert "crank — rpm" in text
+    last = text.split("\r")[-1]
+    assert "4098 samples/s" in last, last  # not 3049 / 15 s = 203 samples/s
+    assert "ETA 0 s" in last and "crank 277.0 rpm" in last
+
+
+def test_format_progress_unknowns_are_dashes():
+    s = format_progress(0, None, math.nan, math.nan, 0, 0)
+    assert "nan" not in s and "ETA —" in s
+
+
+def test_prepare_message_names_the_first_run_compile():
+    assert "first run compiles" in prepare_message(cold=True)
+    assert "compiles" not in prepare_message(cold=False)
+
+
+def test_item_progress_eta():
+    t = iter([0.0, 0.0, 2.0, 4.0]).__next__
+    out = io.StringIO()
+    p = ItemProgress("analysing", 3, True, stream=out, clock=t)
+    p("a.h5")
+    p("b.h5")
+    assert "analysing 2/3: b.h5, ETA 4 s" in out.getvalue()  # 1 took 2 s, 2 to go
+    p.close()
+    assert "3 session(s) done in 4 s" in out.getvalue()
+
+
+def test_quiet_silences_progress(monkeypatch):
+    from labrig import log
+
+    monkeypatch.setattr(log, "verbosity", -1)
+    out = io.StringIO()
+    ProgressLine(True, stream=out).stage("preparing")
+    assert out.getvalue() == ""
+
+
+# ------------------------------------------------------------------------------------------- counts
+@pytest.fixture(scope="module")
+def model_session(tmp_path_factory):
+    """The issue's case: a 1 s model session (an impact before the first index pulse: 4 detected, 3 in complete
+    revolutions)."""
+    from labrig.model_session import simulate_model_session
+    from labrig.rig import NOMINAL_CONDITIONS
+
+    path = tmp_path_factory.mktemp("model") / "m.h5"
+    lines = []
+    simulate_model_session(path, NOMINAL_CONDITIONS, duration_s=1.0, echo=lines.append)
+    return path, lines[0]
+
+
+def test_one_count_in_text_json_figure_report_and_model_simulate(model_session, tmp_path):
+    from labrig.analysis.impact_counts import impact_counts
+    from labrig.analysis.pipeline import analyse_session
+    from labrig.analysis.plots import plot_impacts
+    from labrig.analysis.report import write_report
+
+    path, model_line = model_session
+    a = analyse_session(path)
+    n = impact_counts(a)
+    assert n.detected == len(a.impacts) == a.score["n_detected"]
+    assert n.in_complete_revolutions == int(a.impacts_per_revolution_counts.sum())
+    assert n.detected != n.in_complete_revolutions  # the case that printed "3 impacts ... 4 detected"
+
+    text = runner.invoke(app, ["analyze", "impacts", str(path)]).output
+    first = text.splitlines()[0]
+    assert f"{n.detected} impacts detected ({n.in_complete_revolutions} in {n.n_revolutions} complete revolutions" in first
+    assert f"{n.detected} detected)" in text  # the score line agrees with the first line
+    js = json.loads(runner.invoke(app, ["analyze", "impacts", str(path), "--json"]).output)
+    assert js["impact_counts"]["detected"] == len(js["impacts"]) == js["score"]["n_detected"] == n.detected
+    assert js["impact_counts"]["in_complete_revolutions"] == sum(js["per_revolution_impact_counts"].values())
+    summary = "\n".join(a.text_lines())
+    assert f"impacts: {n.detected} impacts detected ({n.in_complete_revolutions} in" in summary
+
+    fig = plot_impacts(path, a, tmp_path / "impacts.png")
+    title = fig._suptitle.get_text()
+    assert f"revolutions 1–3 of {n.n_revolutions}" in title and f"{n.detected} impacts detected" in title
+    legend = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    shown = int(a.impacts.take((a.impacts.sample >= 0)).t_s.size)
+    marked = next(t for t in legend if t.startswith("impacts shown"))
+    assert re.fullmatch(rf"impacts shown \((\d+) of {n.detected}\)", marked) and shown == n.detected
+    assert any(t.startswith("predicted: impact rule") for t in legend)
+    assert any(t == "predicted: clearance model" for t in legend)
+
+    html = write_report([a], tmp_path / "r.html").read_text()
+    assert f"<th>impacts detected</th><td>{n.detected}</td>" in html
+    assert f"<td>{n.in_complete_revolutions}</td>" in html
+    assert f"{a.score['matched']} / {a.score['n_true']} / {n.detected}" in html
+
+    # `model simulate` counts the model's contact events (the truth): labelled as such, equal to the score's n_true
+    m = re.search(r"(\d+) model impacts \(contact events", model_line)
+    assert m and int(m.group(1)) == a.score["n_true"], model_line
+
+
+# ------------------------------------------------------------------------------------------- figures
+def _overlaps(fig, legend, ax) -> bool:
+    fig.canvas.draw()
+    lb = legend.get_window_extent()
+    ab = ax.get_window_extent()
+    return lb.x0 < ab.x1 and lb.x1 > ab.x0 and lb.y0 < ab.y1 and lb.y1 > ab.y0
+
+
+def test_legends_never_cover_the_plotted_data(model_session, tmp_path):
+    from labrig.analysis.overlay import plot_overlay
+    from labrig.analysis.pipeline import analyse_session
+    from labrig.analysis.plots import plot_impacts
+
+    path, _ = model_session
+    a = analyse_session(path)
+    for fig in (plot_impacts(path, a, tmp_path / "i.png"), plot_overlay(a, path=tmp_path / "o.png")):
+        for ax in fig.axes:
+            if ax.get_legend() is not None:
+                assert not _overlaps(fig, ax.get_legend(), ax), ax.get_ylabel()
+
+
+def test_overlay_axis_from_measured_data_model_spike_clipped_and_marked(model_session, tmp_path):
+    from labrig.analysis.overlay import overlay_summary, plot_overlay
+    from labrig.analysis.pipeline import analyse_session
+
+    path, _ = model_session
+    a = analyse_session(path)
+    fig = plot_overlay(a, path=tmp_path / "o.png")
+    torque = next(ax for ax in fig.axes if "torque" in ax.get_ylabel())
+    lo, hi = torque.get_ylim()
+    pr = a.profiles["torque"]
+    span = float(np.max(pr["mean"] + pr["std"]) - np.min(pr["mean"] - pr["std"]))
+    assert hi - lo < 1.5 * span  # the measured curve fills the axis
+    s = overlay_summary(a)
+    spike = s["panels"]["torque"]["models"]["clearance model input torque"]
+    assert spike["outside_measured_axis"] and spike["min"] < lo
+    notes = " ".join(t.get_text() for t in torque.texts)
+    assert "clipped" in notes and f"{spike['min']:.3g}" in notes
+
+
+def test_overlay_json_exists(model_session, tmp_path):
+    path, _ = model_session
+    r = runner.invoke(app, ["analyze", "overlay", str(path), "--plot", str(tmp_path / "o.png"), "--json"])
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output)
+    assert set(d["panels"]) >= {"accel", "torque"} and d["plot"].endswith("o.png")
+
+
+def test_strain_plot_has_no_empty_frequency_panel():
+    import pandas as pd
+
+    from labrig.analysis.plots import plot_strain_per_revolution
+
+    df = pd.DataFrame({"revolution": [0, 1], "peak_tension_microstrain": [1.0, 2.0],
+                       "peak_compression_microstrain": [-1.0, -2.0], "dominant_frequency_Hz": [np.nan, np.nan]})
+    assert len(plot_strain_per_revolution(df).axes) == 1
+    df["dominant_frequency_Hz"] = [78.0, 79.0]
+    assert len(plot_strain_per_revolution(df).axes) == 2
+
+
+# ------------------------------------------------------------------------------------------- the rest
+def test_info_shows_kind_operator_notes_created(model_session):
+    path, _ = model_session
+    out = runner.invoke(app, ["info", str(path)]).output
+    assert "model session" in out and "(simulated)" not in out
+    assert re.search(r"created\s+\d{4}-\d\d-\d\dT", out) and "operator" in out and "notes" in out
+
+
+def test_model_kinematics_names_theta3_with_one_unit():
+    js = json.loads(runner.invoke(app, ["model", "kinematics", "--json"]).output)
+    header = runner.invoke(app, ["model", "kinematics"]).output.splitlines()[0].split(",")
+    for name in ("theta3_deg", "theta4_deg"):
+        assert name in js and name in header
+    assert not any(k.startswith("theta") and k.endswith("_rad") for k in js)
+    row = runner.invoke(app, ["model", "kinematics"]).output.splitlines()[1].split(",")
+    assert float(row[header.index("theta3_deg")]) == pytest.approx(js["theta3_deg"][0], rel=1e-6)
