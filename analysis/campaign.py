@@ -22,7 +22,7 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 from labrig.analysis.pipeline import analyse_session
-from labrig.analysis.plots import new_figure, save_figure
+from labrig.analysis.plots import new_figure, outside_legend, save_figure
 from labrig.errors import UsageError
 
 RIGID_COUPLER = "steel-5mm"
@@ -122,7 +122,8 @@ def _finish(fig: Figure, axes, ylabel: str, title: str, path) -> Figure:
         ax.set_ylabel(ylabel)
         ax.set_xlim(0, 360)
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize="x-small", loc="upper right")
+        if ax.get_legend_handles_labels()[0]:
+            outside_legend(ax)
     fig.suptitle(title, fontsize="medium")
     if path is not None:
         save_figure(fig, path)

@@ -152,6 +152,14 @@ def overlay_command(file: Path = FileArg,
     typer.echo(f"{plot}")
 
 
+#: why each comparison figure of `analyze compare` can be missing
+_NOT_DRAWN = {
+    "clearances": "no session with a crank speed and coupler",
+    "couplers": "it needs a rigid steel-5mm session and a flexible-coupler session at the same speed and clearance",
+    "strain": "no session has a strain channel",
+}
+
+
 @analyze_app.command("compare")
 def compare_command(files: List[Path] = typer.Argument(..., help="Session files, folders or glob patterns."),
                     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the table as CSV."),
@@ -180,12 +188,14 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
             target = plot.with_name(f"{plot.stem}-{label}{plot.suffix}")
             if fn(analyses, path=target) is not None:
                 written.append(target)
+            else:
+                typer.echo(f"note: {label} figure not drawn: {_NOT_DRAWN[label]}", err=True)
     if as_json:
 
         _echo_json(({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written],
                      "partial": partial}))
         return
-    typer.echo(df.drop(columns=["path"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    typer.echo(df.to_string(index=False, float_format=lambda v: f"{v:.4g}"))  # the path tells duplicate conditions apart
     for p in written:
         typer.echo(f"plot {p}")
     if csv is not None:

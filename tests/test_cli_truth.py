@@ -200,3 +200,11 @@ def test_model_kinematics_names_theta3_with_one_unit():
     assert not any(k.startswith("theta") and k.endswith("_rad") for k in js)
     row = runner.invoke(app, ["model", "kinematics"]).output.splitlines()[1].split(",")
     assert float(row[header.index("theta3_deg")]) == pytest.approx(js["theta3_deg"][0], rel=1e-6)
+
+
+def test_compare_keeps_the_path_and_says_why_a_grid_is_missing(model_session, tmp_path):
+    path, _ = model_session
+    r = runner.invoke(app, ["analyze", "compare", str(path), "--plot", str(tmp_path / "c.png")])
+    assert r.exit_code == 0, r.output
+    assert str(path) in r.stdout
+    assert "couplers figure not drawn: it needs a rigid steel-5mm session" in r.output
