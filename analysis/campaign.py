@@ -137,8 +137,12 @@ def plot_clearance_grid(analyses, path=None) -> Figure | None:
         return None
     fig, axes = _grid(len(keys))
     for ax, (cpl, spd) in zip(axes, keys):
-        for a in sorted(_by(analyses, coupler=cpl, speed_rpm=spd), key=lambda a: float(a.conditions.get("clearance_mm"))):
-            _curve(ax, a, "accel", f"{float(a.conditions.get('clearance_mm')):g} mm", lw=0.8)
+        group = sorted(_by(analyses, coupler=cpl, speed_rpm=spd), key=lambda a: float(a.conditions.get("clearance_mm")))
+        labels = [f"{float(a.conditions.get('clearance_mm')):g} mm" for a in group]
+        for a, label in zip(group, labels):
+            if labels.count(label) > 1:  # the same conditions twice: the file tells them apart
+                label += f" — {Path(a.path).name}"
+            _curve(ax, a, "accel", label, lw=0.8)
         ax.set_title(f"{cpl}, {spd:g} rpm", fontsize="small")
     return _finish(fig, axes, "follower acceleration (m/s²)", "Follower acceleration: clearances compared", path)
 

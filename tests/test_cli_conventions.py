@@ -21,8 +21,13 @@ def test_a_bare_group_prints_its_help_not_a_crushed_error(args):
 
 
 def _all_commands(group, path=("labrig",)):
-    """Every (path, command) under ``group``, sub-groups included."""
-    for name, command in group.commands.items():
+    """Every (path, command) under ``group``, sub-groups included (through click's list/get_command: some
+    commands are loaded only when named)."""
+    import click
+
+    ctx = click.Context(group)
+    for name in group.list_commands(ctx):
+        command = group.get_command(ctx, name)
         yield (*path, name), command
         if hasattr(command, "commands"):
             yield from _all_commands(command, (*path, name))

@@ -208,3 +208,16 @@ def test_compare_keeps_the_path_and_says_why_a_grid_is_missing(model_session, tm
     assert r.exit_code == 0, r.output
     assert str(path) in r.stdout
     assert "couplers figure not drawn: it needs a rigid steel-5mm session" in r.output
+
+
+def test_compare_gives_duplicate_sessions_distinct_legends(model_session, tmp_path):
+    import shutil
+
+    from labrig.analysis.campaign import analyse_campaign, plot_clearance_grid
+
+    path, _ = model_session
+    twin = tmp_path / "twin.h5"
+    shutil.copy(path, twin)
+    fig = plot_clearance_grid(analyse_campaign([path, twin]))
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert len(labels) == 2 and len(set(labels)) == 2, labels
