@@ -3,12 +3,13 @@
 :func:`campaign_table` analyses sessions (paths, folders or glob patterns) with
 :func:`labrig.analysis.pipeline.analyse_session` and returns a pandas DataFrame with one row per session:
 ``coupler, clearance_mm, speed_rpm, peak_accel_m_s2, impacts_per_revolution, peak_tension_microstrain,
-peak_compression_microstrain, peak_strain_microstrain, peak_torque_Nm, precision, recall, n_revolutions, path``.
+peak_compression_microstrain, peak_strain_microstrain, peak_torque_Nm, precision, recall, n_revolutions, kind, path``
+(``kind``: recorded, simulated or model, :mod:`labrig.analysis.session_meta`).
 
 Figures (whatever subset the sessions allow; each returns None when there is nothing to draw):
 
 * :func:`plot_clearance_grid` — acceleration cycle for the three clearances, one panel per (coupler, speed);
-* :func:`plot_coupler_comparison` — rigid (steel-5mm) vs each flexible coupler at 1 mm clearance, per speed;
+* :func:`plot_coupler_comparison` — rigid (steel-5mm) vs each flexible coupler at the same speed and clearance;
 * :func:`plot_strain_grid` — strain cycle per coupler for the three speeds.
 """
 from __future__ import annotations
@@ -28,7 +29,7 @@ from labrig.errors import UsageError
 RIGID_COUPLER = "steel-5mm"
 COLUMNS = ("coupler", "clearance_mm", "speed_rpm", "peak_accel_m_s2", "impacts_per_revolution",
            "peak_tension_microstrain", "peak_compression_microstrain", "peak_strain_microstrain", "peak_torque_Nm",
-           "precision", "recall", "n_revolutions", "path")
+           "precision", "recall", "n_revolutions", "kind", "path")
 
 
 def expand_paths(items: Iterable[str | Path]) -> list[Path]:
@@ -68,7 +69,7 @@ def row_of(analysis) -> dict:
         "peak_torque_Nm": tq.get("peak_Nm", np.nan) if tq.get("source") else np.nan,
         "precision": analysis.score["precision"] if analysis.score else np.nan,
         "recall": analysis.score["recall"] if analysis.score else np.nan,
-        "n_revolutions": analysis.crank.get("n_revolutions", 0), "path": analysis.path,
+        "n_revolutions": analysis.crank.get("n_revolutions", 0), "kind": analysis.kind, "path": analysis.path,
     }
 
 
@@ -110,6 +111,16 @@ def _grid(n: int, width: float = 5.0, height: float = 3.2):
     return fig, axes[:n]
 
 
+def _distinct(analyses, labels: list[str]) -> list[str]:
+    """Legend labels with the file name added where two sessions would share one (a model session marked)."""
+    out = []
+    for a, label in zip(analyses, labels):
+        if labels.count(label) > 1:
+            label += f" — {Path(a.path).name}"
+        out.append(label + (" (model)" if getattr(a, "kind", "") == "model" else ""))
+    return out
+
+
 def _curve(ax, a, key: str, label: str, **kw) -> None:
     pr = a.profiles.get(key)
     if pr is not None:
@@ -138,35 +149,36 @@ def plot_clearance_grid(analyses, path=None) -> Figure | None:
     fig, axes = _grid(len(keys))
     for ax, (cpl, spd) in zip(axes, keys):
         group = sorted(_by(analyses, coupler=cpl, speed_rpm=spd), key=lambda a: float(a.conditions.get("clearance_mm")))
-        labels = [f"{float(a.conditions.get('clearance_mm')):g} mm" for a in group]
-        for a, label in zip(group, labels):
-            if labels.count(label) > 1:  # the same conditions twice: the file tells them apart
-                label += f" — {Path(a.path).name}"
+        for a, label in zip(group, _distinct(group, [f"{float(a.conditions.get('clearance_mm')):g} mm" for a in group])):
             _curve(ax, a, "accel", label, lw=0.8)
         ax.set_title(f"{cpl}, {spd:g} rpm", fontsize="small")
     return _finish(fig, axes, "follower acceleration (m/s²)", "Follower acceleration: clearances compared", path)
 
 
-def plot_coupler_comparison(analyses, path=None, clearance_mm: float = 1.0) -> Figure | None:
-    """Rigid vs each flexible coupler at ``clearance_mm``, one panel per (flexible coupler, speed)."""
+def plot_coupler_comparison(analyses, path=None, clearance_mm: float | None = None) -> Figure | None:
+    """Rigid vs each flexible coupler, one panel per (flexible coupler, speed, clearance) that has a rigid session at
+    the same speed and clearance (``clearance_mm``: only that clearance); None when no such pair exists."""
     keys = []
     for a in analyses:
         c = a.conditions
-        if c.get("coupler") != RIGID_COUPLER and np.isclose(float(c.get("clearance_mm", -1)), clearance_mm):
-            spd = float(c.get("speed_rpm"))
-            if _by(analyses, coupler=RIGID_COUPLER, speed_rpm=spd, clearance_mm=clearance_mm):
-                keys.append((c.get("coupler"), spd))
+        if c.get("coupler") in (None, RIGID_COUPLER) or c.get("speed_rpm") is None or c.get("clearance_mm") is None:
+            continue
+        spd, cl = float(c.get("speed_rpm")), float(c.get("clearance_mm"))
+        if clearance_mm is not None and not np.isclose(cl, clearance_mm):
+            continue
+        if _by(analyses, coupler=RIGID_COUPLER, speed_rpm=spd, clearance_mm=cl):
+            keys.append((c.get("coupler"), spd, cl))
     keys = sorted(set(keys))
     if not keys:
         return None
     fig, axes = _grid(len(keys))
-    for ax, (cpl, spd) in zip(axes, keys):
-        for a in _by(analyses, coupler=RIGID_COUPLER, speed_rpm=spd, clearance_mm=clearance_mm)[:1]:
-            _curve(ax, a, "accel", f"{RIGID_COUPLER} (rigid)", lw=0.8, color="0.3")
-        for a in _by(analyses, coupler=cpl, speed_rpm=spd, clearance_mm=clearance_mm)[:1]:
-            _curve(ax, a, "accel", cpl, lw=0.8, color="tab:red")
-        ax.set_title(f"{spd:g} rpm, {clearance_mm:g} mm", fontsize="small")
-    return _finish(fig, axes, "follower acceleration (m/s²)", f"Rigid vs flexible coupler at {clearance_mm:g} mm clearance", path)
+    for ax, (cpl, spd, cl) in zip(axes, keys):
+        for a in _by(analyses, coupler=RIGID_COUPLER, speed_rpm=spd, clearance_mm=cl)[:1]:
+            _curve(ax, a, "accel", f"{RIGID_COUPLER} (rigid) — {Path(a.path).name}", lw=0.8, color="0.3")
+        for a in _by(analyses, coupler=cpl, speed_rpm=spd, clearance_mm=cl)[:1]:
+            _curve(ax, a, "accel", f"{cpl} — {Path(a.path).name}", lw=0.8, color="tab:red")
+        ax.set_title(f"{cpl}, {spd:g} rpm, {cl:g} mm", fontsize="small")
+    return _finish(fig, axes, "follower acceleration (m/s²)", "Rigid vs flexible coupler at the same speed and clearance", path)
 
 
 def plot_strain_grid(analyses, path=None) -> Figure | None:
@@ -180,8 +192,9 @@ def plot_strain_grid(analyses, path=None) -> Figure | None:
     for ax, cpl in zip(axes, couplers):
         group = _by(with_strain, coupler=cpl)
         cl = pd.Series([float(a.conditions.get("clearance_mm")) for a in group]).mode().iloc[0]
-        for a in sorted(_by(group, clearance_mm=cl), key=lambda a: float(a.conditions.get("speed_rpm"))):
-            _curve(ax, a, "strain", f"{float(a.conditions.get('speed_rpm')):g} rpm", lw=0.8)
+        same = sorted(_by(group, clearance_mm=cl), key=lambda a: float(a.conditions.get("speed_rpm")))
+        for a, label in zip(same, _distinct(same, [f"{float(a.conditions.get('speed_rpm')):g} rpm" for a in same])):
+            _curve(ax, a, "strain", label, lw=0.8)
         ax.set_title(f"{cpl}, clearance {cl:g} mm", fontsize="small")
     return _finish(fig, axes, "coupler strain (µε)", "Coupler strain per coupler and speed", path)
 

@@ -38,6 +38,7 @@ import numpy as np
 import pandas as pd
 
 from labrig.analysis.impact_counts import impact_counts
+from labrig.analysis.session_meta import SHORT_KIND_LABELS, session_kind
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, clean_index_pulses, crank_angle, crank_angle_at, \
     per_revolution_reduce
 from labrig.analysis.signals.impact_clusters import classify_clusters, score_impacts, summarise_impacts
@@ -278,6 +279,8 @@ class SessionAnalysis:
     transients: ImpactTable | None = None
     #: what the analysis had to assume or found inconsistent (one line each; the CLI prints them)
     warnings: list[str] = field(default_factory=list)
+    #: "recorded", "simulated" (a simulated recording) or "model" (labrig model simulate): analysis.session_meta
+    kind: str = "recorded"
 
     @property
     def duration_s(self) -> float:
@@ -305,6 +308,7 @@ class SessionAnalysis:
             "path": self.path,
             "conditions": self.conditions,
             "simulated": self.simulated,
+            "kind": self.kind,
             "n_samples": self.n_samples,
             "duration_s": self.duration_s,
             "sample_period_s": self.sample_period_s,
@@ -339,7 +343,7 @@ class SessionAnalysis:
         c = {k: ("unknown" if v is None else v) for k, v in self.conditions.items()}
         s = self.impact_summary
         lines = [f"conditions {c.get('speed_rpm')} rpm, clearance {c.get('clearance_mm')} mm, coupler {c.get('coupler')}"
-                 f"{' (simulated)' if self.simulated else ''}; {self.duration_s:.2f} s, "
+                 f"{SHORT_KIND_LABELS[self.kind]}; {self.duration_s:.2f} s, "
                  f"{self.crank.get('n_revolutions', 0)} revolutions at {self.crank.get('mean_speed_rpm', float('nan')):.1f} rpm"]
         q = self.quality
         lines.append(f"data quality: {q['n_gaps']} gap(s) ({q['gap_samples']} samples), index pulses missed "
@@ -772,6 +776,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         strain=strain_info, torque=torque_info, speed=speed_info, quality=quality, profiles=prof,
         revolutions_accel=np.asarray(kept_rev) if kept_rev else np.zeros((0, p.n_bins)), params=p,
         truth_impacts=truth_impacts, transients=transients, warnings=speed_notes["warnings"],
+        kind=session_kind({"simulated": getattr(reader, "simulated", False), "transport_urls": getattr(reader, "transport_urls", [])}),
     )
 
 

@@ -12,6 +12,9 @@ MODEL_URL = "model://labrig"
 KIND_LABELS = {"model": "model session (labrig model simulate)", "simulated": "simulated recording",
                "recorded": "recording"}
 
+#: how a one-line summary marks each kind (a recording needs no mark)
+SHORT_KIND_LABELS = {"model": " (model session)", "simulated": " (simulated)", "recorded": ""}
+
 
 def session_kind(info: dict[str, Any]) -> str:
     """``"model"``, ``"simulated"`` or ``"recorded"`` from a session's ``info()`` dict.
@@ -39,4 +42,4 @@ def session_meta(path: str | Path) -> dict[str, Any]:
             "notes": info.get("notes") or None, "created_utc": info.get("created_utc") or None}
 
 
-__all__ = ["KIND_LABELS", "MODEL_URL", "session_kind", "session_meta"]
+__all__ = ["KIND_LABELS", "SHORT_KIND_LABELS", "MODEL_URL", "session_kind", "session_meta"]

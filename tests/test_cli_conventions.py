@@ -23,9 +23,9 @@ def test_a_bare_group_prints_its_help_not_a_crushed_error(args):
 def _all_commands(group, path=("labrig",)):
     """Every (path, command) under ``group``, sub-groups included (through click's list/get_command: some
     commands are loaded only when named)."""
-    import click
+    import typer
 
-    ctx = click.Context(group)
+    ctx = typer.Context(group)
     for name in group.list_commands(ctx):
         command = group.get_command(ctx, name)
         yield (*path, name), command

@@ -221,3 +221,36 @@ def test_compare_gives_duplicate_sessions_distinct_legends(model_session, tmp_pa
     fig = plot_clearance_grid(analyse_campaign([path, twin]))
     labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert len(labels) == 2 and len(set(labels)) == 2, labels
+
+
+def test_report_shows_session_facts_and_a_readable_campaign_table(model_session, tmp_path):
+    import shutil
+
+    from labrig.analysis.report import write_report
+
+    path, _ = model_session
+    twin = tmp_path / "twin.h5"
+    shutil.copy(path, twin)
+    html = write_report([str(path), str(twin)], tmp_path / "r.html").read_text()
+    assert "<th>kind</th><td>model session (labrig model simulate)</td>" in html
+    assert re.search(r"<th>created \(UTC\)</th><td>\d{4}-\d\d-\d\dT", html)
+    assert "<th>operator</th>" in html and "<th>notes</th><td>model session" in html
+    campaign = html[html.index("<h2>Campaign</h2>"):html.index("</table>", html.index("<h2>Campaign</h2>"))]
+    assert "clearance (mm)" in campaign and "clearance_mm" not in campaign and "impacts / rev" in campaign
+    assert "<td>model</td>" in campaign and "twin.h5" in campaign
+    for raw in ("True", "False", "None", "{", "nan"):
+        assert raw not in re.sub(r"<[^>]+>", " ", html.split("<body>")[1].split("<img")[0]), raw  # no Python reprs
+
+
+def test_acquire_progress_prepares_and_shows_no_nan(tmp_path):
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--samples", "2000",
+                        "--progress", "-o", str(tmp_path / "a.h5")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.startswith("preparing the simulated rig"), r.stderr
+    assert "nan" not in r.stderr.lower(), r.stderr
+    q = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--samples", "2000",
+                        "--progress", "--quiet", "-o", str(tmp_path / "b.h5")], capture_output=True, text=True, timeout=300)
+    assert q.returncode == 0 and "preparing" not in q.stderr, q.stderr
