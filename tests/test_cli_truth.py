@@ -254,3 +254,26 @@ def test_acquire_progress_prepares_and_shows_no_nan(tmp_path):
     q = subprocess.run([sys.executable, "-m", "labrig", "acquire", "--simulate", "--fast", "--samples", "2000",
                         "--progress", "--quiet", "-o", str(tmp_path / "b.h5")], capture_output=True, text=True, timeout=300)
     assert q.returncode == 0 and "preparing" not in q.stderr, q.stderr
+
+
+def test_replay_report_and_compare_show_progress(model_session, tmp_path):
+    import shutil
+    import subprocess
+    import sys
+
+    path, _ = model_session
+    twin = tmp_path / "twin.h5"
+    shutil.copy(path, twin)
+    from labrig.acquisition import acquire
+
+    recorded = acquire(simulate=True, n_samples=3000, rate="max", output=tmp_path / "rec.h5", handle_signals=False).path
+    r = subprocess.run([sys.executable, "-m", "labrig", "replay", str(recorded), "--to", str(tmp_path / "copy.h5"),
+                        "--rate", "max", "--progress"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "samples/s" in r.stderr and "ETA" in r.stderr and "nan" not in r.stderr.lower(), r.stderr
+    rep = runner.invoke(app, ["report", str(path), str(twin), "-o", str(tmp_path / "r.html"), "--progress"])
+    assert rep.exit_code == 0 and "analysing 2/2: " in rep.output and "2 session(s) done" in rep.output, rep.output
+    cmp = runner.invoke(app, ["analyze", "compare", str(path), str(twin), "--progress"])
+    assert cmp.exit_code == 0 and "analysing 1/2: " in cmp.output, cmp.output
+    quiet = runner.invoke(app, ["analyze", "compare", str(path), str(twin), "--no-progress"])
+    assert "analysing" not in quiet.output
