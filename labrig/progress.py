@@ -22,9 +22,9 @@ from typing import Callable, TextIO
 
 from labrig.rig import SAMPLE_PERIOD_S
 
-#: how long the first run's compilation of the simulated rig takes (s): measured 20-26 s with an empty numba
+#: how long the first run's compilation of the simulated rig takes (s): measured 26-33 s with an empty numba
 #: cache on the 2-core CI machine under load (`labrig demo --fast` in a fresh clone)
-FIRST_RUN_COMPILE_S = 25
+FIRST_RUN_COMPILE_S = 30
 
 #: the packages whose compiled (numba) kernels the simulated rig needs
 _COMPILED_PACKAGES = ("labrig.drivers", "labrig.analysis.model")
@@ -44,7 +44,7 @@ def prepare_message(cold: bool | None = None) -> str:
     """The stage line printed before the simulated rig is built.
 
     >>> prepare_message(cold=True)
-    'preparing the simulated rig (first run compiles, ~25 s)...'
+    'preparing the simulated rig (first run compiles, ~30 s)...'
     >>> prepare_message(cold=False)
     'preparing the simulated rig...'
     """
