@@ -81,14 +81,20 @@ def model_session(tmp_path_factory):
     return path, lines[0]
 
 
-def test_one_count_in_text_json_figure_report_and_model_simulate(model_session, tmp_path):
-    from labrig.analysis.impact_counts import impact_counts
+@pytest.fixture(scope="module")
+def analysed(model_session):
     from labrig.analysis.pipeline import analyse_session
+
+    return analyse_session(model_session[0])
+
+
+def test_one_count_in_text_json_figure_report_and_model_simulate(model_session, analysed, tmp_path):
+    from labrig.analysis.impact_counts import impact_counts
     from labrig.analysis.plots import plot_impacts
     from labrig.analysis.report import write_report
 
     path, model_line = model_session
-    a = analyse_session(path)
+    a = analysed
     n = impact_counts(a)
     assert n.detected == len(a.impacts) == a.score["n_detected"]
     assert n.in_complete_revolutions == int(a.impacts_per_revolution_counts.sum())
@@ -132,25 +138,23 @@ def _overlaps(fig, legend, ax) -> bool:
     return lb.x0 < ab.x1 and lb.x1 > ab.x0 and lb.y0 < ab.y1 and lb.y1 > ab.y0
 
 
-def test_legends_never_cover_the_plotted_data(model_session, tmp_path):
+def test_legends_never_cover_the_plotted_data(model_session, analysed, tmp_path):
     from labrig.analysis.overlay import plot_overlay
-    from labrig.analysis.pipeline import analyse_session
     from labrig.analysis.plots import plot_impacts
 
     path, _ = model_session
-    a = analyse_session(path)
+    a = analysed
     for fig in (plot_impacts(path, a, tmp_path / "i.png"), plot_overlay(a, path=tmp_path / "o.png")):
         for ax in fig.axes:
             if ax.get_legend() is not None:
                 assert not _overlaps(fig, ax.get_legend(), ax), ax.get_ylabel()
 
 
-def test_overlay_axis_from_measured_data_model_spike_clipped_and_marked(model_session, tmp_path):
+def test_overlay_axis_from_measured_data_model_spike_clipped_and_marked(model_session, analysed, tmp_path):
     from labrig.analysis.overlay import overlay_summary, plot_overlay
-    from labrig.analysis.pipeline import analyse_session
 
     path, _ = model_session
-    a = analyse_session(path)
+    a = analysed
     fig = plot_overlay(a, path=tmp_path / "o.png")
     torque = next(ax for ax in fig.axes if "torque" in ax.get_ylabel())
     lo, hi = torque.get_ylim()
@@ -242,6 +246,7 @@ def test_report_shows_session_facts_and_a_readable_campaign_table(model_session,
         assert raw not in re.sub(r"<[^>]+>", " ", html.split("<body>")[1].split("<img")[0]), raw  # no Python reprs
 
 
+@pytest.mark.slow
 def test_acquire_progress_prepares_and_shows_no_nan(tmp_path):
     import subprocess
     import sys
@@ -256,6 +261,7 @@ def test_acquire_progress_prepares_and_shows_no_nan(tmp_path):
     assert q.returncode == 0 and "preparing" not in q.stderr, q.stderr
 
 
+@pytest.mark.slow
 def test_replay_report_and_compare_show_progress(model_session, tmp_path):
     import shutil
     import subprocess
