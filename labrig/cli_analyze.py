@@ -25,10 +25,23 @@ JsonOpt = typer.Option(False, "--json", help="Print one JSON document.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a figure (PNG, SVG or PDF by extension).")
 ChunkOpt = typer.Option(1 << 20, "--chunk-samples", help="Samples read per chunk (memory bound).")
 ForceOpt = force_option()
+ProgressOpt = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal].")
 
 
 def _echo_json(data) -> None:
     typer.echo(dumps(data, indent=2, sort_keys=False))
+
+
+def _with_progress(files, enabled: Optional[bool], run):
+    """``run(on_item)`` with "analysing k/n: FILE, ETA" on stderr as each session begins."""
+    from labrig.analysis.campaign import expand_paths
+    from labrig.progress import ItemProgress
+
+    line = ItemProgress("analysing", len(expand_paths([str(f) for f in files])), enabled)
+    try:
+        return run(line)
+    finally:
+        line.close()
 
 
 def _partial(file: str | Path) -> bool:
@@ -56,22 +69,25 @@ def _analyse(file: Path, chunk_samples: int):
 def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
                     chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
     """Detect impacts; score them against the truth of simulated sessions; compare with the impact rule."""
+    from labrig.analysis.impact_counts import impact_counts
+
     _check_plot(plot, force)
     a, partial = _analyse(file, chunk_samples)
     d = a.as_dict()
     if plot is not None:
-        from labrig.analysis.pipeline import plot_impacts
+        from labrig.analysis.plots import plot_impacts
 
         plot_impacts(file, a, plot)
+    counts = impact_counts(a)
     if as_json:
         keys = ("path", "conditions", "impacts", "impacts_per_revolution", "impact_summary",
                 "per_revolution_impact_counts", "predicted_impact_angles_deg", "model_impact_angles_deg",
                 "predictions", "score", "crank", "quality")
-        _echo_json({**{k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)}, "partial": partial})
+        _echo_json({**{k: d[k] for k in keys if k in d and (k != "score" or d[k] is not None)},
+                    "impact_counts": counts.as_dict(), "partial": partial})
         return
     s = a.impact_summary
-    typer.echo(f"{file}: {s['n_impacts']} impacts in {s['n_revolutions']} revolutions "
-               f"({s['impacts_per_revolution']:.2f} per revolution)")
+    typer.echo(f"{file}: {counts.describe()}")
     for c in s["clusters"]:
         typer.echo(f"  cluster at {c['angle_deg']:6.1f} deg (std {c['std_deg']:.1f}): {c['per_revolution']:.2f}/rev, "
                    f"peak |a| mean {c['peak_mean_m_s2']:.0f}, max {c['peak_max_m_s2']:.0f} m/s^2")
@@ -122,14 +138,26 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
 @analyze_app.command("overlay")
 def overlay_command(file: Path = FileArg,
                     plot: Path = typer.Option(Path("overlay.png"), "--plot", help="Figure to write (PNG, SVG or PDF)."),
-                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
+                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt, as_json: bool = JsonOpt) -> None:
     """Measured vs model over crank angle: acceleration, strain, torque, predicted impact angles."""
-    from labrig.analysis.overlay import plot_overlay
+    from labrig.analysis.overlay import model_for, overlay_summary, plot_overlay
 
     _check_plot(plot, force)
     a, partial = _analyse(file, chunk_samples)
-    plot_overlay(a, path=plot)
+    model = model_for(a)
+    plot_overlay(a, path=plot, model=model)
+    if as_json:
+        _echo_json({**overlay_summary(a, model), "plot": str(plot), "partial": partial})
+        return
     typer.echo(f"{plot}")
+
+
+#: why each comparison figure of `analyze compare` can be missing
+_NOT_DRAWN = {
+    "clearances": "no session with a crank speed and coupler",
+    "couplers": "it needs a rigid steel-5mm session and a flexible-coupler session at the same speed and clearance",
+    "strain": "no session has a strain channel",
+}
 
 
 @analyze_app.command("compare")
@@ -137,7 +165,7 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
                     csv: Optional[Path] = typer.Option(None, "--csv", help="Write the table as CSV."),
                     plot: Optional[Path] = typer.Option(None, "--plot", help="Comparison grid figure(s); '-clearances', "
                                                         "'-couplers', '-strain' are added before the extension."),
-                    as_json: bool = JsonOpt, force: bool = ForceOpt) -> None:
+                    as_json: bool = JsonOpt, force: bool = ForceOpt, progress: Optional[bool] = ProgressOpt) -> None:
     """Many sessions: conditions vs peak acceleration, impacts per revolution, peak strain, peak torque."""
     from labrig.analysis.campaign import analyse_campaign, campaign_table, plot_clearance_grid, \
         plot_coupler_comparison, plot_strain_grid
@@ -147,7 +175,7 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
         new_output(plot.with_name(f"{plot.stem}-{label}{plot.suffix}"), force=force, option="--plot")
     if csv is not None:
         new_output(csv, force=force, option="--csv")
-    analyses = analyse_campaign([str(f) for f in files])
+    analyses = _with_progress(files, progress, lambda on_item: analyse_campaign([str(f) for f in files], progress=on_item))
     df = campaign_table(analyses)
     partial = [p for p in df["path"] if _partial(p)] if "path" in df else []
     if csv is not None:
@@ -160,12 +188,14 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
             target = plot.with_name(f"{plot.stem}-{label}{plot.suffix}")
             if fn(analyses, path=target) is not None:
                 written.append(target)
+            else:
+                typer.echo(f"note: {label} figure not drawn: {_NOT_DRAWN[label]}", err=True)
     if as_json:
 
         _echo_json(({"sessions": df.to_dict(orient="records"), "plots": [str(p) for p in written],
                      "partial": partial}))
         return
-    typer.echo(df.drop(columns=["path"]).to_string(index=False, float_format=lambda v: f"{v:.4g}"))
+    typer.echo(df.to_string(index=False, float_format=lambda v: f"{v:.4g}"))  # the path tells duplicate conditions apart
     for p in written:
         typer.echo(f"plot {p}")
     if csv is not None:
@@ -174,14 +204,14 @@ def compare_command(files: List[Path] = typer.Argument(..., help="Session files,
 
 def report_command(files: List[Path] = typer.Argument(..., help="Session files, folders or glob patterns."),
                    output: Path = typer.Option(Path("report.html"), "--output", "-o", help="HTML file to write."),
-                   force: bool = ForceOpt) -> None:
+                   force: bool = ForceOpt, progress: Optional[bool] = ProgressOpt) -> None:
     """One self-contained HTML report (figures embedded) for one session or a campaign."""
     from labrig.analysis.report import write_report
 
     if output.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"the report is HTML; give --output a .html name, not '{output.name}'")
     new_output(output, force=force)
-    path = write_report([str(f) for f in files], output)
+    path = _with_progress(files, progress, lambda on_item: write_report([str(f) for f in files], output, progress=on_item))
     typer.echo(f"{path}")
 
 

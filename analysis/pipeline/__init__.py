@@ -30,17 +30,17 @@ The package is split by what each part holds (the way h5py's ``_hl/`` is): ``par
 the drive defaults), ``result`` (:class:`SessionAnalysis`), ``streaming`` (the one pass over the chunks: the
 channel plan, the chunk reader, the impact collector, the revolution accumulator), ``summary`` (the summaries
 built from the accumulated state), ``conditions`` (the session's conditions and the model's predictions) and
-``analyse`` (:func:`analyse_session`, :func:`plot_impacts`). The public names are importable from here.
+``analyse`` (:func:`analyse_session`; the impacts figure is in :mod:`labrig.analysis.plots`). The public names are importable from here.
 
 This package never imports ``labrig.drivers``.
 """
-from labrig.analysis.pipeline.analyse import analyse_session, plot_impacts
+from labrig.analysis.pipeline.analyse import analyse_session
 from labrig.analysis.pipeline.conditions import SPEED_MISMATCH_FRACTION, _ideal_joint_curve  # noqa: F401
 from labrig.analysis.pipeline.params import DEFAULT_KT_NM_PER_A, DEFAULT_NOLOAD_CURRENT_A, DEFAULT_PULLEY_RATIO, \
     PROFILE_CHANNELS, PipelineParams
 from labrig.analysis.pipeline.result import SessionAnalysis
 from labrig.analysis.pipeline.streaming import _rev_matrices  # noqa: F401
 
-__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session", "plot_impacts",
+__all__ = ["PipelineParams", "SessionAnalysis", "analyse_session",
            "DEFAULT_KT_NM_PER_A", "DEFAULT_NOLOAD_CURRENT_A", "DEFAULT_PULLEY_RATIO", "PROFILE_CHANNELS",
            "SPEED_MISMATCH_FRACTION"]

@@ -1,4 +1,4 @@
-"""One pass over a session (:func:`analyse_session`) and the impacts figure (:func:`plot_impacts`).
+"""One pass over a session (:func:`analyse_session`); the impacts figure is :func:`labrig.analysis.plots.plot_impacts`.
 
 :func:`analyse_session` checks what the session offers, streams it through
 :mod:`labrig.analysis.pipeline.streaming` and hands the accumulated state to
@@ -8,7 +8,6 @@ and the model's predictions.
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 
@@ -20,7 +19,8 @@ from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, IdealBa
     RevolutionAccumulator
 from labrig.analysis.pipeline.summary import classify, crank_summary, drop_edges, masked_zones, quality_summary, \
     score_against_truth, speed_summary, strain_summary, torque_summary
-from labrig.analysis.signals.cycles import clean_index_pulses, crank_angle
+from labrig.analysis.session_meta import session_kind
+from labrig.analysis.signals.cycles import clean_index_pulses
 from labrig.errors import AnalysisError, LabrigError, UsageError
 
 
@@ -118,6 +118,8 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         speed=speed_summary(acc), quality=quality, profiles={k: v.result() for k, v in acc.profiles.items() if v.n},
         revolutions_accel=np.asarray(acc.kept_rev) if acc.kept_rev else np.zeros((0, p.n_bins)), params=p,
         truth_impacts=truth_impacts, transients=transients, warnings=speed_notes["warnings"],
+        kind=session_kind({"simulated": getattr(reader, "simulated", False),
+                           "transport_urls": getattr(reader, "transport_urls", [])}),
     )
 
 
@@ -131,31 +133,3 @@ def _with_baseline(p: PipelineParams, model_conditions: dict, pulses: np.ndarray
     if p.impacts.ideal_peak_m_s2 is None:
         p = replace(p, impacts=replace(p.impacts, ideal_peak_m_s2=ideal[2]))
     return p, IdealBaseline(ideal[1], pulses)
-
-
-# ----------------------------------------------------------------------------------------------- figures
-def plot_impacts(path_or_reader, summary: SessionAnalysis, path: str | Path, *, max_revolutions: int = 3):
-    """Acceleration of the first few complete revolutions with the detected impacts and predicted angles."""
-    from labrig.analysis.plots import plot_acceleration
-
-    reader, owned = _open(path_or_reader)
-    try:
-        fs = summary.fs
-        pulses = clean_index_pulses(reader.events("crank_index"))[0]
-        start = int(pulses[0]) if pulses.size else 0
-        stop = int(pulses[min(max_revolutions, pulses.size - 1)]) if pulses.size > 1 else min(reader.n_samples, 4096)
-        stop = max(stop, start + 16)
-        a = reader.read("accel", start, stop)["accel"]
-        crank = crank_angle(a.size, pulses, fs=fs, sample_offset=start, clean=False)
-        sel = (summary.impacts.sample >= start) & (summary.impacts.sample < start + a.size)
-        c = summary.conditions
-        title = (f"{Path(summary.path).name}: {c.get('speed_rpm')} rpm, {c.get('clearance_mm')} mm, {c.get('coupler')} — "
-                 f"{summary.impact_summary.get('impacts_per_revolution', float('nan')):.2f} impacts/rev")
-        plot_acceleration(a, fs=fs, sample_offset=start, impacts=summary.impacts.take(sel), crank=crank,
-                          predicted_angles_deg=summary.predictions.get("impact_rule_deg") or None, path=path,
-                          title=title)
-        return Path(path)
-    finally:
-        if owned:
-            reader.close()
-

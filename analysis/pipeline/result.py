@@ -8,7 +8,9 @@ import numpy as np
 import pandas as pd
 
 from labrig._json import to_jsonable
+from labrig.analysis.impact_counts import impact_counts
 from labrig.analysis.pipeline.params import PipelineParams
+from labrig.analysis.session_meta import SHORT_KIND_LABELS
 from labrig.analysis.signals.impacts import ImpactTable
 
 
@@ -39,6 +41,8 @@ class SessionAnalysis:
     transients: ImpactTable | None = None
     #: what the analysis had to assume or found inconsistent (one line each; the CLI prints them)
     warnings: list[str] = field(default_factory=list)
+    #: "recorded", "simulated" (a simulated recording) or "model" (labrig model simulate): analysis.session_meta
+    kind: str = "recorded"
 
     @property
     def duration_s(self) -> float:
@@ -66,6 +70,7 @@ class SessionAnalysis:
             "path": self.path,
             "conditions": self.conditions,
             "simulated": self.simulated,
+            "kind": self.kind,
             "n_samples": self.n_samples,
             "duration_s": self.duration_s,
             "sample_period_s": self.sample_period_s,
@@ -100,15 +105,14 @@ class SessionAnalysis:
         c = {k: ("unknown" if v is None else v) for k, v in self.conditions.items()}
         s = self.impact_summary
         lines = [f"conditions {c.get('speed_rpm')} rpm, clearance {c.get('clearance_mm')} mm, coupler {c.get('coupler')}"
-                 f"{' (simulated)' if self.simulated else ''}; {self.duration_s:.2f} s, "
+                 f"{SHORT_KIND_LABELS[self.kind]}; {self.duration_s:.2f} s, "
                  f"{self.crank.get('n_revolutions', 0)} revolutions at {self.crank.get('mean_speed_rpm', float('nan')):.1f} rpm"]
         q = self.quality
         lines.append(f"data quality: {q['n_gaps']} gap(s) ({q['gap_samples']} samples), index pulses missed "
                      f"{len(self.crank.get('missed_pulses', []))} / doubled {len(self.crank.get('spurious_pulses', []))}, "
                      "saturation " + ", ".join(f"{k} {v:.2%}" for k, v in q["saturation_fraction"].items()))
-        ipr = s.get("impacts_per_revolution", float("nan"))
         peak = s.get("peak_m_s2", {})
-        lines.append(f"impacts: {s.get('n_impacts', 0)} ({ipr:.2f} per revolution), peak |a| median "
+        lines.append(f"impacts: {impact_counts(self).describe()}, peak |a| median "
                      f"{peak.get('median', float('nan')):.0f} / max {peak.get('max', float('nan')):.0f} m/s²")
         if self.score is not None:
             lines.append(f"score against truth: precision {self.score['precision']:.3f}, recall {self.score['recall']:.3f} "
