@@ -395,6 +395,27 @@ def demo(
     run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo)
 
 
+@app.command()
+def reproduce(
+    output: Path = typer.Option(Path("labrig-reproduce"), "--output", help="Folder of the report, sessions and run cache."),
+    quick: bool = typer.Option(False, "--quick", help="The documented subset (steel-5mm and steel-1.5mm, 0 and 1 mm, 1 s)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite a report already in the folder (cached runs are reused)."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Processes (default: all local cores)."),
+    update_docs: Optional[Path] = typer.Option(None, "--update-docs", help="Also write the table into this file's generated block (docs/model.md)."),
+) -> None:
+    """The thesis' campaign, simulated, recorded, analysed and held against every number of its text."""
+    from labrig import log
+    from labrig.reproduce import reproduce as run
+    from labrig.reproduce_report import markdown_table, update_docs as write_docs
+
+    rep = run(output, quick=quick, force=force, workers=workers, progress=log.verbosity >= 0)
+    s = rep.summary()
+    typer.echo(f"{len(rep.points)} thesis numbers: model {s['model']['within']} within ±30 %, sessions "
+               f"{s['session']['within']} ({rep.computed} runs computed, {rep.cached} cached); report {rep.files['html']}")
+    if update_docs is not None:
+        write_docs(update_docs, markdown_table(rep.points))
+
+
 def main() -> None:
     """Console-script entry point.
 

@@ -34,7 +34,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -49,7 +49,7 @@ from .contact import ContactLaw, rig_contact_law
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
-from .mechanism import COUPLERS, Mechanism, default_mechanism, mirrored, rig_mechanism, with_follower_mass
+from .mechanism import COUPLERS, Mechanism, Spring, default_mechanism, mirrored, rig_mechanism, with_follower_mass
 
 DEFAULT_SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
@@ -150,13 +150,18 @@ def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleRe
     return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
 
 
-def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, **kw) -> CycleResponse:
+def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, spring: Spring | None = None,
+                     **kw) -> CycleResponse:
     """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
-    gravity in the plane, crank direction, journal side, friction and restitution. Record it with
+    gravity in the plane, crank direction, journal side, friction and restitution; ``spring`` attached
+    between coupler and follower (default none). Record it with
     ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``."""
     r = IDENTIFIED_RIG
     law = rig_contact_law(friction=r["friction"], restitution=r["restitution"])
-    return steady_state_cycle(speed_rpm, clearance_mm, coupler, rig_mechanism(coupler, identified=True), law=law,
+    mech = rig_mechanism(coupler, identified=True)
+    if spring is not None:
+        mech = replace(mech, spring=spring)
+    return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, law=law,
                               direction=r["direction"], journal_on=r["journal_on"], accel_mass_kg=r["accel_mass_kg"],
                               **kw)
 
