@@ -24,6 +24,7 @@ import functools
 import hashlib
 import json
 import math
+import multiprocessing
 import os
 import warnings
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -309,6 +310,7 @@ class Reproduction:
     code_version: str
     computed: int = 0
     cached: int = 0
+    tolerance: float = TOLERANCE
     files: dict[str, Path] = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -469,7 +471,9 @@ def reproduce(output_dir: str | Path = "labrig-reproduce", *, quick: bool = Fals
 
     try:
         if n_workers > 1 and len(todo) > 1:
-            with ProcessPoolExecutor(max_workers=min(n_workers, len(todo) + 1)) as pool:
+            # spawned workers: nothing of this process (the progress bar's thread, numba's state) is forked
+            with ProcessPoolExecutor(max_workers=min(n_workers, len(todo) + 1),
+                                     mp_context=multiprocessing.get_context("spawn")) as pool:
                 futs = {pool.submit(run_condition, conds[i], duration, sessions): i for i in todo}
                 spring_fut = pool.submit(spring_remedy, speeds) if spring is None else None
                 for f in as_completed(futs):

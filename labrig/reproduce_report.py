@@ -12,7 +12,7 @@ import html
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
@@ -20,8 +20,8 @@ from matplotlib.ticker import NullFormatter
 
 from labrig._json import to_jsonable
 
-if TYPE_CHECKING:  # pragma: no cover
-    from labrig.reproduce import Reproduction
+#: a labrig.reproduce.Reproduction (this module sits below it: it only writes what it is given)
+Reproduction = Any
 
 REPORT_FILES = ("report.html", "report.json", "thesis_points.csv", "model-vs-thesis.md", "ratios.png",
                 "ma_rule.png", "spring.png")
@@ -184,10 +184,8 @@ def _list(v) -> str:
     return ", ".join(f"{x:.0f}" for x in v) if v else "none"
 
 
-def write_html(rep: "Reproduction", figures: dict[str, Path], path: Path) -> Path:
+def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
     """The self-contained HTML page of the report."""
-    from labrig.reproduce import TOLERANCE
-
     s = rep.summary()
     pts = pd.DataFrame(rep.points)
     cols = ["quantity", "coupler", "clearance_mm", "speed_rpm", "thesis", "bound", "model", "model_ratio",
@@ -209,8 +207,8 @@ def write_html(rep: "Reproduction", figures: dict[str, Path], path: Path) -> Pat
         f"sessions recorded from the simulated rig (<code>sim://</code>, rate=max) and analysed like recordings; "
         f"model: the identified rig (docs/model.md §D9) computed directly. labrig {html.escape(rep.code_version)}; "
         f"{rep.computed} run(s) computed, {rep.cached} from the cache.</p>",
-        f"<p>Verdict: within ±{TOLERANCE:.0%} of the thesis' number (a lower bound of the thesis passes from "
-        f"{1 - TOLERANCE:.1f}×). Model: {s['model']['within']} within, {s['model']['outside']} outside; "
+        f"<p>Verdict: within ±{rep.tolerance:.0%} of the thesis' number (a lower bound of the thesis passes from "
+        f"{1 - rep.tolerance:.1f}×). Model: {s['model']['within']} within, {s['model']['outside']} outside; "
         f"sessions: {s['session']['within']} within, {s['session']['outside']} outside, "
         f"{s['session']['not reached']} not reached.</p>",
         "<h2>Every number of the thesis' text</h2>", _table(pts[cols], verdict_cls), _img(figures["ratios"]),
@@ -239,7 +237,7 @@ def write_html(rep: "Reproduction", figures: dict[str, Path], path: Path) -> Pat
     return path
 
 
-def write_reproduction(rep: "Reproduction") -> dict[str, Path]:
+def write_reproduction(rep: Reproduction) -> dict[str, Path]:
     """Write every file of the report into ``rep.output_dir``; returns {label: path}."""
     out = rep.output_dir
     files = {"ratios": plot_ratios(rep.points, out / "ratios.png"),
