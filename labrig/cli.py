@@ -406,8 +406,10 @@ def reproduce(
     """The thesis' campaign, simulated, recorded, analysed and held against every number of its text."""
     from labrig import log
     from labrig.reproduce import reproduce as run
-    from labrig.reproduce_report import markdown_table, update_docs as write_docs
+    from labrig.reproduce_report import check_docs, markdown_table, update_docs as write_docs
 
+    if update_docs is not None:
+        check_docs(update_docs)  # before any work
     rep = run(output, quick=quick, force=force, workers=workers, progress=log.verbosity >= 0)
     s = rep.summary()
     typer.echo(f"{len(rep.points)} thesis numbers: model {s['model']['within']} within ±30 %, sessions "

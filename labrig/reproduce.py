@@ -351,7 +351,8 @@ def thesis_points(runs: Sequence[dict]) -> list[dict]:
                        "(drivers/simulator.py; the model column is the identified rig)")
         row["why"] = "; ".join(why)
         rows.append(row)
-    return rows
+    order = {c: i for i, c in enumerate(COUPLER_NAMES)}
+    return sorted(rows, key=lambda r: (r["quantity"] != "accel", order[r["coupler"]], r["clearance_mm"], r["speed_rpm"]))
 
 
 def _circ(a: float, b: float) -> float:
@@ -401,6 +402,10 @@ def check_output_dir(output_dir: str | Path, force: bool = False) -> Path:
 def _progress_bar(total: int, enabled: bool):
     """A rich progress bar on stderr (a do-nothing one when disabled)."""
     if not enabled:
+        return None
+    try:  # rich comes with typer
+        from rich.console import Console
+    except ImportError:  # pragma: no cover
         return None
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

@@ -48,15 +48,25 @@ def markdown_table(points: Sequence[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def update_docs(path: str | Path, table_md: str) -> bool:
-    """Replace the generated block of ``path`` (between :data:`DOCS_BEGIN` and :data:`DOCS_END`) by
-    ``table_md``; returns whether the file changed. UsageError if the markers are missing."""
+def check_docs(path: str | Path) -> str:
+    """The text of ``path``, which must hold the generated block's two markers (UsageError, exit 2, if not)."""
     from labrig.errors import UsageError
 
     p = Path(path)
-    text = p.read_text(encoding="utf-8")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise UsageError(f"--update-docs {p}: cannot read it ({exc.strerror}); give the markdown file to update") from None
     if DOCS_BEGIN not in text or DOCS_END not in text:
-        raise UsageError(f"{p} has no generated block ({DOCS_BEGIN} ... {DOCS_END}); add the two markers first")
+        raise UsageError(f"--update-docs {p} has no generated block ({DOCS_BEGIN} ... {DOCS_END}); add the markers")
+    return text
+
+
+def update_docs(path: str | Path, table_md: str) -> bool:
+    """Replace the generated block of ``path`` (between :data:`DOCS_BEGIN` and :data:`DOCS_END`) by
+    ``table_md``; returns whether the file changed. UsageError if the markers are missing."""
+    p = Path(path)
+    text = check_docs(p)
     head, rest = text.split(DOCS_BEGIN, 1)
     _, tail = rest.split(DOCS_END, 1)
     new = f"{head}{DOCS_BEGIN}\n{table_md}{DOCS_END}{tail}"
@@ -67,7 +77,7 @@ def update_docs(path: str | Path, table_md: str) -> bool:
 
 def docs_block(path: str | Path) -> str:
     """The generated block of ``path`` as it stands (what :func:`update_docs` would replace)."""
-    text = Path(path).read_text(encoding="utf-8")
+    text = check_docs(path)
     return text.split(DOCS_BEGIN, 1)[1].split(DOCS_END, 1)[0].lstrip("\n")
 
 
@@ -256,5 +266,5 @@ def write_reproduction(rep: Reproduction) -> dict[str, Path]:
     return files
 
 
-__all__ = ["write_reproduction", "markdown_table", "update_docs", "docs_block", "plot_ratios", "plot_ma_rule",
+__all__ = ["write_reproduction", "markdown_table", "update_docs", "check_docs", "docs_block", "plot_ratios", "plot_ma_rule",
            "plot_spring", "REPORT_FILES", "DOCS_BEGIN", "DOCS_END"]
