@@ -204,10 +204,21 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
     from labrig.acquisition import acquire
     from labrig.analysis.pipeline import analyse_session
 
+    from labrig.errors import DeviceError
+
+    model = model_values(c)  # first: builds (compiles, on a cold cache) the contact model the device also runs
     path = Path(session_dir) / f"{session_name(c)}.h5"
-    for stale in (path, Path(f"{path}.journal"), Path(f"{path}.lock")):
-        stale.unlink(missing_ok=True)
-    acquire(sim_url(c, seed), duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
+    for attempt in (1, 2):
+        for stale in (path, Path(f"{path}.journal"), Path(f"{path}.lock")):
+            stale.unlink(missing_ok=True)
+        try:
+            acquire(sim_url(c, seed), duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
+            break
+        except DeviceError:
+            # with a cold numba cache the device's first frames compile its kernels before its reply to
+            # 'start' goes out (> the driver's 2 s reply timeout at rate=max); compiled now, once more
+            if attempt == 2:
+                raise
     a = analyse_session(path)
     s, st, tq = a.impact_summary, a.strain, a.torque
     tens = st.get("peak_tension_microstrain", math.nan) if st.get("source") else math.nan
@@ -224,7 +235,7 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
                "recall": a.score["recall"] if a.score else math.nan}
     return to_jsonable({"conditions": {"speed_rpm": c.speed_rpm, "clearance_mm": c.clearance_mm, "coupler": c.coupler},
                         "duration_s": duration_s, "seed": seed, "path": str(path), "session": session,
-                        "model": model_values(c)})
+                        "model": model})
 
 
 def spring_remedy(speeds: Iterable[float] = NOMINAL_SPEEDS_RPM, clearance_mm: float = 1.0) -> list[dict]:
