@@ -202,6 +202,9 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
             "model_verdict", "session", "session_ratio", "session_verdict", "where", "why"]
     verdict_cls = {"within": "ok", "outside": "bad", "not reached": "na"}
     ma = pd.DataFrame([{"coupler": r["coupler"], "clearance_mm": r["clearance_mm"], "speed_rpm": r["speed_rpm"],
+                        "M_A sign changes / rev": len(r["ma_sign_changes_deg"]),
+                        "model impacts / rev": len(r["model_impacts_deg"]),
+                        "detected clusters / rev": len(r["detected_clusters_deg"]),
                         "M_A sign changes (deg)": _list(r["ma_sign_changes_deg"]),
                         "model impacts (deg)": _list(r["model_impacts_deg"]),
                         "detected clusters (deg)": _list(r["detected_clusters_deg"]),
@@ -240,7 +243,7 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
     ]
     style = ("body{font-family:sans-serif;max-width:1300px;margin:auto;padding:0 1em}table{border-collapse:collapse;"
              "margin:0.5em 0}th,td{border:1px solid #ccc;padding:2px 6px;text-align:left;font-size:small}"
-             "td.ok{background:#dfd}td.bad{background:#fdd}td.na{background:#eee}img{max-width:100%}")
+             "td{max-width:22em}td.ok{background:#dfd}td.bad{background:#fdd}td.na{background:#eee}img{max-width:100%}")
     doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>labrig reproduce</title><style>{style}</style>"
            f"</head><body>{''.join(body)}</body></html>")
     path.write_text(doc, encoding="utf-8")
