@@ -167,3 +167,20 @@ def test_quick_run_in_two_minutes_and_docs_table_is_generated(tmp_path):
     assert res.returncode == 0, res.stderr
     assert elapsed < 120.0
     assert (tmp_path / "q" / "model-vs-thesis.md").read_text() == docs_block(ROOT / "docs" / "model.md")
+
+
+def test_campaign_sample_data_is_a_subset_of_reproduce_sessions():
+    from labrig.acquisition import samples_of_duration
+    from labrig.reproduce import FULL_CONDITIONS, FULL_DURATION_S, session_name
+    from labrig.session import open_session
+
+    files = sorted((ROOT / "sample_data" / "campaign").glob("*.h5"))
+    assert len(files) == 17 and sum(f.stat().st_size for f in files) <= 20 * 2**20
+    names = {session_name(c): c for c in FULL_CONDITIONS}
+    for f in files:
+        c = names[f.stem]                       # named as labrig reproduce names its sessions
+        with open_session(f) as s:
+            assert s.status == "complete" and s.truth is not None and s.n_samples == samples_of_duration(FULL_DURATION_S)
+            assert {k: s.conditions[k] for k in ("speed_rpm", "clearance_mm", "coupler")} == \
+                {"speed_rpm": c.speed_rpm, "clearance_mm": c.clearance_mm, "coupler": c.coupler}
+    assert {names[f.stem].coupler for f in files} == {c.coupler for c in FULL_CONDITIONS}
