@@ -37,7 +37,7 @@ import numpy as np
 from labrig import __version__
 from labrig._json import to_jsonable
 from labrig.errors import UsageError
-from labrig.rig import CLEARANCES_MM, COUPLER_NAMES, IDENTIFIED_RIG, NOMINAL_SPEEDS_RPM, Conditions
+from labrig.rig import CLEARANCES_MM, COUPLER_NAMES, IDENTIFIED_RIG, NOMINAL_SPEEDS_RPM, Conditions, check_number
 
 #: the tolerance of a verdict: a value within ±30 % of the thesis' (issue 12)
 TOLERANCE = 0.30
@@ -358,8 +358,8 @@ def thesis_points(runs: Sequence[dict]) -> list[dict]:
         if row["session_verdict"] == "not reached":
             why.append("session: the analysis found no value (no such channel or no complete revolution)")
         elif row["session_verdict"] != "within" and row["model_verdict"] == "within":
-            why.append("session: the simulated devices do not run the identified rig here "
-                       "(drivers/simulator.py; the model column is the identified rig)")
+            why.append("session: the simulated devices' signal differs from the identified rig's here (their "
+                       "model in drivers/simulator.py, noise, or the analysis; see the runs table)")
         row["why"] = "; ".join(why)
         rows.append(row)
     order = {c: i for i, c in enumerate(COUPLER_NAMES)}
@@ -393,20 +393,15 @@ def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
 def check_output_dir(output_dir: str | Path, force: bool = False) -> Path:
     """``output_dir`` may take a report: a folder (made if missing) in a writable place; a report already in it
     is refused without ``force``. UsageError (exit 2, one line) before any work."""
+    from labrig.cli_options import new_output
     from labrig.reproduce_report import REPORT_FILES
 
     d = Path(output_dir)
     if d.exists() and not d.is_dir():
         raise UsageError(f"--output {d} is a file; give a folder for the report")
-    parent = d
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise UsageError(f"--output {d}: {parent} is a file, not a folder; choose another place")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise UsageError(f"--output {d}: cannot write in {parent} (read-only or no permission); choose another place")
     if not force and d.is_dir() and any((d / f).exists() for f in REPORT_FILES):
         raise UsageError(f"--output {d} already holds a report; choose a new folder or pass --force to overwrite it")
+    new_output(d / REPORT_FILES[0], force=force, option="--output")  # a file under it, a read-only place
     return d
 
 
@@ -453,6 +448,8 @@ def reproduce(output_dir: str | Path = "labrig-reproduce", *, quick: bool = Fals
     """
     from labrig.reproduce_report import write_reproduction
 
+    n_workers = int(check_number(workers, "--workers", 1, 1024, integer=True) if workers is not None
+                    else os.cpu_count() or 1)
     out = check_output_dir(output_dir, force)
     conds = list(conditions if conditions is not None else (QUICK_CONDITIONS if quick else FULL_CONDITIONS))
     if not conds:
@@ -474,7 +471,6 @@ def reproduce(output_dir: str | Path = "labrig-reproduce", *, quick: bool = Fals
     spring_key = cache_key("spring", speeds)
     spring = cache.get(spring_key)
     spring_new = spring is None
-    n_workers = max(1, int(workers or os.cpu_count() or 1))
     bar = _progress_bar(len(todo) + (spring is None), progress)
 
     def done(i: int, value: dict) -> None:

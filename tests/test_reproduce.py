@@ -146,6 +146,14 @@ def test_bad_output_is_one_line_and_exit_2(tmp_path, kind):
     assert f.read_text() == "x"
 
 
+def test_bad_workers_is_refused_before_any_work(tmp_path):
+    from labrig.cli import app
+
+    res = CliRunner().invoke(app, ["reproduce", "--quick", "--workers", "0", "--output", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "--workers" in res.output, res.output
+    assert not (tmp_path / "r").exists()
+
+
 def test_quick_set_is_the_documented_subset():
     from labrig.reproduce import QUICK_CONDITIONS, THESIS_FIGURES
 

@@ -150,7 +150,7 @@ def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleRe
     return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
 
 
-def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, spring: Spring | None = None,
+def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, *, spring: Spring | None = None,
                      **kw) -> CycleResponse:
     """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
     gravity in the plane, crank direction, journal side, friction and restitution; ``spring`` attached
