@@ -57,11 +57,18 @@ QUICK_CONDITIONS: tuple[Conditions, ...] = tuple(
 
 
 # ----------------------------------------------------------------------------- the thesis' numbers
+#: the quantities of the thesis' numbers: unit, and the key of the value in a run's model / session dict
+UNITS = {"accel": "m/s²", "strain": "µε", "contact_force_x": "N", "contact_force_y": "N"}
+VALUE_KEYS = {"accel": "peak_accel_m_s2", "strain": "peak_strain_microstrain",
+              "contact_force_x": "peak_contact_force_x_N", "contact_force_y": "peak_contact_force_y_N"}
+
+
 @dataclass(frozen=True)
 class ThesisPoint:
     """One number the thesis gives in its text.
 
-    quantity : ``"accel"`` (peak follower acceleration, m/s²) or ``"strain"`` (peak mid-span strain, µε);
+    quantity : ``"accel"`` (peak follower acceleration, m/s²), ``"strain"`` (peak mid-span strain, µε) or
+    ``"contact_force_x"`` / ``"contact_force_y"`` (peak contact force at B, ground frame, N);
     bound : ``"approx"`` (the value, ±30 % passes) or ``"at_least"`` (the thesis gives a lower bound: passes
     from 0.7 x the value up); where : section and figure.
     """
@@ -80,7 +87,7 @@ class ThesisPoint:
 
     @property
     def unit(self) -> str:
-        return "m/s²" if self.quantity == "accel" else "µε"
+        return UNITS[self.quantity]
 
 
 def _thesis_figures() -> tuple[ThesisPoint, ...]:
@@ -93,6 +100,8 @@ def _thesis_figures() -> tuple[ThesisPoint, ...]:
         ThesisPoint("accel", "steel-1.5mm", 0.0, s1, 100.0, "§5.1.5 Fig. 57 ('100 m/s² for the joint with no clearance')"),
         ThesisPoint("strain", "aluminium-3mm", 0.0, s3, 400.0, "§4.1.1 Fig. 31 ('slightly higher than 400')"),
         ThesisPoint("strain", "steel-2mm", 0.0, s3, 1000.0, "§4.1.1 Fig. 32 ('reached 1000 µε')"),
+        ThesisPoint("contact_force_x", "steel-5mm", 1.0, s3, 250.0, "§5.3.3 Fig. 70 (ADAMS, ground frame x)"),
+        ThesisPoint("contact_force_y", "steel-5mm", 1.0, s3, 400.0, "§5.3.3 Fig. 70 (ADAMS, ground frame y)"),
     ]
     return tuple(pts)
 
@@ -100,6 +109,9 @@ def _thesis_figures() -> tuple[ThesisPoint, ...]:
 #: every number of the thesis' text that a session of the campaign can be held against
 THESIS_FIGURES: tuple[ThesisPoint, ...] = _thesis_figures()
 
+_FORCE_MISS = ("the thesis' force is ADAMS' (a simulation whose contact stiffness and damping it does not give), "
+               "not a measurement; the model's contact law was identified on the recorded accelerations, not on "
+               "forces, and the recorded peak measures the impulse, not the force (docs/model.md §7.1)")
 #: why a point the model misses is missed (docs/model.md §D9), by (quantity, coupler)
 KNOWN_MISSES: dict[tuple[str, str], str] = {
     ("strain", "aluminium-4mm"): "strain depends on no contact parameter; a gauge off mid-span or a bridge gain "
@@ -109,6 +121,8 @@ KNOWN_MISSES: dict[tuple[str, str], str] = {
     ("strain", "steel-2mm"): "the thin steel bars stay below the measured strain: the impacts put the coupler in "
                              "tension, not buckling (§D9)",
     ("strain", "aluminium-3mm"): "strain depends on no contact parameter (§D9)",
+    ("contact_force_x", "steel-5mm"): _FORCE_MISS,
+    ("contact_force_y", "steel-5mm"): _FORCE_MISS,
 }
 
 
@@ -180,6 +194,8 @@ def model_values(c: Conditions, spring=None) -> dict:
     return {"peak_accel_m_s2": float(np.abs(rec).max()),
             "peak_strain_microstrain": float(np.abs(strain).max()) if np.any(strain) else float("nan"),
             "peak_torque_Nm": float(np.abs(cyc.input_torque_Nm).max()),
+            "peak_contact_force_x_N": float(np.abs(cyc.contact_force_N[:, 0]).max()),
+            "peak_contact_force_y_N": float(np.abs(cyc.contact_force_N[:, 1]).max()),
             "impact_angles_deg": sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, 2 * math.pi))),
             "impacts_per_revolution": int(cyc.impact_angles_rad.size),
             "ma_sign_changes_deg": ma_sign_changes_deg(c.coupler, c.speed_rpm, spring)}
@@ -337,7 +353,6 @@ def thesis_points(runs: Sequence[dict]) -> list[dict]:
     """Every :data:`THESIS_FIGURES` point whose condition is among ``runs``: thesis, model and session values,
     their ratios to the thesis, verdicts, and why a point is missed or not reached."""
     by = {(r["conditions"]["coupler"], r["conditions"]["clearance_mm"], r["conditions"]["speed_rpm"]): r for r in runs}
-    key = {"accel": "peak_accel_m_s2", "strain": "peak_strain_microstrain"}
     rows = []
     for p in THESIS_FIGURES:
         r = by.get((p.coupler, p.clearance_mm, p.speed_rpm))
@@ -346,7 +361,7 @@ def thesis_points(runs: Sequence[dict]) -> list[dict]:
         row = {"quantity": p.quantity, "unit": p.unit, "coupler": p.coupler, "clearance_mm": p.clearance_mm,
                "speed_rpm": p.speed_rpm, "thesis": p.value, "bound": p.bound, "where": p.where}
         for who in ("model", "session"):
-            v = r[who].get(key[p.quantity])
+            v = r[who].get(VALUE_KEYS[p.quantity])
             v = math.nan if v is None else float(v)
             row[who] = v
             row[f"{who}_ratio"] = v / p.value if math.isfinite(v) else math.nan
@@ -356,14 +371,18 @@ def thesis_points(runs: Sequence[dict]) -> list[dict]:
             why.append("model: " + KNOWN_MISSES.get((p.quantity, p.coupler), "outside with the identified rig "
                                                                                "(docs/model.md §D9)"))
         if row["session_verdict"] == "not reached":
-            why.append("session: the analysis found no value (no such channel or no complete revolution)")
+            why.append("session: a recording has no force channel (the thesis' number is ADAMS', a simulation)"
+                       if p.quantity.startswith("contact_force") else
+                       "session: the analysis found no value (no such channel or no complete revolution)")
         elif row["session_verdict"] != "within" and row["model_verdict"] == "within":
             why.append("session: the simulated devices' signal differs from the identified rig's here (their "
                        "model in drivers/simulator.py, noise, or the analysis; see the runs table)")
         row["why"] = "; ".join(why)
         rows.append(row)
     order = {c: i for i, c in enumerate(COUPLER_NAMES)}
-    return sorted(rows, key=lambda r: (r["quantity"] != "accel", order[r["coupler"]], r["clearance_mm"], r["speed_rpm"]))
+    kinds = list(UNITS)
+    return sorted(rows, key=lambda r: (kinds.index(r["quantity"]), order[r["coupler"]], r["clearance_mm"],
+                                       r["speed_rpm"]))
 
 
 def _circ(a: float, b: float) -> float:
