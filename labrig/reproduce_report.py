@@ -105,7 +105,7 @@ def plot_ratios(points: Sequence[dict], path: Path) -> Path:
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("value / thesis")
     ax.grid(True, axis="x", alpha=0.3)
-    ax.legend(fontsize="small", loc="lower right")
+    fig.legend(fontsize="small", loc="outside lower center", ncol=3)
     ax.set_title("Every number of the thesis' text: model and analysed session against it", fontsize="medium")
     save_figure(fig, path)
     return path
@@ -133,7 +133,7 @@ def plot_ma_rule(rows: Sequence[dict], path: Path) -> Path:
     ax.set_xticks(range(0, 361, 45))
     ax.set_xlabel("crank angle (deg)")
     ax.grid(True, axis="x", alpha=0.3)
-    ax.legend(fontsize="x-small", loc="upper left", bbox_to_anchor=(0.0, -0.12), ncol=3)
+    fig.legend(fontsize="small", loc="outside lower center", ncol=3)
     ax.set_title("The M_A sign rule against the impacts", fontsize="medium")
     save_figure(fig, path)
     return path
@@ -228,7 +228,8 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
         "<h2>The M_A sign rule against the detected impact angles</h2>",
         "<p>Thesis (§3.4, Fig. 9): M_A changes sign twice per revolution, which means two impacts per revolution. "
         "The sign changes are the identified rig's (ideal joints, constant speed); the session's clusters come from "
-        "<code>analysis/signals/impact_clusters.py</code>.</p>",
+        "<code>analysis/signals/impact_clusters.py</code>. The identified rig turns clockwise (§D9): its crank "
+        "angle decreases with time, so its impacts follow a sign change at a smaller angle.</p>",
         _table(ma) if len(ma) else "<p>no condition with clearance in this run</p>", _img(figures["ma_rule"]),
         "<h2>The spring remedy</h2>",
         "<p>Thesis (§3.6, Figs 16–21): with the optimum spring (b3 = 0.362 m, b4 = 0.031 m, k = 279 N/m, "
