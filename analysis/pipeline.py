@@ -184,12 +184,9 @@ def _rails(spec) -> tuple[float, float] | None:
 
 
 def _bridge_from_calibration(cal: dict) -> BridgeConfig:
-    keys = ("bridge", "excitation_V", "gain", "gauge_factor", "gauge_resistance_ohm", "lead_resistance_ohm",
-            "poisson_ratio")
-    kw = {k: cal[k] for k in keys if k in cal}
     try:
-        return BridgeConfig(**kw)
-    except (TypeError, UsageError) as exc:
+        return BridgeConfig.from_calibration(cal)
+    except UsageError as exc:
         raise AnalysisError(f"strain_bridge calibration cannot be used ({exc}); recalibrate the channel") from exc
 
 

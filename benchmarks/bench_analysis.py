@@ -190,7 +190,7 @@ def minimal_pipeline(path: Path, chunk_samples: int, highpass_hz: float = 600.0)
     n_peaks = 0
     with h5py.File(path, "r") as f:
         ds = f["channels/accel"]
-        scale, offset = float(ds.attrs["scale"]), float(ds.attrs["offset"])
+        scale, offset = float(ds.attrs["scale_factor"]), float(ds.attrs["add_offset"])  # CF names (format 2)
         for lo in range(0, ds.shape[0], chunk_samples):
             a = ds[lo:lo + chunk_samples].astype(np.float64) * scale + offset
             hp = signal.sosfiltfilt(sos, a)

@@ -349,19 +349,64 @@ def model_simulate(
 
 @app.command()
 def export(file: Path = typer.Argument(..., help="Session file."),
-           csv: Path = typer.Option(..., "--csv", help="CSV file to write (physical units, units in the header)."),
+           csv: Optional[Path] = typer.Option(None, "--csv", help="CSV (or .tsv) file to write (physical units, units in the header)."),
+           mat: Optional[Path] = typer.Option(None, "--mat", help="MATLAB .mat file to write (scipy.io.savemat, format 5)."),
+           parquet: Optional[Path] = typer.Option(None, "--parquet", help="Parquet file to write (needs pyarrow: the 'parquet' extra)."),
            channel: Optional[List[str]] = typer.Option(None, "--channel", help="Only these channels (repeatable)."),
            force: bool = force_option()) -> None:
-    """Export a session to CSV in physical units, one column per channel."""
-    from labrig.export import export_csv
+    """Export a session in physical units (t_s, one column per channel, strain in microstrain)."""
+    from labrig.export import export_csv, export_mat, export_parquet
     from labrig.session import recording_warning
 
-    new_output(csv, force=force, option="--csv")
+    targets = [(t, opt, fn) for t, opt, fn in ((csv, "--csv", export_csv), (mat, "--mat", export_mat),
+                                               (parquet, "--parquet", export_parquet)) if t]
+    if not targets:
+        raise UsageError("give a target: --csv OUT.csv, --mat OUT.mat or --parquet OUT.parquet")
+    for target, opt, _ in targets:
+        new_output(target, force=force, option=opt)
     warning = recording_warning(file)
     if warning:
         typer.echo(f"warning: {warning}", err=True)
-    rows = export_csv(file, csv, channels=channel)
-    typer.echo(f"{csv}: {rows} rows")
+    for target, _, fn in targets:
+        rows = fn(file, target, channels=channel, force=force)
+        typer.echo(f"{target}: {rows} rows")
+
+
+@app.command("import")
+def import_(file: Path = typer.Argument(..., help="CSV/TSV, TDMS, MATLAB .mat or WAV file."),
+            map_: Optional[List[str]] = typer.Option(None, "--map", help="CHANNEL=COLUMN[:UNIT[*FACTOR][+OFFSET]], repeatable: accel=CH1:g, tach=CH2:rpm, strain_bridge=3:mV, index=CH4 (crank index pulse), digital=COLUMN. Channels: accel, tach, current, strain_bridge, strain, digital, index."),
+            output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file to write [FILE with .h5]."),
+            rate: Optional[float] = typer.Option(None, "--rate", help="Sample rate, Hz (instead of the file's time column or rate)."),
+            time: Optional[str] = typer.Option(None, "--time", help="The time column / variable (s, or the unit in its header)."),
+            speed: Optional[str] = speed_option(),
+            clearance: Optional[str] = clearance_option(),
+            coupler: Optional[str] = coupler_option(),
+            config: Optional[Path] = typer.Option(None, "--config", help="rig.toml: its [calibration.<channel>] tables (bridge constants) and [rig] conditions."),
+            fmt: Optional[str] = typer.Option(None, "--format", help="csv | tdms | mat | wav [from the suffix]."),
+            index_threshold: Optional[float] = typer.Option(None, "--index-threshold", help="Level of the index pulse above which it is high [half way]."),
+            operator: str = typer.Option("", "--operator", help="Who made the recording."),
+            notes: str = typer.Option("", "--notes", help="Free text stored with the session."),
+            force: bool = force_option(),
+            as_json: bool = typer.Option(False, "--json", help="Print the result as JSON.")) -> None:
+    """Import a recording (CSV/TSV, TDMS, MAT, WAV) into a session that every analysis command reads."""
+    from labrig.config import load_config
+    from labrig.importers import import_file, summary_line
+
+    # the conditions the config or the options state; the rest unknown (or what the file records)
+    cfg = load_config(config).with_conditions(where=CONDITION_FLAGS, speed_rpm=speed, clearance_mm=clearance,
+                                              coupler=coupler)
+    output = output or file.with_suffix(".h5")
+    if output.resolve() == file.resolve():
+        raise UsageError(f"--output {output} is the file to import; choose another session file name")
+    new_output(output, force=force, session=True)
+    summary = import_file(file, output, map_ or (), fmt=fmt, time_column=time, rate_hz=rate,
+                          conditions=cfg.recorded_conditions.as_dict(), calibration=cfg.calibration,
+                          operator=operator or cfg.operator, notes=notes or cfg.notes, force=force,
+                          index_threshold=index_threshold)
+    if as_json:
+        _echo_json(summary)
+    else:
+        typer.echo(summary_line(summary))
 
 
 def _mount_subapps() -> None:

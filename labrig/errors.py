@@ -48,6 +48,11 @@ class SessionFormatError(SessionError, UsageError):
     exit_code = 2
 
 
+class ImportFileError(UsageError):
+    """A file that ``labrig import`` cannot turn into a session (the message names the file, the row or
+    column, and what to do)."""
+
+
 class DiskFullError(SessionError):
     """The disk filled up while recording."""
 

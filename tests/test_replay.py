@@ -25,7 +25,7 @@ from labrig.replay import ReplayDaq, ReplaySource, parse_replay_url, replay_to, 
 from labrig.session import SessionWriter, open_session
 
 PY = sys.executable
-CHANNEL_ATTRS = ("units", "physical_name", "scale", "offset", "sensor", "calibration", "raw_dtype")
+CHANNEL_ATTRS = ("units", "physical_name", "scale_factor", "add_offset", "sensor", "calibration", "raw_dtype")
 
 
 @pytest.fixture(scope="module")

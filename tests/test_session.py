@@ -96,7 +96,8 @@ def test_dataframe_and_iter_chunks(tmp_path):
     write_session(path, n_blocks=10, block=1000)
     with open_session(path) as r:
         df = r.dataframe(start=10, stop=510)
-        assert list(df.columns) == ["t_s", "accel_m_s2", "crank_speed_rpm", "current_A", "strain_bridge_V", "digital"]
+        assert list(df.columns) == ["t_s", "accel_m_s2", "crank_speed_rpm", "current_A", "strain_bridge_V", "digital",
+                                    "strain_microstrain"]  # derived from the bridge (test_interchange.py)
         assert df.attrs["units"]["accel_m_s2"] == "m/s^2" and df.attrs["units"]["t_s"] == "s"
         assert len(df) == 500 and df.index[0] == 10
         np.testing.assert_allclose(df["t_s"].to_numpy(), np.arange(10, 510) * 0.000244)
@@ -231,7 +232,7 @@ def test_plain_h5py_and_pandas_read_without_labrig(tmp_path):
         with h5py.File({str(path)!r}, "r") as f:
             ds = f["channels/accel"]
             a = ds.attrs
-            df = pd.DataFrame({{a["physical_name"]: ds[:] * a["scale"] + a["offset"]}})
+            df = pd.DataFrame({{a["physical_name"]: ds[:] * a["scale_factor"] + a["add_offset"]}})  # CF (v2)
             df.insert(0, "t_s", df.index * f.attrs["sample_period_s"])
             print(json.dumps({{"n": len(df), "units": a["units"], "status": f.attrs["status"],
                                "first": float(df.iloc[1, 1]), "t1": float(df.iloc[1, 0])}}))

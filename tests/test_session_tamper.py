@@ -41,8 +41,30 @@ def _reevents(f: h5py.File, data: np.ndarray) -> None:
 
 
 def _shorten(f: h5py.File, names: list[str] | None, n: int) -> None:
-    for name in names or list(f["channels"]):
+    for name in names or json.loads(f["channels"].attrs["order"]):
         f["channels"][name].resize((n,))
+    if names is None:
+        f["channels/time"].resize((n,))
+
+
+def _v1_names(ds: h5py.Dataset) -> None:
+    """A version-1 channel (``scale``/``offset``) left in a version-2 file."""
+    ds.attrs["scale"], ds.attrs["offset"] = ds.attrs["scale_factor"], ds.attrs["add_offset"]
+    del ds.attrs["scale_factor"], ds.attrs["add_offset"]
+
+
+def _retime(f: h5py.File, values: np.ndarray, scale: bool = True) -> None:
+    """Replace /channels/time by ``values`` with the same attributes (a dimension scale again if ``scale``)."""
+    attrs = {k: v for k, v in f["channels/time"].attrs.items() if k not in ("CLASS", "NAME", "REFERENCE_LIST")}
+    for name in json.loads(f["channels"].attrs["order"]):
+        f["channels"][name].dims[0].detach_scale(f["channels/time"])
+    del f["channels/time"]
+    t = f["channels"].create_dataset("time", data=values)
+    t.attrs.update(attrs)
+    if scale:
+        t.make_scale("time")
+        for name in json.loads(f["channels"].attrs["order"]):
+            f["channels"][name].dims[0].attach_scale(t)
 
 
 TAMPERS = {
@@ -70,9 +92,25 @@ TAMPERS = {
                              "/events/crank_index is not in increasing order"),
     "events out of range": (lambda f: _reevents(f, np.append(f["events/crank_index"][()], 10**9)),
                             "/events/crank_index holds sample indices outside"),
-    "missing scale": (lambda f: f["channels/accel"].attrs.__delitem__("scale"), "has no attribute 'scale'"),
+    "missing scale_factor": (lambda f: f["channels/accel"].attrs.__delitem__("scale_factor"),
+                             "has no attribute 'scale_factor'"),
+    "version 1 names in a version 2 file": (lambda f: _v1_names(f["channels/current"]), "has no attribute 'scale_factor'"),
     "missing units": (lambda f: f["channels/tach"].attrs.__delitem__("units"), "has no attribute 'units'"),
-    "scale nan": (lambda f: f["channels/accel"].attrs.__setitem__("scale", np.nan), "'scale' must be a finite"),
+    "scale_factor nan": (lambda f: f["channels/accel"].attrs.__setitem__("scale_factor", np.nan),
+                         "'scale_factor' must be a finite"),
+    "add_offset text": (lambda f: f["channels/accel"].attrs.__setitem__("add_offset", "0"), "'add_offset' must be a finite"),
+    "no time scale": (lambda f: f["channels"].__delitem__("time"), "/channels/time is missing"),
+    "time not a dimension scale": (lambda f: _retime(f, f["channels/time"][()], scale=False), "is not a dimension scale"),
+    "time in float seconds": (lambda f: _retime(f, f["channels/time"][()] * 0.000244), "must be 1-D integer sample"),
+    "time scale_factor not the period": (lambda f: f["channels/time"].attrs.__setitem__("scale_factor", 0.001),
+                                         "'scale_factor' must be the sample period 0.000244 s"),
+    "time add_offset": (lambda f: f["channels/time"].attrs.__setitem__("add_offset", 5.0), "'add_offset' must be 0"),
+    "time units ms": (lambda f: f["channels/time"].attrs.__setitem__("units", "ms"), "'units' must be 's'"),
+    "time shorter than the channels": (lambda f: f["channels/time"].resize((100,)), "/channels/time holds 100 samples"),
+    "time ramp edited": (lambda f: f["channels/time"].__setitem__(-1, 7), "/channels/time must run from 0 to"),
+    "channel detached from time": (lambda f: f["channels/accel"].dims[0].detach_scale(f["channels/time"]),
+                                   "/channels/accel is not attached to the /channels/time dimension scale"),
+    "import not an object": (lambda f: f.attrs.__setitem__("import", "[1, 2]"), "'import' must be a JSON object"),
     "float channel": (lambda f: (f["channels"].__delitem__("digital"),
                                  f["channels"].create_dataset("digital", data=np.zeros(f.attrs["n_samples"]))),
                       "must hold integer raw counts"),
@@ -112,6 +150,31 @@ def test_every_command_refuses_a_tampered_session_in_one_line(tampered, command,
     assert len(err) == 1 and err[0].startswith("labrig: error:") and expected in err[0], err
     assert "Traceback" not in result.output and "internal error" not in result.output
     assert not (tmp_path / "out.csv").exists()
+
+
+#: Tampers of a version-1 file (sample_data/, written before format 2): its own attribute names are checked.
+V1_TAMPERS = {
+    "missing scale": (lambda f: f["channels/accel"].attrs.__delitem__("scale"), "has no attribute 'scale'"),
+    "scale nan": (lambda f: f["channels/accel"].attrs.__setitem__("scale", np.nan), "'scale' must be a finite"),
+    "offset text": (lambda f: f["channels/tach"].attrs.__setitem__("offset", "0"), "'offset' must be a finite"),
+}
+V1_SESSION = Path(__file__).resolve().parent.parent / "sample_data" / "sim_277rpm_1mm_steel-5mm.h5"
+
+
+@pytest.mark.parametrize("name", sorted(V1_TAMPERS))
+def test_a_tampered_version_1_session_is_refused_too(name, tmp_path):
+    edit, expected = V1_TAMPERS[name]
+    path = tmp_path / "v1.h5"
+    shutil.copy(V1_SESSION, path)
+    with open_session(path) as s:  # untouched, it opens: version 1 names, no time scale
+        assert s.format_version == 1 and s.channels["accel"].scale > 0 and "time" not in s.channels
+    with h5py.File(path, "r+") as f:
+        edit(f)
+    with pytest.raises(SessionFormatError) as ei:
+        open_session(path)
+    assert "\n" not in str(ei.value) and expected in str(ei.value), str(ei.value)
+    result = CliRunner().invoke(app, ["info", str(path)])
+    assert result.exit_code == 2 and expected in result.stderr and "Traceback" not in result.output
 
 
 def test_a_session_with_unknown_conditions_still_opens(recording, tmp_path):

@@ -73,6 +73,17 @@ class BridgeConfig:
         if self.lead_resistance_ohm < 0:
             raise UsageError("BridgeConfig.lead_resistance_ohm must be >= 0")
 
+    @classmethod
+    def from_calibration(cls, calibration: dict) -> "BridgeConfig":
+        """The bridge of a ``strain_bridge`` channel's recorded calibration (its bridge keys; others ignored,
+        missing ones take the defaults). Raises UsageError for values a bridge cannot have."""
+        keys = ("bridge", "excitation_V", "gain", "gauge_factor", "gauge_resistance_ohm", "lead_resistance_ohm",
+                "poisson_ratio")
+        try:
+            return cls(**{k: calibration[k] for k in keys if k in calibration})
+        except TypeError as exc:
+            raise UsageError(f"bad bridge constants: {exc}") from None
+
     @property
     def lead_factor(self) -> float:
         """Lead-wire desensitisation correction (1 + R_L / R_G) (1 for full bridges)."""

@@ -22,8 +22,9 @@ class _ChannelColumns:
     unallocated; they read as the fill value.
     """
 
-    def __init__(self, datasets: Sequence[h5py.Dataset]) -> None:
+    def __init__(self, datasets: Sequence[h5py.Dataset], time_scale: h5py.Dataset | None = None) -> None:
         self._ds = list(datasets)
+        self._time = time_scale  # the channels' dimension scale (sample index): grows with them
         if any(ds.id.get_create_plist().get_nfilters() for ds in self._ds):
             raise SessionError("channel datasets must be unfiltered for whole-chunk writes")
         self.chunk = int(self._ds[0].chunks[0])
@@ -38,6 +39,9 @@ class _ChannelColumns:
         if length > self.length:
             for ds in self._ds:
                 ds.resize((length,))
+            if self._time is not None:
+                self._time.resize((length,))
+                self._time[self.length : length] = np.arange(self.length, length, dtype=np.int64)
             self.length = length
 
     def _write_tail(self) -> None:

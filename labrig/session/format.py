@@ -17,7 +17,11 @@ from labrig.errors import SessionError
 from labrig.rig import Conditions
 
 FORMAT_NAME = "labrig-session"
-FORMAT_VERSION = 1
+#: 2 (2026-12-16): CF attributes ``scale_factor`` / ``add_offset`` replace ``scale`` / ``offset``, and a
+#: ``/channels/time`` dimension scale (so netCDF tools see physical values on a time axis). 1: the first.
+FORMAT_VERSION = 2
+#: Name of the time dimension scale in ``/channels`` (int64 sample index; CF-packed to seconds).
+TIME_SCALE = "time"
 STATUSES = ("recording", "complete", "interrupted", "failed")
 
 
@@ -68,6 +72,8 @@ def _check_layout(channels: tuple[ChannelSpec, ...], sample_period_ns: int, chun
     names = [c.name for c in channels]
     if len(set(names)) != len(names):
         raise SessionError(f"duplicate channel names in {names}")
+    if TIME_SCALE in names:
+        raise SessionError(f"{TIME_SCALE!r} is the name of the channels' time scale; name the channel otherwise")
     if int(sample_period_ns) <= 0:
         raise SessionError(f"sample_period_ns must be positive, got {sample_period_ns}")
     dtypes = [np.dtype(c.raw_dtype) for c in channels]
@@ -155,8 +161,9 @@ def _write_root_attrs(attrs: h5py.AttributeManager, values: dict) -> None:
 
 
 def _create_layout(f: h5py.File, meta: dict) -> None:
-    """Create every group/dataset and the initial attributes (before SWMR starts)."""
-    _write_root_attrs(f.attrs, meta["root_attrs"])
+    """Create every group/dataset and the initial attributes (before SWMR starts), in this version's layout
+    (also when :func:`labrig.session.recover` rebuilds an older writer's journal)."""
+    _write_root_attrs(f.attrs, {**meta["root_attrs"], "format_version": np.int64(FORMAT_VERSION)})
     chunk = int(meta["chunk_samples"])
     grp = f.create_group("channels")
     grp.attrs["order"] = _dumps([ch["name"] for ch in meta["channels"]])  # HDF5 lists names alphabetically
@@ -167,11 +174,13 @@ def _create_layout(f: h5py.File, meta: dict) -> None:
         )
         ds.attrs["units"] = ch["units"]
         ds.attrs["physical_name"] = ch["physical_name"]
-        ds.attrs["scale"] = float(ch["scale"])
-        ds.attrs["offset"] = float(ch["offset"])
+        ds.attrs["long_name"] = ch["physical_name"]
+        ds.attrs["scale_factor"] = float(ch["scale"])  # CF packing: physical = scale_factor * raw + add_offset
+        ds.attrs["add_offset"] = float(ch["offset"])
         ds.attrs["sensor"] = ch["sensor"]
         ds.attrs["calibration"] = _dumps(ch["calibration"])
         ds.attrs["raw_dtype"] = np.dtype(ch["raw_dtype"]).name
+    _create_time_scale(grp, chunk, int(meta["root_attrs"]["sample_period_ns"]))
     ev = f.create_group("events")
     for name in meta["event_names"]:
         ds = ev.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(1024,), dtype=np.int64)
@@ -182,6 +191,33 @@ def _create_layout(f: h5py.File, meta: dict) -> None:
     dev = f.create_group("devices")
     for stream, ident in (meta.get("devices") or {}).items():
         dev.attrs[stream] = _dumps(ident)
+
+
+def _create_time_scale(grp: h5py.Group, chunk: int, sample_period_ns: int) -> h5py.Dataset:
+    """``/channels/time``: the sample index (int64), CF-packed to seconds, as the dimension scale of every
+    channel. Attached here, before SWMR starts (attaching writes attributes, which SWMR forbids); it then
+    grows with the channels (:class:`labrig.session.columns._ChannelColumns`). A linear ramp, stored with
+    shuffle + gzip it costs about 0.1 byte per sample."""
+    t = grp.create_dataset(TIME_SCALE, shape=(0,), maxshape=(None,), chunks=(chunk,), dtype=np.int64,
+                           shuffle=True, compression="gzip", compression_opts=1)
+    t.attrs["units"] = "s"
+    t.attrs["scale_factor"] = sample_period_ns / 1e9
+    t.attrs["add_offset"] = 0.0
+    t.attrs["long_name"] = "time since the first sample"
+    t.attrs["standard_name"] = "time"
+    t.attrs["axis"] = "T"
+    t.make_scale(TIME_SCALE)
+    for name in grp:
+        if name != TIME_SCALE:
+            grp[name].dims[0].attach_scale(t)
+            grp[name].dims[0].label = TIME_SCALE
+    return t
+
+
+def _time_scale(f: h5py.File) -> h5py.Dataset | None:
+    """The time dimension scale of a version >= 2 session (None in version 1 files)."""
+    ds = f["channels"].get(TIME_SCALE)
+    return ds if isinstance(ds, h5py.Dataset) and h5py.h5ds.is_scale(ds.id) else None
 
 
 def _finalize(f: h5py.File, *, status: str, reason: str, n_samples: int, extra_attrs: dict,

@@ -9,7 +9,7 @@ from typing import Iterator, Sequence
 import h5py
 import numpy as np
 
-from labrig.errors import SessionError, SessionFormatError
+from labrig.errors import LabrigError, SessionError, SessionFormatError
 
 from .files import _one_line
 from .format import (
@@ -24,6 +24,10 @@ from .format import (
 )
 from . import schema
 from .lock import _writer_alive
+
+#: The derived strain column of :meth:`SessionReader.dataframe` and ``labrig export``, and its units.
+STRAIN_COLUMN = "strain_microstrain"
+STRAIN_UNITS = "microstrain"  # µε; the spelling of the model sessions' strain channel
 
 
 def _open_for_read(path: Path) -> tuple[h5py.File | None, Exception | None]:
@@ -138,18 +142,25 @@ class SessionReader:
         self.simulated = bool(a.get("simulated", False))
         self.rig = top["rig"]
         self.conditions = top["conditions"]
+        #: How an imported session was made (``labrig import``: source file, format, channel map, resampling,
+        #: quantisation) and the source file's own metadata; empty for recordings.
+        self.imported = schema.json_attr(a, "import", "root", dict, {})
+        self.source_metadata = schema.json_attr(a, "source_metadata", "root", dict, {})
         self.devices = schema.devices(f)
         self.channels: dict[str, ChannelSpec] = {}
         self._ds: dict[str, h5py.Dataset] = {}
         grp = f["channels"]
-        order = [n for n in schema.json_attr(grp.attrs, "order", "/channels", list, []) if n in grp]
-        order += sorted(n for n in grp if n not in order)
+        time = schema.time_scale(grp, self.format_version)  # /channels/time (version 2): not a channel
+        order = [n for n in schema.json_attr(grp.attrs, "order", "/channels", list, []) if n in grp and n != time]
+        order += sorted(n for n in grp if n not in order and n != time)
         for name in order:
-            self.channels[name] = schema.channel(name, grp[name])
+            self.channels[name] = schema.channel(name, grp[name], self.format_version)
             self._ds[name] = grp[name]
         closed = self._stored_status != "recording"
         schema.lengths(self._ds, a, closed)
         n = self.n_samples
+        if time is not None:
+            schema.time_values(grp, self._ds, n, self.sample_period_ns, closed)
         self._ev = dict(f["events"].items()) if "events" in f else {}
         schema.events(self._ev, n, closed)
         self._gaps_ds = f["gaps"] if "gaps" in f else None
@@ -259,25 +270,52 @@ class SessionReader:
                         data[lo - start : hi - start] = np.nan
         return out
 
-    def dataframe(self, channels: str | Sequence[str] | None = None, start: int = 0, stop: int | None = None):
-        """pandas DataFrame: ``t_s`` then one column per physical name; ``df.attrs["units"]``."""
+    def dataframe(self, channels: str | Sequence[str] | None = None, start: int = 0, stop: int | None = None, *,
+                  strain: bool = True, mask_gaps: bool = False):
+        """pandas DataFrame: ``t_s`` then one column per physical name; ``df.attrs["units"]``.
+
+        ``t_s`` is ``sample index * sample_period_s`` (s, float64: full resolution, the values of the
+        ``/channels/time`` coordinate). With ``strain`` and a ``strain_bridge`` channel among ``channels``,
+        a ``strain_microstrain`` column (µε) follows, converted with the recorded bridge constants and the
+        recorded zero (calibration ``zero_offset_V``; :func:`labrig.analysis.signals.strain.volts_to_microstrain`).
+        ``mask_gaps=True`` puts NaN into gap samples (see :meth:`read`).
+        """
         import pandas as pd
 
         names = self._names(channels)
         start, stop = self._bounds(start, stop)
-        data = self.read(names, start, stop)
+        data = self.read(names, start, stop, mask_gaps=mask_gaps)
         idx = np.arange(start, stop, dtype=np.int64)
-        cols = {"t_s": idx * self.sample_period_ns / 1e9}
+        cols = {"t_s": idx * self.sample_period_s}
         units = {"t_s": "s"}
         for name in names:
             spec = self.channels[name]
             cols[spec.physical_name] = data[name]
             units[spec.physical_name] = spec.units
+        if strain and "strain_bridge" in names and STRAIN_COLUMN not in cols:
+            cols[STRAIN_COLUMN] = self.microstrain(data["strain_bridge"])
+            units[STRAIN_COLUMN] = STRAIN_UNITS
         df = pd.DataFrame(cols, index=pd.RangeIndex(start, stop, name="sample"))
         df.attrs["units"] = units
         df.attrs["sample_period_s"] = self.sample_period_s
         df.attrs["channels"] = {self.channels[n].physical_name: n for n in names}
         return df
+
+    def microstrain(self, strain_bridge_V: np.ndarray) -> np.ndarray:
+        """Bridge amplifier output (V) of this session to strain (µε), with the ``strain_bridge`` channel's
+        recorded bridge constants and zero (``zero_offset_V``, default 0 V)."""
+        from labrig.analysis.signals.strain import BridgeConfig, volts_to_microstrain
+
+        if "strain_bridge" not in self.channels:
+            raise SessionError(f"{self.path}: no strain_bridge channel to convert to microstrain")
+        cal = self.channels["strain_bridge"].calibration or {}
+        try:
+            cfg = BridgeConfig.from_calibration(cal)
+            zero_V = float(cal.get("zero_offset_V", 0.0))
+        except (LabrigError, TypeError, ValueError) as exc:
+            raise SessionError(f"{self.path}: strain_bridge calibration cannot be used ({exc}); "
+                               f"recalibrate the channel") from None
+        return volts_to_microstrain(strain_bridge_V, cfg, zero_V=zero_V)
 
     def iter_chunks(self, chunk_samples: int = 1 << 20, overlap: int = 0,
                     channels: str | Sequence[str] | None = None) -> Iterator[tuple[int, dict[str, np.ndarray]]]:
@@ -351,7 +389,7 @@ class SessionReader:
             "devices": self.devices,
             "events": {name: int(ds.shape[0]) for name, ds in self._ev.items()},
             "has_truth": self._file is not None and "truth" in self._file,
-        }
+        } | ({"import": self.imported} if self.imported else {})
 
     def close(self) -> None:
         if self._file is not None:

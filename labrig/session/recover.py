@@ -22,12 +22,14 @@ from .format import (
     _dumps,
     _finalize,
     _str_attr,
+    _time_scale,
     _utc_now_iso,
     journal_path,
     lock_path,
 )
 from .journal import _BLOCK_HEAD, _GAP_HEAD, DAMAGED, _damaged_span, _read_journal, _unpack_truth
 from .lock import _writer_alive
+from . import schema
 from .reader import SessionReader, _open_for_read
 
 log = logging.getLogger(__name__)
@@ -184,7 +186,7 @@ def recover(path: str | os.PathLike) -> dict:
     try:
         with h5py.File(tmp, "w", libver=_LIBVER) as f:
             _create_layout(f, meta)
-            replay = _Replay(meta, _ChannelColumns([f["channels"][c["name"]] for c in meta["channels"]]))
+            replay = _Replay(meta, _ChannelColumns([f["channels"][c["name"]] for c in meta["channels"]], _time_scale(f)))
             for kind, payload in records[1:]:
                 replay.record(kind, payload)
             n = replay.write(f)
@@ -232,14 +234,15 @@ def recalibrate(path: str | os.PathLike, channel: str, *, scale: float, offset: 
     """
     path = Path(path)
     with SessionReader(path) as r:  # validates the file
+        scale_key, offset_key = schema.SCALE_ATTRS[max(r.format_version, 1)]
         if r.status == "recording":
             raise SessionError(f"{path} is still being recorded; recalibrate after it is closed")
         if channel not in r.channels:
             raise SessionError(f"{path}: no channel {channel!r} (have {list(r.channels)})")
     with _open_retry(path, "r+") as f:
         a = f["channels"][channel].attrs
-        a["scale"] = float(scale)
-        a["offset"] = float(offset)
+        a[scale_key] = float(scale)  # (a version 1 file keeps its names: scale, offset)
+        a[offset_key] = float(offset)
         if calibration is not None:
             a["calibration"] = _dumps(calibration)
         a["recalibrated_utc"] = _utc_now_iso()

@@ -18,7 +18,7 @@ import numpy as np
 from labrig.errors import ConfigError
 from labrig.rig import SAMPLE_PERIOD_NS, Conditions
 
-from .format import _FLAT_CONDITION_KEYS, STATUSES, ChannelSpec, _py
+from .format import _FLAT_CONDITION_KEYS, FORMAT_VERSION, STATUSES, TIME_SCALE, ChannelSpec, _py
 
 
 class Invalid(Exception):
@@ -114,26 +114,77 @@ def devices(f: h5py.File) -> dict:
     return {k: json_attr(attrs, k, "/devices", dict, {}) for k in attrs}
 
 
-def channel(name: str, ds: h5py.Dataset) -> ChannelSpec:
-    """``/channels/<name>``: 1-D integer raw counts with units, physical name and a finite, non-zero scale."""
+#: The names of a channel's (scale, offset) attributes in each format version: CF's since version 2.
+SCALE_ATTRS = {1: ("scale", "offset"), 2: ("scale_factor", "add_offset")}
+
+
+def channel(name: str, ds: h5py.Dataset, version: int = FORMAT_VERSION) -> ChannelSpec:
+    """``/channels/<name>``: 1-D integer raw counts with units, physical name and a finite, non-zero scale
+    (``scale_factor`` / ``add_offset`` in format version 2, ``scale`` / ``offset`` in version 1)."""
     where = f"/channels/{name}"
     if not isinstance(ds, h5py.Dataset) or ds.ndim != 1:
         raise Invalid(f"{where} must be a 1-D dataset, got {getattr(ds, 'shape', 'a group')}")
     if ds.dtype.kind not in "iu":
         raise Invalid(f"{where} must hold integer raw counts, got {ds.dtype}")
     a = ds.attrs
-    for key in ("units", "physical_name", "scale", "offset"):
+    scale_key, offset_key = SCALE_ATTRS[min(max(version, 1), FORMAT_VERSION)]
+    for key in ("units", "physical_name", scale_key, offset_key):
         if key not in a:
             raise Invalid(f"{where} has no attribute {key!r}")
-    scale, offset = a["scale"], a["offset"]
+    scale, offset = a[scale_key], a[offset_key]
     if not _is_real(scale) or float(scale) == 0.0:
-        raise Invalid(f"{where} attribute 'scale' must be a finite, non-zero number, got {_shown(scale)}")
+        raise Invalid(f"{where} attribute {scale_key!r} must be a finite, non-zero number, got {_shown(scale)}")
     if not _is_real(offset):
-        raise Invalid(f"{where} attribute 'offset' must be a finite number, got {_shown(offset)}")
+        raise Invalid(f"{where} attribute {offset_key!r} must be a finite number, got {_shown(offset)}")
     return ChannelSpec(name=name, physical_name=text_attr(a, "physical_name", where), units=text_attr(a, "units", where),
                        scale=float(scale), offset=float(offset), raw_dtype=ds.dtype.name,
                        sensor=text_attr(a, "sensor", where),
                        calibration=json_attr(a, "calibration", where, dict, {}))
+
+
+def time_scale(grp: h5py.Group, version: int) -> str | None:
+    """The name of the ``/channels/time`` dimension scale (format version 2, where it must be one), or None
+    (version 1: a dataset of that name would be a channel)."""
+    if version < 2:
+        return None
+    where = f"/channels/{TIME_SCALE}"
+    ds = grp.get(TIME_SCALE)
+    if ds is None:
+        raise Invalid(f"{where} is missing (format version {version} has a time dimension scale)")
+    if not isinstance(ds, h5py.Dataset) or ds.ndim != 1 or ds.dtype.kind not in "iu":
+        raise Invalid(f"{where} must be 1-D integer sample indices, got {getattr(ds, 'shape', 'a group')} "
+                      f"{getattr(ds, 'dtype', '')}".rstrip())
+    if not h5py.h5ds.is_scale(ds.id):
+        raise Invalid(f"{where} is not a dimension scale")
+    return TIME_SCALE
+
+
+def time_values(grp: h5py.Group, channels: dict[str, h5py.Dataset], n: int, sample_period_ns: int,
+                closed: bool) -> None:
+    """``/channels/time`` decodes to ``i * sample_period_s`` (what netCDF tools show as the time coordinate,
+    and ``dataframe()``'s ``t_s``): ``units`` s, ``scale_factor`` the sample period, ``add_offset`` 0,
+    attached to every channel; in a closed session as long as the channels, from 0 to n - 1."""
+    where = f"/channels/{TIME_SCALE}"
+    t = grp[TIME_SCALE]
+    a = t.attrs
+    if text_attr(a, "units", where) != "s":
+        raise Invalid(f"{where} attribute 'units' must be 's', got {_shown(a.get('units'))}")
+    scale, offset = a.get("scale_factor"), a.get("add_offset", 0.0)
+    period_s = sample_period_ns / 1e9
+    if not _is_real(scale) or not math.isclose(float(scale), period_s, rel_tol=1e-12):
+        raise Invalid(f"{where} attribute 'scale_factor' must be the sample period {period_s!r} s, got {_shown(scale)}")
+    if not _is_real(offset) or float(offset) != 0.0:
+        raise Invalid(f"{where} attribute 'add_offset' must be 0, got {_shown(offset)}")
+    for name, ds in channels.items():
+        if not h5py.h5ds.is_attached(ds.id, t.id, 0):
+            raise Invalid(f"/channels/{name} is not attached to the {where} dimension scale")
+    if not closed or n == 0:
+        return
+    if t.shape[0] != n:
+        raise Invalid(f"{where} holds {t.shape[0]} samples but the channels {n}")
+    first, last = int(t[0]), int(t[n - 1])  # (two chunks read: the whole ramp would cost a long session's open)
+    if first != 0 or last != n - 1:
+        raise Invalid(f"{where} must run from 0 to {n - 1}, got {first} .. {last}")
 
 
 def lengths(datasets: dict[str, h5py.Dataset], attrs: h5py.AttributeManager, closed: bool) -> None:

@@ -38,6 +38,7 @@ from .format import (
     _dumps,
     _finalize,
     _session_meta,
+    _time_scale,
     journal_path,
     lock_path,
 )
@@ -180,7 +181,8 @@ class SessionWriter:
             raise
         self._made.append(self.path)
         _create_layout(self._file, self._meta)
-        self._columns = _ChannelColumns([self._file["channels"][c.name] for c in self.channels])
+        self._columns = _ChannelColumns([self._file["channels"][c.name] for c in self.channels],
+                                        _time_scale(self._file))
         self._ev_ds = {name: self._file["events"][name] for name in self.event_names}
         self._gaps_ds = self._file["gaps"]
         self._file.swmr_mode = True
