@@ -363,7 +363,7 @@ def export(file: Path = typer.Argument(..., help="Session file."),
     if not targets:
         raise UsageError("give a target: --csv OUT.csv, --mat OUT.mat or --parquet OUT.parquet")
     for target, opt, _ in targets:
-        new_output(target, force=force, option=opt)
+        new_output(target, force=force, option=opt, replaced=True)  # written aside, renamed at the end
     warning = recording_warning(file)
     if warning:
         typer.echo(f"warning: {warning}", err=True)
@@ -398,7 +398,7 @@ def import_(file: Path = typer.Argument(..., help="CSV/TSV, TDMS, MATLAB .mat or
     output = output or file.with_suffix(".h5")
     if output.resolve() == file.resolve():
         raise UsageError(f"--output {output} is the file to import; choose another session file name")
-    new_output(output, force=force, session=True)
+    new_output(output, force=force, session=True, replaced=True)  # written aside, renamed at the end
     summary = import_file(file, output, map_ or (), fmt=fmt, time_column=time, rate_hz=rate,
                           conditions=cfg.recorded_conditions.as_dict(), calibration=cfg.calibration,
                           operator=operator or cfg.operator, notes=notes or cfg.notes, force=force,

@@ -55,13 +55,15 @@ def force_option() -> Any:
     return typer.Option(False, "--force", help="Overwrite the output file(s) if they exist.")
 
 
-def new_output(path: Path, *, force: bool = False, option: str = "--output", session: bool = False) -> Path:
+def new_output(path: Path, *, force: bool = False, option: str = "--output", session: bool = False,
+               replaced: bool = False) -> Path:
     """Check that ``path`` can be written as a new output file, before any work is done.
 
     Refuses (UsageError, exit 2, one line) an existing file without ``force``, a folder, a path under an
     existing file, and a folder that cannot be written (read-only filesystem, no permission). With
-    ``force`` an existing file is removed first; a session file beside a journal or lock (a recording
-    still running, or one to recover) is never removed.
+    ``force`` an existing file is removed first — unless ``replaced``: the caller writes a temporary file and
+    renames it onto ``path``, so the old file stays until the new one is complete; a session file beside a
+    journal or lock (a recording still running, or one to recover) is never removed.
 
     Returns the path.
     """
@@ -81,7 +83,7 @@ def new_output(path: Path, *, force: bool = False, option: str = "--output", ses
         raise UsageError(f"{option} {path}: {parent} is a file, not a folder; choose another place")
     if not os.access(parent, os.W_OK | os.X_OK) or _read_only(parent):
         raise UsageError(f"{option} {path}: cannot write in {parent} (read-only or no permission); choose another place")
-    if force and path.exists():
+    if force and path.exists() and not replaced:
         path.unlink()
     return path
 

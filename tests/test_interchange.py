@@ -8,10 +8,13 @@ import math
 import sys
 from pathlib import Path
 
+import h5netcdf  # noqa: F401 - xarray's engine; in the test extra, so the witness can never skip
 import h5py
+import nptdms
 import numpy as np
 import pandas as pd
 import pytest
+import xarray as xr
 from typer.testing import CliRunner
 
 import labrig.acquisition as acq
@@ -72,27 +75,39 @@ def _compare(a, b, path: str = "", skip: tuple[str, ...] = ()) -> float:
 # ------------------------------------------------------------------ format 2 in xarray
 
 
-def test_xarray_reads_physical_values_on_a_time_coordinate(recorded):
-    xr = pytest.importorskip("xarray")
-    pytest.importorskip("h5netcdf")
-    with open_session(recorded) as s:
+def _xarray_equals_dataframe(path: Path) -> int:
+    """xarray (h5netcdf engine) shows the session's physical values on its time coordinate, equal to
+    ``dataframe()``; returns the number of samples."""
+    with open_session(path) as s:
         assert s.format_version == FORMAT_VERSION == 2
         df = s.dataframe(strain=False)
         channels = dict(s.channels)
-    with xr.open_dataset(recorded, engine="h5netcdf", group="channels", phony_dims="access") as ds:
-        assert list(ds.dims) == ["time"] and ds.sizes["time"] == len(df)
+    with xr.open_dataset(path, engine="h5netcdf", group="channels", phony_dims="access") as ds:
+        assert list(ds.dims) == ["time"] and ds.sizes["time"] == len(df) > 0
         np.testing.assert_array_equal(ds["time"].to_numpy(), df["t_s"].to_numpy())
-        assert ds["time"].attrs["units"] == "s"
+        assert ds["time"].attrs["units"] == "s" and set(ds.data_vars) == set(channels)
         for name, spec in channels.items():
-            assert ds[name].dims == ("time",)
-            assert ds[name].dtype == np.float64
+            assert ds[name].dims == ("time",) and ds[name].dtype == np.float64
             np.testing.assert_array_equal(ds[name].to_numpy(), df[spec.physical_name].to_numpy())
             assert ds[name].attrs["units"] == spec.units
-        # the raw counts are still what h5py sees
-        with h5py.File(recorded, "r") as f:
-            a = f["channels/accel"]
-            np.testing.assert_array_equal(a[:] * a.attrs["scale_factor"] + a.attrs["add_offset"],
-                                          ds["accel"].to_numpy())
+    return len(df)
+
+
+def test_xarray_reads_physical_values_on_a_time_coordinate(recorded):
+    _xarray_equals_dataframe(recorded)
+    with xr.open_dataset(recorded, engine="h5netcdf", group="channels", phony_dims="access") as ds, \
+            h5py.File(recorded, "r") as f:  # the raw counts are still what h5py sees, the CF packing decodes them
+        a = f["channels/accel"]
+        assert a.dtype == np.uint16 and ds["accel"].attrs["long_name"] == "accel_m_s2"
+        np.testing.assert_array_equal(a[:] * a.attrs["scale_factor"] + a.attrs["add_offset"], ds["accel"].to_numpy())
+        np.testing.assert_array_equal(ds["time"].to_numpy(), np.arange(a.shape[0]) * 0.000244)
+
+
+def test_version_1_files_show_raw_counts_in_xarray():
+    """Why format 2 exists: xarray on a version-1 file (sample_data/) decodes nothing and has no time axis."""
+    path = SAMPLE_DATA / "sim_277rpm_1mm_steel-5mm.h5"
+    with xr.open_dataset(path, engine="h5netcdf", group="channels", phony_dims="access") as ds:
+        assert "time" not in ds.coords and ds["accel"].dtype == np.uint16
 
 
 def test_time_scale_grows_while_a_live_reader_follows(tmp_path):
@@ -127,6 +142,57 @@ def test_version_1_sample_data_still_reads():
             np.testing.assert_array_equal(s.read(first, 0, 100)[first], expect)
         res = _run("analyze", "impacts", path, "--json")
         assert res.exit_code == 0, res.output
+
+
+def test_recalibrating_a_version_1_file_keeps_its_attribute_names(tmp_path):
+    import shutil
+
+    from labrig.session import recalibrate
+
+    path = tmp_path / "v1.h5"
+    shutil.copy(SAMPLE_DATA / "sim_277rpm_1mm_steel-5mm.h5", path)
+    recalibrate(path, "accel", scale=0.5, offset=-3.0)
+    with h5py.File(path, "r") as f:
+        a = f["channels/accel"].attrs
+        assert (a["scale"], a["offset"]) == (0.5, -3.0) and "scale_factor" not in a
+        raw = f["channels/accel"][:10]
+    with open_session(path) as s:
+        assert s.format_version == 1
+        np.testing.assert_array_equal(s.read("accel", 0, 10)["accel"], raw * 0.5 - 3.0)
+
+
+def test_a_version_1_writers_journal_recovers_into_format_2(tmp_path):
+    """A journal left by a writer of format 1 (its HEAD says version 1), one record damaged: recover skips
+    that record (a gap), and the rebuilt file is format 2, with the time scale, read by xarray."""
+    from dataclasses import asdict
+
+    from labrig.session import journal_path, recover
+    from labrig.session.journal import _BLOCK_HEAD, Journal
+
+    path = tmp_path / "old.h5"
+    spec = ChannelSpec("accel", "accel_m_s2", "m/s^2", 0.01, -327.68)
+    head = {"format": "labrig-session", "format_version": 1, "chunk_samples": 256, "event_names": ["crank_index"],
+            "devices": {}, "channels": [asdict(spec)],
+            "root_attrs": {"format": "labrig-session", "format_version": 1, "created_utc": "2026-12-01T10:00:00Z",
+                           "labrig_version": "0.9", "sample_period_ns": 244000, "sample_period_s": 0.000244,
+                           "status": "recording", "status_reason": "", "operator": "", "notes": "",
+                           "transport_urls": [], "simulated": True, "rig": {}, "conditions": {}}}
+    j = Journal(journal_path(path))
+    j.write(b"HEAD", json.dumps(head).encode())
+    for k in range(4):  # 4 blocks of 300 samples
+        j.write(b"BLCK", _BLOCK_HEAD.pack(300 * k, 300), (np.arange(300 * k, 300 * (k + 1)) % 60000).astype(np.uint16))
+    j.close()
+    data = bytearray(journal_path(path).read_bytes())
+    data[-900] ^= 0xFF  # inside the third block's counts
+    journal_path(path).write_bytes(bytes(data))
+    summary = recover(path)
+    assert summary["n_samples"] == 1200 and summary["lost_samples"] == 300 and summary["damaged_records"] == 1
+    with open_session(path) as s:
+        assert s.format_version == FORMAT_VERSION and s.gaps.tolist() == [[600, 300]]
+        raw = s.read("accel", raw=True)["accel"]
+    np.testing.assert_array_equal(raw[:600], np.arange(600))
+    np.testing.assert_array_equal(raw[900:], np.arange(900, 1200))
+    assert _xarray_equals_dataframe(path) == 1200
 
 
 # ------------------------------------------------------------------ strain and time resolution
@@ -226,8 +292,9 @@ def test_round_trip_csv_and_mat_give_identical_analyses(recorded, tmp_path):
         for col in df0.columns:
             np.testing.assert_allclose(df[col].to_numpy(), df0[col].to_numpy(), rtol=1e-13, atol=1e-12, err_msg=col)
     print("round trip: largest relative difference (impacts, strain)", worst)
-    for imp_w, st_w in worst.values():
-        assert imp_w < 1e-9 and st_w < 1e-9
+    for imp_w, st_w in worst.values():  # float64 rounding of the count grid's reconstruction, nothing more
+        assert imp_w < 1e-12 and st_w < 1e-12
+    assert _xarray_equals_dataframe(tmp_path / "from_csv.h5") == len(df0)  # int32 counts decode in xarray too
 
 
 def _sim_physical(recorded: Path):
@@ -238,7 +305,6 @@ def _sim_physical(recorded: Path):
 
 
 def test_tdms_written_by_nptdms_is_imported_and_analysed(recorded, tmp_path):
-    nptdms = pytest.importorskip("nptdms")
     df, crank = _sim_physical(recorded)
     g = 9.80665
     pulse = np.where(df["digital_bits"].to_numpy() > 0, 5.0, 0.0)  # the index line as a 0/5 V analog channel
@@ -353,6 +419,11 @@ def _line(text: str, k: int, new: str) -> str:
     (lambda s: _line(s, 6, "0.00999,0.1,0"), (), ["line 8", "not uniformly sampled", "--rate"]),
     (lambda s: _line(s, 2000, ""), (), ["line 2002 is empty"]),
     (lambda s: s, ("--speed", "9000"), ["speed must be"]),
+    # wrong columns: a header of 3 names over rows of 4 fields is no header; the columns are then numbers
+    (lambda s: "t [s],a [g],i [V]\n" + "".join(f"{k * 0.000244!r},0.1,0,7\n" for k in range(50)), (),
+     ["no column 'a'", "'4'", "fix the --map entry"]),
+    (lambda s: s.replace("a [g]", "a [furlongs]", 1), (), ["column 'a'", "unknown unit 'furlongs'", "use one of"]),
+    (lambda s: s.replace("a [g]", "a", 1), (), ["column 'a' has no unit", "--map accel=a:UNIT"]),
 ])
 def test_bad_files_get_one_line_and_leave_nothing(tmp_path, mutate, args, needles):
     src = tmp_path / "bad.csv"
@@ -364,7 +435,52 @@ def test_bad_files_get_one_line_and_leave_nothing(tmp_path, mutate, args, needle
     assert len(lines) == 1 and "Traceback" not in res.output, res.output
     for needle in needles:
         assert needle in lines[0], lines[0]
+    if not any(a in ("--speed",) for a in args) and "torque=a" not in args:  # (those name the option, not the file)
+        assert str(src) in lines[0], lines[0]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv"]  # nothing half-written
+
+
+def test_a_failed_import_over_an_existing_session_keeps_it(tmp_path, monkeypatch):
+    """--force replaces a session only once the new one is complete: an import that fails while it writes
+    (here: the disk, after the first block) leaves the old session whole and no temporary file."""
+    import labrig.importers.core as core
+
+    src = tmp_path / "ok.csv"
+    src.write_text(GOOD)
+    out = tmp_path / "out.h5"
+    _ok("import", src, "-o", out, "--map", "accel=a")
+    before = out.read_bytes()
+
+    def full_disk(writer, cols, gap, block=1 << 20):
+        writer.append(0, np.stack([c[:100] for c in cols], axis=1))
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(core, "_append_with_gaps", full_disk)
+    res = _run("import", src, "-o", out, "--map", "accel=a", "--map", "index=i", "--force")
+    assert res.exit_code == 1 and "No space left" in res.output and len(res.output.strip().splitlines()) == 1, res.output
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ok.csv", "out.h5"]
+    with open_session(out) as s:
+        assert s.status == "complete" and list(s.channels) == ["accel"]
+
+
+def test_tdms_without_nptdms_is_one_line_naming_the_extra(tmp_path, monkeypatch):
+    src = tmp_path / "x.tdms"
+    src.write_bytes(b"TDSm")
+    monkeypatch.setitem(sys.modules, "nptdms", None)  # as if not installed: `import nptdms` raises ImportError
+    res = _run("import", src, "-o", tmp_path / "x.h5", "--map", "accel=a:g")
+    assert res.exit_code == 2 and "npTDMS" in res.output and "labrig[tdms]" in res.output, res.output
+    assert len(res.output.strip().splitlines()) == 1 and sorted(p.name for p in tmp_path.iterdir()) == ["x.tdms"]
+
+
+def test_a_tdms_channel_the_file_lacks_is_named(tmp_path):
+    with nptdms.TdmsWriter(tmp_path / "rig.tdms") as w:
+        w.write_segment([nptdms.ChannelObject("Rig", "Accel", np.sin(np.arange(100.0)),
+                                              {"wf_increment": 0.000244, "unit_string": "g"})])
+    res = _run("import", tmp_path / "rig.tdms", "-o", tmp_path / "x.h5", "--map", "accel=Accel", "--map", "tach=Tach")
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert str(tmp_path / "rig.tdms") in res.output and "no column 'Tach'" in res.output and "'Rig/Accel'" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rig.tdms"]
 
 
 def test_good_file_and_gap_rows(tmp_path):
@@ -405,3 +521,19 @@ def test_mat_v73_hdf5_file_is_read(recorded, tmp_path):
         assert s.source_metadata["matrices"]["data"] == [df.shape[0], 2]
     res = _run("import", path, "-o", tmp_path / "x.h5", "--map", "accel=data[3]:g")
     assert res.exit_code == 2 and "no column 'data[3]'" in res.output and not (tmp_path / "x.h5").exists()
+
+
+@pytest.mark.slow
+def test_every_analysis_command_reads_an_imported_session(tmp_path):
+    """overlay, compare and report (besides impacts and strain, tested above) on a CSV import of a recording:
+    compare's numbers equal the original's, except the scores against the simulator's truth (not exported)."""
+    original = SAMPLE_DATA / "sim_277rpm_1mm_steel-5mm.h5"
+    _ok("export", original, "--csv", tmp_path / "s.csv")
+    _ok("import", tmp_path / "s.csv", "-o", tmp_path / "imp.h5", *CONDITIONS)
+    _ok("analyze", "overlay", tmp_path / "imp.h5", "--plot", tmp_path / "overlay.png")
+    _ok("report", tmp_path / "imp.h5", "-o", tmp_path / "report.html")
+    assert (tmp_path / "overlay.png").stat().st_size > 10_000 and "imp.h5" in (tmp_path / "report.html").read_text()
+    rows = {Path(r["path"]).name: r for r in _json("analyze", "compare", original, tmp_path / "imp.h5")["sessions"]}
+    worst = _compare(rows[original.name], rows["imp.h5"], skip=("path", "precision", "recall", "score", "truth",
+                                                                  "n_truth", "simulated", "source"))
+    assert worst < 1e-12

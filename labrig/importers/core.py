@@ -447,9 +447,7 @@ def write_session(source: Source, output: str | os.PathLike, maps: Sequence[Chan
             writer.close("failed", "import failed")
             raise
         writer.close("complete")
-        if output.exists():  # only with force (checked above)
-            output.unlink()
-        os.replace(tmp, output)
+        os.replace(tmp, output)  # (atomic: an existing output, with force, stays whole until now)
     except BaseException:
         _remove(tmp)
         raise
