@@ -116,8 +116,10 @@ def _ragged(path: Path, d: str, start_line: int, ncols: int) -> None:
                 a = np.frombuffer(body, dtype=np.uint8)
                 nl = np.flatnonzero(a == 10)
                 starts = np.concatenate(([0], nl[:-1] + 1))
-                cum = np.concatenate(([0], np.cumsum(a == delim)))
-                fields = cum[nl] - cum[starts] + 1
+                # delimiters per line: where each newline falls among the delimiters' positions (a cumulative
+                # sum over every byte cost 3x more: 8 bytes written per byte read)
+                ends = np.searchsorted(np.flatnonzero(a == delim), nl)
+                fields = np.diff(ends, prepend=0) + 1
                 blank = nl - starts - (a[np.maximum(nl - 1, 0)] == 13) <= 0
                 filled = np.flatnonzero(~blank)
                 if first_blank is not None and filled.size:
