@@ -374,7 +374,7 @@ def export(file: Path = typer.Argument(..., help="Session file."),
 
 @app.command("import")
 def import_(file: Path = typer.Argument(..., help="CSV/TSV, TDMS, MATLAB .mat or WAV file."),
-            map_: Optional[List[str]] = typer.Option(None, "--map", help="CHANNEL=COLUMN[:UNIT[*FACTOR][+OFFSET]], repeatable: accel=CH1:g, tach=CH2:rpm, strain_bridge=3:mV, index=CH4 (crank index pulse), digital=COLUMN. Channels: accel, tach, current, strain_bridge, strain, digital, index."),
+            map_: Optional[List[str]] = typer.Option(None, "--map", metavar="CHANNEL=COLUMN", help="CHANNEL=COLUMN[:UNIT[*FACTOR][+OFFSET]], repeatable: accel=CH1:g, tach=CH2:rpm, strain_bridge=3:mV, index=CH4 (crank index pulse), digital=COLUMN. Channels: accel, tach, current, strain_bridge, strain, digital, index."),
             output: Optional[Path] = typer.Option(None, "--output", "-o", help="Session file to write [FILE with .h5]."),
             rate: Optional[float] = typer.Option(None, "--rate", help="Sample rate, Hz (instead of the file's time column or rate)."),
             time: Optional[str] = typer.Option(None, "--time", help="The time column / variable (s, or the unit in its header)."),
@@ -382,7 +382,7 @@ def import_(file: Path = typer.Argument(..., help="CSV/TSV, TDMS, MATLAB .mat or
             clearance: Optional[str] = clearance_option(),
             coupler: Optional[str] = coupler_option(),
             config: Optional[Path] = typer.Option(None, "--config", help="rig.toml: its [calibration.<channel>] tables (bridge constants) and [rig] conditions."),
-            fmt: Optional[str] = typer.Option(None, "--format", help="csv | tdms | mat | wav [from the suffix]."),
+            fmt: Optional[str] = typer.Option(None, "--format", metavar="FORMAT", help="csv | tdms | mat | wav [from the suffix]."),
             index_threshold: Optional[float] = typer.Option(None, "--index-threshold", help="Level of the index pulse above which it is high [half way]."),
             operator: str = typer.Option("", "--operator", help="Who made the recording."),
             notes: str = typer.Option("", "--notes", help="Free text stored with the session."),

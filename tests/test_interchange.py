@@ -537,3 +537,19 @@ def test_every_analysis_command_reads_an_imported_session(tmp_path):
     worst = _compare(rows[original.name], rows["imp.h5"], skip=("path", "precision", "recall", "score", "truth",
                                                                   "n_truth", "simulated", "source"))
     assert worst < 1e-12
+
+
+@pytest.mark.parametrize("name, args, needle", [
+    ("x.mat", (), "not a readable MAT file"),
+    ("x.wav", (), "not a readable WAV file"),
+    ("x.tdms", (), "not a readable TDMS file"),
+    ("x.png", (), "unknown format (suffix '.png')"),
+    ("x.csv", ("--format", "xyz"), "unknown format (--format 'xyz')"),
+])
+def test_a_file_that_is_not_its_format_is_one_line(tmp_path, name, args, needle):
+    src = tmp_path / name
+    src.write_bytes(b"this is not a recording\n" * 40)
+    res = _run("import", src, "-o", tmp_path / "x.h5", "--map", "accel=1:g", *args)
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert str(src) in res.output and needle in res.output, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == [name]

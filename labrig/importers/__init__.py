@@ -54,8 +54,9 @@ def read_source(path: str | os.PathLike, *, fmt: str | None = None, time_column:
         from .wav import read_wav
 
         return read_wav(path)
-    raise UsageError(f"{path}: unknown format {path.suffix or '(no suffix)'}; labrig imports "
-                     f"{', '.join(sorted(FORMATS))} (or give --format csv|tdms|mat|wav)")
+    what = f"--format {fmt!r}" if fmt else f"suffix {path.suffix or '(none)'!r}"
+    raise UsageError(f"{path}: unknown format ({what}); labrig imports {', '.join(sorted(FORMATS))} files "
+                     "(or give --format csv|tdms|mat|wav)")
 
 
 def import_file(path: str | os.PathLike, output: str | os.PathLike, maps: Sequence[str | ChannelMap] = (), *,
