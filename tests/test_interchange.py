@@ -211,6 +211,22 @@ def test_dataframe_strain_from_the_recorded_bridge_constants(recorded):
     assert np.ptp(expect) > 10  # a real signal, not zeros
 
 
+def test_unusable_bridge_constants_are_one_line_and_no_export(recorded, tmp_path):
+    import shutil
+
+    path = tmp_path / "bad-bridge.h5"
+    shutil.copy(recorded, path)
+    with h5py.File(path, "r+") as f:
+        ds = f["channels/strain_bridge"]
+        ds.attrs["calibration"] = json.dumps({**json.loads(ds.attrs["calibration"]), "gain": -5})
+    res = _run("export", path, "--csv", tmp_path / "x.csv")
+    assert res.exit_code == 2 and len(res.output.strip().splitlines()) == 1, res.output
+    assert str(path) in res.output and "strain_bridge calibration cannot be used" in res.output and "gain" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad-bridge.h5"]
+    with open_session(path) as s:  # the rest of the session still reads
+        assert "strain_microstrain" not in s.dataframe(strain=False).columns
+
+
 def test_export_keeps_every_timestamp_of_a_long_session(tmp_path):
     path = tmp_path / "long.h5"
     n = 500_000  # 122 s: past 100 s, where %.6g merged timestamps

@@ -313,8 +313,8 @@ class SessionReader:
             cfg = BridgeConfig.from_calibration(cal)
             zero_V = float(cal.get("zero_offset_V", 0.0))
         except (LabrigError, TypeError, ValueError) as exc:
-            raise SessionError(f"{self.path}: strain_bridge calibration cannot be used ({exc}); "
-                               f"recalibrate the channel") from None
+            raise SessionFormatError(f"{self.path}: strain_bridge calibration cannot be used ({exc}); "
+                                     "recalibrate the channel (labrig.session.recalibrate)") from None
         return volts_to_microstrain(strain_bridge_V, cfg, zero_V=zero_V)
 
     def iter_chunks(self, chunk_samples: int = 1 << 20, overlap: int = 0,
