@@ -2,7 +2,8 @@
 
 Three layers:
 
-* :class:`SimConfig` — what to simulate (the :class:`~labrig.rig.Conditions`, seed, pacing, faults); parsed from
+* :class:`SimConfig` (in :mod:`labrig.drivers.simconfig`, re-exported here) — what to simulate (the
+  :class:`~labrig.rig.Conditions`, seed, pacing, faults, realism); parsed from
   ``sim://rig?speed=277&clearance=1.0&coupler=steel-5mm&seed=1&rate=max``.
 * :class:`RigSignals` — deterministic signals as a pure function of the sample index: the same
   index range always yields the same counts (noise comes from a counter-based generator), so the
@@ -15,8 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-import urllib.parse
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
@@ -32,9 +32,9 @@ from labrig.drivers.sensors import (
     Tachometer,
 )
 from labrig.analysis.model.response import lowpass_periodic
-from labrig.errors import DisconnectedError, UsageError
-from labrig.rig import (DAQ_BANDWIDTH_HZ, NOMINAL_CONDITIONS, FLYWHEEL_KG_M2, Conditions, check_number, clip, shown,
-                        MOTOR_NO_LOAD_CURRENT_A,
+from labrig.drivers.simconfig import MAX_DEVICE_TIME_S, MODELS, URL_CONDITION_KEYS, SimConfig  # noqa: F401 (re-exported)
+from labrig.errors import DisconnectedError
+from labrig.rig import (FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
                         SAMPLE_PERIOD_S)
 
@@ -59,119 +59,6 @@ class MotorDrive:
     motor_inertia_kg_m2: float = MOTOR_ROTOR_INERTIA_KG_M2
     pulley_ratio: float = PULLEY_RATIO
     current_bandwidth_Hz: float = 60.0
-
-
-#: sim:// query keys of the conditions (the transport's short names) -> :class:`Conditions` fields
-URL_CONDITION_KEYS: dict[str, str] = {"speed": "speed_rpm", "clearance": "clearance_mm", "coupler": "coupler"}
-
-
-@dataclass(frozen=True)
-class SimConfig:
-    """Parameters of a simulated rig (the query string of a ``sim://`` URL).
-
-    conditions : the test conditions (:class:`labrig.rig.Conditions`: speed, clearance, coupler; the URL
-    writes them as ``speed``, ``clearance``, ``coupler``); seed : noise seed; rate : ``"real"`` (pace at
-    4098 Hz) or ``"max"``; noise : add sensor noise; corrupt : probability per byte of a bit flip; drop :
-    probability per byte of losing it; stall_after / stall : stop sending for ``stall`` s after
-    ``stall_after`` s of device time (the samples of the stall are lost); disconnect_after : close the
-    port after this many seconds of device time; frame : samples per data frame; serial : device serial
-    number; stream : the stream id in the frames.
-
-    The conditions are validated by :class:`Conditions` alone; the other options here (UsageError, exit 2).
-    """
-
-    conditions: Conditions = NOMINAL_CONDITIONS
-    seed: int = 1
-    rate: str = "real"
-    noise: bool = True
-    corrupt: float = 0.0
-    drop: float = 0.0
-    stall_after: float | None = None
-    stall: float = 0.0
-    disconnect_after: float | None = None
-    frame: int = 32
-    serial: str = "SIM-0001"
-    stream: int = 0
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.conditions, Conditions) or not self.conditions.known:
-            raise UsageError(f"a simulated rig needs known conditions (labrig.rig.Conditions), got {self.conditions!r}")
-        if self.rate not in ("real", "max"):
-            raise UsageError(f"rate must be 'real' or 'max', got {shown(self.rate)}")
-        check_number(self.seed, "seed", 0, 2**63 - 1, integer=True)
-        for name in ("corrupt", "drop"):
-            check_number(getattr(self, name), name, 0.0, 1.0, hi_open=True, unit="probability per byte")
-        for name in ("stall_after", "disconnect_after"):
-            if getattr(self, name) is not None:
-                check_number(getattr(self, name), name, 0.0, MAX_DEVICE_TIME_S, unit="s of device time")
-        check_number(self.stall, "stall", 0.0, MAX_DEVICE_TIME_S, unit="s")
-        check_number(self.frame, "frame (samples per data frame)", 1, 4096, integer=True)
-        check_number(self.stream, "stream", 0, 255, integer=True)
-
-    @classmethod
-    def from_url(cls, url: str) -> "SimConfig":
-        """Parse ``sim://rig?speed=277&clearance=1.0&...``; UsageError (exit 2) names a bad option."""
-        parts = urllib.parse.urlsplit(url)
-        if parts.scheme != "sim":
-            raise UsageError(f"not a simulator URL (expected sim://rig?...): {clip(url)!r}")
-        types = {f.name: f.type for f in fields(cls) if f.name != "conditions"}
-        known = [*URL_CONDITION_KEYS, *types]
-        values: dict[str, Any] = {}
-        texts: dict[str, str] = {}
-        try:
-            query = urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=bool(parts.query))
-        except ValueError:
-            raise UsageError(f"{clip(url)!r}: the options must be key=value pairs joined by &; known: {', '.join(known)}") from None
-        for key, vals in query.items():
-            if key in URL_CONDITION_KEYS:
-                texts[URL_CONDITION_KEYS[key]] = vals[-1]
-            elif key in types:
-                values[key] = _parse_value(key, vals[-1], str(types[key]))
-            else:
-                raise UsageError(f"unknown simulator option {shown(key)} in {clip(url)!r}; known: {', '.join(known)}")
-        return cls(conditions=Conditions.from_text(where=clip(url), **texts), **values)
-
-    def query(self) -> dict[str, Any]:
-        """The options as the URL names them: ``speed``, ``clearance``, ``coupler`` and the device options."""
-        conditions = {key: getattr(self.conditions, name) for key, name in URL_CONDITION_KEYS.items()}
-        return {**conditions, **{f.name: getattr(self, f.name) for f in fields(self) if f.name != "conditions"}}
-
-    def to_url(self) -> str:
-        """The ``sim://`` URL of this configuration (the conditions always, other options when not default)."""
-        default = SimConfig().query()
-        query = {k: v for k, v in self.query().items() if v != default[k] or k in (*URL_CONDITION_KEYS, "seed")}
-        return "sim://rig?" + urllib.parse.urlencode({k: _format_value(v) for k, v in query.items()})
-
-    def physics_key(self) -> Conditions:
-        """What the physics depends on: the conditions."""
-        return self.conditions
-
-
-#: longest stall / disconnect time a simulator URL may ask for (s of device time: a year)
-MAX_DEVICE_TIME_S: float = 365 * 86400.0
-
-
-def _parse_value(key: str, text: str, type_name: str) -> Any:
-    try:
-        if "bool" in type_name:
-            if text.lower() in ("1", "true", "yes", "on"):
-                return True
-            if text.lower() in ("0", "false", "no", "off"):
-                return False
-            raise ValueError(text)
-        if "float" in type_name:
-            return None if text.lower() in ("", "none") and "None" in type_name else float(text)
-        if "int" in type_name:
-            return int(text)
-        return text
-    except ValueError:
-        raise UsageError(f"simulator option {key}={shown(text)} is not a valid {type_name}") from None
-
-
-def _format_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "1" if v else "0"
-    return "none" if v is None else str(v)
 
 
 class RigSignals:
@@ -199,11 +86,15 @@ class RigSignals:
     # --- model ----------------------------------------------------------------------------
     @cached_property
     def cycle(self):
-        from labrig.analysis.model.response import device_cycle
-
-        # the pre-identification model the impact detector is tuned to (see device_cycle)
+        """The rig model's revolution at the conditions (``model``: :data:`MODELS`)."""
         c = self.config.conditions
-        return device_cycle(c.speed_rpm, c.clearance_mm, c.coupler)
+        return _model(self.config.model)(c.speed_rpm, c.clearance_mm, c.coupler)
+
+    @cached_property
+    def ideal_cycle(self):
+        """The same rig with an ideal joint: the smooth curve the impacts stand out of."""
+        c = self.config.conditions
+        return _model(self.config.model)(c.speed_rpm, 0.0, c.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -221,12 +112,27 @@ class RigSignals:
         t = cumulative_trapezoid(1.0 / omega, theta, initial=0.0)
         return theta, t, float(t[-1])
 
+    def chain(self, accel: np.ndarray) -> np.ndarray:
+        """One revolution of follower acceleration (m/s², on the model's crank-angle grid) as the sensor chain
+        records it: the accelerometer's mounting resonance (second order, :attr:`MOUNT_Q`, at ``mount`` Hz when
+        realism is on) and the chain's band limit (``bandwidth``, zero-phase raised cosine like
+        :func:`~labrig.analysis.model.response.daq_view`), applied to the periodic revolution."""
+        _, _, period = self._angle_table
+        cfg = self.config
+        out = lowpass_periodic(accel, cfg.chain_bandwidth_hz() * period)
+        fn = cfg.effect("mount")
+        if fn > 0:
+            f = np.fft.rfftfreq(accel.size, period / accel.size)
+            r = f / fn
+            out = np.fft.irfft(np.fft.rfft(out) / (1 - r**2 + 1j * r / self.MOUNT_Q), n=accel.size)
+        return out
+
     @cached_property
     def _cycle_tables(self) -> dict[str, np.ndarray]:
-        """Channel values over the crank-angle grid, anti-alias filtered like the DAQ's input stage."""
+        """Channel values over the crank-angle grid; the acceleration as the chain records it, split into the
+        smooth ideal-joint curve and the impact part (the rest)."""
         c = self.cycle
         _, _, period = self._angle_table
-        cutoff_harmonic = DAQ_BANDWIDTH_HZ * period  # the DAQ's anti-alias filter, in harmonics of the crank frequency
         # the flywheel and the motor's electrical time constant keep impact spikes out of the current:
         # the supply sees the torque demand low-passed to the drive's bandwidth
         bandwidth_harmonic = self.drive.current_bandwidth_Hz * period
@@ -239,8 +145,10 @@ class RigSignals:
         bridge_cfg = BridgeConfig(bridge=b.bridge, excitation_V=b.excitation_V, gain=b.gain,
                                   gauge_factor=b.gauge_factor, gauge_resistance_ohm=b.gauge_resistance_ohm,
                                   lead_resistance_ohm=b.lead_resistance_ohm)
+        smooth = self.chain(self.ideal_cycle.follower_accel_m_s2)
         return {
-            "accel": lowpass_periodic(c.follower_accel_m_s2, cutoff_harmonic),
+            "accel": smooth,
+            "impact": self.chain(c.follower_accel_m_s2) - smooth,
             "current": current,
             "strain": c.strain_top_microstrain,
             "strain_V": microstrain_to_volts(c.strain_top_microstrain, bridge_cfg) + b.zero_offset_V,
@@ -248,9 +156,20 @@ class RigSignals:
 
     n_samples = None  # endless
 
+    #: quality factor of the accelerometer's mounting resonance (a magnet or adhesive mount: 5-20)
+    MOUNT_Q = 10.0
+    #: mains frequency (Hz) and the amplitudes of its harmonics 1..7 relative to ``hum``
+    MAINS_HZ = 50.0
+    HUM_HARMONICS = (1.0, 0.3, 0.5, 0.1, 0.25, 0.05, 0.1)
+    #: drift: periods (s) of the slow wander of the accelerometer's zero and their share of ``drift``
+    DRIFT = ((47.0, 0.7), (293.0, 1.0))
+    #: drive speed fluctuation: frequencies (Hz) of its components and their share of ``wobble``
+    WOBBLE = ((0.13, 0.6), (1.7, 0.4))
+
     def prepare(self) -> None:
         """Build the model (seconds, cached) before the sample clock starts."""
         self._cycle_tables  # noqa: B018
+        self._realism  # noqa: B018
 
     @property
     def revolution_period_s(self) -> float:
@@ -260,21 +179,30 @@ class RigSignals:
     COLUMNS = ("crank_angle_rad", "accel", "tach", "current", "strain_bridge", "strain_microstrain", "input_torque_Nm")
 
     @cached_property
+    def _table_rows(self) -> int:
+        """``m`` = 16 rows per sample period rounded up to a power of two (4096 … 2**21)."""
+        return 1 << max(12, min(21, math.ceil(math.log2(16 * self.revolution_period_s / SAMPLE_PERIOD_S))))
+
+    @cached_property
+    def _table_angle(self) -> np.ndarray:
+        theta, t_table, period = self._angle_table
+        return np.interp(np.linspace(0.0, period, self._table_rows + 1), t_table, theta)
+
+    @cached_property
     def _time_table(self) -> np.ndarray:
         """Every signal over one revolution on a uniform grid of time within it, (7, m + 1) float64.
 
-        Rows :attr:`COLUMNS`: crank angle in the revolution (rad), follower acceleration (m/s²),
-        crank speed (rpm), motor current (A), bridge amplifier output (V), coupler strain (µε), input
-        torque (N·m). ``m`` = 16 rows per sample period rounded up to a power of two (4096 … 2**21),
-        so looking a sample up adds well under 1 % of a 1.6 kHz component to the crank-angle grid's
-        own interpolation (that grid has ~4 points per sample at 277 rpm).
+        Rows :attr:`COLUMNS`: crank angle in the revolution (rad), follower acceleration (m/s², the smooth
+        ideal-joint part; the impact part is :attr:`_impact_row`), crank speed (rpm), motor current (A), bridge
+        amplifier output (V), coupler strain (µε), input torque (N·m). ``m`` = 16 rows per sample period rounded
+        up to a power of two (4096 … 2**21), so looking a sample up adds well under 1 % of a 1.6 kHz component
+        to the crank-angle grid's own interpolation (that grid has ~4 points per sample at 277 rpm).
         """
-        theta, t_table, period = self._angle_table
-        m = 1 << max(12, min(21, math.ceil(math.log2(16 * period / SAMPLE_PERIOD_S))))
-        angle = np.interp(np.linspace(0.0, period, m + 1), t_table, theta)
+        theta, _, _ = self._angle_table
+        angle = self._table_angle
         grid = self.cycle.crank_angle_rad
         tables = self._cycle_tables
-        out = np.empty((len(self.COLUMNS), m + 1))  # row-major per signal: the lookup reads two neighbours
+        out = np.empty((len(self.COLUMNS), angle.size))  # row-major per signal: the lookup reads two neighbours
         out[0] = angle
         out[2] = np.interp(angle, theta, self._speed_table_rpm)
         for row, values in ((1, tables["accel"]), (3, tables["current"]), (4, tables["strain_V"]),
@@ -283,12 +211,64 @@ class RigSignals:
         return out
 
     @cached_property
+    def _impact_row(self) -> np.ndarray:
+        """The impact part of the recorded acceleration over one revolution on the time grid (m/s²)."""
+        return np.interp(self._table_angle, self.cycle.crank_angle_rad, self._cycle_tables["impact"], period=2 * np.pi)
+
+    @cached_property
+    def _realism(self) -> dict[str, Any]:
+        """Kernel arguments of the realism effects (all zero / empty with realism off)."""
+        cfg, kernel = self.config, _kernels()
+        period = self.revolution_period_s
+        rng = np.random.default_rng([cfg.seed, 0x5EA1])  # phases: a pure function of the seed
+        wobble = cfg.effect("wobble")
+        warp = np.array([[wobble * share / (2 * np.pi * f), 2 * np.pi * f, rng.uniform(0, 2 * np.pi)]
+                         for f, share in self.WOBBLE] if wobble else np.zeros((0, 3))).reshape(-1, 3)
+        hum, drift = cfg.effect("hum"), cfg.effect("drift")
+        tones = [(hum * a, 2 * np.pi * self.MAINS_HZ * (h + 1), rng.uniform(0, 2 * np.pi))
+                 for h, a in enumerate(self.HUM_HARMONICS) if hum]
+        tones += [(drift * share, 2 * np.pi / T, rng.uniform(0, 2 * np.pi)) for T, share in self.DRIFT if drift]
+        impact = self._impact_row
+        # the revolutions of the size / angle spread start where the impact part is quietest (no burst is cut)
+        win = max(self._table_rows // 72, 1)  # 5° of crank angle
+        quiet = np.convolve(np.abs(np.concatenate((impact[-win:], impact[:-1], impact[:win]))),
+                            np.ones(2 * win + 1), mode="valid")
+        omega = self.config.conditions.crank_rad_s
+        return {
+            "cut": float(np.argmin(quiet)) * period / self._table_rows,
+            "spread": cfg.effect("spread"),
+            "jitter_s": np.radians(cfg.effect("jitter")) / omega,
+            "rev_key": np.uint64(kernel.splitmix64(np.uint64((cfg.seed ^ 0xA5A5A5A5A5A5) % 2**64))),
+            "warp": np.ascontiguousarray(warp, dtype=np.float64),
+            "tones": np.ascontiguousarray(np.array(tones, dtype=np.float64).reshape(-1, 3)),
+            "adc_lsb": cfg.effect("adc_noise"),
+            "pulse_fault": cfg.effect("pulse_faults"),
+        }
+
+    @cached_property
     def _speed_table_rpm(self) -> np.ndarray:
         theta, t_table, _ = self._angle_table
         return np.gradient(theta, t_table) * 60 / (2 * np.pi)
 
+    def table_time_of(self, t: np.ndarray) -> np.ndarray:
+        """Table time (s) at device time ``t`` (s): the drive's speed fluctuation shifts the motion in time."""
+        t = np.asarray(t, dtype=np.float64)
+        warp = self._realism["warp"]
+        return t + sum(a * np.sin(w * t + ph) for a, w, ph in warp)
+
+    def time_of_table_time(self, tau: np.ndarray) -> np.ndarray:
+        """Device time (s) at which table time ``tau`` (s) is reached (inverse of :meth:`table_time_of`)."""
+        tau = np.asarray(tau, dtype=np.float64)
+        t = tau.copy()
+        for _ in range(30):  # a contraction: |d warp / dt| = wobble << 1
+            t = tau - (self.table_time_of(t) - t)
+        return t
+
     def time_of_angle(self, angle: np.ndarray) -> np.ndarray:
         """Time (s) at which the unwrapped crank angle (rad; 0 at sample 0) is reached."""
+        return self.time_of_table_time(self._table_time_of_angle(angle))
+
+    def _table_time_of_angle(self, angle: np.ndarray) -> np.ndarray:
         theta, t_table, period = self._angle_table
         angle = np.asarray(angle, dtype=np.float64)
         rev = np.floor(angle / (2 * np.pi))
@@ -298,14 +278,21 @@ class RigSignals:
     def _pulse_angle_rad(self) -> float:
         return self.INDEX_PULSE_S * self.config.conditions.crank_rad_s
 
+    def _impact_args(self) -> tuple:
+        r = self._realism
+        return (self._impact_row, r["cut"], r["spread"], r["jitter_s"], r["rev_key"], _normal_table(), r["warp"])
+
     def physical(self, first: int, n: int) -> dict[str, np.ndarray]:
         """Noise-free physical values of samples ``first .. first+n-1`` (keys :attr:`COLUMNS` and ``index``).
 
-        ``crank_angle_rad`` is unwrapped (0 at sample 0); ``index`` is the crank index pulse (bool).
+        ``crank_angle_rad`` is unwrapped (0 at sample 0); ``index`` is the crank index pulse (bool, as the
+        crank passes it: the pulse faults of the realism are the sensor's). The acceleration includes the
+        revolution's impact spread and the chain's response, not hum, drift or noise.
         """
         kernel = _kernels()
         out = np.empty((max(n, 0), len(self.COLUMNS)))
-        kernel.lookup(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, self._time_table, out)
+        kernel.lookup(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, self._time_table,
+                      self.COLUMNS.index("accel"), *self._impact_args(), self.COLUMNS.index("tach"), out)
         values = dict(zip(self.COLUMNS, out.T))
         values["index"] = np.mod(values["crank_angle_rad"], 2 * np.pi) < self._pulse_angle_rad
         return values
@@ -326,11 +313,16 @@ class RigSignals:
         """Raw counts (n, 5) of samples ``first .. first+n-1``: accel, tach, current, strain_bridge, digital.
 
         Each analog channel is its physical value plus Gaussian sensor noise (:attr:`NOISE` rms; a pure
-        function of the seed and the sample index), through the sensor's calibration and the ADC.
+        function of the seed and the sample index), through the sensor's calibration and the ADC; with
+        realism on, plus the effects of docs/drivers.md "Realism" (all pure functions of seed and index).
         """
         out = np.empty((max(n, 0), len(self.sensors) + 1), dtype=np.uint16)
+        r = self._realism
+        tach_col = [s.channel for s in self.sensors].index("tach")
         _kernels().counts(int(first), out.shape[0], SAMPLE_PERIOD_S, self.revolution_period_s, *self._quantiser,
-                          self._pulse_angle_rad, 1 << self.digital.index_bit, out)
+                          self._pulse_angle_rad, 1 << self.digital.index_bit, self._impact_row, r["cut"], r["spread"],
+                          r["jitter_s"], r["rev_key"], r["warp"], tach_col, r["tones"], r["adc_lsb"],
+                          r["pulse_fault"], out)
         return out
 
     def encoded_frames(self, first: int, n: int, stream_id: int, first_counter: int, samples_per_frame: int) -> bytes:
@@ -347,20 +339,36 @@ class RigSignals:
         least that many samples (e.g. while recording); they are cut to length.
         """
         period = self.revolution_period_s
-        n_rev = int(np.ceil(n_samples * SAMPLE_PERIOD_S / period)) + 1
-        phases = np.sort(np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi))
+        theta, t_table, _ = self._angle_table
+        n_rev = int(np.ceil(self.table_time_of(n_samples * SAMPLE_PERIOD_S) / period)) + 2
+        order = np.argsort(np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi))
+        phases = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)[order]
         rev = np.repeat(np.arange(n_rev), phases.size)
-        angles = 2 * np.pi * rev + np.tile(phases, n_rev)
-        t = self.time_of_angle(angles)
-        keep = t < n_samples * SAMPLE_PERIOD_S
-        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64), n_rev)
+        tau = self._table_time_of_angle(2 * np.pi * rev + np.tile(phases, n_rev))
+        # every impact the physics makes, moved and scaled by its revolution's spread (as the kernel plays it)
+        r = self._realism
+        draws = np.empty((tau.size, 4))
+        _kernels().revolution_draws_many(np.floor((tau - r["cut"]) / period).astype(np.int64), r["rev_key"],
+                                         _normal_table(), draws)
+        if r["spread"] or r["jitter_s"]:
+            tau = tau + r["jitter_s"] * draws[:, 1]
+            factor = np.exp(r["spread"] * draws[:, 0])
+        else:
+            factor = np.ones(tau.size)
+        t = self.time_of_table_time(tau)
+        rev_at = np.floor(tau / period)
+        angles = 2 * np.pi * rev_at + np.interp(tau - rev_at * period, t_table, theta)
+        keep = (t >= 0) & (t < n_samples * SAMPLE_PERIOD_S)
+        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64)[order], n_rev)
+        sizes = np.tile(self.impact_sizes_m_s2()[order], n_rev) * factor
         n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
         arrays = {
             "impact_t_s": t[keep],
             "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
-            "impact_revolution": rev[keep].astype(np.int64),
+            "impact_revolution": rev_at[keep].astype(np.int64),
             "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
             "impact_peak_contact_force_N": peaks[keep],
+            "impact_size_m_s2": sizes[keep],
         }
         if sample_truth is None or min(len(v) for v in sample_truth.values()) < n_per_sample:
             sample_truth = self.sample_truth(n_per_sample)
@@ -372,11 +380,36 @@ class RigSignals:
             "impact_angles_per_revolution_deg": np.degrees(phases).tolist(),
             "units": {"impact_t_s": "s", "crank_angle_deg": "deg", "crank_speed_rpm": "rpm", "accel_m_s2": "m/s^2",
                       "strain_microstrain": "microstrain", "input_torque_Nm": "N*m",
-                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg"},
+                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2"},
             "model": self.cycle.params,
             "per_sample_truth_samples": n_per_sample,
+            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (sensor chain view, no "
+                                      "noise) from the impact to the next one or 10 deg on, times the revolution's "
+                                      "size factor",
+            "accel_noise_rms_m_s2": self.accel_noise_rms(),
         }
         return arrays, attrs
+
+    def impact_sizes_m_s2(self) -> np.ndarray:
+        """Size of each of the cycle's impacts (m/s², in the order of ``cycle.impact_angles_rad``): the largest
+        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on."""
+        grid = self.cycle.crank_angle_rad
+        part = np.abs(self._cycle_tables["impact"])
+        ang = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)
+        ahead = np.sort(ang)
+        out = np.empty(ang.size)
+        for i, a in enumerate(ang):
+            nxt = ahead[(np.searchsorted(ahead, a, side="right")) % ahead.size] if ahead.size > 1 else a + 2 * np.pi
+            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, np.radians(10.0))
+            sel = np.mod(grid - a + np.radians(1.0), 2 * np.pi) <= span + np.radians(1.0)
+            out[i] = part[sel].max() if sel.any() else 0.0
+        return out
+
+    def accel_noise_rms(self) -> float:
+        """White noise on the recorded acceleration (m/s² rms): sensor noise and ADC noise."""
+        lsb = 1.0 / abs(self.accelerometer.counts_affine()[0])
+        sensor = self.NOISE["accel"] if self.config.noise else 0.0
+        return float(np.hypot(sensor, self.config.effect("adc_noise") * lsb))
 
     def sample_truth(self, n: int) -> dict[str, np.ndarray]:
         """Noise-free per-sample truth of samples 0..n-1, float32: ``crank_angle_deg`` (unwrapped),
@@ -409,6 +442,12 @@ class RigSignals:
             "channels": channels,
             "simulation": {"url": self.config.to_url(), **self.config.query()},
         }
+
+
+def _model(name: str):
+    from labrig.analysis.model import response
+
+    return getattr(response, MODELS[name][0])
 
 
 def _kernels():

@@ -277,7 +277,8 @@ def test_simulator_is_deterministic_per_sample_index():
 
 def test_simulator_noise_is_white_gaussian_with_the_stated_rms():
     n = 400_000
-    noisy, clean = RigSignals(SimConfig(seed=9)), RigSignals(SimConfig(seed=9, noise=False))
+    # realism off: its ADC noise and hum would add to the sensor noise this test measures
+    noisy, clean = RigSignals(SimConfig(seed=9, realism=False)), RigSignals(SimConfig(seed=9, noise=False, realism=False))
     raw_noisy, raw_clean = noisy.counts(0, n), clean.counts(0, n)
     resid = np.column_stack([s.to_physical(raw_noisy[:, j]) - s.to_physical(raw_clean[:, j])
                              for j, s in enumerate(noisy.sensors)])
@@ -298,7 +299,8 @@ def test_simulator_noise_is_white_gaussian_with_the_stated_rms():
 @pytest.mark.parametrize("speed", [60.0, 277.0, 554.0])
 def test_simulator_time_table_matches_the_model_cycle(speed):
     """Sample values looked up in the per-revolution time table == the model cycle interpolated directly."""
-    sig = RigSignals(SimConfig(conditions=Conditions(speed_rpm=speed, clearance_mm=1.0)))
+    # realism off: the drive's speed fluctuation and the impact spread move the samples off the one-revolution table
+    sig = RigSignals(SimConfig(conditions=Conditions(speed_rpm=speed, clearance_mm=1.0), realism=False))
     n = int(3 * sig.revolution_period_s / 244e-6)
     phys = sig.physical(12_345, n)
     theta, t_table, period = sig._angle_table
@@ -306,7 +308,7 @@ def test_simulator_time_table_matches_the_model_cycle(speed):
     phase = np.interp(np.mod(t, period), t_table, theta)
     np.testing.assert_allclose(np.mod(phys["crank_angle_rad"], 2 * np.pi), phase, atol=1e-6)
     grid, tables = sig.cycle.crank_angle_rad, sig._cycle_tables
-    direct = np.interp(phase, grid, tables["accel"], period=2 * np.pi)
+    direct = np.interp(phase, grid, tables["accel"] + tables["impact"], period=2 * np.pi)
     peak = np.abs(direct).max()
     assert np.abs(phys["accel"] - direct).max() < 2e-3 * peak  # measured 5e-4
     assert np.sqrt(np.mean((phys["accel"] - direct) ** 2)) < 1e-4 * peak  # measured 2e-5

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from labrig.analysis.signals.cycles import FS, crank_angle, cycle_profile_at, resample_to_angle
-from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, annotate_impacts, detect_impacts, detect_impacts_chunked, estimate_noise, robust_sigma
+from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, annotate_impacts, detect_impacts, detect_impacts_chunked, estimate_noise
 from labrig.analysis.signals.impact_clusters import circular_mean_deg, cluster_angles, compare_with_prediction, score_impacts, summarise_impacts, synthetic_acceleration
 
 SPEEDS = (277.0, 415.0, 554.0)
@@ -124,7 +124,15 @@ def test_robust_noise_estimate_ignores_impacts():
     f_c = ImpactParams().highpass_hz
     assert noise == pytest.approx(5.0 * np.sqrt(1 - f_c / (FS / 2)), rel=0.1)
     assert np.std(sig.accel_m_s2) > 10 * noise  # a plain std would be useless
-    assert robust_sigma(np.random.default_rng(1).normal(0, 3, 100_000)) == pytest.approx(3, rel=0.02)
+    # the detector's MAD constant is scipy's normal scale (robust_sigma was replaced by scipy's function)
+    from scipy.stats import median_abs_deviation
+
+    from labrig.analysis.signals.impacts import MAD_TO_SIGMA
+
+    x = np.random.default_rng(1).normal(0, 3, 100_001)
+    assert MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))) == pytest.approx(
+        median_abs_deviation(x, scale="normal"), rel=1e-15)
+    assert median_abs_deviation(x, scale="normal") == pytest.approx(3, rel=0.02)
 
 
 def test_baseline_subtraction_path_without_highpass():

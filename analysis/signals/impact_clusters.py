@@ -191,7 +191,13 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
     (:func:`cluster_angles`); a cluster is an **impact cluster** if its median band-passed size is at least
     ``min_cluster_fraction`` times the median size of the largest cluster (and its rate per revolution at least
     ``min_rate``). The others are minor transients — real signal, reported with rate and size, not impacts.
-    No model is involved: the scale is the session's own strongest recurring transient.
+    No model is involved: the scale is the session's own strongest recurring transient. With
+    ``n_revolutions`` a cluster's size is its median over the revolutions, a revolution where it shows no
+    transient counting 0: a small recurring transient near the detection threshold (found only in the
+    revolutions where it happens to be larger — the realistic simulator's impact size spread) has a median
+    *detected* size close to the threshold, i.e. 0.25-0.3 of a soft impact, whatever its true size; counted
+    over all revolutions it is below the threshold's own size. A real impact cluster recurs in (nearly) every
+    revolution and keeps its median.
 
     Why 0.25: the two impacts per revolution the thesis reports are of comparable size (a second one down to
     0.3 x the first is detected, tests/independent_signals.py), while the stick-slip chatter of the journal
@@ -207,7 +213,7 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
     min_rate : float
         Minimum transients per revolution of an impact cluster (needs ``n_revolutions``).
     n_revolutions : int, optional
-        Revolutions analysed (for ``min_rate``).
+        Revolutions analysed (for ``min_rate`` and the clusters' sizes over the revolutions).
     max_offset_deg : float
         A transient belongs to its cluster only within ``max(4 x the cluster's robust angular spread,
         max_offset_deg)`` of the centre (deg); farther ones (isolated transients) are minor.
@@ -240,8 +246,12 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
         return is_impact, np.zeros(0), np.zeros(0, dtype=bool)
     centres, labels = cluster_angles(angles[finite], **cluster_kw)
     size = np.asarray(table.size_m_s2, dtype=float)[finite]
-    med = np.array([np.median(size[labels == k]) if np.any(labels == k) else 0.0 for k in range(centres.size)])
     counts = np.bincount(labels, minlength=centres.size)
+    # a cluster's size over the revolutions, a revolution without a transient there counting 0 (below the
+    # threshold): the median of the detected sizes alone is biased up for a cluster near the threshold
+    missing = np.maximum(int(n_revolutions or 0) - counts, 0)
+    med = np.array([np.median(np.concatenate((size[labels == k], np.zeros(missing[k])))) if counts[k] else 0.0
+                    for k in range(centres.size)])
     kind = med >= min_cluster_fraction * med.max()
     if min_rate > 0 and n_revolutions:
         kind &= counts / n_revolutions >= min_rate

@@ -253,20 +253,6 @@ def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = Impa
     return y[::-1][pad:-pad]
 
 
-def robust_sigma(x: np.ndarray) -> float:
-    """Robust standard deviation, 1.4826 * median(|x - median(x)|).
-
-    Examples
-    --------
-    >>> round(robust_sigma(np.random.default_rng(1).normal(0.0, 3.0, 100_000)), 1)
-    3.0
-    """
-    x = np.asarray(x, dtype=float)
-    if x.size == 0:
-        return float("nan")
-    return float(MAD_TO_SIGMA * np.median(np.abs(x - np.median(x))))
-
-
 #: noise blocks per processing segment of ImpactStream (the segment is band-passed and searched as one)
 SEGMENT_BLOCKS = 4
 

@@ -1,0 +1,47 @@
+"""The detector on the realistic simulator (issue 11, "Must show"): precision and recall >= 0.95 at every speed,
+clearance and fault level for impacts >= 10 x the noise; <= 1 false impact per 10 revolutions with ideal joints.
+Scoring: tests/sim_scoring.py; the table in docs/analysis.md comes from benchmarks/score_simulator.py."""
+from __future__ import annotations
+
+import pytest
+
+import sim_scoring as ss
+
+SPEEDS, CLEARANCES = (277, 415, 554), (0.0, 0.5, 1.0)
+FAULTS = ({"loss": 0.0}, {"loss": 0.01}, {"loss": 0.03}, {"loss": 0.0, "pulse_faults": 0.02})
+
+
+def _check(row):
+    if row["clearance"] == 0:
+        assert row["false_per_10_rev"] <= 1.0, row
+    else:
+        assert row["n_big"] > 0.8 * row["n_rev"], row  # the impacts are there and counted
+        assert row["precision"] >= 0.95 and row["recall"] >= 0.95, row
+    if row["loss"] > 0:
+        assert row["kept_fraction"] >= 0.95, row
+
+
+@pytest.mark.parametrize("speed, clearance, coupler, fault", [
+    (554, 1.0, "steel-5mm", {"loss": 0.03}), (277, 0.5, "aluminium-3mm", {"loss": 0.0, "pulse_faults": 0.02}),
+    (415, 0.0, "steel-5mm", {"loss": 0.01})])
+def test_realistic_simulator_subset(tmp_path, speed, clearance, coupler, fault):
+    f = dict(fault)
+    _check(ss.score_session(tmp_path, speed, clearance, coupler, loss=f.pop("loss"), duration_s=12.0, **f))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("coupler", ["steel-5mm", "aluminium-3mm"])
+@pytest.mark.parametrize("speed", SPEEDS)
+@pytest.mark.parametrize("clearance", CLEARANCES)
+@pytest.mark.parametrize("fault", FAULTS, ids=["clean", "loss1", "loss3", "pulses"])
+def test_realistic_simulator_grid(tmp_path, coupler, speed, clearance, fault):
+    f = dict(fault)
+    _check(ss.score_session(tmp_path, speed, clearance, coupler, loss=f.pop("loss"), duration_s=20.0, **f))
+
+
+def test_realism_is_on_in_these_sessions():
+    from labrig.drivers.simulator import SimConfig
+
+    cfg = SimConfig()
+    assert cfg.realism and all(cfg.effect(k) > 0 for k in ("mount", "hum", "drift", "spread", "jitter", "wobble",
+                                                            "pulse_faults", "adc_noise"))
