@@ -124,8 +124,8 @@ def counts(first, n, dt, period, angle, analog, gain, offset, max_count, noise_r
     Column 0 (accelerometer) gets :func:`impact_part` and the ``tones`` ((k, 3): amplitude m/s², angular
     frequency rad/s, phase: mains hum, its harmonics and the slow drift) added; column ``tach_col`` is scaled
     by the speed factor of ``warp``; every analog column gets ``adc_lsb`` counts rms of ADC noise; the index
-    pulse of a revolution is missed with probability ``pulse_fault`` and doubled (a second pulse half a
-    revolution later) with the same probability. All of it is a pure function of the seed and the index."""
+    pulse of a revolution is missed with probability ``pulse_fault`` and doubled (a second pulse at a random
+    angle in 15-85 % of the revolution) with the same probability. All of it is a pure function of the seed and the index."""
     m = angle.shape[0] - 1
     n_analog = analog.shape[0]
     mask = np.uint64((1 << 16) - 1)
@@ -163,8 +163,10 @@ def counts(first, n, dt, period, angle, analog, gain, offset, max_count, noise_r
             _, _, u1, u2 = revolution_draws(np.int64(rev), rev_key, noise_table)
             if pulse and u1 < pulse_fault:
                 pulse = False  # missed
-            elif u2 < pulse_fault and math.pi <= a < math.pi + pulse_angle:
-                pulse = True  # doubled: a spurious pulse half a revolution on
+            elif u2 < pulse_fault:  # doubled: a spurious pulse somewhere in 15-85 % of the revolution
+                at = 2.0 * math.pi * (0.15 + 0.7 * (u2 / pulse_fault))
+                if at <= a < at + pulse_angle:
+                    pulse = True
         out[i, n_analog] = index_value if pulse else 0
 
 

@@ -78,7 +78,7 @@ def markdown(rows: list[dict]) -> str:
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cl = "; ".join(f"{a:.1f}°, {s:.0f}, {p:.2f}" for a, s, p in r["clusters"]) or "–"
-        out.append(f"| {r['coupler']} | {r['speed']:g} | {r['clearance']:g} | {r['loss']:.0%} | {r['lost']:.2%} | "
+        out.append(f"| {r['coupler']} | {r['speed']:g} | {r['clearance']:g} | {r.get('loss_label') or format(r['loss'], '.0%')} | {r['lost']:.2%} | "
                    f"{r['kept_fraction']:.1%} | {r['pulses_missed']} / {r['pulses_spurious']} | "
                    f"{r['n_true']} ({r['n_big']}) | {r['n_detected']} | {r['precision']:.3f} | {r['recall']:.3f} | "
                    f"{r['false_per_10_rev']:.2f} | {cl} |")

@@ -66,8 +66,11 @@ def test_missed_and_doubled_index_pulses():
     faulty = _sig(pulse_faults=0.02).counts(0, n)[:, 4]
     rises = [np.flatnonzero(np.diff(c.astype(int)) > 0) for c in (clean, faulty)]
     iv = np.diff(rises[1]) / np.median(np.diff(rises[0]))
-    missed, doubled = np.sum(np.abs(iv - 2) < 0.1), np.sum(np.abs(iv - 0.5) < 0.1)
+    missed = int(np.sum(np.abs(iv - 2) < 0.1))
+    doubled = rises[1].size - rises[0].size + missed
     assert 10 <= missed <= 50 and 10 <= doubled <= 60, (missed, doubled)  # 2 % of 1380 revolutions each
+    short = iv[iv < 0.95]  # a spurious pulse splits its revolution at 15-85 % of the way round
+    assert short.size >= 2 * doubled - 4 and short.min() > 0.14 and short.max() < 0.86
 
 
 def test_impact_spread_in_size_and_angle_and_truth_keeps_every_impact():
