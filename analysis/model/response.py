@@ -145,7 +145,8 @@ def device_cycle(speed_rpm: float, clearance_mm: float, coupler: str) -> CycleRe
     angles with: the pre-identification model — uniform coupler bars with two bending modes each (the rigid
     reference too) and the one-point contact law. The impact detector and its tests are tuned to its one
     impact per revolution; the identified rig (:func:`identified_cycle`, docs/model.md §D9) shows several on
-    the rigid bar. Moving the devices to it waits for the detector."""
+    the rigid bar. The devices play it with ``sim://rig?model=identified``; making it their default waits for an
+    impact definition at the level of contact episodes (its journal bounces in trains; docs/analysis.md §2.2)."""
     mech = default_mechanism(coupler, uniform_coupler=True)
     return steady_state_cycle(speed_rpm, clearance_mm, coupler, mech, n_modes=2, direction=1, journal_on="coupler")
 
