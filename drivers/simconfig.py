@@ -30,9 +30,7 @@ class SimConfig:
     number; stream : the stream id in the frames.
 
     What a real rig adds (docs/drivers.md, "Realism"; each on by default, 0 switches one off, ``realism=0``
-    all of them): mount : accelerometer mounting resonance (Hz; quality factor 10); bandwidth : the measurement
-    chain's bandwidth (Hz; default the identified 900 Hz, labrig.rig.IDENTIFIED_RIG — a model fact, kept with
-    realism off); hum : 50 Hz mains hum on the accelerometer (m/s² amplitude of the fundamental; harmonics 2-7
+    all of them): mount : accelerometer mounting resonance (Hz; quality factor 10); hum : 50 Hz mains hum on the accelerometer (m/s² amplitude of the fundamental; harmonics 2-7
     falling off); drift : slow zero drift of the accelerometer (m/s² amplitude); spread : impact size spread
     from revolution to revolution (σ of the log of the size factor); jitter : impact angle spread (° rms);
     wobble : crank speed fluctuation from the drive (fraction of the speed, peak); pulse_faults : probability
