@@ -43,9 +43,12 @@ def serve_pty(config: SimConfig, *, duration_s: float | None = None,
     ``source`` replaces the simulated physics (see :class:`~labrig.drivers.simulator.SimulatedDaq`);
     ``device`` replaces the whole device (e.g. a replay device that skips recorded gaps).
     """
+    device = device if device is not None else SimulatedDaq(config, source=source)
+    prepare = getattr(getattr(device, "signals", None), "prepare", None)
+    if prepare is not None:
+        prepare()  # compile/build before the port exists: no command to this device waits for it
     master, slave, path = open_pty()
     (announce or (lambda p: (print(p, flush=True))))(path)
-    device = device if device is not None else SimulatedDaq(config, source=source)
     backlog = bytearray()
     t_end = None if duration_s is None else time.monotonic() + duration_s
     os.set_blocking(master, False)

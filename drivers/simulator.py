@@ -167,9 +167,11 @@ class RigSignals:
     WOBBLE = ((0.13, 0.6), (1.7, 0.4))
 
     def prepare(self) -> None:
-        """Build the model (seconds, cached) before the sample clock starts."""
+        """Build the model and load (on a cold cache: compile) the per-sample kernel before the sample clock
+        starts, so that a device's reply to ``start`` is never held up by the first frames' compile."""
         self._cycle_tables  # noqa: B018
         self._realism  # noqa: B018
+        self.counts(0, 1)
 
     @property
     def revolution_period_s(self) -> float:

@@ -220,21 +220,11 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
     from labrig.acquisition import acquire
     from labrig.analysis.pipeline import analyse_session
 
-    from labrig.errors import DeviceError
-
     model = model_values(c)  # first: builds (compiles, on a cold cache) the contact model the device also runs
     path = Path(session_dir) / f"{session_name(c)}.h5"
-    for attempt in (1, 2):
-        for stale in (path, Path(f"{path}.journal"), Path(f"{path}.lock")):
-            stale.unlink(missing_ok=True)
-        try:
-            acquire(sim_url(c, seed), duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
-            break
-        except DeviceError:
-            # with a cold numba cache the device's first frames compile its kernels before its reply to
-            # 'start' goes out (> the driver's 2 s reply timeout at rate=max); compiled now, once more
-            if attempt == 2:
-                raise
+    for stale in (path, Path(f"{path}.journal"), Path(f"{path}.lock")):
+        stale.unlink(missing_ok=True)
+    acquire(sim_url(c, seed), duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
     a = analyse_session(path)
     s, st, tq = a.impact_summary, a.strain, a.torque
     tens = st.get("peak_tension_microstrain", math.nan) if st.get("source") else math.nan

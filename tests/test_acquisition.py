@@ -1,6 +1,7 @@
 """Acquisition end to end: sim://, a real pty from a simulator subprocess, loop://, faults, stops."""
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -425,3 +426,18 @@ def test_health_check_runs_at_real_time_pace_too(tmp_path):
         device.close()
     with open_session(tmp_path / "dead.h5") as s:
         assert s.status == "failed" and s.n_samples < 2 * 1024
+
+
+@pytest.mark.slow  # compiles every kernel from an empty numba cache (~30 s)
+def test_a_cold_numba_cache_never_delays_the_start_reply(tmp_path):
+    """With an empty numba cache the simulated device compiles its per-sample kernel while preparing (at
+    identify), not while producing its first frames: at rate=max those once held the 'start' reply past the
+    driver's 2 s timeout ("no reply to 'start' within 2 s")."""
+    code = ("from labrig.acquisition import acquire; import sys; "
+            "r = acquire('sim://rig?rate=max', duration_s=0.5, output=sys.argv[1], handle_signals=False); "
+            "print(r.n_samples)")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    res = subprocess.run([PY, "-c", code, str(tmp_path / "cold.h5")], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert int(res.stdout.split()[-1]) == round(0.5 / 0.000244)

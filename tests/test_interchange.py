@@ -305,8 +305,11 @@ def test_round_trip_csv_and_mat_give_identical_analyses(recorded, tmp_path):
             assert s.imported["format"] in ("csv", "mat") and s.sample_period_ns == 244_000
             np.testing.assert_array_equal(s.events("crank_index"), open_session(recorded).events("crank_index"))
             df = s.dataframe()
-        for col in df0.columns:
-            np.testing.assert_allclose(df[col].to_numpy(), df0[col].to_numpy(), rtol=1e-13, atol=1e-12, err_msg=col)
+        for col in df0.columns:  # float64 rounding of count * scale + offset: relative to the channel's range, not
+            # to each value (a value near zero carries the offset's rounding, ~1e-12 of full scale)
+            scale = float(np.abs(df0[col].to_numpy()).max()) or 1.0
+            np.testing.assert_allclose(df[col].to_numpy(), df0[col].to_numpy(), rtol=1e-13, atol=1e-12 * scale,
+                                       err_msg=col)
     print("round trip: largest relative difference (impacts, strain)", worst)
     for imp_w, st_w in worst.values():  # float64 rounding of the count grid's reconstruction, nothing more
         assert imp_w < 1e-12 and st_w < 1e-12
