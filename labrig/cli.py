@@ -461,11 +461,12 @@ def demo(
     duration: float = typer.Option(1.0, "--duration", help="Seconds to record."),
     fast: bool = typer.Option(False, "--fast", help="Do not pace the simulator at real time."),
     progress: Optional[bool] = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal]."),
+    force: bool = typer.Option(False, "--force", help="Write into a folder that holds files the demo did not make."),
 ) -> None:
     """The main job on built-in defaults: a simulated acquisition followed by its analysis summary."""
     from labrig.demo import run_demo
 
-    run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo, progress=progress)
+    run_demo(output_dir, duration_s=duration, fast=fast, echo=typer.echo, progress=progress, force=force)
 
 
 @app.command()

@@ -211,6 +211,10 @@ def report_command(files: List[Path] = typer.Argument(..., help="Session files, 
     if output.suffix.lower() not in (".html", ".htm"):
         raise UsageError(f"the report is HTML; give --output a .html name, not '{output.name}'")
     new_output(output, force=force)
+    from labrig.analysis.campaign import expand_paths
+
+    for f in expand_paths([str(f) for f in files]):
+        _partial(f)  # one warning line per session still being recorded: the report shows what it had
     path = _with_progress(files, progress, lambda on_item: write_report([str(f) for f in files], output, progress=on_item))
     typer.echo(f"{path}")
 

@@ -23,6 +23,21 @@ def test_demo_runs_end_to_end(tmp_path):
         assert path.exists() and path.stat().st_size > 10_000, name
     html = (out / "demo-session-report.html").read_text()
     assert "<img" in html or "<svg" in html  # figures embedded: one self-contained file
+    again = subprocess.run([sys.executable, "-m", "labrig", "demo", "--fast", "--duration", "0.6", "--output-dir",
+                            str(out)], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr  # its own folder: a rerun replaces the last demo
+
+
+def test_demo_never_replaces_files_it_did_not_make(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "demo-session.h5").write_bytes(b"a recording of my own")
+    proc = subprocess.run([sys.executable, "-m", "labrig", "demo", "--fast", "--output-dir", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert "not a demo folder" in proc.stderr and "--force" in proc.stderr
+    assert (out / "demo-session.h5").read_bytes() == b"a recording of my own"
+    assert sorted(p.name for p in out.iterdir()) == ["demo-session.h5"]
 
 
 def test_ci_runs_exactly_the_readme_test_command():

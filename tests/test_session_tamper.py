@@ -217,7 +217,8 @@ def test_export_and_analyze_on_a_live_session_say_the_data_is_partial(tmp_path):
         live = {"export": runner.invoke(app, ["export", str(out), "--csv", str(tmp_path / "live.csv")]),
                 "impacts": runner.invoke(app, ["analyze", "impacts", str(out), "--json"]),
                 "strain": runner.invoke(app, ["analyze", "strain", str(out), "--json"]),
-                "compare": runner.invoke(app, ["analyze", "compare", str(out), "--json"])}
+                "compare": runner.invoke(app, ["analyze", "compare", str(out), "--json"]),
+                "report": runner.invoke(app, ["report", str(out), "-o", str(tmp_path / "live.html"), "--no-progress"])}
         assert proc.poll() is None  # still recording throughout
     finally:
         proc.send_signal(signal.SIGTERM)
