@@ -3,11 +3,12 @@
 Run: ``python benchmarks/bench_live.py [--only cpu,memory] [--seconds S] [--repeats R] [--hours H]``
 
 * **cpu** — the real CLI in a subprocess, recording the simulated rig at real time (4098 Hz) for
-  ``--seconds`` (default 20 s): ``labrig acquire`` against ``labrig acquire --live`` with a client
-  polling ``/api/data`` every 250 ms exactly as the page does (the client's own CPU is not counted).
-  CPU time (user + system) of each child: over the whole process from ``os.wait4``'s rusage, and in
-  the steady state (``/proc/PID/stat`` utime + stime read when the child's progress line says 3 s
-  are recorded and again 1.5 s before the end) — no psutil. The live view's share is (CPU live - CPU plain)
+  ``--seconds`` (default 20 s): ``labrig acquire --simulate --duration S`` against the same with
+  ``--live`` and a client polling ``/api/data`` every 250 ms exactly as the page does (the client's own
+  CPU is not counted). CPU time (user + system) of each child: over the whole process from
+  ``os.wait4``'s rusage, and in the steady state from psutil's ``cpu_times`` (the child and any
+  children of it) read when the child's progress line says 3 s are recorded and again 1.5 s before
+  the end. The live view's share is (CPU live - CPU plain)
   / seconds, median of ``--repeats`` (default 3) interleaved pairs. Target <= 5 % of one core on top
   of the acquisition; the steady state is the figure for a long recording (the whole-process one
   also holds the one-off imports of the HTTP server, about a second of wall time).
@@ -34,6 +35,8 @@ import threading
 import time
 import urllib.request
 from pathlib import Path
+
+import psutil  # the bench extra: pip install -e '.[bench]'
 
 FS = 1 / 0.000244
 
@@ -62,10 +65,10 @@ class Poller(threading.Thread):
 
 
 def _proc_cpu_s(pid: int) -> float:
-    """utime + stime of a running process (s), from /proc/PID/stat."""
-    with open(f"/proc/{pid}/stat") as fh:
-        fields = fh.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    """user + system CPU time of a running process and its children (s), by psutil."""
+    proc = psutil.Process(pid)
+    t = proc.cpu_times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 class _Recorded(threading.Thread):
@@ -108,7 +111,7 @@ def _cli_cpu(seconds: float, live: bool, folder: Path) -> tuple[float, float, fl
     recording ``seconds`` at real time; the steady window is taken from its progress line."""
     out = folder / f"{'live' if live else 'plain'}.h5"
     out.unlink(missing_ok=True)
-    cmd = [sys.executable, "-m", "labrig", "acquire", "--duration", str(seconds), "-o", str(out), "--progress"]
+    cmd = [sys.executable, "-m", "labrig", "acquire", "--simulate", "--duration", str(seconds), "-o", str(out), "--progress"]
     if live:
         cmd += ["--live", "--live-port", "0"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)

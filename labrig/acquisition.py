@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any, Callable, Sequence
 import numpy as np
 
 import labrig
-from labrig.acquisition_result import AcquisitionResult, Progress
+from labrig.acquisition_result import AcquisitionResult, ArrivalRate, Progress
 from labrig.config import DEFAULT_DURATION_S, SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S, RigConfig, load_config
 from labrig.drivers.daq import GAP_WINDOW_SAMPLES, DaqDevice, open_port
 from labrig.drivers.sensors import PULLEY_RATIO, DigitalChannel, Sensor, sensors_from_identification, warn_health
@@ -240,7 +240,7 @@ class Acquisition:
         corrupt = 0
         lost = 0
         t_start = t_last_block = time.monotonic()
-        first_block: tuple[float, int] | None = None  # (arrival time, samples so far) of the first block
+        arrivals = ArrivalRate()  # the device's rate as received, from its first sample's arrival
         last_progress = 0.0
         crank_rpm = float("nan")
         health_done = False
@@ -287,8 +287,7 @@ class Acquisition:
                     lost += self._write(writer, first_index, raw, valid, readers)
                     t_last_block = time.monotonic()
                     received = aligner.written  # before trimming to the requested count
-                    if first_block is None:
-                        first_block = (t_last_block, received)
+                    arrivals.add(t_last_block, received)
                     if digital_col is not None and len(raw):
                         edges = self.digital.rising_edges(raw[:, digital_col], previous_word)
                         if edges.size:
@@ -303,7 +302,7 @@ class Acquisition:
                     last_progress = now
                     corrupt = sum(r.corrupt_frames for r in readers)
                     self.progress(Progress(writer.n_samples, self.n_target, now - t_start, crank_rpm,
-                                           writer.n_samples / max(now - t_start, 1e-9),
+                                           arrivals.rate_hz(),
                                            len(self.gaps), lost, corrupt))
             # flush what the streams delivered before they stopped
             ready = aligner.pop(final=True)
@@ -356,11 +355,7 @@ class Acquisition:
         except LabrigError:
             if error is None:
                 raise
-        # the device's sample rate as received: samples after the first block over the time they took to arrive
-        if first_block is not None and t_last_block > first_block[0]:
-            achieved = (received - first_block[1]) / (t_last_block - first_block[0])
-        else:
-            achieved = writer.n_samples / max(t_last_block - t_start, 1e-9)
+        achieved = arrivals.rate_hz()
         result = AcquisitionResult(
             path=self.output, n_samples=writer.n_samples, duration_s=writer.n_samples * SAMPLE_PERIOD_S,
             status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,

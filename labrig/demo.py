@@ -41,7 +41,7 @@ def run_demo(output_dir: str | Path = "labrig-demo", *, duration_s: float = 1.0,
                          handle_signals=True, progress=bar)
     finally:
         bar.close()
-    pace = "as fast as the machine goes (--fast)" if fast else f"{result.achieved_rate_hz:.0f} samples/s from the first sample"
+    pace = "as fast as the machine goes (--fast)" if fast else result.rate_text()
     echo(f"  session  {result.path}: {result.n_samples} samples at 0.244 ms, status {result.status}, "
          f"{len(result.gaps)} gap(s), {pace}")
     summary = analyse_session(session_path)

@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Callable, TextIO
 
+from labrig.acquisition_result import ArrivalRate
 from labrig.rig import SAMPLE_PERIOD_S
 
 #: how long the first run's compilation of the simulated rig takes (s): measured 26-33 s with an empty numba
@@ -94,8 +95,10 @@ def format_progress(n_samples: int, target_samples: int | None, crank_rpm: float
 class ProgressLine:
     """The live acquisition line on stderr; a callable for :func:`labrig.acquisition.acquire`'s ``progress``.
 
-    The rate is the samples since the first snapshot with data over the time since it (so the preparation
-    before the first sample does not count as a slow DAQ).
+    The rate is the acquisition's own estimator (:class:`labrig.acquisition_result.ArrivalRate`) fed with
+    the snapshots: counted from the first snapshot with data (the preparation before the first sample does
+    not count as a slow DAQ), over the second half of the time since (a late start's backlog does not count
+    as a fast one); "—" until it spans a quarter of a second.
     """
 
     def __init__(self, enabled: bool | None = None, stream: TextIO | None = None,
@@ -103,7 +106,7 @@ class ProgressLine:
         self.stream = stream or sys.stderr
         self.enabled = _enabled(enabled, self.stream)
         self.clock = clock
-        self._first: tuple[float, int] | None = None  # (time, samples) of the first snapshot with samples
+        self._arrivals = ArrivalRate()
         self._shown = False
 
     def stage(self, message: str) -> None:
@@ -113,14 +116,11 @@ class ProgressLine:
             self.stream.flush()
 
     def rate(self, n_samples: int) -> float | None:
-        """Samples per second since the first sample (None until there are two snapshots with samples)."""
-        now = self.clock()
-        if self._first is None:
-            if n_samples > 0:
-                self._first = (now, n_samples)
-            return None
-        dt = now - self._first[0]
-        return (n_samples - self._first[1]) / dt if dt > 0 and n_samples > self._first[1] else None
+        """Samples per second from the first sample on (None until the snapshots with samples span 0.25 s)."""
+        if n_samples > 0:
+            self._arrivals.add(self.clock(), n_samples)
+        rate = self._arrivals.rate_hz()
+        return rate if math.isfinite(rate) else None
 
     def __call__(self, p) -> None:
         rate = self.rate(p.n_samples)

@@ -68,17 +68,20 @@ class FakeDevice:
         device); the port stays open
     garbage_after : after this many frames send random bytes at the same byte rate instead of frames
     channels_sent : channels per instant in the DATA frames (None: the 5 it identifies)
+    late_start_s : after ``start`` send nothing for this long (s) while the sample clock runs (a device still
+        preparing), then the samples it took meanwhile at once, then real time
     """
 
     def __init__(self, *, frame: int = 32, speed: float | None = 1.0, first_counter: int = 0,
                  start_reply: int | None = None, jump_after: int | None = None, jump_to: int = 0,
                  silent_after: int | None = None, garbage_after: int | None = None,
-                 channels_sent: int | None = None) -> None:
+                 channels_sent: int | None = None, late_start_s: float = 0.0) -> None:
         self.frame, self.speed = frame, speed
         self.first_counter, self.start_reply = first_counter, start_reply
         self.jump_after, self.jump_to = jump_after, jump_to
         self.silent_after, self.garbage_after = silent_after, garbage_after
         self.channels_sent = channels_sent
+        self.late_start_s = late_start_s
         self.frames_sent = 0
         self.jumped_at_sample: int | None = None  # instant k of the first sample after the counter jump
         self.started_at: float | None = None
@@ -153,7 +156,7 @@ class FakeDevice:
         return {"ok": False, "error": f"unknown command {cmd!r}"}, streaming
 
     def _due_frames(self) -> bytes:
-        if self._hung():
+        if self._hung() or time.monotonic() - self.started_at < self.late_start_s:
             return b""
         if self.speed is None:
             due = self._k + 8 * self.frame

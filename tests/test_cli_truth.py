@@ -37,6 +37,36 @@ def test_progress_line_never_shows_nan_and_counts_the_rate_from_the_first_sample
     assert "ETA 0 s" in last and "crank 277.0 rpm" in last
 
 
+@pytest.mark.parametrize("seconds", [0.4, 2.5])
+def test_a_device_that_starts_late_is_reported_at_its_clock_rate_not_as_a_slow_daq(tmp_path, seconds):
+    """The DAQ's first sample arrives 0.5 s after ``start`` (still preparing), then what its clock took meanwhile
+    as fast as the pty carries it, then real time. Counted from ``start`` (or over the backlog) the rate was not
+    the device's: 2.5 s reported ~4500 samples/s before the fix (the backlog counted), now the clock's rate."""
+    from fakedevice import FakeDevice
+
+    from labrig.acquisition import acquire
+    from labrig.acquisition_result import CLOCK_HZ
+
+    with FakeDevice(late_start_s=0.5, frame=32) as dev:
+        result = acquire(port=dev.path, duration_s=seconds, output=tmp_path / "late.h5", handle_signals=False)
+    assert result.status == "complete" and result.n_samples == round(seconds * CLOCK_HZ)
+    text = result.rate_text()
+    assert "below its" not in text, text
+    if seconds < 0.5:  # it ended in the backlog's burst: it says so, with no rate or a rate above the clock
+        assert "late start" in text, text
+        assert result.summary()["achieved_rate_hz"] is None or result.achieved_rate_hz > CLOCK_HZ
+    else:  # the real-time part after the burst
+        assert 0.93 * CLOCK_HZ < result.achieved_rate_hz < 1.07 * CLOCK_HZ, result.achieved_rate_hz
+
+
+def test_a_slow_device_is_named_slow():
+    from labrig.acquisition_result import AcquisitionResult
+
+    slow = AcquisitionResult(path="x.h5", n_samples=2048, duration_s=0.5, status="complete", reason="", gaps=[],
+                             corrupt_frames=0, overrun_samples=0, achieved_rate_hz=1024.4)
+    assert slow.rate_text() == "the device delivered 1024 samples/s, below its 4098 Hz clock"
+
+
 def test_format_progress_unknowns_are_dashes():
     s = format_progress(0, None, math.nan, math.nan, 0, 0)
     assert "nan" not in s and "ETA —" in s
