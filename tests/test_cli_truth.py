@@ -313,3 +313,90 @@ def test_replay_report_and_compare_show_progress(model_session, tmp_path):
     assert cmp.exit_code == 0 and "analysing 1/2: " in cmp.output, cmp.output
     quiet = runner.invoke(app, ["analyze", "compare", str(path), str(twin), "--no-progress"])
     assert "analysing" not in quiet.output
+
+
+# ------------------------------------------------------------------------------- --quiet / --verbose
+def _leaf_commands() -> list[list[str]]:
+    """Every command of the CLI as its path of names (the lazy ones and the sub-apps' included)."""
+    import typer
+
+    def walk(group, path, ctx):
+        for name in group.list_commands(ctx):
+            command = group.get_command(ctx, name)
+            if hasattr(command, "list_commands"):  # a group (typer vendors click: no isinstance on click.Group)
+                yield from walk(command, [*path, name], command.context_class(command, parent=ctx, info_name=name))
+            else:
+                yield [*path, name]
+
+    root = typer.main.get_command(app)
+    return list(walk(root, [], root.context_class(root, info_name="labrig")))
+
+
+def test_every_command_takes_quiet_and_verbose_anywhere():
+    from labrig import log
+
+    commands = _leaf_commands()
+    names = {" ".join(c) for c in commands}
+    assert {"acquire", "replay", "reproduce", "import", "report", "demo", "view", "analyze compare",
+            "model simulate"} <= names, names
+    try:
+        for path in commands:  # each spelling, before and after the command's name
+            for args, level in (([*path, "-q", "--help"], -1), (["--quiet", *path, "--help"], -1),
+                                (["-v", *path, "--help"], 1), ([*path, "--verbose", "--help"], 1)):
+                r = runner.invoke(app, args)
+                assert r.exit_code == 0 and "Usage:" in r.output, (args, r.output)
+                assert log.verbosity == level, args
+    finally:
+        log.configure(0)
+
+
+@pytest.mark.parametrize("flags, shown", [([], True), (["-q"], False), (["--quiet"], False)])
+def test_quiet_silences_the_progress_of_reproduce(monkeypatch, tmp_path, flags, shown):
+    import typer
+
+    import labrig.reproduce
+    from labrig import log
+
+    seen = {}
+
+    def fake_reproduce(output, **kw):  # the campaign itself is tests/test_reproduce.py's
+        seen.update(kw)
+        raise typer.Exit(0)
+
+    monkeypatch.setattr(labrig.reproduce, "reproduce", fake_reproduce)
+    try:
+        r = runner.invoke(app, [*flags, "reproduce", "--quick", "--output", str(tmp_path / "rep")])
+    finally:
+        log.configure(0)
+    assert r.exit_code == 0, r.output
+    assert seen["progress"] is shown
+
+
+def test_quiet_silences_progress_forced_on_in_report_and_compare(model_session, tmp_path):
+    from labrig import log
+
+    path, _ = model_session
+    try:
+        loud = runner.invoke(app, ["report", str(path), "-o", str(tmp_path / "a.html"), "--progress"])
+        quiet = runner.invoke(app, ["report", str(path), "-o", str(tmp_path / "b.html"), "--progress", "-q"])
+        cmp = runner.invoke(app, ["--quiet", "analyze", "compare", str(path), "--progress"])
+    finally:
+        log.configure(0)
+    assert loud.exit_code == 0 and "analysing 1/1" in loud.output, loud.output  # the test can see progress
+    assert quiet.exit_code == 0 and "analysing" not in quiet.output and "done in" not in quiet.output, quiet.output
+    assert cmp.exit_code == 0 and "analysing" not in cmp.output, cmp.output
+
+
+@pytest.mark.slow
+def test_quiet_silences_progress_forced_on_in_replay_to_and_demo(tmp_path):
+    import subprocess
+    import sys
+
+    from labrig.acquisition import acquire
+
+    recorded = acquire(simulate=True, n_samples=3000, rate="max", output=tmp_path / "rec.h5", handle_signals=False).path
+    for args in (["replay", str(recorded), "--to", str(tmp_path / "copy.h5"), "--rate", "max", "--progress", "-q"],
+                 ["-q", "demo", "--fast", "--duration", "0.6", "--output-dir", str(tmp_path / "demo"), "--progress"]):
+        r = subprocess.run([sys.executable, "-m", "labrig", *args], capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        assert "samples/s" not in r.stderr and "preparing" not in r.stderr and "ETA" not in r.stderr, (args, r.stderr)
