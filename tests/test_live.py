@@ -352,3 +352,26 @@ def test_cli_replay_live_shows_the_reacquisition(tmp_path):
     finally:
         proc.kill()
     assert proc.returncode == 0 and out.exists()
+
+
+def test_a_revolution_is_complete_only_once_the_detector_has_reported_up_to_its_end(rig):
+    """The detector reports an impact ~2 s after it: an ended revolution it has not reached yet is still
+    counting (drawn shaded), not a revolution with fewer (or zero) impacts."""
+    signals, specs = rig
+    source = LiveSource(window_s=10.0)
+    source.begin(specs)
+    _feed(source, signals, specs, 6.0)
+    snap = source.snapshot()
+    revs = snap["revolutions"]
+    final_s = source._detect.final_up_to() / FS
+    ends = [r["t_s"] for r in revs[1:]]
+    assert final_s < snap["t_end_s"] - 0.5  # the detector lags the data (the case this is about)
+    for r, end in zip(revs, ends):
+        assert r["complete"] == (end <= final_s + 1e-9), (r, end, final_s)
+    assert any(not r["complete"] for r, end in zip(revs, ends)), "an ended revolution past the detector"
+    assert not revs[-1]["complete"]
+    # every impact before the detector's horizon is in a complete revolution's count
+    t_first = revs[0]["t_s"]
+    done = [r for r in revs if r["complete"]]
+    horizon = ends[len(done) - 1]
+    assert sum(r["impacts"] for r in done) == sum(1 for t, _ in snap["impacts"] if t_first <= t < horizon)

@@ -16,7 +16,8 @@ __all__ = ["ImpactDetector", "impact_detector", "NOISE_WINDOW_S"]
 #: at 277 rpm): the detector reports per segment of four blocks, so an impact shows about 2 s after it happened.
 NOISE_WINDOW_S = 0.5
 
-#: ``detect(first_sample, accel_m_s2) -> (sample indices, peak |a| m/s^2)`` of the impacts now final
+#: ``detect(first_sample, accel_m_s2) -> (sample indices, peak |a| m/s^2)`` of the impacts now final; the
+#: function's ``final_up_to()`` is the sample before which every impact has been reported
 ImpactDetector = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
@@ -35,6 +36,8 @@ def impact_detector(fs: float) -> ImpactDetector:
         the impacts that became final; an impact is reported once, a few hundred ms after it
         happened (the detector's context). After a gap (a block that does not follow the previous
         one) detection restarts at the new block, keeping the measured noise floor.
+        ``detect.final_up_to()``: the absolute sample before which every impact has been reported
+        (the detector's processed blocks less its overlap: an impact's onset lies at most that far back).
     """
     from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
@@ -59,4 +62,9 @@ def impact_detector(fs: float) -> ImpactDetector:
         peaks = np.concatenate([t.peak_m_s2 for t in found]).astype(float)
         return samples, peaks
 
+    def final_up_to() -> int:
+        stream = state["stream"]
+        return 0 if stream is None else max(int(stream.emitted_up_to) - int(stream.overlap), 0)
+
+    detect.final_up_to = final_up_to  # type: ignore[attr-defined]
     return detect

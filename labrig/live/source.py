@@ -318,6 +318,10 @@ class LiveSource:
                     "sample_period_s": self.sample_period_s,
                     "bucket_s": self.ring.bucket_samples * self.sample_period_s, "n_buckets": self.ring.n_buckets}
 
+    def _revolutions(self, period_s: float) -> list[dict]:
+        """The kept revolutions for the page (:func:`_revolutions_of`; called under the lock)."""
+        return _revolutions_of(self._revs, self._detect.final_up_to(), period_s)
+
     def snapshot(self, since_bucket: int = -1) -> dict[str, Any]:
         """The display state (JSON-able): envelope buckets from ``since_bucket`` on, and the window's
         impacts, crank index pulses, revolutions, gaps, warnings and statistics. Times in s of the
@@ -348,12 +352,27 @@ class LiveSource:
                              "hi": [_nulls(env.hi[:, c]) for c in range(ring.n_channels)]},
                 "impacts": [[s * T, p] for s, p in self._impacts if s >= start],
                 "index_t_s": [s * T for s in self._index if s >= start],
-                "revolutions": [{"revolution": r, "t_s": s * T, "impacts": c, "complete": i < len(self._revs) - 1}
-                                for i, (r, s, c) in enumerate(self._revs)],
+                "revolutions": self._revolutions(T),
                 "gaps": [[g * T, c * T] for g, c in self._gaps if g + c >= start],
                 "warnings": warn,
                 "stats": stats,
             }
+
+
+def _revolutions_of(revs: Sequence[Sequence[int]], final_up_to: int, period_s: float) -> list[dict]:
+    """The per-revolution counts for the page: a revolution is ``complete`` when it has ended (the next index
+    pulse came) and the detector has reported every impact up to its end (``final_up_to``, a sample); the
+    rest are still counting.
+
+    >>> [r["complete"] for r in _revolutions_of([[1, 0, 2], [2, 100, 1], [3, 200, 0]], 150, 0.01)]
+    [True, False, False]
+    """
+    out = []
+    for i, (rev, start, count) in enumerate(revs):
+        ended = i + 1 < len(revs)
+        out.append({"revolution": rev, "t_s": start * period_s, "impacts": count,
+                    "complete": bool(ended and revs[i + 1][1] <= final_up_to)})
+    return out
 
 
 def _contiguous(parts: Sequence[tuple]) -> Iterator[tuple[int, list[np.ndarray]]]:

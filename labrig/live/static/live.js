@@ -231,6 +231,15 @@
     const slots = Math.max(revs.length, 20), bw = (x1 - x0) / slots;
     ctx.textAlign = "center"; ctx.textBaseline = "top";
     const every = Math.ceil(slots / 20);
+    // the revolutions still counting (not ended, or the detector has not reported up to their end yet)
+    const pending = revs.findIndex(function (r) { return !r.complete; });
+    if (pending >= 0) {
+      ctx.fillStyle = "rgba(120,128,140,0.12)";
+      ctx.fillRect(x0 + pending * bw, y0 + 1, revs.length * bw - pending * bw, y1 - y0 - 2);
+      ctx.fillStyle = "#5b6270"; ctx.textAlign = "left"; ctx.textBaseline = "top";
+      ctx.fillText("counting", x0 + pending * bw + 3, y0 + 3);
+      ctx.textAlign = "center";
+    }
     revs.forEach(function (r, i) {
       const x = x0 + i * bw;
       ctx.fillStyle = r.complete ? "#d62728" : "rgba(214,39,40,0.35)";
