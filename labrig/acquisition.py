@@ -253,6 +253,7 @@ class Acquisition:
                 readers.append(_StreamReader(i, dev, None if dev.passive else first_counter, self.queue, self._stop,
                                              width=widths[i], watchdog_s=self.watchdog_s, started_at=time.monotonic()))
             t_start = t_last_block = time.monotonic()
+            arrivals = ArrivalRate(started_s=t_start)
             for r in readers:
                 r.start()
             alive = len(readers)
@@ -359,7 +360,7 @@ class Acquisition:
         result = AcquisitionResult(
             path=self.output, n_samples=writer.n_samples, duration_s=writer.n_samples * SAMPLE_PERIOD_S,
             status=status, reason=reason, gaps=gaps, corrupt_frames=corrupt, overrun_samples=overrun,
-            achieved_rate_hz=achieved, warnings=self.warnings,
+            achieved_rate_hz=achieved, warnings=self.warnings, first_sample_delay_s=arrivals.first_delay_s,
         )
         if isinstance(error, LabrigError):
             raise type(error)(f"{error} — the session {self.output} {writer.outcome()}") from None

@@ -40,7 +40,9 @@ class ArrivalRate:
     samples it took meanwhile lie below it. The rate is therefore the smallest slope from any earlier
     arrival to the last one (over at least ``MIN_RATE_SPAN_S``, and a quarter of the span, against jitter):
     neither the wait before the first sample (a slow DAQ, counted from ``start``) nor the backlog's burst (a
-    fast one) distorts it. Memory is bounded: one point per ``step_s`` over the last ``horizon_s``.
+    fast one) distorts it. With ``started_s`` (when the device was started) the samples its clock took before
+    the first one arrived are a backlog whose arrival says how fast the link drains it, not the device's clock:
+    only later arrivals are references. Memory is bounded: one point per ``step_s`` over the last ``horizon_s``.
 
     >>> r = ArrivalRate()
     >>> r.add(1.30, 96); r.add(1.36, 2800); r.add(1.42, 5800)    # 1.3 s late, then the backlog...
@@ -50,10 +52,16 @@ class ArrivalRate:
     4098
     >>> one = ArrivalRate(); one.add(1.75, 4098); math.isnan(one.rate_hz())   # everything in one burst
     True
+    >>> drained = ArrivalRate(started_s=0.0)   # 0.5 s late: 2049 samples taken; 1639 drained in 0.45 s
+    >>> for k in range(10):
+    ...     drained.add(0.5 + 0.05 * k, 182 * (k + 1))
+    >>> math.isnan(drained.rate_hz()), drained.first_delay_s
+    (True, 0.5)
     """
 
-    def __init__(self, step_s: float = 0.05, horizon_s: float = 60.0) -> None:
+    def __init__(self, step_s: float = 0.05, horizon_s: float = 60.0, started_s: float | None = None) -> None:
         self.step_s = step_s
+        self.started_s = started_s
         self.first: tuple[float, int] | None = None
         self.last: tuple[float, int] | None = None
         self._points: deque[tuple[float, int]] = deque(maxlen=int(horizon_s / step_s) + 1)
@@ -67,6 +75,13 @@ class ArrivalRate:
         self.last = (t_s, received)
 
     @property
+    def first_delay_s(self) -> float:
+        """Seconds from the start to the first sample's arrival (NaN without ``started_s`` or a sample)."""
+        if self.first is None or self.started_s is None:
+            return float("nan")
+        return self.first[0] - self.started_s
+
+    @property
     def span_s(self) -> float:
         """Seconds from the first sample's arrival to the last's (0 before two blocks)."""
         return self.last[0] - self.first[0] if self.first and self.last else 0.0
@@ -77,11 +92,13 @@ class ArrivalRate:
             return float("nan")
         t_last, n_last = self.last
         min_span = max(MIN_RATE_SPAN_S, self.span_s / 4)
-        slopes = [(n_last - n) / (t_last - t) for t, n in self._points if t_last - t >= min_span]
+        delay = self.first_delay_s
+        backlog = CLOCK_HZ * delay if math.isfinite(delay) else 0.0  # taken before the first sample arrived
+        slopes = [(n_last - n) / (t_last - t) for t, n in self._points if t_last - t >= min_span and n >= backlog]
         return min(slopes) if slopes else float("nan")
 
 
-def describe_rate(rate_hz: float, n_samples: int) -> str:
+def describe_rate(rate_hz: float, n_samples: int, first_delay_s: float = float("nan")) -> str:
     """The sample rate for people: as received, and what it says about the device.
 
     >>> describe_rate(4097.6, 4098)
@@ -90,12 +107,16 @@ def describe_rate(rate_hz: float, n_samples: int) -> str:
     'the device delivered 1024 samples/s, below its 4098 Hz clock'
     >>> describe_rate(5300.0, 2048)
     '5300 samples/s from the first sample: faster than its 4098 Hz clock, the backlog of a late start'
-    >>> describe_rate(float("nan"), 4098)
-    'rate not measured: the 4098 samples arrived within 0.25 s of the first (a late start; the device sent what its clock had taken)'
+    >>> describe_rate(float("nan"), 4098, first_delay_s=1.3)
+    'rate not measured: the first sample arrived 1.30 s after the start, the 4098 samples as the backlog the device took meanwhile'
+    >>> describe_rate(float("nan"), 800)
+    'rate not measured: the 800 samples arrived within 0.25 s'
     """
     if not math.isfinite(rate_hz):
-        return (f"rate not measured: the {n_samples} samples arrived within {MIN_RATE_SPAN_S:g} s of the first "
-                f"(a late start; the device sent what its clock had taken)")
+        if math.isfinite(first_delay_s) and first_delay_s * CLOCK_HZ >= KEEPS_UP * n_samples:
+            return (f"rate not measured: the first sample arrived {first_delay_s:.2f} s after the start, the "
+                    f"{n_samples} samples as the backlog the device took meanwhile")
+        return f"rate not measured: the {n_samples} samples arrived within {MIN_RATE_SPAN_S:g} s"
     if rate_hz < KEEPS_UP * CLOCK_HZ:
         return f"the device delivered {rate_hz:.0f} samples/s, below its {CLOCK_HZ:.0f} Hz clock"
     if rate_hz > (2 - KEEPS_UP) * CLOCK_HZ:
@@ -118,6 +139,7 @@ class AcquisitionResult:
     overrun_samples: int
     achieved_rate_hz: float  # as received, steady state (:class:`ArrivalRate`); NaN if not measurable
     warnings: list[str] = field(default_factory=list)
+    first_sample_delay_s: float = float("nan")  # from the start command to the first sample's arrival
 
     def describe(self, source: str = "") -> str:
         """One line for people: path, samples, status, gaps, corrupt frames."""
@@ -128,12 +150,13 @@ class AcquisitionResult:
 
     def rate_text(self) -> str:
         """The achieved rate for people (:func:`describe_rate`)."""
-        return describe_rate(self.achieved_rate_hz, self.n_samples)
+        return describe_rate(self.achieved_rate_hz, self.n_samples, self.first_sample_delay_s)
 
     def summary(self) -> dict[str, Any]:
         return {
             "path": str(self.path), "n_samples": self.n_samples, "duration_s": self.duration_s,
             "status": self.status, "reason": self.reason, "gaps": [list(g) for g in self.gaps],
             "corrupt_frames": self.corrupt_frames, "overrun_samples": self.overrun_samples,
-            "achieved_rate_hz": self.achieved_rate_hz if math.isfinite(self.achieved_rate_hz) else None, "warnings": self.warnings,
+            "achieved_rate_hz": self.achieved_rate_hz if math.isfinite(self.achieved_rate_hz) else None,
+            "first_sample_delay_s": self.first_sample_delay_s if math.isfinite(self.first_sample_delay_s) else None, "warnings": self.warnings,
         }

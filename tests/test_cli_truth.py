@@ -52,8 +52,9 @@ def test_a_device_that_starts_late_is_reported_at_its_clock_rate_not_as_a_slow_d
     assert result.status == "complete" and result.n_samples == round(seconds * CLOCK_HZ)
     text = result.rate_text()
     assert "below its" not in text, text
+    assert 0.45 < result.first_sample_delay_s < 0.9, result.first_sample_delay_s
     if seconds < 0.5:  # it ended in the backlog's burst: it says so, with no rate or a rate above the clock
-        assert "late start" in text, text
+        assert "backlog" in text, text
         assert result.summary()["achieved_rate_hz"] is None or result.achieved_rate_hz > CLOCK_HZ
     else:  # the real-time part after the burst
         assert 0.93 * CLOCK_HZ < result.achieved_rate_hz < 1.07 * CLOCK_HZ, result.achieved_rate_hz
