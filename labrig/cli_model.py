@@ -1,6 +1,6 @@
 """``labrig model``: the rigid four-bar model from the command line (mounted by labrig.cli as ``model``).
 
-Commands: ``kinematics``, ``forces``, ``impacts``, ``spring-optimise``. Tables go to stdout as CSV (one row per
+Commands: ``kinematics``, ``forces``, ``impacts``, ``spring-optimise``, ``identify``. Tables go to stdout as CSV (one row per
 crank angle) or, with ``--json``, as one JSON document; warnings go to stderr. Errors are raised as
 :class:`labrig.errors.UsageError` / :class:`labrig.errors.ModelError` (one line; the main CLI maps them to exit
 codes 2 / 1).
@@ -324,6 +324,73 @@ def spring_optimise_cmd(speed: str = SpeedOpt, seed: int = typer.Option(0, "--se
         ax[1].axhline(0.0, color="k", lw=0.6)
         ax[1].set_xlabel("crank angle θ2 (deg)")
         _finish(fig, ax, f"Spring cases at {speed:g} rpm", plot)
+
+
+class _RunProgress:
+    """"running 3/36: run, ETA 6 s" on stderr for each sweep of an identification (``sweep``'s ``progress``)."""
+
+    def __init__(self, enabled: Optional[bool], where: str):
+        self.enabled, self.where, self.line, self.computed = enabled, where, None, 0
+
+    def __call__(self, done: int, total: int) -> None:
+        from labrig.progress import ItemProgress
+
+        if done == 0:
+            self.close()
+            self.line = ItemProgress("run", total, self.enabled)
+        else:
+            self.computed += 1
+        if done < total:
+            self.line(self.where)
+
+    def close(self) -> None:
+        if self.line is not None and self.line.enabled:
+            self.line.stream.write("\r\x1b[K")  # the sweep's line goes: the next sweep or the table follows
+            self.line.stream.flush()
+        self.line = None
+
+
+@model_app.command("identify")
+def identify_cmd(cache: Path = typer.Option(Path(".labrig-identify-cache"), "--cache",
+                                            help="Folder of the run cache (runs already in it are not run again)."),
+                 workers: Optional[int] = typer.Option(None, "--workers", help="Local processes (default: all cores)."),
+                 scheduler: Optional[str] = typer.Option(
+                     None, "--scheduler", help="Run on the Dask cluster whose scheduler is at ADDRESS "
+                     "(tcp://HOST:PORT; needs labrig[cluster], and labrig on the workers)."),
+                 connect_timeout: float = typer.Option(5.0, "--connect-timeout",
+                                                       help="Seconds to wait for the scheduler to answer."),
+                 json_file: Optional[Path] = typer.Option(None, "--json", help="Also write the result as JSON."),
+                 progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
+                                                         help="Progress on stderr [on when stderr is a terminal]."),
+                 force: bool = ForceOpt) -> None:
+    """Fit the rig's unknowns to every thesis point (docs/model.md §D9): best candidates, residuals, sensitivities."""
+    from labrig.analysis.model.identify import (RunCache, as_json, identify_two_stage, report, sensitivities,
+                                                sensitivity_lines, sweep_executor)
+    from labrig.cli_options import new_output
+
+    if workers is not None and workers < 1:
+        raise UsageError(f"--workers must be 1 or more, not {workers}")
+    if json_file is not None:
+        new_output(json_file, force=force, option="--json")
+    if cache.exists() and not cache.is_dir():
+        raise UsageError(f"--cache {cache} is a file; give a folder for the run cache")
+    if not connect_timeout > 0:
+        raise UsageError(f"--connect-timeout must be a positive number of seconds, not {connect_timeout}")
+    where = f"on {scheduler}" if scheduler else "on this machine"
+    line = _RunProgress(progress, where)
+    try:
+        with sweep_executor(workers, scheduler, connect_timeout) as executor:
+            runs = RunCache(cache)
+            evals = identify_two_stage(runs, workers, executor, progress=line)
+            sens = sensitivities(evals[0], runs, workers, executor=executor, progress=line)
+    finally:
+        line.close()
+    typer.echo(report(evals, top=10))
+    for text in sensitivity_lines(sens):
+        typer.echo(text)
+    typer.echo(f"{line.computed} run(s) computed {where}, the others read from {cache}", err=True)
+    if json_file is not None:
+        json_file.write_text(json.dumps(as_json(evals, sens), indent=1))
 
 
 __all__ = ["model_app", "build_mechanism"]

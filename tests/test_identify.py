@@ -44,8 +44,10 @@ def test_identified_point_matches_the_cycle_and_cache_and_pool_agree(tmp_path):
     assert len(list((tmp_path / "cache").glob("*.json"))) == len(_conditions())
 
     class NoCompute:
-        def map(self, *a):
+        def submit(self, *a):
             raise AssertionError("a cached run was recomputed")
+
+        map = submit
 
     again = sweep([p], RunCache(tmp_path / "cache"), executor=NoCompute())[p]
     assert again == runs

@@ -19,8 +19,9 @@ Parameters (:class:`RigParameters`): dry friction mu, restitution e, DAQ bandwid
 its direction, crank direction, journal side, accelerometer mass. Discrete facts are enumerated, continuous
 ones swept on a grid; the bandwidth acts only on the recording, so every run is viewed through all bandwidths.
 
-Runs go to a process pool on all local cores (:func:`sweep`) and are cached on disk (``cache_dir``), keyed by
-the full description of the run: re-running a sweep computes only what is new.
+Runs go to a process pool on all local cores, or to a Dask cluster (:func:`sweep_executor`, ``labrig model
+identify --scheduler ADDRESS``), and are cached on disk (:class:`RunCache`) as they arrive, keyed by the full
+description of the run: re-running a sweep computes (submits) only what is new.
 """
 from __future__ import annotations
 
@@ -30,13 +31,15 @@ import json
 import math
 import os
 import warnings
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
+from labrig.errors import UsageError
 from labrig.rig import (ACCEL_MASS_KG, CRANK_DIRECTION, DAQ_BANDWIDTH_HZ, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
                         IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_SPEEDS_RPM, SAMPLE_RATE_HZ)
 
@@ -162,33 +165,102 @@ def _job(args):
     return run_point(params, *cond)
 
 
+#: how long ``--scheduler`` waits for the Dask scheduler to answer (s)
+CONNECT_TIMEOUT_S = 5.0
+
+
+@contextmanager
+def sweep_executor(workers: int | None = None, scheduler: str | None = None,
+                   connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Executor | None]:
+    """Where a sweep's runs go: the Dask cluster whose scheduler is at ``scheduler`` (e.g. ``tcp://host:8786``;
+    its workers need labrig installed), else a pool of ``workers`` local processes (default: all cores), else
+    (``workers=1``) None: this process. Open one for several sweeps and pass it as their ``executor``.
+
+    Raises :class:`~labrig.errors.UsageError` (one line) when distributed is not installed or the scheduler
+    does not answer within ``connect_timeout_s`` seconds; nothing has run then.
+    """
+    if scheduler is None:
+        n = workers or os.cpu_count() or 1
+        if n <= 1:
+            yield None
+        else:
+            with ProcessPoolExecutor(max_workers=n) as pool:
+                yield pool
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise UsageError("--scheduler needs dask's distributed, which is not installed: "
+                         "pip install 'labrig[cluster]'") from None
+    try:
+        client = Client(scheduler, timeout=connect_timeout_s, set_as_default=False)
+    except (ValueError, TypeError) as exc:
+        raise UsageError(f"--scheduler {scheduler!r} is not a scheduler address ({exc}); give tcp://HOST:PORT") from None
+    except (OSError, TimeoutError) as exc:
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise UsageError(f"cannot reach the Dask scheduler at {scheduler!r} within {connect_timeout_s:g} s "
+                         f"({reason}); check the address (tcp://HOST:PORT) and that the scheduler runs") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
+
+
 def sweep(candidates: Sequence[RigParameters], cache: RunCache | None = None, workers: int | None = None,
-          executor=None) -> dict[RigParameters, dict]:
-    """Run every thesis condition for every candidate (cached), on ``workers`` local processes (default: all
-    cores) or on ``executor`` (anything with ``map``, e.g. a Dask ``Client.get_executor()``).
-    Returns {candidate: {condition: run}}."""
+          executor: Executor | None = None,
+          progress: Callable[[int, int], None] | None = None) -> dict[RigParameters, dict]:
+    """Run every thesis condition for every candidate (cached).
+
+    Parameters
+    ----------
+    candidates : the rig descriptions to run
+    cache : where runs are kept (default: in memory); a run already in it is neither computed nor submitted
+    workers : local processes when no ``executor`` is given (default: all cores; 1 = this process)
+    executor : where the runs go (a :class:`concurrent.futures.Executor`: a local process pool, or a Dask
+        cluster's ``Client.get_executor()``; :func:`sweep_executor` opens either)
+    progress : ``progress(done, total)`` with the number of runs to compute (not cached), called with 0
+        before the first and after each run as it arrives (is cached)
+
+    Returns
+    -------
+    {candidate: {condition: run}}; a run that fails stops the sweep, the runs that arrived before it stay
+    cached.
+    """
     cache = cache or RunCache()
     conds = _conditions()
-    todo, keys = [], []
+    todo: dict[str, tuple[RigParameters, tuple[str, float, float]]] = {}
     for p in candidates:
         for cond in conds:
             k = cache.key(p, cond)
-            if cache.get(k) is None and k not in keys:
-                todo.append((p, cond))
-                keys.append(k)
+            if k not in todo and cache.get(k) is None:
+                todo[k] = (p, cond)
     if todo:
-        if executor is not None:
-            results = list(executor.map(_job, todo))
-            for k, r in zip(keys, results):
-                cache.put(k, r)
-        elif (workers or os.cpu_count() or 1) > 1 and len(todo) > 1:
-            with ProcessPoolExecutor(max_workers=workers or os.cpu_count()) as pool:
-                for k, r in zip(keys, pool.map(_job, todo)):      # cached as they arrive
-                    cache.put(k, r)
+        if executor is None and len(todo) > 1:
+            with sweep_executor(workers) as ex:
+                _compute(todo, cache, ex, progress)
         else:
-            for k, t in zip(keys, todo):
-                cache.put(k, _job(t))
+            _compute(todo, cache, executor, progress)
     return {p: {cond: cache.get(cache.key(p, cond)) for cond in conds} for p in candidates}
+
+
+def _compute(todo: dict, cache: RunCache, executor: Executor | None,
+             progress: Callable[[int, int], None] | None) -> None:
+    """Every run of ``todo`` ({key: job}) into ``cache`` as it arrives (in this process when no executor)."""
+    tick = progress or (lambda done, total: None)
+    tick(0, len(todo))
+    if executor is None:
+        for i, (k, job) in enumerate(todo.items()):
+            cache.put(k, _job(job))
+            tick(i + 1, len(todo))
+        return
+    futures = {executor.submit(_job, job): k for k, job in todo.items()}
+    try:
+        for i, f in enumerate(as_completed(futures)):
+            cache.put(futures[f], f.result())
+            tick(i + 1, len(todo))
+    finally:
+        for f in futures:
+            f.cancel()
 
 
 @dataclass
@@ -238,20 +310,23 @@ def candidate_grid(friction: Iterable[float] = (0.05, 0.1, 0.2, 0.33, 0.5),
 
 
 def identify(candidates: Sequence[RigParameters], cache: RunCache | None = None, workers: int | None = None,
-             executor=None) -> list[Evaluation]:
-    """Sweep the candidates and score each through every bandwidth; best first."""
-    runs = sweep(candidates, cache, workers, executor)
+             executor: Executor | None = None,
+             progress: Callable[[int, int], None] | None = None) -> list[Evaluation]:
+    """Sweep the candidates (:func:`sweep`'s arguments) and score each through every bandwidth; best first."""
+    runs = sweep(candidates, cache, workers, executor, progress)
     evals = [evaluate(p, runs[p], bw) for p in candidates for bw in BANDWIDTHS_HZ]
     return sorted(evals, key=lambda e: e.objective)
 
 
-def identify_two_stage(cache: RunCache | None = None, workers: int | None = None, executor=None,
+def identify_two_stage(cache: RunCache | None = None, workers: int | None = None, executor: Executor | None = None,
                        friction: Sequence[float] = (0.05, 0.1, 0.2, 0.33, 0.5),
-                       restitution: Sequence[float] = (0.3, 0.5, 0.8), n_facts: int = 3) -> list[Evaluation]:
+                       restitution: Sequence[float] = (0.3, 0.5, 0.8), n_facts: int = 3,
+                       progress: Callable[[int, int], None] | None = None) -> list[Evaluation]:
     """Stage 1: every combination of the discrete facts (gravity off / on down / on up, crank direction,
     journal side) at two frictions; stage 2: the ``n_facts`` best combinations on the full friction x
     restitution grid. Returns all evaluations, best first."""
-    stage1 = identify(candidate_grid(friction=(0.1, 0.33), restitution=(0.5,)), cache, workers, executor)
+    stage1 = identify(candidate_grid(friction=(0.1, 0.33), restitution=(0.5,)), cache, workers, executor,
+                      progress)
     facts = []
     for e in stage1:
         f = (e.params.gravity_m_s2, e.params.gravity_angle_rad, e.params.direction, e.params.journal_on)
@@ -260,12 +335,13 @@ def identify_two_stage(cache: RunCache | None = None, workers: int | None = None
         if len(facts) == n_facts:
             break
     cands = [RigParameters(mu, r, g, ga, d, j) for (g, ga, d, j) in facts for mu in friction for r in restitution]
-    evals = identify(cands, cache, workers, executor) + stage1
+    evals = identify(cands, cache, workers, executor, progress) + stage1
     return sorted(evals, key=lambda e: e.objective)
 
 
 def sensitivities(best: Evaluation, cache: RunCache | None = None, workers: int | None = None,
-                  rel_step: float = 0.2, executor=None) -> dict[str, dict]:
+                  rel_step: float = 0.2, executor: Executor | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> dict[str, dict]:
     """d(log peak)/d(log parameter) of every acceleration point and of the objective, by central differences
     of ``rel_step`` around the best candidate, for the continuous parameters (friction, restitution,
     bandwidth). A parameter whose every point sensitivity is below 0.05 is undetermined by the data."""
@@ -274,7 +350,7 @@ def sensitivities(best: Evaluation, cache: RunCache | None = None, workers: int 
     for name in ("friction", "restitution"):
         v = getattr(p0, name)
         lo, hi = replace(p0, **{name: v * (1 - rel_step)}), replace(p0, **{name: min(v * (1 + rel_step), 1.0)})
-        runs = sweep([lo, hi], cache, workers, executor)
+        runs = sweep([lo, hi], cache, workers, executor, progress)
         e_lo, e_hi = evaluate(lo, runs[lo], best.bandwidth_hz), evaluate(hi, runs[hi], best.bandwidth_hz)
         dlog = math.log(getattr(hi, name) / getattr(lo, name))
         out[name] = _sens(e_lo, e_hi, dlog)
@@ -282,7 +358,7 @@ def sensitivities(best: Evaluation, cache: RunCache | None = None, workers: int 
     bws = sorted(BANDWIDTHS_HZ)
     i = bws.index(best.bandwidth_hz)
     lo_bw, hi_bw = bws[max(i - 1, 0)], bws[min(i + 1, len(bws) - 1)]
-    runs = sweep([p0], cache, workers, executor)
+    runs = sweep([p0], cache, workers, executor, progress)
     out["bandwidth_hz"] = _sens(evaluate(p0, runs[p0], lo_bw), evaluate(p0, runs[p0], hi_bw),
                                 math.log(hi_bw / lo_bw) if hi_bw != lo_bw else math.nan)
     return out
@@ -319,30 +395,16 @@ def report(evals: Sequence[Evaluation], top: int = 5) -> str:
     return "\n".join(lines)
 
 
-def _main(argv: list[str] | None = None) -> None:  # pragma: no cover - exercised by the docs' command
-    import argparse
-
-    ap = argparse.ArgumentParser(description="identify the rig's unknowns against the thesis' points")
-    ap.add_argument("--cache", default=".labrig-identify-cache")
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--json", default=None)
-    a = ap.parse_args(argv)
-    cache = RunCache(a.cache)
-    evals = identify_two_stage(cache, a.workers)
-    print(report(evals, top=10))
-    sens = sensitivities(evals[0], cache, a.workers)
-    for k, v in sens.items():
-        print(f"sensitivity {k}: max |dlog peak/dlog p| = {v['max_abs']:.3f} "
-              f"({'determined' if v['determined'] else 'UNDETERMINED'}), objective change {v['objective_change']:+.4f}")
-    if a.json:
-        Path(a.json).write_text(json.dumps({"best": [asdict(e.params) | {"bandwidth_hz": e.bandwidth_hz,
-                                                                           "objective": e.objective,
-                                                                           "worst_ratio": e.worst_ratio,
-                                                                           "ordering_ok": e.ordering_ok,
-                                                                           "points": e.points}
-                                                      for e in evals[:10]],
-                                             "sensitivities": sens}, indent=1))
+def sensitivity_lines(sens: dict[str, dict]) -> list[str]:
+    """One line per parameter of :func:`sensitivities`: its largest effect and whether the data decides it."""
+    return [f"sensitivity {k}: max |dlog peak/dlog p| = {v['max_abs']:.3f} "
+            f"({'determined' if v['determined'] else 'UNDETERMINED'}), objective change {v['objective_change']:+.4f}"
+            for k, v in sens.items()]
 
 
-if __name__ == "__main__":  # pragma: no cover
-    _main()
+def as_json(evals: Sequence[Evaluation], sens: dict[str, dict], top: int = 10) -> dict:
+    """The ``top`` best candidates (parameters, bandwidth, objective, every point) and the sensitivities."""
+    return {"best": [asdict(e.params) | {"bandwidth_hz": e.bandwidth_hz, "objective": e.objective,
+                                         "worst_ratio": e.worst_ratio, "ordering_ok": e.ordering_ok,
+                                         "points": e.points} for e in evals[:top]],
+            "sensitivities": sens}
