@@ -8,6 +8,7 @@ codes 2 / 1).
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Optional
 
@@ -366,6 +367,7 @@ def identify_cmd(cache: Path = typer.Option(Path(".labrig-identify-cache"), "--c
     """Fit the rig's unknowns to every thesis point (docs/model.md §D9): best candidates, residuals, sensitivities."""
     from labrig.analysis.model.identify import (RunCache, as_json, identify_two_stage, report, sensitivities,
                                                 sensitivity_lines, sweep_executor)
+    from labrig import log
     from labrig.cli_options import new_output
 
     if workers is not None and workers < 1:
@@ -377,6 +379,8 @@ def identify_cmd(cache: Path = typer.Option(Path(".labrig-identify-cache"), "--c
     if not connect_timeout > 0:
         raise UsageError(f"--connect-timeout must be a positive number of seconds, not {connect_timeout}")
     where = f"on {scheduler}" if scheduler else "on this machine"
+    if scheduler is not None and log.verbosity < 1:  # its failures are our one line; -v shows distributed's log
+        logging.getLogger("distributed").setLevel(logging.CRITICAL)
     line = _RunProgress(progress, where)
     try:
         with sweep_executor(workers, scheduler, connect_timeout) as executor:

@@ -31,7 +31,7 @@ import json
 import math
 import os
 import warnings
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import CancelledError, Executor, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -39,7 +39,7 @@ from typing import Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from labrig.errors import UsageError
+from labrig.errors import LabrigError, UsageError
 from labrig.rig import (ACCEL_MASS_KG, CRANK_DIRECTION, DAQ_BANDWIDTH_HZ, GRAVITY_ANGLE_RAD, GRAVITY_M_S2,
                         IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_SPEEDS_RPM, SAMPLE_RATE_HZ)
 
@@ -177,7 +177,9 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
     (``workers=1``) None: this process. Open one for several sweeps and pass it as their ``executor``.
 
     Raises :class:`~labrig.errors.UsageError` (one line) when distributed is not installed or the scheduler
-    does not answer within ``connect_timeout_s`` seconds; nothing has run then.
+    does not answer within ``connect_timeout_s`` seconds (nothing has run then), and
+    :class:`~labrig.errors.LabrigError` when the scheduler goes away during a sweep (the runs that arrived
+    before are cached).
     """
     if scheduler is None:
         n = workers or os.cpu_count() or 1
@@ -202,6 +204,11 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
                          f"({reason}); check the address (tcp://HOST:PORT) and that the scheduler runs") from None
     try:
         yield client.get_executor()
+    except (CancelledError, OSError) as exc:
+        if client.status == "running":
+            raise
+        raise LabrigError(f"lost the Dask scheduler at {scheduler!r} during the sweep ({type(exc).__name__}); the "
+                          "runs that arrived are cached: run the same command again to go on") from None
     finally:
         client.close()
 
