@@ -352,15 +352,15 @@ class _RunProgress:
 
 
 @model_app.command("identify")
-def identify_cmd(cache: Path = typer.Option(Path(".labrig-identify-cache"), "--cache",
+def identify_cmd(cache: Path = typer.Option(Path(".labrig-identify-cache"), "--cache", metavar="DIR",
                                             help="Folder of the run cache (runs already in it are not run again)."),
-                 workers: Optional[int] = typer.Option(None, "--workers", help="Local processes (default: all cores)."),
+                 workers: Optional[int] = typer.Option(None, "--workers", metavar="N", help="Local processes (default: all cores)."),
                  scheduler: Optional[str] = typer.Option(
-                     None, "--scheduler", help="Run on the Dask cluster whose scheduler is at ADDRESS "
+                     None, "--scheduler", metavar="ADDRESS", help="Run on the Dask cluster whose scheduler is at ADDRESS "
                      "(tcp://HOST:PORT; needs labrig[cluster], and labrig on the workers)."),
-                 connect_timeout: float = typer.Option(5.0, "--connect-timeout",
+                 connect_timeout: float = typer.Option(5.0, "--connect-timeout", metavar="SECONDS",
                                                        help="Seconds to wait for the scheduler to answer."),
-                 json_file: Optional[Path] = typer.Option(None, "--json", help="Also write the result as JSON."),
+                 json_file: Optional[Path] = typer.Option(None, "--json", metavar="FILE", help="Also write the result as JSON."),
                  progress: Optional[bool] = typer.Option(None, "--progress/--no-progress",
                                                          help="Progress on stderr [on when stderr is a terminal]."),
                  force: bool = ForceOpt) -> None:
