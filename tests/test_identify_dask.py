@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from labrig.analysis.model import response
 from labrig.analysis.model.identify import RigParameters, RunCache, _conditions, sweep, sweep_executor
 from labrig.cli import app
+from labrig.errors import UsageError
 
 distributed = pytest.importorskip("distributed")  # in the test extra: CI runs these
 
@@ -97,13 +98,22 @@ def test_a_malformed_scheduler_address_is_one_line():
 
 
 @pytest.mark.slow
-def test_a_cluster_of_worker_processes_gives_the_same_runs(tmp_path):
-    """Two worker processes: the runs and their arguments cross process boundaries as on a real cluster."""
+def test_a_cluster_of_worker_processes_gives_the_same_runs_and_refuses_another_model(tmp_path, monkeypatch):
+    """Two worker processes: the runs and their arguments cross process boundaries as on a real cluster; and
+    workers whose model differs from this process' (here: this process' model version bumped) are refused
+    before anything runs, since their runs would be cached under this model's keys."""
+    from labrig.analysis.model import identify
+
     p = RigParameters.identified()
     local = sweep([p], RunCache(), workers=1)
     with distributed.LocalCluster(processes=True, n_workers=2, threads_per_worker=1, dashboard_address=":0") as c:
         with sweep_executor(scheduler=c.scheduler_address) as ex:
             assert sweep([p], RunCache(tmp_path), executor=ex) == local
+        monkeypatch.setattr(identify, "MODEL_VERSION", identify.MODEL_VERSION + 1)
+        with pytest.raises(UsageError, match=r"(\d) of the \1 Dask worker.*another labrig model") as refused:
+            with sweep_executor(scheduler=c.scheduler_address):
+                pass
+        assert "\n" not in str(refused.value)
 
 
 def _fake_run(params, coupler, clearance_mm, speed_rpm):

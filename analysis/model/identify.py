@@ -174,7 +174,8 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
                    connect_timeout_s: float = CONNECT_TIMEOUT_S) -> Iterator[Executor | None]:
     """Where a sweep's runs go: the Dask cluster whose scheduler is at ``scheduler`` (e.g. ``tcp://host:8786``;
     its workers need labrig installed), else a pool of ``workers`` local processes (default: all cores), else
-    (``workers=1``) None: this process. Open one for several sweeps and pass it as their ``executor``.
+    (``workers=1``) None: this process. Open one for several sweeps and pass it as their ``executor``. The
+    cluster's workers (those connected when it opens) must compute the same model as this process.
 
     Raises :class:`~labrig.errors.UsageError` (one line) when distributed is not installed or the scheduler
     does not answer within ``connect_timeout_s`` seconds (nothing has run then), and
@@ -203,6 +204,7 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
         raise UsageError(f"cannot reach the Dask scheduler at {scheduler!r} within {connect_timeout_s:g} s "
                          f"({reason}); check the address (tcp://HOST:PORT) and that the scheduler runs") from None
     try:
+        _check_workers(client, scheduler)
         yield client.get_executor()
     except (CancelledError, OSError) as exc:
         if client.status == "running":
@@ -211,6 +213,26 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
                           "runs that arrived are cached: run the same command again to go on") from None
     finally:
         client.close()
+
+
+def _model_fingerprint() -> str:
+    """The cache key of one run: it holds the model's description (mechanism, contact law, bandwidths, model
+    version), so two installations that agree on it compute the same runs."""
+    return RunCache.key(RigParameters(), ("steel-5mm", 1.0, NOMINAL_SPEEDS_RPM[0]))
+
+
+def _check_workers(client, scheduler: str) -> None:
+    """Refuse (UsageError) a cluster whose workers cannot run labrig or run another model than this process:
+    their runs would enter the cache under this model's keys."""
+    try:
+        seen = client.run(_model_fingerprint)
+    except ImportError as exc:
+        raise UsageError(f"the Dask workers at {scheduler!r} cannot run labrig ({exc}); install labrig on them") \
+            from None
+    other = sorted(w for w, fp in seen.items() if fp != _model_fingerprint())
+    if other:
+        raise UsageError(f"{len(other)} of the {len(seen)} Dask worker(s) at {scheduler!r} run another labrig model "
+                         f"than this one (e.g. {other[0]}); install the same labrig on them")
 
 
 def sweep(candidates: Sequence[RigParameters], cache: RunCache | None = None, workers: int | None = None,
@@ -403,7 +425,11 @@ def report(evals: Sequence[Evaluation], top: int = 5) -> str:
 
 
 def sensitivity_lines(sens: dict[str, dict]) -> list[str]:
-    """One line per parameter of :func:`sensitivities`: its largest effect and whether the data decides it."""
+    """One line per parameter of :func:`sensitivities`: its largest effect and whether the data decides it.
+
+    >>> sensitivity_lines({"friction": {"max_abs": 1.2, "determined": True, "objective_change": 0.01}})
+    ['sensitivity friction: max |dlog peak/dlog p| = 1.200 (determined), objective change +0.0100']
+    """
     return [f"sensitivity {k}: max |dlog peak/dlog p| = {v['max_abs']:.3f} "
             f"({'determined' if v['determined'] else 'UNDETERMINED'}), objective change {v['objective_change']:+.4f}"
             for k, v in sens.items()]
