@@ -88,13 +88,13 @@ class RigSignals:
     def cycle(self):
         """The rig model's revolution at the conditions (``model``: :data:`MODELS`)."""
         c = self.config.conditions
-        return _model(self.config.model)(c.speed_rpm, c.clearance_mm, c.coupler)
+        return _played(self.config.model, c.speed_rpm, c.clearance_mm, c.coupler)
 
     @cached_property
     def ideal_cycle(self):
         """The same rig with an ideal joint: the smooth curve the impacts stand out of."""
         c = self.config.conditions
-        return _model(self.config.model)(c.speed_rpm, 0.0, c.coupler)
+        return _played(self.config.model, c.speed_rpm, 0.0, c.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -399,10 +399,12 @@ class RigSignals:
         part = np.abs(self._cycle_tables["impact"])
         ang = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)
         ahead = np.sort(ang)
+        spans = np.asarray(self.cycle.impact_span_rad, dtype=np.float64)
         out = np.empty(ang.size)
         for i, a in enumerate(ang):
             nxt = ahead[(np.searchsorted(ahead, a, side="right")) % ahead.size] if ahead.size > 1 else a + 2 * np.pi
-            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, np.radians(10.0))
+            # a contact episode's burst lasts its span (response.episode_impacts); a spike group 10° at most
+            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, spans[i] if spans.size else np.radians(10.0))
             sel = np.mod(grid - a + np.radians(1.0), 2 * np.pi) <= span + np.radians(1.0)
             out[i] = part[sel].max() if sel.any() else 0.0
         return out
@@ -450,6 +452,16 @@ def _model(name: str):
     from labrig.analysis.model import response
 
     return getattr(response, MODELS[name][0])
+
+
+def _played(name: str, speed_rpm: float, clearance_mm: float, coupler: str):
+    """The model's revolution on the crank angle the device plays: counted in the crank's sense of rotation,
+    increasing with time (:func:`~labrig.analysis.model.response.in_rotation_sense`). A clockwise model's own
+    arrays are on the thesis' counter-clockwise angle, which decreases with time: played on it, a bounce train
+    would run backwards (its first, largest contact last)."""
+    from labrig.analysis.model.response import in_rotation_sense
+
+    return in_rotation_sense(_model(name)(speed_rpm, clearance_mm, coupler))
 
 
 def _kernels():

@@ -34,7 +34,7 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -62,6 +62,14 @@ IMPACT_LEAD_RAD = math.radians(1.0)
 #: ... and from this time before its first spike: the recorded peak (DAQ filter, rebound in persistent
 #: contact) comes up to ~0.8 ms after the first contact onset
 IMPACT_CAUSE_LEAD_S = 1.5e-3
+#: impact rules of :func:`steady_state_cycle`: ``"spikes"`` (:func:`visible_impacts`) or ``"episodes"``
+#: (:func:`contact_episodes`: one bounce train = one impact)
+IMPACT_RULES = ("spikes", "episodes")
+#: a contact episode ends when the chain's response to its last contact has rung down to this fraction of its
+#: peak envelope before the next contact starts (docs/model.md §D11): -20 dB, i.e. a next contact of comparable
+#: size stands out of the ringing of the one before by 10 x: a burst of its own in the record. (At -30 dB,
+#: 7 ms at 900 Hz, the journal's sliding phases chain whole revolutions of the identified rig into one episode.)
+EPISODE_RINGDOWN_LEVEL = 0.1
 
 
 @dataclass
@@ -80,6 +88,14 @@ class CycleResponse:
     impact_angles_rad: np.ndarray
     impact_peak_force_N: np.ndarray
     params: dict
+    #: per-contact detail of the returned revolution, in time order (clearance joint only; empty otherwise):
+    #: crank angle of each contact's onset and end (rad in [0, 2π)), its peak normal force (N)
+    contact_onset_angle_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_end_angle_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    contact_peak_force_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: crank rotation each impact's burst lasts (rad; with the "episodes" rule: first contact to the last one's
+    #: end plus the ring-down gap; empty with the "spikes" rule)
+    impact_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
@@ -88,7 +104,8 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
                        sensor_distance_m: float = DEFAULT_SENSOR_DISTANCE_M, n_modes: int | None = None,
                        law: ContactLaw | None = None, direction: int = CRANK_DIRECTION,
                        journal_on: str = JOURNAL_ON, accel_mass_kg: float = ACCEL_MASS_KG,
-                       accel_tilt_rad: float = ACCEL_TILT_RAD) -> CycleResponse:
+                       accel_tilt_rad: float = ACCEL_TILT_RAD, impacts: str = "spikes",
+                       bandwidth_hz: float = DAQ_BANDWIDTH_HZ) -> CycleResponse:
     """Steady-state response over one crank revolution.
 
     Parameters
@@ -112,6 +129,10 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
     journal_on : ``"coupler"`` (default) or ``"follower"``: the link that carries the journal at B
     accel_mass_kg : accelerometer + mount mass added to the follower at the sensor (kg; default 0)
     accel_tilt_rad : sensor axis tilt from the follower normal n4 toward -e4 (toward C) (rad; default 0)
+    impacts : the impact rule (:data:`IMPACT_RULES`): ``"spikes"`` (default, :func:`visible_impacts`: spikes of
+        the recorded signal grouped over 10°) or ``"episodes"`` (:func:`contact_episodes`: a bounce train whose
+        contacts follow each other within the chain's ring-down is one impact, dated at its first contact)
+    bandwidth_hz : the measurement chain's bandwidth (Hz) the impacts are seen through (:func:`daq_view`)
     """
     if isinstance(conditions, Conditions):
         if clearance_mm is not None or coupler is not None:
@@ -123,6 +144,8 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
             where="model", speed_rpm=conditions,
             clearance_mm=NOMINAL_CONDITIONS.clearance_mm if clearance_mm is None else clearance_mm,
             coupler=NOMINAL_CONDITIONS.coupler if coupler is None else coupler)
+    if impacts not in IMPACT_RULES:
+        raise UsageError(f"impacts must be one of {', '.join(IMPACT_RULES)}, not {impacts!r}")
     if direction not in (1, -1):
         raise UsageError(f"direction must be 1 (counter-clockwise) or -1 (clockwise), not {direction!r}")
     if mech is None:
@@ -134,7 +157,8 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
         n_modes = mech.coupler.modes if mech.coupler is not None else 0
     args = (conditions, mech if direction == 1 else mirrored(mech), int(settle_revolutions), int(n_grid),
             float(sensor_distance_m), int(n_modes), law or rig_contact_law(), str(journal_on),
-            float(accel_tilt_rad) * direction)   # the mirror image's sensor tilts the other way
+            float(accel_tilt_rad) * direction,   # the mirror image's sensor tilts the other way
+            impacts, float(bandwidth_hz))
     if direction == 1:
         return _cached_cycle(*args)
     return _clockwise(_cached_cycle(*args))
@@ -156,8 +180,12 @@ def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, *, spr
     """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
     gravity in the plane, crank direction, journal side, friction and restitution; ``spring`` attached
     between coupler and follower (default none). Record it with
-    ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``."""
+    ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``. Its impacts are contact episodes seen
+    through that bandwidth (``impacts="episodes"``, :func:`contact_episodes`; docs/model.md §D11): with
+    restitution 0.9 the journal bounces in trains, and a train is one impact."""
     r = IDENTIFIED_RIG
+    kw.setdefault("impacts", "episodes")
+    kw.setdefault("bandwidth_hz", r["bandwidth_hz"])
     law = rig_contact_law(friction=r["friction"], restitution=r["restitution"])
     mech = rig_mechanism(coupler, identified=True)
     if spring is not None:
@@ -170,21 +198,42 @@ def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, *, spr
 def _clockwise(m: CycleResponse) -> CycleResponse:
     """The clockwise rig's cycle from its mirror image's: angles negated (grid index i -> -i mod n), the
     pseudo-scalars (sensor acceleration along the ccw normal, torque) and the y components change sign, the
-    faces swap."""
+    faces swap. Its own inverse: applied to a clockwise cycle it gives the mirror image back."""
     n = m.crank_angle_rad.size
     idx = (-np.arange(n)) % n
     force = m.contact_force_N[idx] * np.array([1.0, -1.0])
-    ang = np.sort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
-    order = np.argsort((2 * math.pi - m.impact_angles_rad) % (2 * math.pi))
-    params = dict(m.params, direction=-1, mirror_of="counter-clockwise mirror image")
+
+    def neg(a: np.ndarray) -> np.ndarray:
+        return np.mod(2 * math.pi - np.asarray(a, dtype=float), 2 * math.pi)
+
+    order = np.argsort(neg(m.impact_angles_rad))
+    span = m.impact_span_rad[order] if m.impact_span_rad.size else m.impact_span_rad
+    direction = -m.params.get("direction", 1)
+    params = dict(m.params, direction=direction)
+    if direction == -1:
+        params["mirror_of"] = "counter-clockwise mirror image"
+    else:
+        params.pop("mirror_of", None)
     return CycleResponse(m.speed_rpm, m.clearance_mm, m.coupler, m.crank_angle_rad, -m.follower_accel_m_s2[idx],
                          -m.input_torque_Nm[idx], m.strain_bottom_microstrain[idx], m.strain_top_microstrain[idx],
-                         force, ang, m.impact_peak_force_N[order], params)
+                         force, neg(m.impact_angles_rad)[order], m.impact_peak_force_N[order], params,
+                         neg(m.contact_onset_angle_rad), neg(m.contact_end_angle_rad), m.contact_peak_force_N, span)
+
+
+def in_rotation_sense(m: CycleResponse) -> CycleResponse:
+    """The cycle on the crank angle counted in the crank's own sense of rotation (increasing with time), as a
+    recording measures it from the index pulse. A counter-clockwise cycle is returned as it is; a clockwise one
+    (``params["direction"] == -1``, whose arrays are on the thesis' counter-clockwise angle, which *decreases*
+    with time) as its mirror image: angle psi = 2 pi - theta, acceleration along the mirrored sensor axis,
+    torque in the sense of rotation. The simulated devices play this (drivers/simulator.py), so their signal
+    runs forward in time: a bounce train starts with its first contact."""
+    return _clockwise(m) if m.params.get("direction", 1) == -1 else m
 
 
 @functools.lru_cache(maxsize=64)
 def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
-                  law, journal_on="coupler", accel_tilt_rad=0.0) -> CycleResponse:
+                  law, journal_on="coupler", accel_tilt_rad=0.0, impacts="spikes",
+                  bandwidth_hz=DAQ_BANDWIDTH_HZ) -> CycleResponse:
     speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
     if n_grid < 3600:
         raise UsageError("n_grid must be >= 3600")
@@ -251,10 +300,20 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     kin_i = kinematics(mech, grid, w2)
     accel_ideal = (ct * kin_i.alpha4 - st_ * kin_i.omega4**2) * r_sensor
     threshold = VISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
-    ang, pk, excess = visible_impacts(daq_view(accel, speed_rpm), daq_view(accel_ideal, speed_rpm), threshold,
-                                      (res.onset_t_s - t_start) * w2, res.onset_peak_force_N,
-                                      res.normal_force_N[i0],
+    seen, seen_ideal = daq_view(accel, speed_rpm, bandwidth_hz=bandwidth_hz), daq_view(accel_ideal, speed_rpm,
+                                                                                       bandwidth_hz=bandwidth_hz)
+    ang, pk, excess = visible_impacts(seen, seen_ideal, threshold, (res.onset_t_s - t_start) * w2,
+                                      res.onset_peak_force_N, res.normal_force_N[i0],
                                       cause_lead_rad=max(3 * IMPACT_LEAD_RAD, w2 * IMPACT_CAUSE_LEAD_S))
+    in_rev = (res.onset_t_s >= t_start) & (res.onset_t_s < t_start + T)
+    contacts = ((res.onset_t_s[in_rev] - t_start) * w2, (res.onset_end_t_s[in_rev] - t_start) * w2,
+                res.onset_peak_force_N[in_rev])
+    span = np.zeros(0)
+    gap_s = episode_gap_s(bandwidth_hz)
+    if impacts == "episodes":
+        params["impact_spikes_deg"] = tuple(float(v) for v in np.degrees(ang))
+        ang, pk, excess, span = episode_impacts(seen - seen_ideal, threshold, res.onset_t_s - t_start,
+                                                res.onset_end_t_s - t_start, res.onset_peak_force_N, w2, gap_s)
     y_s = np.array([res.theta4[i0[0]], res.omega4[i0[0]]])
     # state one revolution later from the last grid point extrapolated is not available; compare with the
     # first point of the revolution against the end of the previous one via the wrap of the grid
@@ -266,16 +325,101 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
         "restitution": law.restitution, "friction": law.friction, "journal_radius_m": JOURNAL_RADIUS_M,
         "accel_raw_peak_m_s2": float(np.abs(raw).max()),
         "contact_force_peak_N": float(pk.max()) if pk.size else 0.0,
-        "impact_rule": f"spikes of daq_view(follower_accel_m_s2) over the ideal-joint curve >= "
-                       f"{VISIBLE_EXCESS_FRACTION:g} x its peak |a|, grouped over {math.degrees(IMPACT_MERGE_RAD):g}"
-                       f" deg, dated at their first contact onset (from {IMPACT_CAUSE_LEAD_S * 1e3:g} ms before)",
+        "impact_rule": (f"spikes of daq_view(follower_accel_m_s2) over the ideal-joint curve >= "
+                        f"{VISIBLE_EXCESS_FRACTION:g} x its peak |a|, grouped over {math.degrees(IMPACT_MERGE_RAD):g}"
+                        f" deg, dated at their first contact onset (from {IMPACT_CAUSE_LEAD_S * 1e3:g} ms before)"
+                        if impacts == "spikes" else
+                        f"contact episodes: contacts less than {gap_s * 1e3:.2f} ms apart (the {bandwidth_hz:g} Hz "
+                        f"chain's ring-down to {EPISODE_RINGDOWN_LEVEL:g} of its peak) are one impact, dated at the "
+                        f"first contact, kept when their excess over the ideal-joint curve through the chain is >= "
+                        f"{VISIBLE_EXCESS_FRACTION:g} x its peak |a|"),
+        "impact_bandwidth_hz": bandwidth_hz, "episode_gap_s": gap_s,
         "impact_visibility_threshold_m_s2": threshold,
         "impact_excess_m_s2": tuple(float(x) for x in excess),
         "periodicity_error": float(np.max(np.abs(y_e - y_s) / scale)),
         "n_steps": res.stats["n_steps"],
     })
     return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, res.input_torque_Nm[i0], top, bot,
-                         res.contact_force_N[i0], ang, pk, params)
+                         res.contact_force_N[i0], ang, pk, params, np.mod(contacts[0], 2 * math.pi),
+                         np.mod(contacts[1], 2 * math.pi), contacts[2], span)
+
+
+@functools.lru_cache(maxsize=16)
+def episode_gap_s(bandwidth_hz: float, level: float | None = None) -> float:
+    """The gap that separates two contact episodes (s): how long the measurement chain's response to one
+    contact (an impulse through the zero-phase raised-cosine low-pass of :func:`daq_view` at ``bandwidth_hz``)
+    stays above ``level`` x its peak envelope after the peak. A contact that follows sooner lands in the
+    ringing of the one before: the record shows the two as one burst (docs/model.md §D11).
+
+    >>> round(episode_gap_s(900.0) * 1e3, 1), round(episode_gap_s(1639.0) * 1e3, 1)
+    (3.2, 1.8)
+    """
+    from scipy.signal import hilbert
+
+    level = EPISODE_RINGDOWN_LEVEL if level is None else level
+    if not bandwidth_hz > 0 or not 0 < level < 1:
+        raise UsageError(f"episode_gap_s needs bandwidth_hz > 0 and 0 < level < 1, got {bandwidth_hz}, {level}")
+    n, window_s = 1 << 16, 1.0   # a 1 s periodic window, 15 µs resolution
+    pulse = np.zeros(n)
+    pulse[n // 2] = 1.0
+    env = np.abs(hilbert(lowpass_periodic(pulse, bandwidth_hz * window_s)))
+    above = np.flatnonzero(env > level * env.max())
+    return float((above.max() - int(np.argmax(env))) * window_s / n)
+
+
+def contact_episodes(onset_t_s: np.ndarray, gap_s: float) -> list[tuple[int, int]]:
+    """Group contacts (onset times in time order, s) into episodes: a contact whose onset follows the onset of
+    the one before by less than ``gap_s`` belongs to that one's episode. Returns (first, last) indices per
+    episode. The spacing is counted between onsets, not from the end of a contact: what the chain rings with is
+    the impulse at a contact's onset; a contact that slides on ends smoothly (the journal leaves the wall
+    slowly), and a journal that leaves after a long slide and strikes again a moment later makes a new impact.
+
+    >>> contact_episodes(np.array([0.0, 2e-3, 4e-3, 20e-3]), 3.2e-3)
+    [(0, 2), (3, 3)]
+    """
+    on = np.asarray(onset_t_s, dtype=float)
+    out: list[tuple[int, int]] = []
+    for i in range(on.size):
+        if out and on[i] - on[i - 1] < gap_s:
+            out[-1] = (out[-1][0], i)
+        else:
+            out.append((i, i))
+    return out
+
+
+def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray, end_t_s: np.ndarray,
+                    peak_force_N: np.ndarray, omega_rad_s: float, gap_s: float):
+    """Impacts of one steady revolution as contact episodes (:func:`contact_episodes`).
+
+    ``excess`` is the recorded acceleration minus the ideal-joint curve through the chain (m/s², on the crank
+    grid theta = 2 pi i / n of the periodic revolution); ``onset_t_s``, ``end_t_s`` and ``peak_force_N`` every
+    contact of the simulation, times relative to the start of that revolution (s; earlier revolutions negative).
+    An episode is an impact of the revolution when its first contact lies in it and its size — the largest
+    |excess| from its first contact to ``gap_s`` after its last one's end (or the next episode's onset, if
+    sooner) — reaches ``threshold``.
+    Returns (angle of the first contact, rad in [0, 2 pi); largest peak normal force, N; size, m/s²; span, rad),
+    one entry per impact, by angle.
+    """
+    n = excess.size
+    dth = 2 * math.pi / n
+    x = np.abs(np.asarray(excess, dtype=float))
+    period = 2 * math.pi / omega_rad_s
+    on, end, pk = (np.asarray(v, dtype=float) for v in (onset_t_s, end_t_s, peak_force_N))
+    rows = []
+    for a, b in contact_episodes(on, gap_s):
+        if not 0.0 <= on[a] < period:
+            continue
+        stop = end[b] if np.isfinite(end[b]) else on[b]
+        if b + 1 < on.size:
+            stop = min(stop, on[b + 1])   # the burst ends where the next episode's first contact begins
+        a0, a1 = on[a] * omega_rad_s, (stop + gap_s) * omega_rad_s
+        idx = np.arange(int(math.floor(a0 / dth)), int(math.ceil(a1 / dth)) + 1) % n
+        size = float(x[idx].max())
+        if size >= threshold:
+            rows.append((a0, float(pk[a:b + 1].max()), size, a1 - a0))
+    rows.sort()
+    cols = [np.asarray(c, dtype=float) for c in zip(*rows)] if rows else [np.zeros(0)] * 4
+    return tuple(cols)
 
 
 def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float, onset_angle_rad: np.ndarray,

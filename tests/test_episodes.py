@@ -1,0 +1,81 @@
+"""Impacts as contact episodes (docs/model.md §D11) and the simulated devices playing a clockwise model forward
+in time."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labrig.analysis.model import response as R
+
+
+def test_contact_episodes_split_where_the_onsets_are_a_gap_apart():
+    on = np.array([0.0, 1e-3, 2.5e-3, 9e-3, 9.5e-3, 30e-3])
+    assert R.contact_episodes(on, 3.2e-3) == [(0, 2), (3, 4), (5, 5)]
+    assert R.contact_episodes(on, 0.4e-3) == [(i, i) for i in range(6)]
+    assert R.contact_episodes(np.zeros(0), 3.2e-3) == []
+
+
+def test_episode_gap_is_the_chains_ring_down():
+    g900, g1800 = R.episode_gap_s(900.0), R.episode_gap_s(1800.0)
+    assert 2.5e-3 < g900 < 4e-3
+    assert g900 / g1800 == pytest.approx(2.0, rel=0.03)  # a ring-down scales as 1 / bandwidth
+    assert R.episode_gap_s(900.0, 0.01) > R.episode_gap_s(900.0, 0.1)
+
+
+def test_episode_impacts_date_a_train_at_its_first_contact():
+    n, w = 3600, 2 * np.pi  # one revolution per second: crank angle (rad) = time (s) x 2 pi
+    excess = np.zeros(n)
+    excess[int(0.30 * n):int(0.32 * n)] = 50.0   # the train's burst
+    excess[int(0.70 * n)] = 5.0                  # a contact too small to be seen
+    on = np.array([0.300, 0.3005, 0.3012, 0.70])
+    ang, force, size, span = R.episode_impacts(excess, 10.0, on, on + 1e-4, np.array([9.0, 7.0, 3.0, 1.0]), w,
+                                               2e-3)
+    assert ang == pytest.approx([0.300 * w]) and force.tolist() == [9.0] and size.tolist() == [50.0]
+    assert span[0] == pytest.approx((0.3012 + 1e-4 + 2e-3 - 0.300) * w)
+
+
+@pytest.fixture(scope="module")
+def identified():
+    return R.identified_cycle(277.0, 1.0, "steel-5mm")
+
+
+def test_identified_impacts_are_contact_episodes(identified):
+    c = identified
+    gap = c.params["episode_gap_s"]
+    assert c.params["impact_bandwidth_hz"] == 900.0 and gap == R.episode_gap_s(900.0)
+    onsets = c.contact_onset_angle_rad
+    assert c.impact_angles_rad.size >= 1 and onsets.size > 3 * c.impact_angles_rad.size  # trains of bounces
+    for a in c.impact_angles_rad:   # every impact is dated at a contact onset ...
+        assert np.min(np.abs(onsets - a)) < 1e-9
+    # ... that follows the contact before it by at least the gap (the first of a train)
+    w = 277.0 * 2 * np.pi / 60
+    for a in c.impact_angles_rad:
+        i = int(np.argmin(np.abs(onsets - a)))
+        if i > 0:
+            assert abs(onsets[i] - onsets[i - 1]) / w >= gap
+    assert c.impact_span_rad.size == c.impact_angles_rad.size and np.all(c.impact_span_rad > 0)
+
+
+def test_simulator_plays_a_clockwise_model_forward_in_time(identified):
+    from labrig.drivers.simulator import RigSignals, SimConfig
+    from labrig.rig import Conditions
+
+    s = RigSignals(SimConfig(conditions=Conditions(277.0, 1.0, "steel-5mm"), model="identified", realism=False))
+    played = s.cycle
+    assert identified.params["direction"] == -1 and played.params["direction"] == 1
+    # the played crank angle increases with time: the contacts' onsets, in time order, increase
+    on = played.contact_onset_angle_rad
+    assert np.all(np.diff(on) > 0)
+    np.testing.assert_allclose(np.sort(played.impact_angles_rad),
+                               np.sort(np.mod(2 * np.pi - identified.impact_angles_rad, 2 * np.pi)), atol=1e-12)
+    # a bounce train decays forward in time: in the played signal the loudest part of the longest episode
+    # lies in its first half (played backwards, as before, it lay at its end)
+    part = np.abs(s._cycle_tables["impact"])
+    grid = played.crank_angle_rad
+    k = int(np.argmax(played.impact_span_rad))
+    a0, span = played.impact_angles_rad[k], played.impact_span_rad[k]
+    rel = np.mod(grid - a0, 2 * np.pi)
+    inside = rel <= span
+    assert rel[inside][np.argmax(part[inside])] < 0.5 * span
+    truth, _ = s.truth(int(2 / 244e-6), per_sample_limit=0)
+    assert np.all(np.diff(truth["impact_t_s"]) > 0)
