@@ -3,8 +3,8 @@
 Grid: steel-5mm (rigid) and aluminium-3mm (flexible) x 277 / 415 / 554 rpm x 0 / 0.5 / 1.0 mm x fault levels
 (0 / 1 / 3 % frame loss, and 2 % missed + 2 % doubled index pulses per revolution), 20 s per session, every
 realism effect on at its default (docs/drivers.md, "Realism"). Scoring: tests/sim_scoring.py. A second table
-plays the identified rig model (``model=identified``) on the default grid points, to show where the detector
-stands on it (docs/analysis.md §2.2).
+plays the identified rig model (``model=identified``: its impacts are contact episodes, docs/model.md §D11) on
+the default grid points, to show where the detector stands on it (docs/analysis.md §2.2).
 
 Usage::
 
@@ -70,8 +70,8 @@ def main() -> None:
         "fault level of each condition has 2 % missed and 2 % doubled index pulses per revolution instead of frame "
         "loss.", "",
         ss.markdown(rows), "", summary(rows), "",
-        "The identified rig model (`sim://rig?model=identified`, steel-5mm, no link faults): **the targets are not "
-        "met** (see the text below the table).", "",
+        "The identified rig model (`sim://rig?model=identified`, steel-5mm, no link faults; truth: contact "
+        "episodes, docs/model.md §D11): **the targets are not met** (see the text below the table).", "",
         ss.markdown(ident), "",
         END])
     print(text)
