@@ -65,10 +65,9 @@ IMPACT_CAUSE_LEAD_S = 1.5e-3
 #: impact rules of :func:`steady_state_cycle`: ``"spikes"`` (:func:`visible_impacts`) or ``"episodes"``
 #: (:func:`contact_episodes`: one bounce train = one impact)
 IMPACT_RULES = ("spikes", "episodes")
-#: a contact episode ends when the chain's response to its last contact has rung down to this fraction of its
+#: a contact episode ends when the chain's response to a contact's onset has rung down to this fraction of its
 #: peak envelope before the next contact starts (docs/model.md §D11): -20 dB, i.e. a next contact of comparable
-#: size stands out of the ringing of the one before by 10 x: a burst of its own in the record. (At -30 dB,
-#: 7 ms at 900 Hz, the journal's sliding phases chain whole revolutions of the identified rig into one episode.)
+#: size stands out of the ringing of the one before by 10 x: a burst of its own in the record
 EPISODE_RINGDOWN_LEVEL = 0.1
 
 
