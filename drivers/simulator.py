@@ -385,16 +385,17 @@ class RigSignals:
                       "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2"},
             "model": self.cycle.params,
             "per_sample_truth_samples": n_per_sample,
-            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (sensor chain view, no "
-                                      "noise) from the impact to the next one or 10 deg on, times the revolution's "
-                                      "size factor",
+            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (chain view, no noise) "
+                                      "from the impact to the next one or 10 deg (an episode: its span) on, times "
+                                      "the revolution's size factor",
             "accel_noise_rms_m_s2": self.accel_noise_rms(),
         }
         return arrays, attrs
 
     def impact_sizes_m_s2(self) -> np.ndarray:
         """Size of each of the cycle's impacts (m/s², in the order of ``cycle.impact_angles_rad``): the largest
-        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on."""
+        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on (a contact
+        episode: over its span, ``cycle.impact_span_rad``, if the next impact is not sooner)."""
         grid = self.cycle.crank_angle_rad
         part = np.abs(self._cycle_tables["impact"])
         ang = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)
@@ -403,7 +404,6 @@ class RigSignals:
         out = np.empty(ang.size)
         for i, a in enumerate(ang):
             nxt = ahead[(np.searchsorted(ahead, a, side="right")) % ahead.size] if ahead.size > 1 else a + 2 * np.pi
-            # a contact episode's burst lasts its span (response.episode_impacts); a spike group 10° at most
             span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, spans[i] if spans.size else np.radians(10.0))
             sel = np.mod(grid - a + np.radians(1.0), 2 * np.pi) <= span + np.radians(1.0)
             out[i] = part[sel].max() if sel.any() else 0.0
@@ -455,10 +455,7 @@ def _model(name: str):
 
 
 def _played(name: str, speed_rpm: float, clearance_mm: float, coupler: str):
-    """The model's revolution on the crank angle the device plays: counted in the crank's sense of rotation,
-    increasing with time (:func:`~labrig.analysis.model.response.in_rotation_sense`). A clockwise model's own
-    arrays are on the thesis' counter-clockwise angle, which decreases with time: played on it, a bounce train
-    would run backwards (its first, largest contact last)."""
+    """The model's revolution on the angle the device plays, increasing with time (docs/model.md §D11)."""
     from labrig.analysis.model.response import in_rotation_sense
 
     return in_rotation_sense(_model(name)(speed_rpm, clearance_mm, coupler))
