@@ -88,13 +88,13 @@ class RigSignals:
     def cycle(self):
         """The rig model's revolution at the conditions (``model``: :data:`MODELS`)."""
         c = self.config.conditions
-        return _model(self.config.model)(c.speed_rpm, c.clearance_mm, c.coupler)
+        return _played(self.config.model, c.speed_rpm, c.clearance_mm, c.coupler)
 
     @cached_property
     def ideal_cycle(self):
         """The same rig with an ideal joint: the smooth curve the impacts stand out of."""
         c = self.config.conditions
-        return _model(self.config.model)(c.speed_rpm, 0.0, c.coupler)
+        return _played(self.config.model, c.speed_rpm, 0.0, c.coupler)
 
     @cached_property
     def _angle_table(self) -> tuple[np.ndarray, np.ndarray, float]:
@@ -385,24 +385,26 @@ class RigSignals:
                       "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2"},
             "model": self.cycle.params,
             "per_sample_truth_samples": n_per_sample,
-            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (sensor chain view, no "
-                                      "noise) from the impact to the next one or 10 deg on, times the revolution's "
-                                      "size factor",
+            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (chain view, no noise) "
+                                      "from the impact to the next one or 10 deg (an episode: its span) on, times "
+                                      "the revolution's size factor",
             "accel_noise_rms_m_s2": self.accel_noise_rms(),
         }
         return arrays, attrs
 
     def impact_sizes_m_s2(self) -> np.ndarray:
         """Size of each of the cycle's impacts (m/s², in the order of ``cycle.impact_angles_rad``): the largest
-        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on."""
+        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on (a contact
+        episode: over its span, ``cycle.impact_span_rad``, if the next impact is not sooner)."""
         grid = self.cycle.crank_angle_rad
         part = np.abs(self._cycle_tables["impact"])
         ang = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)
         ahead = np.sort(ang)
+        spans = np.asarray(self.cycle.impact_span_rad, dtype=np.float64)
         out = np.empty(ang.size)
         for i, a in enumerate(ang):
             nxt = ahead[(np.searchsorted(ahead, a, side="right")) % ahead.size] if ahead.size > 1 else a + 2 * np.pi
-            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, np.radians(10.0))
+            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, spans[i] if spans.size else np.radians(10.0))
             sel = np.mod(grid - a + np.radians(1.0), 2 * np.pi) <= span + np.radians(1.0)
             out[i] = part[sel].max() if sel.any() else 0.0
         return out
@@ -450,6 +452,13 @@ def _model(name: str):
     from labrig.analysis.model import response
 
     return getattr(response, MODELS[name][0])
+
+
+def _played(name: str, speed_rpm: float, clearance_mm: float, coupler: str):
+    """The model's revolution on the angle the device plays, increasing with time (docs/model.md §D11)."""
+    from labrig.analysis.model.response import in_rotation_sense
+
+    return in_rotation_sense(_model(name)(speed_rpm, clearance_mm, coupler))
 
 
 def _kernels():
