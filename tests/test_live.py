@@ -130,7 +130,7 @@ def test_source_marks_injected_impact_counts_revolutions_and_gaps(rig):
     assert snap["stats"]["n_samples"] == n
     # the injected impact: found within 3 ms, its peak at the injected amplitude (the burst is added to the
     # rig's own acceleration, so the peak may differ by that)
-    near = [(t, p) for t, p in snap["impacts"] if abs(t - impact / FS) < 0.003]
+    near = [(t, p) for t, p, _ in snap["impacts"] if abs(t - impact / FS) < 0.003]  # a transient: [t, peak, impact?]
     assert len(near) == 1 and abs(near[0][1]) > 3500
     # the envelope holds the burst's peak in its bucket
     accel = [c["name"] for c in snap_channels(source)].index("accel")
@@ -147,7 +147,7 @@ def test_source_marks_injected_impact_counts_revolutions_and_gaps(rig):
     # every impact of a complete revolution is counted in it: the per-revolution counts add up
     revs = snap["revolutions"]
     t_first = revs[0]["t_s"]
-    assert sum(r["impacts"] for r in revs) == sum(1 for t, _ in snap["impacts"] if t >= t_first)
+    assert sum(r["impacts"] for r in revs) == sum(imp for t, _, imp in snap["impacts"] if t >= t_first)
     # crank speed in rpm near the nominal 277
     assert 260 < snap["stats"]["crank_rpm"] < 295
     # the hole is a gap of its length, in seconds
@@ -374,4 +374,32 @@ def test_a_revolution_is_complete_only_once_the_detector_has_reported_up_to_its_
     t_first = revs[0]["t_s"]
     done = [r for r in revs if r["complete"]]
     horizon = ends[len(done) - 1]
-    assert sum(r["impacts"] for r in done) == sum(1 for t, _ in snap["impacts"] if t_first <= t < horizon)
+    assert sum(r["impacts"] for r in done) == sum(imp for t, _, imp in snap["impacts"] if t_first <= t < horizon)
+
+
+def test_the_live_view_counts_impacts_as_the_analysis_does(tmp_path):
+    """One number, one count: the live view's impacts (complete revolutions) are the analysis' impacts, not
+    every transient the detector reports (it once marked ~3 per revolution where the analysis finds 1)."""
+    from labrig.acquisition import acquire
+    from labrig.analysis.impact_counts import impact_counts
+    from labrig.analysis.pipeline import analyse_session
+    from labrig.live.tail import SessionTailer
+
+    path = tmp_path / "s.h5"
+    acquire(simulate=True, duration_s=8.0, output=path, rate="max", handle_signals=False)
+    source = LiveSource(window_s=10.0)
+    tailer = SessionTailer(path, source, poll_s=0.01)
+    tailer.start()
+    tailer.join(30)
+    source.drain()
+    snap = source.snapshot()
+    analysis = analyse_session(path)
+    counts = impact_counts(analysis)
+    done = [r for r in snap["revolutions"] if r["complete"]]
+    live_rate = sum(r["impacts"] for r in done) / len(done)
+    assert len(done) >= 20
+    assert counts.per_revolution == pytest.approx(1.0, abs=0.1)  # the simulated rig: one impact per revolution
+    assert live_rate == pytest.approx(counts.per_revolution, abs=0.1), (live_rate, counts.describe())
+    assert snap["stats"]["impacts"] == sum(r["impacts"] for r in done)
+    transients = len(snap["impacts"])
+    assert transients > sum(imp for _, _, imp in snap["impacts"])  # the minor ones are there, marked minor

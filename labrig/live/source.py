@@ -21,7 +21,7 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from labrig.live.envelope import EnvelopeRing
-from labrig.live.impacts import impact_detector
+from labrig.live.impacts import impact_classes, impact_detector
 from labrig.rig import SAMPLE_PERIOD_S
 
 __all__ = ["LiveSource", "DEFAULT_WINDOW_S"]
@@ -107,9 +107,12 @@ class LiveSource:
             kept_s = self.ring.n_buckets * self.ring.bucket_samples * self.sample_period_s
             # pulses, impacts and gaps within the window (bounded by their own deques)
             self._index: collections.deque[int] = collections.deque(maxlen=4 * REVOLUTIONS_KEPT + 64)
-            self._impacts: collections.deque[tuple[int, float]] = collections.deque(maxlen=max(256, int(200 * kept_s)))
+            # transients (sample, peak |a|, band-passed size); which are impacts: impact_classes, as the analysis
+            self._impacts: collections.deque[tuple[int, float, float]] = collections.deque(maxlen=max(256, int(200 * kept_s)))
+            self._is_impact: np.ndarray = np.zeros(0, dtype=bool)
             self._gaps: collections.deque[tuple[int, int]] = collections.deque(maxlen=256)
-            self._revs: collections.deque[list[int]] = collections.deque(maxlen=REVOLUTIONS_KEPT)  # [rev, start, count]
+            # [rev, start, impacts, final]: final once complete (the count then joins stats' total for good)
+            self._revs: collections.deque[list[int]] = collections.deque(maxlen=REVOLUTIONS_KEPT)
             self._n_index = 0
             self._n_impacts = 0
             self._n_gaps = 0
@@ -231,9 +234,13 @@ class LiveSource:
         with self._lock:
             for first, (raw, valid) in _contiguous(blocks):  # one pass per run of blocks that follow each other
                 n += self._process(first, raw, valid, accel_parts)
+            found = 0
             for first, (accel,) in _contiguous(accel_parts):  # one detector call per contiguous run
-                samples, peaks = self._detect(first, accel)
-                self._add_impacts(samples, peaks)
+                samples, peaks, sizes = self._detect(first, accel)
+                self._impacts.extend(zip(samples.tolist(), peaks.tolist(), sizes.tolist()))
+                found += samples.size
+            if found or self._revs_changed:
+                self._classify()
             self._arrivals.append((time.monotonic(), self.ring.next_sample))
         return n
 
@@ -293,19 +300,32 @@ class LiveSource:
             self._n_gaps += 1
         self._lost += count
 
+    _revs_changed = False
+
     def _add_index(self, sample: int) -> None:
         self._index.append(sample)
         self._n_index += 1
-        self._revs.append([self._n_index, sample, 0])  # the detector lags the pulses: its impacts come later
+        self._revs.append([self._n_index, sample, 0, 0])  # the detector lags the pulses: its impacts come later
+        self._revs_changed = True
 
-    def _add_impacts(self, samples: np.ndarray, peaks: np.ndarray) -> None:
-        for s, p in zip(samples.tolist(), peaks.tolist()):
-            self._impacts.append((int(s), float(p)))
-            self._n_impacts += 1
-            for rev in reversed(self._revs):  # the revolution that holds the impact
-                if rev[1] <= s:
-                    rev[2] += 1
-                    break
+    def _classify(self) -> None:
+        """Impacts among the kept transients (:func:`impact_classes`, the analysis' rule) and the revolutions'
+        counts; a revolution's count is final once it is complete, and only then joins ``stats.impacts``."""
+        self._revs_changed = False
+        if not self._impacts:
+            return
+        samples, _, sizes = (np.asarray(c) for c in zip(*self._impacts))
+        self._is_impact, _ = impact_classes(samples, sizes, np.asarray(self._index, dtype=np.int64))
+        hits = samples[self._is_impact]
+        final_up_to = self._detect.final_up_to()
+        for i, rev in enumerate(self._revs):
+            if rev[3]:
+                continue
+            end = self._revs[i + 1][1] if i + 1 < len(self._revs) else None
+            rev[2] = int(np.count_nonzero((hits >= rev[1]) & (hits < end if end is not None else True)))
+            if end is not None and end <= final_up_to:
+                rev[3] = 1
+                self._n_impacts += rev[2]
 
     # --- reading ----------------------------------------------------------------------------
     def meta(self) -> dict[str, Any]:
@@ -350,7 +370,7 @@ class LiveSource:
                 "envelope": {"first_bucket": int(env.bucket[0]) if len(env.bucket) else 0,
                              "lo": [_nulls(env.lo[:, c]) for c in range(ring.n_channels)],
                              "hi": [_nulls(env.hi[:, c]) for c in range(ring.n_channels)]},
-                "impacts": [[s * T, p] for s, p in self._impacts if s >= start],
+                "impacts": [[s * T, p, int(imp)] for (s, p, _), imp in zip(self._impacts, self._is_impact) if s >= start],
                 "index_t_s": [s * T for s in self._index if s >= start],
                 "revolutions": self._revolutions(T),
                 "gaps": [[g * T, c * T] for g, c in self._gaps if g + c >= start],
@@ -368,7 +388,7 @@ def _revolutions_of(revs: Sequence[Sequence[int]], final_up_to: int, period_s: f
     [True, False, False]
     """
     out = []
-    for i, (rev, start, count) in enumerate(revs):
+    for i, (rev, start, count, *_) in enumerate(revs):
         ended = i + 1 < len(revs)
         out.append({"revolution": rev, "t_s": start * period_s, "impacts": count,
                     "complete": bool(ended and revs[i + 1][1] <= final_up_to)})

@@ -183,22 +183,29 @@
     }
     // impacts on the acceleration panel
     if (p.name === "accel") {
-      let shown = 0;
+      let shown = 0, minor = 0;
       d.impacts.forEach(function (imp) {
         const t = imp[0];
         if (t < t0 || t > t1) return;
         const x = X(t);
-        ctx.strokeStyle = "rgba(214,39,40,0.35)"; ctx.lineWidth = 1;
-        ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke();
         // the marker sits on the envelope's extreme in that column, clipped to the plot
         const col = Math.min(pw - 1, Math.max(0, Math.floor(x - x0)));
         let v = cols.hi[col];
         if (isFinite(cols.lo[col]) && Math.abs(cols.lo[col]) > Math.abs(v)) v = cols.lo[col];
         const y = isFinite(v) ? Math.min(y1 - 5, Math.max(y0 + 5, Y(v))) : y0 + 5;
+        if (!imp[2]) {  // a minor transient (not in an impact cluster, the analysis' rule): a hollow grey ring
+          ctx.strokeStyle = "rgba(100,100,100,0.8)"; ctx.lineWidth = 1.2;
+          ctx.beginPath(); ctx.arc(x, y, 3.5, 0, 2 * Math.PI); ctx.stroke();
+          minor++;
+          return;
+        }
+        ctx.strokeStyle = "rgba(214,39,40,0.35)"; ctx.lineWidth = 1;
+        ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke();
         ctx.fillStyle = "#d62728";
         ctx.beginPath(); ctx.arc(x, y, 4.5, 0, 2 * Math.PI); ctx.fill();
         shown++;
       });
+      state.minorDrawn = minor;
       state.impactsDrawn = shown;
     }
     ctx.restore();
