@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from labrig.analysis.pipeline.conditions import _conditions_for_analysis, _ideal_joint_curve, _impact_truth, \
-    _predictions
+    _predictions, clearance_model
 from labrig.analysis.pipeline.params import PipelineParams
 from labrig.analysis.pipeline.result import SessionAnalysis
 from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, IdealBaseline, ImpactCollector, \
@@ -84,6 +84,8 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     recorded, model_conditions, speed_notes = _conditions_for_analysis(reader, path, pulses, fs)
     plan = ChannelPlan.for_channels(channels, p)
     p, baseline = _with_baseline(p, model_conditions, pulses)
+    # before the chunked pass: the model's memory (numba) must not stack on the pass's (forked child if it can)
+    model = clearance_model(model_conditions) if p.model_comparison else None
 
     collector = ImpactCollector(fs, p.impacts)
     source = ChunkReader(reader, plan.names, channels, gaps, chunk_samples)
@@ -103,7 +105,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     quality = quality_summary(gaps, n_total, source, acc, acc_rev, collector.stream.guard_samples / fs,
                               n_edge_dropped, summary["n_unknown"], getattr(reader, "status", None),
                               len(missed), len(spurious))
-    predictions = _predictions(model_conditions, summary, p)
+    predictions = _predictions(model_conditions, summary, p, model)
     predictions["notes"][:0] = speed_notes["notes"]
     crank_info["model_speed_rpm"] = model_conditions.get("speed_rpm")
     crank_info["model_speed_source"] = speed_notes["source"]

@@ -4,8 +4,15 @@ The recorded conditions (checked by :class:`labrig.rig.Conditions`), the conditi
 measured crank speed), the ideal-joint acceleration curve (an optional detector baseline), the impact-rule and
 clearance-model impact angles, and the session's impact truth. The model is imported inside the functions:
 the clearance model loads numba (+100 MB peak RSS), which an analysis without the comparison does not need.
+When numba is not loaded yet, the clearance model runs in a short-lived forked child (:func:`_isolated`) before
+the chunked pass, so its ~105 MB (numba, llvmlite, the compiled kernel) never stack on the pass's memory and
+never stay in the analysing process.
 """
 from __future__ import annotations
+
+import multiprocessing
+import sys
+import threading
 
 import numpy as np
 
@@ -92,8 +99,86 @@ def _impact_truth(reader) -> dict | None:
     return getattr(reader, "truth", None)
 
 
-def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
-    """Impact-rule and clearance-model impact angles for the session's conditions, and the comparison."""
+def clearance_model(conditions: dict) -> tuple[list[float], dict] | str | None:
+    """(impact angles (deg, sorted), parameters) of the clearance model the simulated devices run
+    (``device_cycle``, the detector is tuned to it) at the conditions' model speed; the reason as a string if
+    the model cannot run there; None without speed, clearance or coupler. Computed in a forked child when
+    numba is not loaded yet (:func:`_isolated`); cached per (speed, clearance, coupler)."""
+    speed, clearance, coupler = conditions.get("speed_rpm"), conditions.get("clearance_mm"), conditions.get("coupler")
+    if speed is None or clearance is None or coupler is None:
+        return None
+    key = (float(conditions.get("model_speed_rpm") or speed), float(clearance), str(coupler))
+    if key not in _MODEL_CACHE:
+        _MODEL_CACHE[key] = _isolated(_clearance_model, *key)
+    return _MODEL_CACHE[key]
+
+
+_MODEL_CACHE: dict = {}
+
+
+def _clearance_model(speed_rpm: float, clearance_mm: float, coupler: str) -> tuple[list[float], dict] | str:
+    try:
+        from labrig.analysis.model.response import device_cycle
+
+        cyc = device_cycle(speed_rpm, clearance_mm, coupler)
+    except (LabrigError, ValueError) as exc:
+        return f"clearance model unavailable: {exc}"
+    angles = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
+    params = {k: v for k, v in cyc.params.items() if isinstance(v, (int, float, str)) and k in (
+        "model", "contact_model", "restitution", "friction", "radial_clearance_m",
+        "contact_stiffness_N_per_m_pow_n", "n_modes", "sensor_distance_m")}
+    return angles, params
+
+
+def _isolated(fn, *args, fork: bool | None = None):
+    """``fn(*args)``, in a forked child process when ``fork`` (default: when the platform forks, numba is not
+    loaded in this process yet and no other thread runs, so forking is safe); the result comes back pickled.
+
+    The child shares this process's pages copy-on-write; what it loads itself (numba, llvmlite, the clearance
+    kernel: ~105 MB) is returned to the system when it exits. An exception in the child is raised here; a
+    child that dies without an answer falls back to calling ``fn`` in this process."""
+    if fork is None:
+        fork = "numba" not in sys.modules and threading.active_count() == 1 \
+            and "fork" in multiprocessing.get_all_start_methods()
+    if not fork:
+        return fn(*args)
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(send, fn, args), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        status, value = recv.recv()
+    except EOFError:
+        status, value = "died", None
+    finally:
+        recv.close()
+        proc.join()
+    if status == "ok":
+        return value
+    if status == "raised":
+        raise value
+    return fn(*args)
+
+
+def _child(send, fn, args) -> None:
+    try:
+        answer = ("ok", fn(*args))
+    except Exception as exc:  # noqa: BLE001 - handed to the parent, which raises it
+        answer = ("raised", exc)
+    try:
+        send.send(answer)
+    except Exception as exc:  # noqa: BLE001 - an unpicklable answer: say what it was
+        send.send(("raised", RuntimeError(f"{type(exc).__name__}: {exc} (sending {answer[0]!r} from the child)")))
+    finally:
+        send.close()
+
+
+def _predictions(conditions: dict, summary: dict, p: PipelineParams,
+                 model: tuple[list[float], dict] | str | None = None) -> dict:
+    """Impact-rule and clearance-model impact angles for the session's conditions, and the comparison.
+
+    ``model``: the result of :func:`clearance_model` if computed already (else computed here)."""
     out: dict = {"impact_rule_deg": [], "model_deg": None, "notes": []}
     speed, clearance, coupler = conditions.get("speed_rpm"), conditions.get("clearance_mm"), conditions.get("coupler")
     if speed is None or coupler is None:
@@ -108,18 +193,11 @@ def _predictions(conditions: dict, summary: dict, p: PipelineParams) -> dict:
     except LabrigError as exc:
         out["notes"].append(f"impact rule unavailable: {exc}")
     if p.model_comparison and clearance is not None:
-        try:
-            from labrig.analysis.model.response import device_cycle
-
-            # the model the simulated devices run (device_cycle: the detector is tuned to it), at the model speed
-            cyc = device_cycle(float(conditions.get("model_speed_rpm") or speed), float(clearance), str(coupler))
-            out["model_deg"] = sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, TWO_PI)))
-            out["model_params"] = {k: v for k, v in cyc.params.items()
-                                   if isinstance(v, (int, float, str)) and k in (
-                                       "model", "contact_model", "restitution", "friction", "radial_clearance_m",
-                                       "contact_stiffness_N_per_m_pow_n", "n_modes", "sensor_distance_m")}
-        except (LabrigError, ValueError) as exc:
-            out["notes"].append(f"clearance model unavailable: {exc}")
+        got = model if model is not None else clearance_model(conditions)
+        if isinstance(got, str):
+            out["notes"].append(got)
+        elif got is not None:
+            out["model_deg"], out["model_params"] = got
     detected = np.asarray(summary.get("cluster_angles_deg", []), dtype=float)
     clusters = summary.get("clusters", [])
     for key, name in (("impact_rule_deg", "vs_impact_rule"), ("model_deg", "vs_model")):
