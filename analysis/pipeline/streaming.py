@@ -270,7 +270,9 @@ class ImpactCollector:
             self.parts.append(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
         noise = self.stream.noise
         impacts = ImpactTable.concatenate(self.parts) if self.parts else ImpactTable.empty(fs, float(noise or np.nan))
-        impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
+        self.parts = []  # the pieces are in the table now: do not hold them twice
+        if np.any(np.diff(impacts.sample) < 0):  # in sample order already unless the buffers dated out of order
+            impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
         impacts.noise_m_s2 = float(noise) if noise is not None else float("nan")
         impacts.fs = fs
         return impacts
@@ -281,8 +283,32 @@ class ImpactCollector:
 
 
 # ----------------------------------------------------------------------------------------------- revolutions
-def _drop(df: pd.DataFrame, revolutions: np.ndarray) -> pd.DataFrame:
-    return df[~np.isin(df["revolution"], revolutions)]
+class _Rows:
+    """Per-revolution rows collected chunk by chunk as numpy columns, one table at the end (a pandas DataFrame
+    per chunk cost ~1 ms and a few kB each; the values, dtypes and column order are those of ``pd.concat``)."""
+
+    def __init__(self) -> None:
+        self.parts: list[dict[str, np.ndarray]] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.parts)
+
+    def add(self, columns: dict[str, np.ndarray] | pd.DataFrame, drop: np.ndarray | None = None) -> None:
+        """Append rows (``drop``: without those whose ``revolution`` is in it)."""
+        cols = {str(c): np.asarray(columns[c]) for c in columns}
+        if drop is not None and drop.size and "revolution" in cols:
+            keep = ~np.isin(cols["revolution"], drop)
+            cols = {c: v[keep] for c, v in cols.items()}
+        self.parts.append(cols)
+
+    def frame(self) -> pd.DataFrame:
+        """All rows as one table (index 0..n-1)."""
+        if not self.parts:
+            return pd.DataFrame()
+        names = list(self.parts[0])
+        if all(list(part) == names for part in self.parts):
+            return pd.DataFrame({c: np.concatenate([part[c] for part in self.parts]) for c in names})
+        return pd.concat([pd.DataFrame(part) for part in self.parts], ignore_index=True)
 
 
 class RevolutionAccumulator:
@@ -302,7 +328,7 @@ class RevolutionAccumulator:
         self.buf: dict[str, np.ndarray] = {n: np.zeros(0) for n in plan.names}
         self.buf_gap = np.zeros(0, dtype=bool)
         self.buf_start = 0
-        self.per_rev: dict[str, list[pd.DataFrame]] = {k: [] for k in ("accel", "strain", "torque", "speed")}
+        self.per_rev: dict[str, _Rows] = {k: _Rows() for k in ("accel", "strain", "torque", "speed")}
         self.profiles = {k: _Profile(p.n_bins) for k in PROFILE_CHANNELS}
         self.kept_rev: list[np.ndarray] = []
         self.angle_mode = {"speed": 0, "linear": 0}
@@ -353,7 +379,7 @@ class RevolutionAccumulator:
             curves["torque"] = self._torque_rows(crank, gap_rev)
         spd = self._speed()
         if spd is not None:
-            self.per_rev["speed"].append(_drop(speed_fluctuation_per_revolution(spd, crank), gap_rev))
+            self.per_rev["speed"].add(speed_fluctuation_per_revolution(spd, crank), gap_rev)
             curves["speed"] = spd
         self._add_profiles(curves, crank, red["revolution"][good].astype(np.int64))
 
@@ -366,9 +392,9 @@ class RevolutionAccumulator:
             st = red["start"] - self.buf_start
             coverage = 1.0 - (gcum[st + red["n"]] - gcum[st]) / np.maximum(red["n"], 1)
         good = coverage >= self.p.min_revolution_coverage
-        self.per_rev["accel"].append(pd.DataFrame({
+        self.per_rev["accel"].add({
             "revolution": red["revolution"][good], "start_sample": red["start"][good], "n_samples": red["n"][good],
-            "coverage": coverage[good], "max_abs_m_s2": np.maximum(red["max"], -red["min"])[good]}))
+            "coverage": coverage[good], "max_abs_m_s2": np.maximum(red["max"], -red["min"])[good]})
         self.n_rev_seen += int(red["n"].size)
         return red, good
 
@@ -385,7 +411,7 @@ class RevolutionAccumulator:
             sub = slice(0, int(inside[min(self.p.vibration_revolutions, inside.size - 1)]) - self.buf_start)
             first = replace(crank, angle_rad=crank.angle_rad[sub], revolution=crank.revolution[sub])
             self.vib_df = strain_per_revolution(eps[sub], first, vibration=True)
-        self.per_rev["strain"].append(_drop(df, gap_rev))
+        self.per_rev["strain"].add(df, gap_rev)
         return eps
 
     def _torque_rows(self, crank: CrankAngle, gap_rev: np.ndarray) -> np.ndarray:
@@ -394,7 +420,7 @@ class RevolutionAccumulator:
         tq = crank_torque_from_current(x, kt_Nm_per_A=p.kt_Nm_per_A, noload_current_A=p.noload_current_A,
                                        ratio=p.pulley_ratio, efficiency=p.efficiency) \
             if self.plan.torque_kind == "current" else x
-        self.per_rev["torque"].append(_drop(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev))
+        self.per_rev["torque"].add(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev)
         return tq
 
     def _add_profiles(self, curves: dict[str, np.ndarray], crank: CrankAngle, good_revs: np.ndarray) -> None:
@@ -409,9 +435,8 @@ class RevolutionAccumulator:
         """The complete revolutions kept (coverage at least ``min_revolution_coverage``), one row each."""
         if not self.per_rev["accel"]:
             return pd.DataFrame(columns=["revolution", "start_sample", "n_samples", "coverage", "max_abs_m_s2"])
-        return pd.concat(self.per_rev["accel"], ignore_index=True)
+        return self.per_rev["accel"].frame()
 
     def rows(self, name: str) -> pd.DataFrame:
         """The per-revolution rows of ``name`` (``strain``, ``torque``, ``speed``) as one table."""
-        parts = self.per_rev[name]
-        return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        return self.per_rev[name].frame()

@@ -59,6 +59,10 @@ def drop_edges(impacts: ImpactTable, n_total: int, edge: int) -> tuple[ImpactTab
     detector (gap samples + ImpactParams.gap_guard_s)."""
     if not len(impacts):
         return impacts, 0
+    if np.all(np.diff(impacts.sample) >= 0):  # in sample order: the ends are a head and a tail (views, no copy)
+        a, b = np.searchsorted(impacts.sample, [edge, n_total - edge], side="left")
+        b = max(a, b)
+        return impacts.take(slice(a, b)), int(len(impacts) - (b - a))
     near = (impacts.sample < edge) | (impacts.sample >= n_total - edge)
     return impacts.take(~near), int(near.sum())
 
