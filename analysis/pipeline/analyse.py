@@ -29,7 +29,9 @@ def _open(path_or_reader):
         return path_or_reader, False
     from labrig.session import open_session
 
-    return open_session(path_or_reader), True
+    # one sequential pass reads every HDF5 chunk once: no chunk cache (h5py's 8 MB per channel filled over the
+    # first ~25 min of a session: +32 MB of peak RSS at 1 h that a 6-min session does not reach)
+    return open_session(path_or_reader, chunk_cache_bytes=0), True
 
 
 def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None

@@ -16,7 +16,7 @@ import pandas as pd
 
 from labrig.analysis.pipeline.params import PROFILE_CHANNELS, PipelineParams
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, crank_angle, crank_angle_at, per_revolution_reduce
-from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts
+from labrig.analysis.signals.impacts import IMPACT_COLUMNS, ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
@@ -233,7 +233,7 @@ class ImpactCollector:
     def __init__(self, fs: float, params: ImpactParams) -> None:
         self.stream = ImpactStream(fs, params)
         self.pending: list[ImpactTable] = []
-        self.parts: list[ImpactTable] = []
+        self.parts = _Columns()  # the dated impacts (IMPACT_COLUMNS)
         self.cranks: list[tuple[int, int, CrankAngle]] = []  # recent crank angles and the range each is final for
 
     def push(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray) -> None:
@@ -255,7 +255,7 @@ class ImpactCollector:
             for c_lo, c_hi, c in self.cranks:  # a handful of recent buffers
                 sel = (tab.sample >= c_lo) & (tab.sample < c_hi) & ~done
                 if sel.any():
-                    self.parts.append(annotate_impacts(tab.take(sel), c))
+                    self._store(annotate_impacts(tab.take(sel), c))
                     done |= sel
             rest = tab.take(~done)
             self.pending = [rest] if len(rest) else []
@@ -267,15 +267,18 @@ class ImpactCollector:
         if self.pending:  # impacts the last buffer did not cover (cannot happen unless the session is empty)
             tab = ImpactTable.concatenate(self.pending)
             ang, rev = crank_angle_at(tab.sample, pulses, fs, clean=False)
-            self.parts.append(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
+            self._store(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
         noise = self.stream.noise
-        impacts = ImpactTable.concatenate(self.parts) if self.parts else ImpactTable.empty(fs, float(noise or np.nan))
-        self.parts = []  # the pieces are in the table now: do not hold them twice
+        impacts = ImpactTable(**self.parts.arrays(), fs=fs) if self.parts.n else ImpactTable.empty(fs, float(noise or np.nan))
+        self.parts = _Columns()  # the rows are in the table now: do not hold them twice
         if np.any(np.diff(impacts.sample) < 0):  # in sample order already unless the buffers dated out of order
             impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
         impacts.noise_m_s2 = float(noise) if noise is not None else float("nan")
         impacts.fs = fs
         return impacts
+
+    def _store(self, table: ImpactTable) -> None:
+        self.parts.add({c: getattr(table, c) for c in IMPACT_COLUMNS})
 
     def _keep(self, got: ImpactTable) -> None:
         if len(got):
@@ -283,32 +286,69 @@ class ImpactCollector:
 
 
 # ----------------------------------------------------------------------------------------------- revolutions
-class _Rows:
-    """Per-revolution rows collected chunk by chunk as numpy columns, one table at the end (a pandas DataFrame
-    per chunk cost ~1 ms and a few kB each; the values, dtypes and column order are those of ``pd.concat``)."""
+class _Columns:
+    """Rows appended chunk by chunk into one array per column that grows by doubling.
+
+    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~log2(n) times)
+    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter small
+    long-lived blocks among the chunk temporaries (which kept the heap from shrinking: a peak RSS that grew
+    with the session). Values and dtypes are those of ``np.concatenate`` of the pieces."""
 
     def __init__(self) -> None:
-        self.parts: list[dict[str, np.ndarray]] = []
+        self.names: list[str] | None = None
+        self.cols: dict[str, np.ndarray] = {}
+        self.n = 0
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        if self.names is None:
+            self.names = list(cols)
+        k = len(cols[self.names[0]]) if self.names else 0
+        cap = len(self.cols[self.names[0]]) if self.cols else 0
+        grow = max(2 * cap, self.n + k, 256) if self.n + k > cap else cap
+        for c in self.names:
+            v = np.asarray(cols[c])
+            old = self.cols.get(c)
+            dtype = v.dtype if old is None else np.result_type(old.dtype, v.dtype)
+            if old is None or grow != cap or dtype != old.dtype:
+                new = np.empty(grow, dtype=dtype)
+                if old is not None:
+                    new[:self.n] = old[:self.n]
+                self.cols[c] = old = new
+            old[self.n:self.n + k] = v
+        self.n += k
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The columns (compact copies)."""
+        return {c: self.cols[c][:self.n].copy() for c in (self.names or [])}
+
+
+class _Rows:
+    """Per-revolution rows collected chunk by chunk (:class:`_Columns`), one table at the end (a pandas
+    DataFrame per chunk cost ~1 ms and a few kB each; the values, dtypes and column order are those of
+    ``pd.concat``)."""
+
+    def __init__(self) -> None:
+        self.store = _Columns()
 
     def __bool__(self) -> bool:
-        return bool(self.parts)
+        return self.store.names is not None
 
     def add(self, columns: dict[str, np.ndarray] | pd.DataFrame, drop: np.ndarray | None = None) -> None:
-        """Append rows (``drop``: without those whose ``revolution`` is in it)."""
+        """Append rows (``drop``: without those whose ``revolution`` is in it); a table without columns adds
+        nothing."""
         cols = {str(c): np.asarray(columns[c]) for c in columns}
+        if not cols:
+            return
+        if self.store.names is not None and list(cols) != self.store.names:
+            raise AnalysisError(f"per-revolution rows changed columns ({list(cols)} after {self.store.names})")
         if drop is not None and drop.size and "revolution" in cols:
             keep = ~np.isin(cols["revolution"], drop)
             cols = {c: v[keep] for c, v in cols.items()}
-        self.parts.append(cols)
+        self.store.add(cols)
 
     def frame(self) -> pd.DataFrame:
         """All rows as one table (index 0..n-1)."""
-        if not self.parts:
-            return pd.DataFrame()
-        names = list(self.parts[0])
-        if all(list(part) == names for part in self.parts):
-            return pd.DataFrame({c: np.concatenate([part[c] for part in self.parts]) for c in names})
-        return pd.concat([pd.DataFrame(part) for part in self.parts], ignore_index=True)
+        return pd.DataFrame(self.store.arrays()) if self else pd.DataFrame()
 
 
 class RevolutionAccumulator:
