@@ -30,20 +30,22 @@ STRAIN_COLUMN = "strain_microstrain"
 STRAIN_UNITS = "microstrain"  # µε; the spelling of the model sessions' strain channel
 
 
-def _open_for_read(path: Path) -> tuple[h5py.File | None, Exception | None]:
+def _open_for_read(path: Path, chunk_cache_bytes: int | None = None) -> tuple[h5py.File | None, Exception | None]:
     """Open read-only: plainly first, in SWMR-read mode only for a file marked open for (SWMR) writing.
 
     A plain open of a damaged file fails fast; an SWMR-read open retries checksum failures
     for a long time, so it is used only where it is needed (live or crashed SWMR writer).
+    ``chunk_cache_bytes``: HDF5's raw-data chunk cache per dataset (None: h5py's default).
     """
+    kw = {} if chunk_cache_bytes is None else {"rdcc_nbytes": int(chunk_cache_bytes)}
     try:
-        return h5py.File(path, "r"), None
+        return h5py.File(path, "r", **kw), None
     except Exception as exc:  # noqa: BLE001 - h5py raises OSError/ValueError/KeyError
         text = str(exc).lower()
         if "already open for write" not in text and "swmr" not in text:
             return None, exc
     try:
-        return h5py.File(path, "r", swmr=True), None
+        return h5py.File(path, "r", swmr=True, **kw), None
     except Exception as exc:  # noqa: BLE001
         return None, exc
 
@@ -58,9 +60,10 @@ class SessionReader:
         suggests ``labrig recover FILE`` when a journal exists).
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, *, chunk_cache_bytes: int | None = None):
         self.path = Path(path)
         self._file: h5py.File | None = None
+        self._chunk_cache_bytes = chunk_cache_bytes
         self._open()
 
     # -- opening --------------------------------------------------------------------------
@@ -86,7 +89,7 @@ class SessionReader:
         f = None
         last: Exception | None = None
         for _attempt in range(40):
-            f, last = _open_for_read(p)
+            f, last = _open_for_read(p, self._chunk_cache_bytes)
             if f is not None:
                 break
             if "lock" not in str(last).lower() or not _writer_alive(p):
@@ -406,9 +409,13 @@ class SessionReader:
         return f"SessionReader({str(self.path)!r}, status={self.status!r}, n_samples={self.n_samples})"
 
 
-def open_session(path: str | os.PathLike) -> SessionReader:
-    """Open a session for reading (see :class:`SessionReader`)."""
-    return SessionReader(path)
+def open_session(path: str | os.PathLike, *, chunk_cache_bytes: int | None = None) -> SessionReader:
+    """Open a session for reading (see :class:`SessionReader`).
+
+    ``chunk_cache_bytes``: HDF5's chunk cache per dataset (bytes; default: h5py's, 8 MB with h5py 3.16 / HDF5 2.0). A single
+    sequential pass reads every chunk once, so the cache only costs memory: up to 8 MB per channel read,
+    filled over the first ~25 minutes of a session (``analyse_session`` opens with 0)."""
+    return SessionReader(path, chunk_cache_bytes=chunk_cache_bytes)
 
 
 def recording_warning(path: str | os.PathLike) -> str | None:
