@@ -14,8 +14,11 @@ arguments; with height + distance; with height + prominence + distance + wlen). 
 full / bare (target >= 0.5), and peak RSS (target <= 300 MB, independent of the recording length).
 
 Session mode (``--session FILE``): the session-aware pipeline (``labrig.analysis.pipeline.analyse_session``,
-HDF5 reading included) on a real session file, beside a read-only pass and bare ``find_peaks`` on the same
-acceleration chunks; reports throughput and peak RSS (run it in its own process: RSS is the process maximum).
+HDF5 reading included) on a real session file, beside, in the same run, the minimal pipeline a user writes by
+hand (h5py read of the acceleration, ``sosfiltfilt`` high-pass, ``find_peaks``) and the detector alone; reports
+throughput, the ratio to the minimal pipeline and peak RSS (the process maximum, plus the largest child: the
+clearance model runs in a forked child). Several files (``--session A B``): each in its own process, then one
+table, so that RSS at two lengths shows whether it depends on the length.
 ``--make-session`` records the file first with the simulated rig (``acquire(simulate=True, rate="max",
 duration_s=3600 * hours)``; a 1-hour session takes about a minute).
 
@@ -24,6 +27,7 @@ Usage::
     .venv/bin/python benchmarks/bench_analysis.py              # 1 hour, 3 repeats
     .venv/bin/python benchmarks/bench_analysis.py --hours 0.1 --repeats 3
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/hour.h5 --make-session --hours 1 --repeats 1
+    .venv/bin/python benchmarks/bench_analysis.py --session /tmp/s0.1h.h5 /tmp/hour.h5 --repeats 1   # ratio + RSS per length
 
 No assertions: it prints figures.
 """
@@ -200,26 +204,63 @@ def minimal_pipeline(path: Path, chunk_samples: int, highpass_hz: float = 600.0)
     return n_peaks
 
 
-def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str, ...] = ("impacts", "full")) -> None:
-    """Pipeline throughput and peak RSS on a real session file, beside the minimal hand-written pipeline."""
+def detector_only(path: Path, chunk_samples: int) -> int:
+    """The model-free detector alone (``ImpactStream``, default parameters) on the acceleration chunks read
+    as ``analyse_session`` reads them: the bound of what the session analysis can reach. Returns the bursts."""
+    from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
+    from labrig.session import open_session
+
+    n_found = 0
+    with open_session(path, chunk_cache_bytes=0) as s:
+        stream = ImpactStream(1.0 / s.sample_period_s, ImpactParams())
+        for lo in range(0, s.n_samples, chunk_samples):
+            n_found += len(stream.push(s.read(["accel"], lo, min(lo + chunk_samples, s.n_samples))["accel"]))
+        n_found += len(stream.finish())
+    return n_found
+
+
+def children_peak_rss_mb() -> float:
+    """Largest peak RSS of a finished child process (the clearance model's forked child), MB."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
+SESSION_MODES = {
+    "default": "default (every channel, cycle profiles, clearance-model comparison)",
+    "impacts": "impacts (crank angle, detector, clusters, gaps)",
+    "full": "full without the model (+ strain, torque, cycle profiles)",
+}
+
+
+def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str, ...] = ("impacts", "default")
+                  ) -> dict:
+    """Pipeline throughput and peak RSS on a real session file, beside the minimal hand-written pipeline and
+    the detector alone, in this process (run one session per process: RSS is the process maximum)."""
     from labrig.analysis.pipeline import PipelineParams, analyse_session
     from labrig.session import open_session
 
     with open_session(path) as s:
         n = s.n_samples
     med = statistics.median
-    t_min = []
+    t_min, t_det = [], []
     for _ in range(repeats):
         t = time.perf_counter()
         n_min = minimal_pipeline(path, chunk_samples)
         t_min.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        n_det = detector_only(path, chunk_samples)
+        t_det.append(time.perf_counter() - t)
     rss0 = peak_rss_mb()
-    print(f"session {path}: {n:,} samples ({n * 0.000244 / 3600:.2f} h), chunk {chunk_samples:,} samples, "
+    out = {"path": str(path), "hours": n / FS / 3600, "n": n, "t_min": med(t_min), "t_det": med(t_det),
+           "rss_before": rss0}
+    print(f"session {path}: {n:,} samples ({n / FS / 3600:.2f} h), chunk {chunk_samples:,} samples, "
           f"repeats {repeats}")
     print(f"  minimal pipeline (h5py read accel, sosfiltfilt 600 Hz high-pass, find_peaks): "
-          f"{n / med(t_min) / 1e6:7.2f} Msamples/s ({med(t_min):.2f} s; {n_min} peaks); peak RSS {rss0:.0f} MB")
+          f"{n / med(t_min) / 1e6:7.2f} Msamples/s ({med(t_min):.2f} s; {n_min} peaks)")
+    print(f"  detector alone (read accel, ImpactStream): {n / med(t_det) / 1e6:7.2f} Msamples/s ({med(t_det):.2f} s; "
+          f"{n_det} bursts): ratio to the minimal pipeline {med(t_min) / med(t_det):.3f} (the bound of the analysis)")
+    print(f"  peak RSS of the two baselines {rss0:.0f} MB")
     params = {"impacts": PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False),
-              "full": PipelineParams(model_comparison=False)}
+              "full": PipelineParams(model_comparison=False), "default": PipelineParams()}
     for mode in modes:
         t_full = []
         res = None
@@ -227,39 +268,84 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
             t = time.perf_counter()
             res = analyse_session(path, chunk_samples=chunk_samples, params=params[mode])
             t_full.append(time.perf_counter() - t)
-        what = "impacts (crank angle, detector, clusters, gaps)" if mode == "impacts" else "full (+ strain, torque, cycle profiles)"
-        print(f"  analyse_session {what}: {n / med(t_full) / 1e6:7.2f} Msamples/s ({med(t_full):.2f} s; "
-              f"{n / med(t_full) * 0.000244:,.0f} x real time)")
+        out[mode] = {"t": med(t_full), "ratio": med(t_min) / med(t_full), "rss": peak_rss_mb(),
+                     "rss_children": children_peak_rss_mb()}
+        print(f"  analyse_session {SESSION_MODES[mode]}: {n / med(t_full) / 1e6:7.2f} Msamples/s ({med(t_full):.2f} s; "
+              f"{n / med(t_full) / FS:,.0f} x real time)")
         print(f"    ratio to the minimal pipeline = {med(t_min) / med(t_full):.3f}   (target >= 0.5)")
-        print(f"    peak RSS so far {peak_rss_mb():.0f} MB  (target <= 300 MB)")
+        print(f"    peak RSS so far {peak_rss_mb():.0f} MB  (target <= 300 MB); largest finished child process so far "
+              f"{children_peak_rss_mb():.0f} MB (default mode: the clearance model's, forked before the pass; its "
+              f"pages are shared with this process copy-on-write)")
         s = res.impact_summary
         print(f"    results: {s['n_impacts']} impacts, {s['impacts_per_revolution']:.3f}/rev at "
               f"{', '.join(f'{a:.1f}' for a in s['cluster_angles_deg'])} deg over {res.crank['n_revolutions']} "
               f"revolutions; score {res.score and {k: round(res.score[k], 3) for k in ('precision', 'recall')}}")
+    return out
+
+
+def bench_lengths(paths: list[Path], repeats: int, chunk_samples: int, modes: tuple[str, ...]) -> None:
+    """:func:`bench_session` on each session in its own process (peak RSS is a process maximum), then one
+    table: throughput ratio and peak RSS per session length."""
+    import json
+    import subprocess
+    import sys
+
+    rows = []
+    for path in paths:
+        cmd = [sys.executable, __file__, "--session", str(path), "--repeats", str(repeats), "--chunk-samples",
+               str(chunk_samples), "--modes", ",".join(modes), "--json"]
+        got = subprocess.run(cmd, capture_output=True, text=True, check=True)
+        lines = got.stdout.splitlines()
+        print("\n".join(lines[:-1]))
+        rows.append(json.loads(lines[-1]))
+    print("\nsession length | minimal (s) | detector alone (s, ratio) | "
+          + " | ".join(f"{m} (s, ratio, peak RSS MB)" for m in modes))
+    for r in rows:
+        cells = [f"{r[m]['t']:.2f}, {r[m]['ratio']:.2f}, {r[m]['rss']:.0f}" for m in modes]
+        print(f"{r['hours']:.2f} h | {r['t_min']:.2f} | {r['t_det']:.2f}, {r['t_min'] / r['t_det']:.2f} | "
+              + " | ".join(cells))
+    for m in modes:
+        rss = [r[m]["rss"] for r in rows]
+        hours = " / ".join(f"{r['hours']:.2f}" for r in rows)
+        ratios = " / ".join(f"{r[m]['ratio']:.2f}" for r in rows)
+        print(f"{m}: peak RSS {' / '.join(f'{v:.0f}' for v in rss)} MB at {hours} h (spread {max(rss) - min(rss):.0f} "
+              f"MB; target <= 300 MB, independent of the length); ratio {ratios} (target >= 0.5)")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--session", type=Path, default=None, help="benchmark analyse_session on this session file")
+    ap.add_argument("--session", type=Path, nargs="+", default=None,
+                    help="benchmark analyse_session on these session files (several: each in its own process, "
+                         "then one table of ratio and peak RSS per length)")
+    ap.add_argument("--json", action="store_true", help="session mode: print the figures as JSON on the last line")
     ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
     ap.add_argument("--chunk-samples", type=int, default=1 << 17)  # analyse_session's default
-    ap.add_argument("--modes", default="impacts,full", help="session mode: analyse_session modes, comma-separated "
-                    "(impacts: impacts_only=True, no cycle profiles; full: every channel)")
+    ap.add_argument("--modes", default="impacts,default", help="session mode: analyse_session modes, comma-separated "
+                    "(impacts: impacts_only=True, no cycle profiles, no model; default: PipelineParams(); "
+                    "full: every channel, no model)")
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--dir", type=Path, default=None, help="where to put the raw channel files (default: a temp dir)")
     args = ap.parse_args()
     if args.session is not None:
+        modes = tuple(args.modes.split(","))
         if args.make_session:
             from labrig.acquisition import acquire
 
             t = time.perf_counter()
-            args.session.unlink(missing_ok=True)
+            args.session[0].unlink(missing_ok=True)
             acquire(simulate=True, rate="max", duration_s=3600 * args.hours, speed_rpm=SPEED_RPM, clearance_mm=1.0,
-                    output=args.session)
-            print(f"recorded {args.session} in {time.perf_counter() - t:.0f} s")
-        bench_session(args.session, args.repeats, args.chunk_samples, tuple(args.modes.split(",")))
+                    output=args.session[0])
+            print(f"recorded {args.session[0]} in {time.perf_counter() - t:.0f} s")
+        if len(args.session) > 1:
+            bench_lengths(args.session, args.repeats, args.chunk_samples, modes)
+            return
+        out = bench_session(args.session[0], args.repeats, args.chunk_samples, modes)
+        if args.json:
+            import json
+
+            print(json.dumps(out))
         return
     with tempfile.TemporaryDirectory(dir=args.dir) as tmp:
         d = Path(tmp)
