@@ -1,0 +1,72 @@
+"""What keeps analyse_session's memory bounded: the clearance model in a forked child, the result rows in
+doubling column stores, no HDF5 chunk cache for the one pass (issue 11, benchmarks/bench_analysis.py)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labrig.analysis.pipeline.conditions import _clearance_model, _isolated
+from labrig.analysis.pipeline.streaming import _Columns, _Rows
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "sim_277rpm_1mm_steel-5mm.h5"
+
+
+def test_isolated_runs_in_a_child_and_returns_or_raises():
+    assert _isolated(os.getpid, fork=True) != os.getpid()
+    assert _isolated(os.getpid, fork=False) == os.getpid()
+    assert _isolated(sorted, [3, 1, 2], fork=True) == [1, 2, 3]
+    with pytest.raises(ValueError, match="invalid literal"):
+        _isolated(int, "not a number", fork=True)
+
+
+def test_clearance_model_in_the_child_equals_in_process():
+    here = _clearance_model(415.0, 1.0, "steel-5mm")
+    there = _isolated(_clearance_model, 415.0, 1.0, "steel-5mm", fork=True)
+    assert isinstance(here, tuple) and here[0]  # impact angles found
+    assert there == here
+
+
+@pytest.mark.slow  # a fresh interpreter and a whole analysis: ~8 s on 2 shared cores
+@pytest.mark.skipif(not SAMPLE.exists(), reason="sample session missing")
+def test_analysis_does_not_load_numba_into_the_process():
+    code = ("import sys, json; from labrig.analysis.pipeline import analyse_session; "
+            f"r = analyse_session({str(SAMPLE)!r}); "
+            "print(json.dumps(['numba' in sys.modules, r.predictions['model_deg']]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120)
+    numba_loaded, model_deg = json.loads(out.stdout.strip().splitlines()[-1])
+    assert model_deg, "the model comparison must still be made"
+    assert not numba_loaded
+
+
+def test_columns_equal_concatenate_across_growth_and_dtype_promotion():
+    rng = np.random.default_rng(1)
+    pieces = [{"a": rng.integers(0, 9, k), "b": rng.normal(size=k)} for k in (0, 3, 300, 1, 700, 5)]
+    pieces.append({"a": rng.normal(size=4), "b": rng.normal(size=4)})  # int column meets floats: promoted
+    store = _Columns()
+    for p in pieces:
+        store.add(p)
+    got = store.arrays()
+    for c in ("a", "b"):
+        want = np.concatenate([p[c] for p in pieces])
+        assert got[c].dtype == want.dtype
+        np.testing.assert_array_equal(got[c], want)
+
+
+def test_rows_drop_revolutions_and_refuse_changed_columns():
+    rows = _Rows()
+    assert not rows and rows.frame().empty
+    rows.add({"revolution": np.array([1, 2, 3]), "x": np.array([1.0, 2.0, 3.0])}, drop=np.array([2]))
+    rows.add({"revolution": np.array([4]), "x": np.array([4.0])})
+    df = rows.frame()
+    assert df["revolution"].tolist() == [1, 3, 4] and df["x"].tolist() == [1.0, 3.0, 4.0]
+    assert df.index.tolist() == [0, 1, 2]
+    from labrig.errors import AnalysisError
+
+    with pytest.raises(AnalysisError, match="changed columns"):
+        rows.add({"revolution": np.array([5]), "y": np.array([5.0])})
