@@ -182,11 +182,12 @@ class ChunkReader:
         return {n: (self.saturated[n] / self.valid if self.valid else 0.0) for n in self.names}
 
     def _count(self, data: dict, gmask: np.ndarray) -> None:
-        self.valid += int((~gmask).sum())
+        n_gap = int(np.count_nonzero(gmask))
+        self.valid += gmask.size - n_gap
         for n in self.names:
             r = self.rails[n]
             if r is not None:
-                x = data[n][~gmask]
+                x = data[n][~gmask] if n_gap else data[n]  # no copy for a chunk without gaps (most)
                 self.saturated[n] += int(np.count_nonzero((x <= r[0]) | (x >= r[1])))
 
     def _bridged(self, data: dict, gmask: np.ndarray) -> dict:
