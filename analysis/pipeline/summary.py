@@ -85,12 +85,14 @@ def classify(transients: ImpactTable, acc_rev: pd.DataFrame, masked: tuple[np.nd
     is_impact, _, _ = classify_clusters(transients, min_cluster_fraction=p.min_cluster_fraction,
                                         min_rate=p.min_cluster_rate, n_revolutions=max(n_revs, 1))
     impacts = transients.take(is_impact)
-    minor = transients.take(~is_impact)
-    in_complete = np.isin(impacts.revolution, complete_revs)
     counts = impacts.per_revolution_counts(complete_revs)
-    summary = summarise_impacts(impacts.take(in_complete), n_revolutions=n_revs)
-    summary["n_unknown"] = _unknown_slots(summary, acc_rev, *masked, impacts.take(in_complete))
-    minor_summary = summarise_impacts(minor.take(np.isin(minor.revolution, complete_revs)), n_revolutions=n_revs)
+    counted = impacts.take(np.isin(impacts.revolution, complete_revs))  # one copy for both uses
+    summary = summarise_impacts(counted, n_revolutions=n_revs)
+    summary["n_unknown"] = _unknown_slots(summary, acc_rev, *masked, counted)
+    del counted
+    # the minor transients of the complete revolutions, taken in one step (no intermediate copy of them all)
+    minor_summary = summarise_impacts(transients.take(~is_impact & np.isin(transients.revolution, complete_revs)),
+                                      n_revolutions=n_revs)
     summary["minor_transients"] = {"n": minor_summary["n_impacts"], "clusters": minor_summary["clusters"]}
     summary["n_impacts_total"] = len(impacts)
     summary["per_revolution_max_abs_accel_m_s2"] = _stats(acc_rev["max_abs_m_s2"].to_numpy(dtype=float))
