@@ -23,7 +23,8 @@ analyze_app = typer.Typer(no_args_is_help=True, add_completion=False,
 FileArg = typer.Argument(..., help="Session file (.h5).")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON document.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a figure (PNG, SVG or PDF by extension).")
-ChunkOpt = typer.Option(1 << 20, "--chunk-samples", help="Samples read per chunk (memory bound).")
+ChunkOpt = typer.Option(None, "--chunk-samples", help="Samples read per chunk (memory bound) [analyse_session's "
+                        "default, 2**17: 1 h in ~250 MB; 2**20 took ~460 MB].")
 ForceOpt = force_option()
 ProgressOpt = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal].")
 
@@ -54,12 +55,12 @@ def _partial(file: str | Path) -> bool:
     return warning is not None
 
 
-def _analyse(file: Path, chunk_samples: int):
+def _analyse(file: Path, chunk_samples: int | None):
     """(analysis, partial): the analysis of ``file`` and whether the session was still being recorded."""
     from labrig.analysis.pipeline import analyse_session
 
     partial = _partial(file)
-    analysis = analyse_session(file, chunk_samples=chunk_samples)
+    analysis = analyse_session(file, **({} if chunk_samples is None else {"chunk_samples": chunk_samples}))
     for warning in analysis.warnings:
         typer.echo(f"warning: {warning}", err=True)
     return analysis, partial
@@ -67,7 +68,7 @@ def _analyse(file: Path, chunk_samples: int):
 
 @analyze_app.command("impacts")
 def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
-                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
+                    chunk_samples: Optional[int] = ChunkOpt, force: bool = ForceOpt) -> None:
     """Detect impacts; score them against the truth of simulated sessions; compare with the impact rule."""
     from labrig.analysis.impact_counts import impact_counts
 
@@ -104,7 +105,7 @@ def impacts_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optiona
 
 @analyze_app.command("strain")
 def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional[Path] = PlotOpt,
-                   chunk_samples: int = ChunkOpt, force: bool = ForceOpt) -> None:
+                   chunk_samples: Optional[int] = ChunkOpt, force: bool = ForceOpt) -> None:
     """Coupler strain: bridge volts to microstrain with the recorded calibration, per-revolution peaks."""
     from labrig.errors import AnalysisError
 
@@ -138,7 +139,7 @@ def strain_command(file: Path = FileArg, as_json: bool = JsonOpt, plot: Optional
 @analyze_app.command("overlay")
 def overlay_command(file: Path = FileArg,
                     plot: Path = typer.Option(Path("overlay.png"), "--plot", help="Figure to write (PNG, SVG or PDF)."),
-                    chunk_samples: int = ChunkOpt, force: bool = ForceOpt, as_json: bool = JsonOpt) -> None:
+                    chunk_samples: Optional[int] = ChunkOpt, force: bool = ForceOpt, as_json: bool = JsonOpt) -> None:
     """Measured vs model over crank angle: acceleration, strain, torque, predicted impact angles."""
     from labrig.analysis.overlay import model_for, overlay_summary, plot_overlay
 
