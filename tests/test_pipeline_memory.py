@@ -70,3 +70,20 @@ def test_rows_drop_revolutions_and_refuse_changed_columns():
 
     with pytest.raises(AnalysisError, match="changed columns"):
         rows.add({"revolution": np.array([5]), "y": np.array([5.0])})
+
+
+def test_cli_leaves_the_chunk_size_to_analyse_session(monkeypatch, tmp_path):
+    import labrig.analysis.pipeline as pipeline
+    from labrig import cli_analyze
+
+    seen = []
+    monkeypatch.setattr(pipeline, "analyse_session", lambda file, **kw: seen.append(kw) or _NoWarnings())
+    monkeypatch.setattr(cli_analyze, "_partial", lambda file: False)
+    cli_analyze._analyse(tmp_path / "x.h5", None)
+    cli_analyze._analyse(tmp_path / "x.h5", 5000)
+    assert seen == [{}, {"chunk_samples": 5000}]
+    assert cli_analyze.ChunkOpt.default is None
+
+
+class _NoWarnings:
+    warnings: list = []
