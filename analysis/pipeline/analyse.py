@@ -12,7 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from labrig.analysis.pipeline.conditions import _conditions_for_analysis, _ideal_joint_curve, _impact_truth, \
-    _predictions
+    _predictions, clearance_model
 from labrig.analysis.pipeline.params import PipelineParams
 from labrig.analysis.pipeline.result import SessionAnalysis
 from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, IdealBaseline, ImpactCollector, \
@@ -29,7 +29,9 @@ def _open(path_or_reader):
         return path_or_reader, False
     from labrig.session import open_session
 
-    return open_session(path_or_reader), True
+    # one sequential pass reads every HDF5 chunk once: no chunk cache (h5py's 8 MB per channel filled over the
+    # first ~25 min of a session: +32 MB of peak RSS at 1 h that a 6-min session does not reach)
+    return open_session(path_or_reader, chunk_cache_bytes=0), True
 
 
 def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None
@@ -41,7 +43,8 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: Pip
     path_or_reader : str, Path or SessionReader-like
     chunk_samples : int
         Samples read per chunk (bounds memory; the result does not depend on it). Default 2**17 (32 s):
-        on a 1 h session 266 MB peak RSS at the same speed as 2**18 (301-313 MB) and 2**20 (453 MB).
+        peak RSS ~250 MB for a 1 h session, ~225 MB for 6 min (docs/analysis.md §6; 2**18 and 2**20 were
+        measured larger at the same speed).
     params : PipelineParams
 
     Returns
@@ -84,6 +87,8 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     recorded, model_conditions, speed_notes = _conditions_for_analysis(reader, path, pulses, fs)
     plan = ChannelPlan.for_channels(channels, p)
     p, baseline = _with_baseline(p, model_conditions, pulses)
+    # before the chunked pass: the model's memory (numba) must not stack on the pass's (forked child if it can)
+    model = clearance_model(model_conditions) if p.model_comparison else None
 
     collector = ImpactCollector(fs, p.impacts)
     source = ChunkReader(reader, plan.names, channels, gaps, chunk_samples)
@@ -103,7 +108,7 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     quality = quality_summary(gaps, n_total, source, acc, acc_rev, collector.stream.guard_samples / fs,
                               n_edge_dropped, summary["n_unknown"], getattr(reader, "status", None),
                               len(missed), len(spurious))
-    predictions = _predictions(model_conditions, summary, p)
+    predictions = _predictions(model_conditions, summary, p, model)
     predictions["notes"][:0] = speed_notes["notes"]
     crank_info["model_speed_rpm"] = model_conditions.get("speed_rpm")
     crank_info["model_speed_source"] = speed_notes["source"]

@@ -16,7 +16,7 @@ import pandas as pd
 
 from labrig.analysis.pipeline.params import PROFILE_CHANNELS, PipelineParams
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, crank_angle, crank_angle_at, per_revolution_reduce
-from labrig.analysis.signals.impacts import ImpactParams, ImpactStream, ImpactTable, annotate_impacts
+from labrig.analysis.signals.impacts import IMPACT_COLUMNS, ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
 from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
     torque_per_revolution
@@ -182,11 +182,12 @@ class ChunkReader:
         return {n: (self.saturated[n] / self.valid if self.valid else 0.0) for n in self.names}
 
     def _count(self, data: dict, gmask: np.ndarray) -> None:
-        self.valid += int((~gmask).sum())
+        n_gap = int(np.count_nonzero(gmask))
+        self.valid += gmask.size - n_gap
         for n in self.names:
             r = self.rails[n]
             if r is not None:
-                x = data[n][~gmask]
+                x = data[n][~gmask] if n_gap else data[n]  # no copy for a chunk without gaps (most)
                 self.saturated[n] += int(np.count_nonzero((x <= r[0]) | (x >= r[1])))
 
     def _bridged(self, data: dict, gmask: np.ndarray) -> dict:
@@ -233,7 +234,7 @@ class ImpactCollector:
     def __init__(self, fs: float, params: ImpactParams) -> None:
         self.stream = ImpactStream(fs, params)
         self.pending: list[ImpactTable] = []
-        self.parts: list[ImpactTable] = []
+        self.parts = _Columns()  # the dated impacts (IMPACT_COLUMNS)
         self.cranks: list[tuple[int, int, CrankAngle]] = []  # recent crank angles and the range each is final for
 
     def push(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray) -> None:
@@ -255,7 +256,7 @@ class ImpactCollector:
             for c_lo, c_hi, c in self.cranks:  # a handful of recent buffers
                 sel = (tab.sample >= c_lo) & (tab.sample < c_hi) & ~done
                 if sel.any():
-                    self.parts.append(annotate_impacts(tab.take(sel), c))
+                    self._store(annotate_impacts(tab.take(sel), c))
                     done |= sel
             rest = tab.take(~done)
             self.pending = [rest] if len(rest) else []
@@ -267,13 +268,18 @@ class ImpactCollector:
         if self.pending:  # impacts the last buffer did not cover (cannot happen unless the session is empty)
             tab = ImpactTable.concatenate(self.pending)
             ang, rev = crank_angle_at(tab.sample, pulses, fs, clean=False)
-            self.parts.append(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
+            self._store(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
         noise = self.stream.noise
-        impacts = ImpactTable.concatenate(self.parts) if self.parts else ImpactTable.empty(fs, float(noise or np.nan))
-        impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
+        impacts = ImpactTable(**self.parts.arrays(), fs=fs) if self.parts.n else ImpactTable.empty(fs, float(noise or np.nan))
+        self.parts = _Columns()  # the rows are in the table now: do not hold them twice
+        if np.any(np.diff(impacts.sample) < 0):  # in sample order already unless the buffers dated out of order
+            impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
         impacts.noise_m_s2 = float(noise) if noise is not None else float("nan")
         impacts.fs = fs
         return impacts
+
+    def _store(self, table: ImpactTable) -> None:
+        self.parts.add({c: getattr(table, c) for c in IMPACT_COLUMNS})
 
     def _keep(self, got: ImpactTable) -> None:
         if len(got):
@@ -281,8 +287,69 @@ class ImpactCollector:
 
 
 # ----------------------------------------------------------------------------------------------- revolutions
-def _drop(df: pd.DataFrame, revolutions: np.ndarray) -> pd.DataFrame:
-    return df[~np.isin(df["revolution"], revolutions)]
+class _Columns:
+    """Rows appended chunk by chunk into one array per column that grows by doubling.
+
+    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~log2(n) times)
+    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter small
+    long-lived blocks among the chunk temporaries (which kept the heap from shrinking: a peak RSS that grew
+    with the session). Values and dtypes are those of ``np.concatenate`` of the pieces."""
+
+    def __init__(self) -> None:
+        self.names: list[str] | None = None
+        self.cols: dict[str, np.ndarray] = {}
+        self.n = 0
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        if self.names is None:
+            self.names = list(cols)
+        k = len(cols[self.names[0]]) if self.names else 0
+        cap = len(self.cols[self.names[0]]) if self.cols else 0
+        grow = max(2 * cap, self.n + k, 256) if self.n + k > cap else cap
+        for c in self.names:
+            v = np.asarray(cols[c])
+            old = self.cols.get(c)
+            dtype = v.dtype if old is None else np.result_type(old.dtype, v.dtype)
+            if old is None or grow != cap or dtype != old.dtype:
+                new = np.empty(grow, dtype=dtype)
+                if old is not None:
+                    new[:self.n] = old[:self.n]
+                self.cols[c] = old = new
+            old[self.n:self.n + k] = v
+        self.n += k
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The columns (compact copies)."""
+        return {c: self.cols[c][:self.n].copy() for c in (self.names or [])}
+
+
+class _Rows:
+    """Per-revolution rows collected chunk by chunk (:class:`_Columns`), one table at the end (a pandas
+    DataFrame per chunk cost ~1 ms and a few kB each; the values, dtypes and column order are those of
+    ``pd.concat``)."""
+
+    def __init__(self) -> None:
+        self.store = _Columns()
+
+    def __bool__(self) -> bool:
+        return self.store.names is not None
+
+    def add(self, columns: dict[str, np.ndarray] | pd.DataFrame, drop: np.ndarray | None = None) -> None:
+        """Append rows (``drop``: without those whose ``revolution`` is in it); a table without columns adds
+        nothing."""
+        cols = {str(c): np.asarray(columns[c]) for c in columns}
+        if not cols:
+            return
+        if self.store.names is not None and list(cols) != self.store.names:
+            raise AnalysisError(f"per-revolution rows changed columns ({list(cols)} after {self.store.names})")
+        if drop is not None and drop.size and "revolution" in cols:
+            keep = ~np.isin(cols["revolution"], drop)
+            cols = {c: v[keep] for c, v in cols.items()}
+        self.store.add(cols)
+
+    def frame(self) -> pd.DataFrame:
+        """All rows as one table (index 0..n-1)."""
+        return pd.DataFrame(self.store.arrays()) if self else pd.DataFrame()
 
 
 class RevolutionAccumulator:
@@ -302,7 +369,7 @@ class RevolutionAccumulator:
         self.buf: dict[str, np.ndarray] = {n: np.zeros(0) for n in plan.names}
         self.buf_gap = np.zeros(0, dtype=bool)
         self.buf_start = 0
-        self.per_rev: dict[str, list[pd.DataFrame]] = {k: [] for k in ("accel", "strain", "torque", "speed")}
+        self.per_rev: dict[str, _Rows] = {k: _Rows() for k in ("accel", "strain", "torque", "speed")}
         self.profiles = {k: _Profile(p.n_bins) for k in PROFILE_CHANNELS}
         self.kept_rev: list[np.ndarray] = []
         self.angle_mode = {"speed": 0, "linear": 0}
@@ -353,7 +420,7 @@ class RevolutionAccumulator:
             curves["torque"] = self._torque_rows(crank, gap_rev)
         spd = self._speed()
         if spd is not None:
-            self.per_rev["speed"].append(_drop(speed_fluctuation_per_revolution(spd, crank), gap_rev))
+            self.per_rev["speed"].add(speed_fluctuation_per_revolution(spd, crank), gap_rev)
             curves["speed"] = spd
         self._add_profiles(curves, crank, red["revolution"][good].astype(np.int64))
 
@@ -366,9 +433,9 @@ class RevolutionAccumulator:
             st = red["start"] - self.buf_start
             coverage = 1.0 - (gcum[st + red["n"]] - gcum[st]) / np.maximum(red["n"], 1)
         good = coverage >= self.p.min_revolution_coverage
-        self.per_rev["accel"].append(pd.DataFrame({
+        self.per_rev["accel"].add({
             "revolution": red["revolution"][good], "start_sample": red["start"][good], "n_samples": red["n"][good],
-            "coverage": coverage[good], "max_abs_m_s2": np.maximum(red["max"], -red["min"])[good]}))
+            "coverage": coverage[good], "max_abs_m_s2": np.maximum(red["max"], -red["min"])[good]})
         self.n_rev_seen += int(red["n"].size)
         return red, good
 
@@ -385,7 +452,7 @@ class RevolutionAccumulator:
             sub = slice(0, int(inside[min(self.p.vibration_revolutions, inside.size - 1)]) - self.buf_start)
             first = replace(crank, angle_rad=crank.angle_rad[sub], revolution=crank.revolution[sub])
             self.vib_df = strain_per_revolution(eps[sub], first, vibration=True)
-        self.per_rev["strain"].append(_drop(df, gap_rev))
+        self.per_rev["strain"].add(df, gap_rev)
         return eps
 
     def _torque_rows(self, crank: CrankAngle, gap_rev: np.ndarray) -> np.ndarray:
@@ -394,7 +461,7 @@ class RevolutionAccumulator:
         tq = crank_torque_from_current(x, kt_Nm_per_A=p.kt_Nm_per_A, noload_current_A=p.noload_current_A,
                                        ratio=p.pulley_ratio, efficiency=p.efficiency) \
             if self.plan.torque_kind == "current" else x
-        self.per_rev["torque"].append(_drop(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev))
+        self.per_rev["torque"].add(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev)
         return tq
 
     def _add_profiles(self, curves: dict[str, np.ndarray], crank: CrankAngle, good_revs: np.ndarray) -> None:
@@ -409,9 +476,8 @@ class RevolutionAccumulator:
         """The complete revolutions kept (coverage at least ``min_revolution_coverage``), one row each."""
         if not self.per_rev["accel"]:
             return pd.DataFrame(columns=["revolution", "start_sample", "n_samples", "coverage", "max_abs_m_s2"])
-        return pd.concat(self.per_rev["accel"], ignore_index=True)
+        return self.per_rev["accel"].frame()
 
     def rows(self, name: str) -> pd.DataFrame:
         """The per-revolution rows of ``name`` (``strain``, ``torque``, ``speed``) as one table."""
-        parts = self.per_rev[name]
-        return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame()
+        return self.per_rev[name].frame()
