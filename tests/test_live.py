@@ -387,10 +387,12 @@ def test_the_live_view_counts_impacts_as_the_analysis_does(tmp_path):
 
     path = tmp_path / "s.h5"
     acquire(simulate=True, duration_s=8.0, output=path, rate="max", handle_signals=False)
-    source = LiveSource(window_s=10.0)
+    source = LiveSource(window_s=10.0).start()  # its worker drains what the tailer queues
     tailer = SessionTailer(path, source, poll_s=0.01)
     tailer.start()
     tailer.join(30)
+    assert not tailer.is_alive()
+    source.stop()
     source.drain()
     snap = source.snapshot()
     analysis = analyse_session(path)

@@ -31,7 +31,7 @@ import json
 import math
 import os
 import warnings
-from concurrent.futures import CancelledError, Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -206,8 +206,9 @@ def sweep_executor(workers: int | None = None, scheduler: str | None = None,
     try:
         _check_workers(client, scheduler)
         yield client.get_executor()
-    except (CancelledError, OSError) as exc:
-        if client.status == "running":
+    except Exception as exc:  # noqa: BLE001 - re-raised unless the scheduler is gone: then whatever a future
+        # raised (CancelledError, OSError, or under load an internal error of distributed's) is that loss
+        if client.status == "running" or isinstance(exc, LabrigError):
             raise
         raise LabrigError(f"lost the Dask scheduler at {scheduler!r} during the sweep ({type(exc).__name__}); the "
                           "runs that arrived are cached: run the same command again to go on") from None
