@@ -139,3 +139,13 @@ def test_info_on_a_live_session(tmp_path):
         proc.wait(timeout=30)
     r = subprocess.run([sys.executable, "-m", "labrig", "info", str(out), "--json"], capture_output=True, text=True)
     assert json.loads(r.stdout)["status"] == "complete"
+
+
+def test_simulate_device_says_how_to_connect(tmp_path):
+    """The tty path alone on stdout (scripts read it), and on stderr the command that records from it."""
+    r = subprocess.run([sys.executable, "-m", "labrig", "simulate-device", "--duration", "0.5"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    tty = r.stdout.splitlines()[0]
+    assert tty.startswith("/dev/pts/")
+    assert f"labrig acquire --port {tty}" in r.stderr

@@ -174,3 +174,23 @@ def test_errors_are_labrig_errors_with_one_line_messages(args, exc):
     assert r.exit_code != 0
     assert isinstance(r.exception, exc), r.output
     assert "\n" not in str(r.exception)
+
+
+def test_spring_plot_keeps_every_curve_visible(tmp_path, monkeypatch):
+    """The spring figure draws four cases; where two curves coincide (the optimum over the thesis' optimum,
+    or any over "no spring"), the one beneath must still show: each case drawn wider than the ones after it
+    or in its own dash (the optimum-spring curve once hid the no-spring curve)."""
+    import labrig.cli_model as cli_model
+
+    saved = []
+    real_save = cli_model._save
+    monkeypatch.setattr(cli_model, "_save", lambda fig, plot: (saved.append(fig), real_save(fig, plot)))
+    r = CliRunner().invoke(model_app, ["spring-optimise", "--plot", str(tmp_path / "spring.png")])
+    assert r.exit_code == 0, r.output
+    for ax in saved[0].axes:
+        lines = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
+        assert [ln.get_label() for ln in lines] == ["no spring", "mid links", "thesis optimum", "optimum"]
+        widths = [ln.get_linewidth() for ln in lines]
+        styles = [ln.get_linestyle() for ln in lines]
+        assert widths == sorted(widths, reverse=True) and len(set(widths)) == 4, widths
+        assert len(set(styles)) == 4, styles
