@@ -31,8 +31,23 @@ The rig of this module
   and even harmonics up to 1 kHz (3rd 30 %, 5th 15 %, ... of the fundamental), slow drift of the zero
   (random walk below 0.2 Hz plus a ramp).
 
-Truth: the onset time and crank angle of every impact, its size, its order in the revolution (0 first, 1
-second) and the noise rms; written in the session's ``/truth`` (clean sessions) and returned.
+* **Bounce trains** (``train=(k_min, k_max)``). A journal that strikes the sleeve with restitution well
+  below 1 does not stop at one contact: it rebounds, the mechanism drives it back against the wall, and it
+  strikes again a few ms later — a train of 2-8 contacts (``TRAIN_SPACING_S``: 2-5 ms apart; the rebound
+  flight time of a journal leaving the wall at e x the approach speed and pushed back by the mechanism's
+  acceleration of ~10^3 m/s^2 over a clearance of ~0.1 mm is ~sqrt(2 x 0.1 mm / 10^3 m/s^2) ~ 0.5 ms to a few
+  ms). Each contact is an impulse that rings the *same* structural modes (same frequencies and decays within
+  the train; each contact starts its own ringing, with its own phase, added to the ringing of the ones
+  before). Amplitudes: either decaying (each contact e = 0.45-0.85 x the one before: restitution bleeds the
+  approach speed), or first-smaller-then-larger (half the trains: the first touch is a graze at 0.3-0.6 x the
+  train's largest contact, which comes as the 2nd or 3rd, after which the train decays): the mechanism keeps
+  pressing the journal into the wall, so a later contact can be harder than the first. One train is **one
+  impact**, dated at its first contact; its size is the largest |a| of the whole train as sampled.
+
+Truth: the onset time (of the first contact) and crank angle of every impact, its size, its order in the
+revolution (0 first, 1 second) and the noise rms; written in the session's ``/truth`` (clean sessions) and
+returned. With trains, ``info["train_contacts"]`` lists each impact's contact onsets (s) and
+``info["train_first_size_m_s2"]`` its first contact's nominal size.
 """
 from __future__ import annotations
 
@@ -52,6 +67,9 @@ MODE_WEIGHTS = (0.35, 1.0, 0.8, 0.6)  # relative modal amplitudes (the bracket's
 MODE_DECAY_S = ((0.003, 0.006), (0.0015, 0.004), (0.001, 0.003), (0.001, 0.0025))
 RISE_S = 0.00008
 BURST_S = 0.03
+TRAIN_SPACING_S = (0.002, 0.005)  # onset-to-onset spacing of the contacts of a bounce train (s)
+TRAIN_DECAY = (0.45, 0.85)  # a decaying train: each contact this x the one before (restitution)
+TRAIN_FIRST = (0.3, 0.6)  # a first-smaller train: the first contact this x the largest
 
 
 @dataclass
@@ -106,27 +124,62 @@ def _crank(n: int, speed_rpm: float, fluct: float, rng: np.random.Generator) -> 
     return theta, omega * 60.0 / (2 * np.pi)
 
 
-def _burst(t: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One impact's structural response (unit peak) at times ``t`` >= 0 after the onset."""
+def _modes(rng: np.random.Generator) -> list[tuple[float, float, float, float]]:
+    """The structure's modes as one impact finds them: (frequency Hz, decay s, weight, phase rad) per mode."""
+    return [(rng.uniform(flo, fhi), rng.uniform(dlo, dhi), wgt * rng.uniform(0.7, 1.3), rng.uniform(0, 2 * np.pi))
+            for (flo, fhi), wgt, (dlo, dhi) in zip(MODES_HZ, MODE_WEIGHTS, MODE_DECAY_S)]
+
+
+def _ring(t: np.ndarray, modes: list[tuple[float, float, float, float]]) -> np.ndarray:
+    """The modes' free response to one contact at ``t`` = 0 (zero before)."""
     out = np.zeros_like(t)
-    for (flo, fhi), wgt, (dlo, dhi) in zip(MODES_HZ, MODE_WEIGHTS, MODE_DECAY_S):
-        f = rng.uniform(flo, fhi)
-        tau = rng.uniform(dlo, dhi)
-        b = wgt * rng.uniform(0.7, 1.3)
-        out += b * (1 - np.exp(-t / RISE_S)) * np.exp(-t / tau) * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    tp = np.maximum(t, 0.0)
+    for f, tau, b, phi in modes:
+        out += b * (1 - np.exp(-tp / RISE_S)) * np.exp(-tp / tau) * np.sin(2 * np.pi * f * tp + phi)
     return np.where(t >= 0, out, 0.0)
+
+
+def _burst(t: np.ndarray, rng: np.random.Generator, train: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One impact's structural response at times ``t`` after its (first) onset, and its contacts' onsets (s).
+
+    Without ``train`` one contact; with ``train=(k_min, k_max)`` a bounce train of k_min..k_max contacts
+    (module docstring): the contacts ring the same modes (each with its own phases), amplitudes decaying or
+    first-smaller-then-larger. The contacts: array (2, k) of onsets (s) and amplitudes (relative to the
+    largest)."""
+    modes = _modes(rng)
+    if train is None:
+        return _ring(t, modes), np.array([[0.0], [1.0]])
+    k = int(rng.integers(train[0], train[1] + 1))
+    onsets = np.concatenate(([0.0], np.cumsum(rng.uniform(*TRAIN_SPACING_S, k - 1))))
+    if rng.uniform() < 0.5:  # first smaller: a graze, rising to the hardest contact as the 2nd or 3rd
+        top = int(rng.integers(1, min(2, k - 1) + 1))
+        rise = np.linspace(rng.uniform(*TRAIN_FIRST), 1.0, top + 1)
+        amps = np.concatenate((rise, np.cumprod(rng.uniform(*TRAIN_DECAY, k - 1 - top))))
+    else:  # decaying: restitution bleeds the approach speed contact by contact
+        amps = np.cumprod(np.concatenate(([1.0], rng.uniform(*TRAIN_DECAY, k - 1))))
+    out = np.zeros_like(t)
+    for j, (on, amp) in enumerate(zip(onsets, amps)):  # a few contacts per train
+        phased = modes if j == 0 else [(f, tau, b, rng.uniform(0, 2 * np.pi)) for f, tau, b, _ in modes]
+        out += amp * _ring(t - on, phased)
+    return out, np.stack((onsets, amps / amps.max()))
 
 
 def generate(duration_s: float, speed_rpm: float, *, impact_angles_deg: tuple[float, ...] = (95.0, 250.0),
              impact_size_m_s2: float = 150.0, second_ratio: float = 0.5, size_spread: float = 0.15,
              size_range_m_s2: tuple[float, float] | None = None, angle_jitter_deg: float = 1.5,
              noise_rms_m_s2: float = 2.0, hum_m_s2: float = 3.0, drift_m_s2: float = 2.0,
-             speed_fluctuation: float = 0.03, seed: int = 0) -> Corpus:
+             speed_fluctuation: float = 0.03, train: tuple[int, int] | None = None, seed: int = 0) -> Corpus:
     """Generate a record of the rig of this module (see the module docstring).
 
     ``impact_angles_deg`` empty: ideal joints (no impact). ``size_range_m_s2`` (lo, hi): sizes drawn
     log-uniformly in that range instead of ``impact_size_m_s2`` (for recall against size / noise).
+    ``train`` (k_min, k_max): every impact a bounce train of k_min..k_max contacts (2 <= k_min <= k_max <= 8),
+    dated at its first contact; ``info["train_contacts"]``: per impact, its contacts' onsets (s, absolute)
+    and ``info["train_first_size_m_s2"]`` the first contact's nominal size (the train's size x the first
+    contact's relative amplitude).
     """
+    if train is not None and not 2 <= train[0] <= train[1] <= 8:
+        raise ValueError(f"train must be (k_min, k_max) with 2 <= k_min <= k_max <= 8, got {train}")
     rng = np.random.default_rng(seed)
     n = int(round(duration_s * FS))
     t = np.arange(n) / FS
@@ -169,10 +222,14 @@ def generate(duration_s: float, speed_rpm: float, *, impact_angles_deg: tuple[fl
         L = int(BURST_S * FS)
         sos_aa = signal.butter(4, 1600.0, fs=FS, output="sos")
         measured = np.empty(imp_t.size)
+        contacts = []
+        if train is not None:
+            L += int(np.ceil(TRAIN_SPACING_S[1] * (train[1] - 1) * FS))
         for i, (t0, size) in enumerate(zip(imp_t, imp_size)):  # one burst per impact (events, not samples)
             first = int(np.ceil(t0 * FS))
             idx = np.arange(first, min(first + L, n))
-            b = _burst(idx / FS - t0, rng)
+            b, on = _burst(idx / FS - t0, rng, train)
+            contacts.append(on)
             b = signal.sosfilt(sos_aa, b)  # the DAQ's anti-alias filter acts on the burst like on all else
             peak = np.abs(b).max() if b.size else 1.0
             b *= size / peak  # the size is the burst's largest sampled |a|
@@ -180,6 +237,7 @@ def generate(duration_s: float, speed_rpm: float, *, impact_angles_deg: tuple[fl
             burst[idx] += b
         impacts_t, impacts_ang, impacts_size, impacts_order = imp_t, imp_ang, measured, imp_order
     else:
+        contacts = []
         impacts_t = impacts_ang = impacts_size = np.zeros(0)
         impacts_order = np.zeros(0, dtype=np.int64)
     # the smooth curve, hum and drift pass the anti-alias filter too (causal; applied to the sum)
@@ -206,7 +264,11 @@ def generate(duration_s: float, speed_rpm: float, *, impact_angles_deg: tuple[fl
     return Corpus(accel, tach, current, strain, index.astype(np.int64), np.asarray(impacts_t, float),
                   np.asarray(impacts_ang, float), np.asarray(impacts_size, float),
                   np.asarray(impacts_order, np.int64), float(noise_rms_m_s2), float(speed_rpm),
-                  {"impact_angles_deg": list(impact_angles_deg), "second_ratio": second_ratio, "seed": seed})
+                  {"impact_angles_deg": list(impact_angles_deg), "second_ratio": second_ratio, "seed": seed,
+                   "train": train,
+                   "train_contacts": [t0 + c[0] for t0, c in zip(impacts_t, contacts)] if train is not None else [],
+                   "train_first_size_m_s2": np.array([sz * c[1][0] for sz, c in zip(impacts_size, contacts)])
+                   if train is not None else np.zeros(0)})
 
 
 def channel_specs() -> list[ChannelSpec]:
@@ -299,7 +361,11 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
     analysis' edge guard of the record's ends are left out. Precision: detections matching a true impact
     (any, left out or not) / detections.
     Recall: over the true impacts of size >= ``min_size_over_noise`` x the noise rms (``recall``) and over all
-    (``recall_all``)."""
+    (``recall_all``). Bounce trains: ``late`` counts the false detections that lie within the contacts of a
+    train whose first contact is below ``min_size_over_noise`` x the noise and that no detection dated (a
+    train dated at a later contact because its first one is hidden in the noise); ``precision_late_ok``
+    counts those as found. ``precision`` counts them false. ``recall_onset_visible``: recall over the impacts
+    whose onset — a train's first contact — is >= ``min_size_over_noise`` x the noise."""
     fs = analysis.fs
     s = np.round(corpus.impact_t_s * fs)
     keep = (s >= analysis.params.edge_guard_s * fs) & (s < analysis.n_samples - analysis.params.edge_guard_s * fs)
@@ -313,7 +379,23 @@ def score(analysis, corpus: Corpus, *, min_size_over_noise: float = 10.0, tolera
     # a detection of an impact the score leaves out (unknown, at an edge) is no false one
     d_ok |= match(analysis.impacts.t_s, corpus.impact_t_s, tolerance_s)[0]
     n_det = int(d_ok.size)
+    # bounce trains: a detection inside the contacts of a train that no detection dated at its first contact,
+    # where that first contact is below ``min_size_over_noise`` x the noise (hidden in it), is that train
+    # dated late at a later contact: counted apart (``late``), still false in ``precision``
+    late = np.zeros(n_det, dtype=bool)
+    if corpus.info.get("train") and n_det:
+        _, hit = match(analysis.impacts.t_s, corpus.impact_t_s, tolerance_s)
+        hidden = ~hit & (corpus.info["train_first_size_m_s2"] < min_size_over_noise * corpus.noise_rms_m_s2)
+        for j in np.flatnonzero(hidden):  # loop over the hidden-onset trains (events)
+            on = corpus.info["train_contacts"][j]
+            late |= ~d_ok & (analysis.impacts.t_s >= on[0]) & (analysis.impacts.t_s <= on[-1] + tolerance_s)
+    # recall over the impacts whose onset (a train's first contact) is >= min_size_over_noise x the noise
+    first = corpus.info["train_first_size_m_s2"][keep] if corpus.info.get("train") else corpus.impact_size_m_s2[keep]
+    visible = first >= min_size_over_noise * corpus.noise_rms_m_s2
     return {
+        "recall_onset_visible": float(t_ok[visible].mean()) if visible.any() else float("nan"),
+        "late": int(late.sum()),
+        "precision_late_ok": float((d_ok | late).mean()) if n_det else (1.0 if t_true.size == 0 else 0.0),
         "precision": float(d_ok.mean()) if n_det else (1.0 if t_true.size == 0 else 0.0),
         "recall": float(t_ok[big].mean()) if big.any() else float("nan"),
         "recall_all": float(t_ok.mean()) if t_ok.size else float("nan"),
