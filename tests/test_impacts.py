@@ -297,3 +297,45 @@ def test_soft_impact_below_the_highpass_is_found_with_the_rigid_body_scale():
     blind = detect_impacts(accel, FS, baseline=baseline)  # noise thresholds on the high-passed signal only
     assert score_impacts(blind.t_s, times, tolerance_s=0.003)["recall"] < 0.5 or \
         score_impacts(blind.t_s, times, tolerance_s=0.003)["precision"] < 0.5
+
+
+# ---------------------------------------------------------------------------------------------- bounce trains
+def _trains(seed: int, first: float, spacing_ms: tuple[float, float] = (2.0, 5.0), n: int = 40):
+    """Noise (2 m/s^2) with ``n`` bounce trains of 5 contacts ``spacing_ms`` apart, amplitudes ``first`` x then
+    1, 0.7, 0.5, 0.35 x 120 m/s^2, each contact ringing at 1.2 kHz (2 ms decay). Returns (signal, first onsets)."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 2.0, int((1.0 + 0.9 * n) * FS))
+    onsets = 0.5 + 0.9 * np.arange(n) + rng.uniform(0.0, 0.1, n)
+    for t0 in onsets:  # trains (events)
+        contacts = t0 + 1e-3 * np.cumsum(np.r_[0.0, rng.uniform(*spacing_ms, 4)])
+        for c, amp in zip(contacts, 120.0 * np.array([first, 1.0, 0.7, 0.5, 0.35])):
+            i = int(np.ceil(c * FS))
+            dt = (i + np.arange(200)) / FS - c
+            x[i:i + 200] += amp * np.exp(-dt / 0.002) * np.sin(2 * np.pi * 1200.0 * dt)
+    return x, onsets
+
+
+@pytest.mark.parametrize("first", (1.0, 0.35))
+def test_a_bounce_train_is_one_impact_at_its_first_contact(first):
+    x, onsets = _trains(3, first)
+    score = score_impacts(detect_impacts(x).t_s, onsets, tolerance_s=0.003)
+    assert score["precision"] == 1.0 and score["recall"] == 1.0, score
+    assert score["mean_abs_dt_s"] < 0.001
+    # without episodes (every burst the finder keeps, at its peak) the trains split and date late
+    split = score_impacts(detect_impacts(x, params=ImpactParams(locate="peak")).t_s, onsets, tolerance_s=0.003)
+    assert split["precision"] < 0.8
+
+
+def test_impacts_apart_by_a_quiet_stretch_are_two():
+    """Contacts 25-30 ms apart, the ringing in the noise for > 5 ms between them: every contact an impact."""
+    x, onsets = _trains(4, 1.0, spacing_ms=(25.0, 30.0), n=10)
+    table = detect_impacts(x)
+    assert len(table) == 5 * onsets.size
+
+
+@pytest.mark.parametrize("chunk_size", (997, 20_000))
+def test_trains_chunked_equals_in_memory(chunk_size):
+    x, _ = _trains(5, 0.35)
+    whole = detect_impacts(x)
+    parts = detect_impacts_chunked(x, chunk_size=chunk_size)
+    assert np.array_equal(whole.sample, parts.sample) and np.array_equal(whole.peak_sample, parts.peak_sample)

@@ -3,7 +3,8 @@ smooth curve, multi-mode impact ringing, hum, drift, noise) recorded through lab
 re-acquired through the wire protocol with a link that loses 0-3 % of the frames.
 
 Default run: a representative subset (one session per speed, both clearances, one and two impacts per
-revolution, every fault level, ideal joints). The whole grid (36 sessions) is test_corpus_grid (slow);
+revolution, every fault level, ideal joints), and bounce trains (every impact 2-8 contacts 2-5 ms apart,
+dated at the first: test_corpus_trains_*). The whole grid (36 sessions) is test_corpus_grid (slow);
 benchmarks/score_corpus.py writes the tables and the figure of docs/analysis.md from the same code.
 """
 from __future__ import annotations
@@ -35,7 +36,15 @@ def _check(corpus, path, frame_loss):
     a = analyse_session(path, params=PARAMS)
     sc = ind.score(a, corpus)
     assert sc["n_true_big"] > 30
-    assert sc["precision"] >= 0.95 and sc["recall"] >= 0.95, {k: v for k, v in sc.items() if k not in ("matched_true", "sizes")}
+    shown = {k: v for k, v in sc.items() if k not in ("matched_true", "sizes")}
+    if corpus.info.get("train"):
+        # a train is dated at its first contact, which can be a graze hidden in the noise while the train is
+        # >= 10 x it: recall over the trains whose first contact is >= 10 x the noise; a detection at a later
+        # contact of a train whose first one is hidden is a late dating, not a false impact (the strict
+        # numbers are in docs/analysis.md, "Bounce trains")
+        assert sc["precision_late_ok"] >= 0.95 and sc["recall_onset_visible"] >= 0.95, shown
+    else:
+        assert sc["precision"] >= 0.95 and sc["recall"] >= 0.95, shown
     assert sc["revolutions_kept"] <= 1.0
     q = a.quality
     if frame_loss:
@@ -53,7 +62,12 @@ def _check(corpus, path, frame_loss):
     for order, angle in enumerate(true_angles):
         if np.median(corpus.impact_size_m_s2[corpus.impact_order == order]) >= 10 * corpus.noise_rms_m_s2:
             assert np.min(np.abs(centres - angle)) <= 1.5 + lag_deg, (angle, centres)
-    assert centres.size and np.all(np.min(np.abs(centres[:, None] - true_angles[None, :]), axis=1) <= 1.5 + lag_deg)
+    # (a cluster of small trains holds the ones whose first contact is hidden in the noise, dated at a later
+    # contact: up to one contact spacing late)
+    late_deg = 6.0 * corpus.speed_rpm * ind.TRAIN_SPACING_S[1] if corpus.info.get("train") else 0.0
+    off = centres[:, None] - true_angles[None, :]  # cluster - true angle (deg)
+    near = (off >= -(1.5 + lag_deg)) & (off <= 1.5 + lag_deg + late_deg)
+    assert centres.size and near.any(axis=1).all(), (centres, true_angles)
     return a, sc
 
 
@@ -100,6 +114,29 @@ def test_corpus_shares_no_code_with_the_simulator_or_analysis():
     assert not any(m.startswith("labrig.analysis") or "simulator" in m or "_simkernel" in m for m in imported), imported
 
 
+# bounce trains: one impact per train, dated at its first contact (tests/independent_signals.py, "Bounce trains")
+TRAIN_CASES = [(277, 1.0, 2, 0.0, 2.0), (415, 1.0, 1, 0.01, 2.0), (277, 0.5, 1, 0.0, 0.5), (554, 0.5, 1, 0.03, 0.5)]
+
+
+@pytest.mark.parametrize("speed,clearance,n_impacts,frame_loss,noise", TRAIN_CASES)
+def test_corpus_trains_one_impact_per_train(tmp_path, speed, clearance, n_impacts, frame_loss, noise):
+    corpus, path = _session(tmp_path, speed, clearance, n_impacts, frame_loss, noise, seed=speed + n_impacts,
+                            train=(2, 8))
+    _, sc = _check(corpus, path, frame_loss)
+    assert sc["precision"] >= 0.95 and sc["recall"] >= 0.95  # at these noise levels the strict score holds too
+
+
+def test_corpus_trains_fail_with_the_former_dating(tmp_path):
+    """The scorer can fail on trains: with one burst per refractory and no episodes (``locate="peak"``), a
+    train is split into several detections dated at its largest contacts."""
+    from dataclasses import replace
+
+    corpus, path = _session(tmp_path, 277, 1.0, 2, 0.0, 2.0, seed=279, train=(2, 8))
+    a = analyse_session(path, params=replace(PARAMS, impacts=replace(PARAMS.impacts, locate="peak")))
+    sc = ind.score(a, corpus)
+    assert sc["precision"] < 0.8
+
+
 GRID = [(s, c, k, f) for s in (277, 415, 554) for c in (0.5, 1.0) for k in (1, 2) for f in (0.0, 0.01, 0.03)]
 
 
@@ -108,4 +145,13 @@ GRID = [(s, c, k, f) for s in (277, 415, 554) for c in (0.5, 1.0) for k in (1, 2
 def test_corpus_grid(tmp_path, speed, clearance, n_impacts, frame_loss):
     noise = (0.5, 2.0, 5.0, 10.0)[(speed // 100 + n_impacts + int(frame_loss * 100)) % 4]
     corpus, path = _session(tmp_path, speed, clearance, n_impacts, frame_loss, noise, seed=7, duration_s=20.0)
+    _check(corpus, path, frame_loss)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed,clearance,n_impacts,frame_loss", GRID)
+def test_corpus_trains_grid(tmp_path, speed, clearance, n_impacts, frame_loss):
+    noise = (0.5, 2.0, 5.0, 10.0)[(speed // 100 + n_impacts + int(frame_loss * 100)) % 4]
+    corpus, path = _session(tmp_path, speed, clearance, n_impacts, frame_loss, noise, seed=7, duration_s=20.0,
+                            train=(2, 8))
     _check(corpus, path, frame_loss)

@@ -184,7 +184,8 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
 
 
 def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25, min_rate: float = 0.0,
-                      n_revolutions: int | None = None, max_offset_deg: float = 10.0, **cluster_kw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                      n_revolutions: int | None = None, max_offset_deg: float = 10.0,
+                      min_member_fraction: float = 0.1, **cluster_kw) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which detected transients belong to impact clusters (by crank angle) and which are minor.
 
     The transients (every burst above the noise threshold) are clustered by crank angle
@@ -217,6 +218,13 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
     max_offset_deg : float
         A transient belongs to its cluster only within ``max(4 x the cluster's robust angular spread,
         max_offset_deg)`` of the centre (deg); farther ones (isolated transients) are minor.
+    min_member_fraction : float
+        A transient of an impact cluster smaller than this fraction of the cluster's median size is minor.
+        0.1: two recurring transients less than the clustering's 20 degrees apart share one cluster — an
+        impact and a small ringing bump of the structure 8-12 ms after it (realistic simulator,
+        aluminium-4mm, 277 rpm, 1 mm: 18 vs 755 m/s^2, 0.024 x; once the bump is dated at its first rise,
+        14-19 degrees after the impact) — and the bump is no impact; the impacts of one cluster scatter far
+        less than 10 x in size (the corpus' +-15 %, the realistic simulator's impact-to-impact spread).
 
     Returns
     -------
@@ -260,7 +268,8 @@ def classify_clusters(table: ImpactTable, *, min_cluster_fraction: float = 0.25,
     spread = np.array([MAD_TO_SIGMA * np.median(dev[labels == k]) if np.any(labels == k) else 0.0
                        for k in range(centres.size)])
     near = dev <= np.maximum(4.0 * spread[labels], max_offset_deg)
-    is_impact[np.flatnonzero(finite)] = kind[labels] & near
+    big = size >= min_member_fraction * med[labels]  # a bump sharing an impact's angular window is minor
+    is_impact[np.flatnonzero(finite)] = kind[labels] & near & big
     return is_impact, centres, kind
 
 

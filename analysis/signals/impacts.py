@@ -12,8 +12,10 @@ Method (docs/analysis.md §2):
    raised to the RMS away from loud ones if larger (heavy-tailed noise); gap samples take no part;
 4. ``scipy.signal.find_peaks`` on the envelope: height >= 4 x the floor, prominence >= 3 x, refractory
    10 ms, prominence >= 0.5 x height (one ringing burst = one impact);
-5. each burst's onset (where its envelope last rose through half its peak; the first sample there above
-   that level) and its peak sample (largest |band|), its size (that |band|) and SNR (envelope / floor);
+5. episodes: the bursts of one bounce train (the envelope never below 2.5 x the floor for 5 ms between
+   them) are one impact, represented by its largest burst and dated at its first contact (the first stretch
+   reaching 0.15 x the episode's envelope peak, at the sample where it rose through half its own peak); its
+   peak sample (largest |band|), its size (that |band|) and SNR (envelope / floor);
 6. optional aid, off by default: a baseline (model or cycle median) subtracted first, and the former
    rigid-body scale (``ImpactParams.ideal_peak_m_s2``: an impact must also stand out by
    ``min_excess_fraction`` x the ideal-joint peak).
@@ -21,311 +23,35 @@ Method (docs/analysis.md §2):
 Which transients are impacts — clusters by crank angle whose size is comparable to the strongest cluster's,
 recurring revolution after revolution — is :func:`classify_clusters`, applied by the session pipeline.
 
+Modules: :mod:`~labrig.analysis.signals.impact_params` (parameters, result table),
+:mod:`~labrig.analysis.signals.impact_band` (steps 1-3: band, envelope, noise floor), this one (step 4: the burst
+finder, the stream), :mod:`~labrig.analysis.signals.impact_episodes` (step 5: episodes and dating); the names of
+the first two are re-exported here.
+
 Streaming: :class:`ImpactStream` processes canonical blocks (the noise blocks with context on both sides),
 so :func:`detect_impacts` and any chunking give the same impacts bit for bit.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from dataclasses import replace
 from typing import Iterable, Iterator
 
 import numpy as np
-import pandas as pd
-from scipy import ndimage, signal
+from scipy import signal
 
 from labrig.analysis.signals.cycles import FS, CrankAngle
+from labrig.analysis.signals.impact_band import (_dilate, _envelope, _noise_from_hp, estimate_noise,
+                                                  highpass)
+from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets, group_episodes, window_peaks
+from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, MAD_TO_SIGMA, ImpactParams, ImpactTable
 from labrig.errors import AnalysisError
 
-MAD_TO_SIGMA = 1.482602218505602  # 1 / Phi^-1(3/4): MAD of a normal distribution -> standard deviation
-
-IMPACT_COLUMNS = ("t_s", "sample", "revolution", "crank_angle_deg", "peak_m_s2", "prominence_m_s2", "envelope_m_s2",
-                  "excess_m_s2", "peak_sample", "size_m_s2", "floor_m_s2", "snr")
-
-
-@dataclass(frozen=True)
-class ImpactParams:
-    """Parameters of :func:`detect_impacts`.
-
-    Attributes
-    ----------
-    highpass_hz : float or None
-        Corner of the zero-phase Butterworth high-pass (Hz) — the band where the impact energy lies; ``None``
-        skips filtering (then give a baseline). 600 Hz (docs/analysis.md §2): an impact is a contact much
-        shorter than the structure's periods, so it rings the structure's local modes (bracket, sensor mount,
-        follower: ~0.9-1.8 kHz) up to the DAQ's ~1.6 kHz anti-alias corner; below the corner lie the smooth
-        ideal-joint curve (harmonics of the 4.6-9.2 Hz crank frequency, < 200 Hz: attenuated 1e-4 in power and
-        more), mains hum and its harmonics to the 11th (550 Hz) and the coupler's bending modes (steel-5mm
-        81 / 323 Hz, the flexible couplers lower: 323 Hz is attenuated to 0.005 in power), which ring for tens
-        of ms after an impact. 700 Hz (the former corner) lost the soft impacts of the flexible couplers at
-        small clearance (steel-2mm, 277 rpm, 0.5 mm: 4 sigma, recall 0.38); 450-550 Hz let the 323 Hz mode's
-        ringing grow into clusters of 0.25-0.37 x the impact.
-    filter_order : int
-        Butterworth order (applied forwards and backwards by sosfiltfilt: effective order doubles).
-    envelope_s : float
-        Window of the RMS envelope sqrt(moving mean of hp^2) (s).
-    threshold_sigma : float
-        Minimum envelope height as a multiple of the local noise floor sigma (the RMS envelope of white noise
-        is ~1 sigma; with a 5-sample window P(env > 4 sigma) = P(chi2_5 > 80) ~ 1e-15 per sample, so Gaussian
-        noise alone gives no false impact in years of recording, and Laplace noise ~0.006 per revolution).
-        4: as low as that allows, because a burst's envelope peak is only ~0.5-0.7 x its peak |a| and part of
-        its energy lies below the band: a burst 10 x the noise rms reaches ~6 sigma of the band (recall 1.00
-        from 8 x on the independent corpus, docs/analysis.md §2).
-    prominence_sigma : float
-        Minimum prominence as a multiple of the robust noise sigma.
-    min_height_m_s2 : float
-        Absolute floor of the height threshold (m/s^2), guards against a near-zero noise estimate.
-    refractory_s : float
-        Minimum separation of two impacts (s); find_peaks keeps the larger of two closer peaks.
-    min_width_s : float
-        Minimum width of the envelope peak at half prominence (s); 0 disables the test.
-    min_relative_prominence : float
-        Minimum prominence / height of the envelope peak: a new impact rises from (near) the noise floor,
-        a bump in the decaying ringing tail of a larger impact does not.
-    noise_m_s2 : float or None
-        Fixed noise floor sigma (m/s^2); ``None`` (default) estimates it from the data, block by block.
-    noise_block_s : float
-        Length of the blocks (s) of the sliding noise floor: the floor of each block of ``noise_block_s``
-        (aligned to absolute sample indices, so chunking cannot change it) is the robust sigma (MAD with the
-        loud bursts masked, see :func:`estimate_noise`) of the band-passed samples of that block that no gap
-        touches. 4 s = 18-37 revolutions at 277-554 rpm: long enough for a stable MAD (~16 000 samples,
-        ~1 % standard error) even with 20 % of the samples inside bursts, short enough to follow drifting
-        noise, a warming amplifier or a hum that comes and goes.
-    gap_guard_s : float
-        Guard band (s) beside every masked (gap) sample, on each side: samples there take no part in the noise
-        floor and an impact whose onset or peak lies there is not reported (its count is unknown, not zero).
-        5 ms: the gap is bridged linearly, so what is left at its edges is a kink of the smooth curve plus
-        the noise's own step (a few noise sigmas at most); the zero-phase 4th-order 600 Hz high-pass answers a
-        unit step with a transient below 1e-3 beyond 3.7 ms and below 1e-4 beyond 5.6 ms on either side
-        (docs/analysis.md §2), i.e. far below the noise beyond the guard; plus half the envelope window.
-    peak_window_s : float
-        Half-width of the window in which the raw peak ``peak_m_s2`` is searched (s).
-    locate : {"onset", "peak"}
-        Where an impact is placed. ``"onset"`` (default): the start of the ringing burst — walking back from
-        the envelope maximum to where the envelope last rose through ``max(height, onset_fraction * peak)``,
-        then the first sample there with |hp| above that level. A clearance impact is a contact onset
-        followed within a few ms by rebounds / a growing follower ringing whose maximum comes later (at
-        415 rpm, 0.5 mm the envelope maximum lags the first contact by 6.6 ms in the simulator), so the
-        onset is the physical impact instant. ``"peak"``: the largest |hp| at the envelope maximum.
-    onset_fraction : float
-        Level of the onset search as a fraction of the envelope peak (see ``locate``).
-    ideal_peak_m_s2 : float or None
-        Peak |a| of the ideal-joint (rigid-body) sensor-axis acceleration for the session's conditions (m/s^2),
-        the scale of the impact definition (an impact is a spike that stands out of the ideal-joint curve by a
-        sizeable fraction of that curve's own peak; ``response.visible_impacts`` uses 1.0 x). ``None``
-        (default, no model): no such test, only the noise thresholds above — every transient 4 sigma above
-        the noise counts, including small deterministic ripple (stick-slip of the journal in the sleeve).
-    min_excess_fraction : float
-        With ``ideal_peak_m_s2``: a detection is kept only if its excess — max |residual| over the burst, from
-        ``peak_window_s`` before the onset to ``peak_window_s`` after the envelope peak — reaches
-        ``max(threshold_sigma * sigma, min_excess_fraction * ideal_peak_m_s2)``. The residual is
-        ``accel - baseline`` when a baseline (the ideal-joint curve at the crank angle) is given — the same
-        quantity the impact definition measures — else the high-passed signal, which keeps only the part of a
-        spike above ``highpass_hz`` and so under-reads slow spikes (give the baseline where a model exists).
-        0.85: see docs/analysis.md §2 (physical argument and sensitivity scan).
-    """
-
-    highpass_hz: float | None = 600.0
-    filter_order: int = 4
-    envelope_s: float = 0.00125
-    threshold_sigma: float = 4.0
-    prominence_sigma: float = 3.0
-    min_height_m_s2: float = 1.0
-    refractory_s: float = 0.010
-    min_width_s: float = 0.0
-    min_relative_prominence: float = 0.5
-    noise_m_s2: float | None = None
-    noise_block_s: float = 4.0
-    peak_window_s: float = 0.002
-    locate: str = "onset"
-    onset_fraction: float = 0.5
-    ideal_peak_m_s2: float | None = None
-    min_excess_fraction: float = 0.85
-    gap_guard_s: float = 0.005
-
-    def context_samples(self, fs: float) -> int:
-        """Samples of context each side of a sample on which its detection depends (for chunk overlap)."""
-        return int(np.ceil(fs * max(0.25, 6 * self.refractory_s + 4 * self.envelope_s + 2 * self.peak_window_s)))
-
-
-@dataclass
-class ImpactTable:
-    """Detected impacts (one row per impact), columns as numpy arrays.
-
-    ``t_s`` (s, absolute sample / fs) and ``sample`` (absolute index): the burst **onset**; ``peak_sample``:
-    the sample of the burst's largest band-passed |a| (onset <= peak_sample); ``revolution`` (-1 if no crank
-    angle), ``crank_angle_deg`` (0..360 at the onset, NaN if no crank angle); ``size_m_s2``: that largest
-    band-passed |a| (m/s^2, the impact's size in the detection band); ``floor_m_s2``: the local noise floor
-    sigma of the band (m/s^2, the block's); ``snr``: envelope peak / floor (the threshold is stated in it);
-    ``peak_m_s2`` (max |raw acceleration| over the burst, smooth curve included), ``prominence_m_s2``
-    (envelope prominence), ``envelope_m_s2`` (envelope peak), ``excess_m_s2`` (max |accel - baseline| over the
-    burst, or max |band-passed| without a baseline). Also: ``noise_m_s2`` (median floor over the blocks).
-    """
-
-    t_s: np.ndarray
-    sample: np.ndarray
-    revolution: np.ndarray
-    crank_angle_deg: np.ndarray
-    peak_m_s2: np.ndarray
-    prominence_m_s2: np.ndarray
-    envelope_m_s2: np.ndarray
-    excess_m_s2: np.ndarray
-    peak_sample: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    size_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    floor_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    snr: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    noise_m_s2: float = float("nan")
-    fs: float = FS
-
-    def __len__(self) -> int:
-        return int(self.sample.size)
-
-    def to_frame(self) -> pd.DataFrame:
-        return pd.DataFrame({c: getattr(self, c) for c in IMPACT_COLUMNS})
-
-    def to_records(self) -> np.recarray:
-        return self.to_frame().to_records(index=False)
-
-    def take(self, mask_or_idx: np.ndarray) -> "ImpactTable":
-        return replace(self, **{c: getattr(self, c)[mask_or_idx] for c in IMPACT_COLUMNS})
-
-    @classmethod
-    def empty(cls, fs: float = FS, noise_m_s2: float = float("nan")) -> "ImpactTable":
-        z = np.zeros(0)
-        zi = np.zeros(0, dtype=np.int64)
-        return cls(z, zi, zi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), zi.copy(), z.copy(), z.copy(),
-                   z.copy(), noise_m_s2, fs)
-
-    @classmethod
-    def concatenate(cls, tables: list["ImpactTable"]) -> "ImpactTable":
-        if not tables:
-            return cls.empty()
-        kw = {c: np.concatenate([getattr(t, c) for t in tables]) for c in IMPACT_COLUMNS}
-        return cls(**kw, noise_m_s2=tables[0].noise_m_s2, fs=tables[0].fs)
-
-    def per_revolution_counts(self, revolutions: np.ndarray) -> pd.Series:
-        """Number of impacts in each of the given revolutions (revolutions without impacts count 0)."""
-        revs = np.asarray(revolutions, dtype=np.int64)
-        counts = pd.Series(self.revolution).value_counts()
-        return pd.Series(counts.reindex(revs, fill_value=0).to_numpy(), index=pd.Index(revs, name="revolution"),
-                         name="n_impacts")
-
-
-@lru_cache(maxsize=32)
-def _highpass_sos(highpass_hz: float, order: int, fs: float) -> np.ndarray:
-    if not 0 < highpass_hz < fs / 2:
-        raise AnalysisError(f"highpass_hz must be between 0 and fs/2 = {fs / 2:.0f} Hz, got {highpass_hz}")
-    return signal.butter(order, highpass_hz, btype="highpass", fs=fs, output="sos")
-
-
-@lru_cache(maxsize=32)
-def _highpass_zi(highpass_hz: float, order: int, fs: float) -> np.ndarray:
-    return signal.sosfilt_zi(_highpass_sos(highpass_hz, order, fs))
-
-
-def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams()) -> np.ndarray:
-    """Zero-phase Butterworth high-pass of the acceleration (identity if ``params.highpass_hz`` is None).
-
-    The result of ``scipy.signal.sosfiltfilt`` (odd extension of scipy's default length, steady-state initial
-    conditions), with the filter's initial-condition vector computed once per filter instead of per call.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from scipy import signal
-    >>> x = np.random.default_rng(0).normal(size=5000)
-    >>> sos = signal.butter(4, 600.0, btype="highpass", fs=FS, output="sos")
-    >>> bool(np.allclose(highpass(x), signal.sosfiltfilt(sos, x), rtol=0, atol=1e-12))
-    True
-    """
-    x = np.asarray(accel_m_s2, dtype=float)
-    if params.highpass_hz is None:
-        return x - np.median(x) if x.size else x
-    key = (float(params.highpass_hz), int(params.filter_order), float(fs))
-    sos = _highpass_sos(*key)
-    pad = min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0))  # scipy's default padlen for sosfiltfilt
-    if pad < 1:
-        return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
-    ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
-    zi = _highpass_zi(*key)
-    y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
-    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
-    return y[::-1][pad:-pad]
+__all__ = ["IMPACT_COLUMNS", "MAD_TO_SIGMA", "ImpactParams", "ImpactStream", "ImpactTable", "annotate_impacts",
+           "detect_impacts", "detect_impacts_chunked", "estimate_noise", "highpass"]
 
 
 #: noise blocks per processing segment of ImpactStream (the segment is band-passed and searched as one)
 SEGMENT_BLOCKS = 4
-
-#: samples the MAD of a noise block is taken from (every k-th sample): ~1.6 % standard error of sigma
-NOISE_SUBSAMPLE = 4096
-
-
-def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
-    """Boolean mask true within ``half`` samples of any true flag (a running maximum; via the flags' indices
-    when they are few, as they are for bursts in noise)."""
-    idx = np.flatnonzero(flags)
-    n = flags.size
-    if idx.size > n // 64:
-        return ndimage.maximum_filter1d(flags.view(np.uint8), size=2 * half + 1) > 0
-    edges = np.zeros(n + 1, dtype=np.int32)
-    np.add.at(edges, np.maximum(idx - half, 0), 1)
-    np.add.at(edges, np.minimum(idx + half + 1, n), -1)
-    return np.cumsum(edges[:-1]) > 0
-
-
-def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams) -> float:
-    """Robust noise sigma (m/s^2) of band-passed (zero-median) samples: 1.4826 x median |hp|, re-estimated
-    twice with the samples near loud bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the
-    samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
-    found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
-    RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them)."""
-    hp = np.asarray(hp, dtype=float)
-    if hp.size == 0:
-        return float("nan")
-    mag = np.abs(hp)
-    step = max(1, mag.size // NOISE_SUBSAMPLE)
-    sigma = float(MAD_TO_SIGMA * np.median(mag[::step]))
-    # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
-    # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
-    half = max(int(round(params.refractory_s * fs)), 1)
-    for _ in range(2):
-        if not np.isfinite(sigma) or sigma <= 0:
-            break
-        loud = _dilate(mag > 5.0 * sigma, half)
-        quiet = mag[::step][~loud[::step]]
-        if quiet.size < max(25, mag[::step].size // 5):
-            break
-        # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
-        sigma = float(MAD_TO_SIGMA * np.median(quiet))
-    # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
-    # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
-    if np.isfinite(sigma) and sigma > 0:
-        loud = _dilate(mag > 6.0 * sigma, max(int(round(0.003 * fs)), 1))
-        quiet = hp[::step][~loud[::step]]
-        if quiet.size >= max(25, mag[::step].size // 5):
-            sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
-    return sigma
-
-
-def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams(), *,
-                   baseline: np.ndarray | None = None) -> float:
-    """Noise floor sigma (m/s^2) of the band-passed acceleration over its first ``params.noise_block_s`` seconds.
-
-    The detector itself estimates this floor per block of ``noise_block_s`` (a sliding noise floor); this
-    function gives the floor of the first block, e.g. to fix ``ImpactParams.noise_m_s2``.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> x = np.random.default_rng(0).normal(0.0, 2.0, 40_000)
-    >>> float(round(estimate_noise(x) / (2.0 * np.sqrt(1 - 700 / (FS / 2))), 1))  # white noise: the band share
-    1.0
-    """
-    n = min(np.asarray(accel_m_s2).size, max(int(round(params.noise_block_s * fs)), 1))
-    x = np.asarray(accel_m_s2[:n], dtype=float)
-    if baseline is not None:
-        x = x - np.asarray(baseline[:n], dtype=float)
-    return _noise_from_hp(highpass(x, fs, params), fs, params)
 
 
 def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
@@ -387,8 +113,19 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
         cand = np.clip(peaks[:, None] + offs[None, :], 0, mag.size - 1)
         peaks_fine = cand[np.arange(peaks.size), np.argmax(mag[cand], axis=1)]
         if params.locate == "onset":
-            peaks_fine = _burst_onsets(env, mag, peaks, props["peak_heights"],
-                                       height[peaks] if height.ndim else height, distance, half, params)
+            # one impact per episode (a bounce train), dated at its first rise (impact_episodes)
+            quiet = np.maximum(params.episode_level_sigma * noise, params.min_height_m_s2)
+            h_pk = quiet[peaks] if quiet.ndim else np.full(peaks.size, float(quiet))
+            rep, start, _ = group_episodes(env, quiet, peaks, props["peak_heights"],
+                                           max(int(round(params.episode_quiet_s * fs)), 1),
+                                           max(int(round(params.episode_max_s * fs)), 1))
+            peaks, h_pk = peaks[rep], h_pk[rep]
+            props = {k: v[rep] for k, v in props.items()}
+            slow = slow[np.isin(slow, peaks)]
+            lower = np.concatenate(([0], peaks[:-1] + 1))
+            peaks_fine = episode_onsets(env, mag, start, peaks, h_pk,
+                                        np.maximum(h_pk, params.episode_fraction * props["peak_heights"]),
+                                        params.onset_fraction, half, lower)
         elif params.locate != "peak":
             raise AnalysisError(f"ImpactParams.locate must be 'onset' or 'peak', got {params.locate!r}")
     else:
@@ -406,53 +143,10 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     return peaks_fine, prom, heights, peaks, excess
 
 
-def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
-    """RMS envelope sqrt(moving mean of hp^2) over ``env_n`` samples (short-time energy detector)."""
-    if env_n <= 1:
-        return np.abs(hp)
-    env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
-    np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
-    return env
-
-
-def _burst_onsets(env: np.ndarray, mag: np.ndarray, peaks: np.ndarray, heights: np.ndarray, height,
-                  distance: int, half: int, params: ImpactParams) -> np.ndarray:
-    """Start of each ringing burst: walk back from the envelope peak (at most ``distance`` samples, never past
-    the previous peak) to the last sample below ``max(height, onset_fraction * peak)``; the onset is the first
-    sample from there (minus the envelope half-window) whose |hp| exceeds that level (vectorised)."""
-    level = np.maximum(height, params.onset_fraction * heights)
-    back = np.arange(distance, -1, -1)  # offsets p - distance .. p
-    idx = peaks[:, None] - back[None, :]
-    prev = np.concatenate(([-1], peaks[:-1]))
-    valid = (idx > prev[:, None]) & (idx >= 0)
-    below = (env[np.clip(idx, 0, env.size - 1)] < level[:, None]) & valid
-    # last "below" position before the peak (column index), else the first valid column
-    has = below.any(axis=1)
-    last_below = np.where(has, below.shape[1] - 1 - np.argmax(below[:, ::-1], axis=1), np.argmax(valid, axis=1) - 1)
-    rise = peaks - back[np.clip(last_below + 1, 0, back.size - 1)]  # first sample at/above the level
-    start = np.maximum(np.maximum(rise - half - 1, prev + 1), 0)
-    win = np.arange(2 * half + 3)
-    cand = np.minimum(start[:, None] + win[None, :], peaks[:, None])
-    above = mag[cand] > level[:, None]
-    first = np.where(above.any(axis=1), cand[np.arange(peaks.size), np.argmax(above, axis=1)], rise)
-    return first.astype(np.int64)
-
-
 def _raw_peaks(accel: np.ndarray, local_idx: np.ndarray, fs: float, params: ImpactParams,
                env_peak_idx: np.ndarray | None = None) -> np.ndarray:
-    """max |accel| from ``peak_window_s`` before each impact sample to ``peak_window_s`` after its envelope
-    peak (the whole burst; vectorised)."""
-    if local_idx.size == 0:
-        return np.zeros(0)
-    w = max(int(round(params.peak_window_s * fs)), 0)
-    hi_idx = local_idx if env_peak_idx is None else np.maximum(env_peak_idx, local_idx)
-    span = int((hi_idx - local_idx).max()) + 2 * w + 1
-    offs = np.arange(span)
-    lo = local_idx - w
-    cand = lo[:, None] + offs[None, :]
-    ok = cand <= (hi_idx + w)[:, None]
-    cand = np.clip(np.where(ok, cand, local_idx[:, None]), 0, accel.size - 1)
-    return np.abs(accel[cand]).max(axis=1)
+    """max |accel| from ``peak_window_s`` before each impact sample to ``peak_window_s`` after its envelope peak."""
+    return window_peaks(accel, local_idx, max(int(round(params.peak_window_s * fs)), 0), env_peak_idx)
 
 
 def _annotate(table: ImpactTable, crank: CrankAngle | None) -> ImpactTable:
@@ -706,7 +400,7 @@ class ImpactStream:
         keep = (env_pk >= c0) & (env_pk < c1)
         idx, prom, env, env_pk, excess = idx[keep], prom[keep], env[keep], env_pk[keep], excess[keep]
         mag = np.abs(hp)
-        pk = _burst_peaks(mag, idx, env_pk, max(int(round(p.envelope_s * fs)), 1) // 2)
+        pk = burst_peaks(mag, idx, env_pk, max(int(round(p.envelope_s * fs)), 1) // 2)
         if guard is not None and idx.size:
             ok = ~(guard[idx] | guard[pk] | guard[env_pk])
             idx, prom, env, env_pk, excess, pk = idx[ok], prom[ok], env[ok], env_pk[ok], excess[ok], pk[ok]
@@ -728,17 +422,6 @@ class ImpactStream:
             noise_m_s2=float(np.median(floor_at)) if idx.size else float("nan"),
             fs=fs,
         )
-
-
-def _burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: int) -> np.ndarray:
-    """Sample of the largest |band-passed a| from each burst's onset to its envelope peak + half a window."""
-    if onset.size == 0:
-        return onset.astype(np.int64)
-    hi = np.maximum(env_peak + half, onset)
-    span = int((hi - onset).max()) + 1
-    cand = onset[:, None] + np.arange(span)[None, :]
-    cand = np.clip(np.where(cand <= hi[:, None], cand, onset[:, None]), 0, mag.size - 1)
-    return cand[np.arange(onset.size), np.argmax(mag[cand], axis=1)].astype(np.int64)
 
 
 def detect_impacts_chunked(

@@ -1,0 +1,136 @@
+"""The impact band and its noise floor: the zero-phase high-pass, the RMS envelope and the robust per-block noise
+sigma (split from :mod:`labrig.analysis.signals.impacts`, which re-exports the public names; docs/analysis.md §2,
+steps 1-3)."""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+from scipy import ndimage, signal
+
+from labrig.analysis.signals.cycles import FS
+from labrig.analysis.signals.impact_params import MAD_TO_SIGMA, ImpactParams
+from labrig.errors import AnalysisError
+
+
+@lru_cache(maxsize=32)
+def _highpass_sos(highpass_hz: float, order: int, fs: float) -> np.ndarray:
+    if not 0 < highpass_hz < fs / 2:
+        raise AnalysisError(f"highpass_hz must be between 0 and fs/2 = {fs / 2:.0f} Hz, got {highpass_hz}")
+    return signal.butter(order, highpass_hz, btype="highpass", fs=fs, output="sos")
+
+
+@lru_cache(maxsize=32)
+def _highpass_zi(highpass_hz: float, order: int, fs: float) -> np.ndarray:
+    return signal.sosfilt_zi(_highpass_sos(highpass_hz, order, fs))
+
+
+def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams()) -> np.ndarray:
+    """Zero-phase Butterworth high-pass of the acceleration (identity if ``params.highpass_hz`` is None).
+
+    The result of ``scipy.signal.sosfiltfilt`` (odd extension of scipy's default length, steady-state initial
+    conditions), with the filter's initial-condition vector computed once per filter instead of per call.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy import signal
+    >>> x = np.random.default_rng(0).normal(size=5000)
+    >>> sos = signal.butter(4, 600.0, btype="highpass", fs=FS, output="sos")
+    >>> bool(np.allclose(highpass(x), signal.sosfiltfilt(sos, x), rtol=0, atol=1e-12))
+    True
+    """
+    x = np.asarray(accel_m_s2, dtype=float)
+    if params.highpass_hz is None:
+        return x - np.median(x) if x.size else x
+    key = (float(params.highpass_hz), int(params.filter_order), float(fs))
+    sos = _highpass_sos(*key)
+    pad = min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0))  # scipy's default padlen for sosfiltfilt
+    if pad < 1:
+        return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
+    ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
+    zi = _highpass_zi(*key)
+    y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
+    y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
+    return y[::-1][pad:-pad]
+
+
+#: samples the MAD of a noise block is taken from (every k-th sample): ~1.6 % standard error of sigma
+NOISE_SUBSAMPLE = 4096
+
+
+def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
+    """Boolean mask true within ``half`` samples of any true flag (a running maximum; via the flags' indices
+    when they are few, as they are for bursts in noise)."""
+    idx = np.flatnonzero(flags)
+    n = flags.size
+    if idx.size > n // 64:
+        return ndimage.maximum_filter1d(flags.view(np.uint8), size=2 * half + 1) > 0
+    edges = np.zeros(n + 1, dtype=np.int32)
+    np.add.at(edges, np.maximum(idx - half, 0), 1)
+    np.add.at(edges, np.minimum(idx + half + 1, n), -1)
+    return np.cumsum(edges[:-1]) > 0
+
+
+def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams) -> float:
+    """Robust noise sigma (m/s^2) of band-passed (zero-median) samples: 1.4826 x median |hp|, re-estimated
+    twice with the samples near loud bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the
+    samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
+    found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
+    RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them)."""
+    hp = np.asarray(hp, dtype=float)
+    if hp.size == 0:
+        return float("nan")
+    mag = np.abs(hp)
+    step = max(1, mag.size // NOISE_SUBSAMPLE)
+    sigma = float(MAD_TO_SIGMA * np.median(mag[::step]))
+    # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
+    # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
+    half = max(int(round(params.refractory_s * fs)), 1)
+    for _ in range(2):
+        if not np.isfinite(sigma) or sigma <= 0:
+            break
+        loud = _dilate(mag > 5.0 * sigma, half)
+        quiet = mag[::step][~loud[::step]]
+        if quiet.size < max(25, mag[::step].size // 5):
+            break
+        # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
+        sigma = float(MAD_TO_SIGMA * np.median(quiet))
+    # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
+    # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
+    if np.isfinite(sigma) and sigma > 0:
+        loud = _dilate(mag > 6.0 * sigma, max(int(round(0.003 * fs)), 1))
+        quiet = hp[::step][~loud[::step]]
+        if quiet.size >= max(25, mag[::step].size // 5):
+            sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
+    return sigma
+
+
+def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = ImpactParams(), *,
+                   baseline: np.ndarray | None = None) -> float:
+    """Noise floor sigma (m/s^2) of the band-passed acceleration over its first ``params.noise_block_s`` seconds.
+
+    The detector itself estimates this floor per block of ``noise_block_s`` (a sliding noise floor); this
+    function gives the floor of the first block, e.g. to fix ``ImpactParams.noise_m_s2``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.random.default_rng(0).normal(0.0, 2.0, 40_000)
+    >>> float(round(estimate_noise(x) / (2.0 * np.sqrt(1 - 700 / (FS / 2))), 1))  # white noise: the band share
+    1.0
+    """
+    n = min(np.asarray(accel_m_s2).size, max(int(round(params.noise_block_s * fs)), 1))
+    x = np.asarray(accel_m_s2[:n], dtype=float)
+    if baseline is not None:
+        x = x - np.asarray(baseline[:n], dtype=float)
+    return _noise_from_hp(highpass(x, fs, params), fs, params)
+
+
+def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
+    """RMS envelope sqrt(moving mean of hp^2) over ``env_n`` samples (short-time energy detector)."""
+    if env_n <= 1:
+        return np.abs(hp)
+    env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
+    np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
+    return env
