@@ -95,15 +95,19 @@ class ImpactParams:
         episode's peak; smaller stretches before the train (a noise excursion, the filter's leak) are skipped.
     episode_quiet_s : float
         A burst starts a new episode only when the envelope has stayed below the episode level for at least
-        this long (s) since the activity before it. 5 ms: the contacts of a bounce train follow each other
-        2-5 ms apart (the journal's rebound flight across the clearance), so a train is never quiet that long
-        between contacts, while a structure quiet for 5 ms has let its ringing die into the noise (the local
-        modes decay with 1-4 ms time constants): a next contact is a new impact. The impacts of a revolution
-        lie >= 20 degrees of crank apart (>= 6 ms at 554 rpm), clear of it.
+        this long (s) since the activity before it. 4 ms: the contacts of a bounce train follow each other
+        2-5 ms apart onset to onset (the journal's rebound flight across the clearance), and a contact that
+        matters (>= ~5 x the noise rms) rings above the episode level for >= ~1 ms (local
+        modes decaying with 1-4 ms time constants), so a train is never quiet for 4 ms between contacts; the
+        structure at rest for 4 ms has let an impact's ringing die into the noise, and what comes next is a new
+        event — the stick-slip chatter 10-25 ms after an impact in the realistic simulator (steel-5mm, 554 rpm,
+        1 mm) follows 4-6 ms of rest: with 5 ms it joined the impact's episode in 61 % of the revolutions, with
+        4 ms in none; on the corpus' trains 4 and 5 ms score the same (docs/analysis.md §2, "Bounce trains").
+        The impacts of a revolution lie >= 20 degrees of crank apart (>= 6 ms at 554 rpm).
     episode_level_sigma : float
         The level (x the noise floor sigma) below which the envelope is quiet, for episodes. 2.5: the RMS
         envelope of Gaussian band noise over 5 samples exceeds 2.5 sigma with probability P(chi2_5 > 31) ~ 1e-5
-        per sample (a quiet stretch of 5 ms = 20 samples is broken by noise ~2e-4 of the time), and it keeps
+        per sample (a quiet stretch of 4 ms = 16 samples is broken by noise ~2e-4 of the time), and it keeps
         a train together whose contacts' ringing falls below the detection threshold (4 sigma) between
         contacts: on the corpus' trains with two impacts per revolution (the second 0.3 x the first) at 5-10
         m/s^2 noise, a quiet level of 4 sigma split the small trains and dated them at a later contact
@@ -144,7 +148,7 @@ class ImpactParams:
     locate: str = "onset"
     onset_fraction: float = 0.5
     episode_fraction: float = 0.15
-    episode_quiet_s: float = 0.005
+    episode_quiet_s: float = 0.004
     episode_level_sigma: float = 2.5
     episode_max_s: float = 0.1
     ideal_peak_m_s2: float | None = None

@@ -12,7 +12,7 @@ Method (docs/analysis.md §2):
    raised to the RMS away from loud ones if larger (heavy-tailed noise); gap samples take no part;
 4. ``scipy.signal.find_peaks`` on the envelope: height >= 4 x the floor, prominence >= 3 x, refractory
    10 ms, prominence >= 0.5 x height (one ringing burst = one impact);
-5. episodes: the bursts of one bounce train (the envelope never below 2.5 x the floor for 5 ms between
+5. episodes: the bursts of one bounce train (the envelope never below 2.5 x the floor for 4 ms between
    them) are one impact, represented by its largest burst and dated at its first contact (the first stretch
    reaching 0.15 x the episode's envelope peak, at the sample where it rose through half its own peak); its
    peak sample (largest |band|), its size (that |band|) and SNR (envelope / floor);
