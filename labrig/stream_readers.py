@@ -19,8 +19,10 @@ from labrig.drivers.daq import DaqDevice
 from labrig.drivers.protocol import COUNTER_MODULUS, DataBlock, DecodeResult
 from labrig.errors import DeviceError, LabrigError
 
-#: reads (about 0.25 s each at real time) over which the host clock times a counter discontinuity
-BOUNDARY_READS = 4
+#: reads (about 0.25 s each at real time) over which the host clock times a counter discontinuity: the
+#: earliest of them wins, so more reads give a loaded machine more chances of one prompt read (4 placed the
+#: samples after a reset 0.26 s late once in a full test run; 8 holds them 2 s, for the display only)
+BOUNDARY_READS = 8
 
 
 class _StreamReader(threading.Thread):
@@ -49,7 +51,7 @@ class _StreamReader(threading.Thread):
         self.warnings: list[str] = []
         self._offset: int | None = None
         self._end = 0  # session index after the last sample delivered
-        self._leads: collections.deque[float] = collections.deque(maxlen=8)  # index - host time / period, per read
+        self._leads: collections.deque[float] = collections.deque(maxlen=16)  # index - host time / period, per read
         self._held: dict[str, Any] | None = None  # blocks after a discontinuity, while the host clock times it
 
     def run(self) -> None:

@@ -329,7 +329,9 @@ def test_simulated_device_speaks_the_protocol_with_an_injected_clock():
     assert sum(len(b.samples) for b in got.blocks) == 409 // 32 * 32
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP, signal.SIGQUIT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT,  # SIGHUP and SIGQUIT take the same path: slow
+                                 pytest.param(signal.SIGHUP, marks=pytest.mark.slow),
+                                 pytest.param(signal.SIGQUIT, marks=pytest.mark.slow)])
 def test_signal_stop_leaves_a_closed_session(tmp_path, sig):
     out = tmp_path / "sig.h5"
     proc = subprocess.Popen([PY, "-m", "labrig", "acquire", "--simulate", "--duration", "30", "--output", str(out), "--no-progress"],

@@ -60,12 +60,12 @@ def _check_kill_trial(tmp_path: Path, trial: int, delay_s: float) -> None:
               f"loss_s={(acquired_by_kill - session.n_samples) / FS:.3f}")
 
 
-@pytest.mark.parametrize("trial", range(4))
+@pytest.mark.parametrize("trial", range(3))
 def test_sigkill_at_random_moment(tmp_path, trial):
     _check_kill_trial(tmp_path, trial, random.Random(trial).uniform(0.05, 1.2))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("trial", range(4, 50))
+@pytest.mark.parametrize("trial", range(3, 50))
 def test_sigkill_at_random_moment_many(tmp_path, trial):
     _check_kill_trial(tmp_path, trial, random.Random(trial).uniform(0.0, 3.0))

@@ -379,7 +379,12 @@ def test_a_rate_the_format_can_store_is_kept_and_analysed(recorded, tmp_path):
     t0 = np.array([i["t_s"] for i in imp0["impacts"]])
     t1 = np.array([i["t_s"] for i in imp["impacts"]])
     assert t0.size >= 10 and t1.size == t0.size
-    assert np.max(np.abs(t1 - t0)) < 2 * 0.000244  # the same impacts, timed on the other clock
+    # the same impacts, timed on the other clock: a wrong clock would move them by seconds (x 2.44). Since the
+    # detector dates a bounce train at its first contact (analysis/signals/impact_episodes.py) the walk back
+    # resolves on each session's own sample grid: at 10 kHz it finds the onset up to 3 samples of 4098 Hz
+    # earlier (measured: -0.77 .. +0.03 ms, median |d| 0.3 ms); before that change all were within 2 samples
+    d = np.abs(t1 - t0)
+    assert np.max(d) < 1e-3 and np.median(d) < 2 * 0.000244, np.round((t1 - t0) * 1e3, 3).tolist()
 
 
 def test_wav_at_44_1_khz_is_resampled_with_an_anti_alias_filter(tmp_path):
