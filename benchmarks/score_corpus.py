@@ -44,7 +44,9 @@ def run(tmp: Path, name: str, corpus: ind.Corpus, frame_loss: float, clearance: 
     return a, ind.score(a, corpus), lost
 
 
-def grid(tmp: Path, duration: float) -> list[dict]:
+def grid(tmp: Path, duration: float, train: tuple[int, int] | None = None) -> list[dict]:
+    """The 36-session grid; ``train`` (contacts per impact, min and max): bounce trains instead of single
+    impacts (benchmarks/score_trains.py)."""
     rows = []
     for speed in (277, 415, 554):
         for clearance in (0.5, 1.0):
@@ -53,16 +55,17 @@ def grid(tmp: Path, duration: float) -> list[dict]:
                     noise = NOISES[(speed // 100 + n_imp + int(loss * 100)) % 4]
                     corpus = ind.generate(duration, speed, impact_angles_deg=(95.0, 250.0)[:n_imp],
                                           impact_size_m_s2=SIZES[clearance], second_ratio=0.3,
-                                          noise_rms_m_s2=noise, seed=7)
-                    a, sc, lost = run(tmp, f"{speed}_{clearance}_{n_imp}_{loss}", corpus, loss, clearance, 7)
+                                          noise_rms_m_s2=noise, seed=7, train=train)
+                    name = f"{'train_' if train else ''}{speed}_{clearance}_{n_imp}_{loss}"
+                    a, sc, lost = run(tmp, name, corpus, loss, clearance, 7)
                     q = a.quality
                     rows.append({"speed": speed, "clearance": clearance, "n_imp": n_imp, "loss": loss, "noise": noise,
                                  "lost": lost, "kept": sc["revolutions_kept"],
                                  "unknown": q["impact_slots_unknown"], **sc,
                                  "clusters": [(c["angle_deg"], c["size_median_m_s2"], c["per_revolution"])
                                               for c in a.impact_summary["clusters"]]})
-                    print(".", end="", flush=True)
-    print()
+                    print(".", end="", flush=True, file=sys.stderr)
+    print(file=sys.stderr)
     return rows
 
 

@@ -48,28 +48,29 @@ def markdown_table(points: Sequence[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def check_docs(path: str | Path) -> str:
-    """The text of ``path``, which must hold the generated block's two markers (UsageError, exit 2, if not)."""
+def check_docs(path: str | Path, begin: str = DOCS_BEGIN, end: str = DOCS_END) -> str:
+    """The text of ``path``, which must hold a generated block's two markers (UsageError, exit 2, if not)."""
     from labrig.errors import UsageError
 
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise UsageError(f"--update-docs {p}: cannot read it ({exc.strerror}); give the markdown file to update") from None
-    if DOCS_BEGIN not in text or DOCS_END not in text:
-        raise UsageError(f"--update-docs {p} has no generated block ({DOCS_BEGIN} ... {DOCS_END}); add the markers")
+        raise UsageError(f"cannot read {p} ({exc.strerror}); give the markdown file to update") from None
+    if begin not in text or end not in text:
+        raise UsageError(f"{p} has no generated block ({begin} ... {end}); add the markers")
     return text
 
 
-def update_docs(path: str | Path, table_md: str) -> bool:
-    """Replace the generated block of ``path`` (between :data:`DOCS_BEGIN` and :data:`DOCS_END`) by
-    ``table_md``; returns whether the file changed. UsageError if the markers are missing."""
+def update_docs(path: str | Path, table_md: str, begin: str = DOCS_BEGIN, end: str = DOCS_END) -> bool:
+    """Replace the generated block of ``path`` (between ``begin`` and ``end``, by default :data:`DOCS_BEGIN`
+    and :data:`DOCS_END`) by ``table_md``; returns whether the file changed. UsageError if the markers are
+    missing. The benchmarks that write docs/analysis.md's tables use it with their own markers."""
     p = Path(path)
-    text = check_docs(p)
-    head, rest = text.split(DOCS_BEGIN, 1)
-    _, tail = rest.split(DOCS_END, 1)
-    new = f"{head}{DOCS_BEGIN}\n{table_md}{DOCS_END}{tail}"
+    text = check_docs(p, begin, end)
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    new = f"{head}{begin}\n{table_md}{end}{tail}"
     if new != text:
         p.write_text(new, encoding="utf-8")
     return new != text
