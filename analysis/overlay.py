@@ -40,7 +40,13 @@ def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
     ideal = steady_state_cycle(speed_rpm, 0.0, coupler)
     out["ideal_angle_deg"] = np.degrees(ideal.crank_angle_rad)
     out["ideal_accel_m_s2"] = ideal.follower_accel_m_s2
-    out["ideal_strain_microstrain"] = ideal.strain_top_microstrain
+    # a rigid coupler (no bending modes in the model) has no bending strain to compare: no flat zero curve
+    # labelled "flexible coupler", a note instead
+    bending = bool(np.any(ideal.strain_top_microstrain))
+    if bending:
+        out["ideal_strain_microstrain"] = ideal.strain_top_microstrain
+    else:
+        out["notes"].append(f"{coupler} is rigid in the model (no bending modes): no model bending strain to overlay")
     params = {"L1..L4 (m)": f"{mech.L1:g}, {mech.L2:g}, {mech.L3:g}, {mech.L4:g}",
               "m2, m3, m4 (kg)": f"{mech.m2:g}, {mech.m3:.3g}, {mech.m4:.3g}",
               "sensor from B (m)": f"{ideal.params.get('sensor_distance_m', ACCEL_SENSOR_DISTANCE_M):g}"}
@@ -49,7 +55,8 @@ def model_curves(speed_rpm: float, clearance_mm: float, coupler: str) -> dict:
             cyc = steady_state_cycle(speed_rpm, clearance_mm, coupler)
             out["cl_angle_deg"] = np.degrees(cyc.crank_angle_rad)
             out["cl_accel_m_s2"] = cyc.follower_accel_m_s2
-            out["cl_strain_microstrain"] = cyc.strain_top_microstrain
+            if bending:
+                out["cl_strain_microstrain"] = cyc.strain_top_microstrain
             out["cl_torque_Nm"] = cyc.input_torque_Nm
             out["model_impact_deg"] = np.degrees(np.mod(cyc.impact_angles_rad, 2 * np.pi))
             cp = cyc.params
