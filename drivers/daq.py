@@ -24,6 +24,10 @@ log = logging.getLogger(__name__)
 DEFAULT_READ_TIMEOUT_S = 0.05
 STREAM_BATCH_S = 0.25  # while streaming, let frames collect: ~4 decodes/s instead of one per frame (CPU)
 STREAM_BATCH_BYTES = 16_384
+#: While a batch collects, the port is emptied whenever this much waits: a Linux tty holds only ~12 KiB
+#: (``in_waiting`` shows at most 4095 B), about what a 4098 Hz stream (43 kB/s) sends in STREAM_BATCH_S, so
+#: a port read only once per batch drains a backlog (a late start, a busy host) slowly or never.
+PORT_DRAIN_BYTES = 2048
 STREAM_POLL_S = 0.01  # how often a batch wait looks whether the batch is there (a fast device fills it sooner)
 MAX_READ_BYTES = 1 << 20
 #: A counter at most this many samples behind the expected one is a stale or duplicated frame (dropped);
@@ -189,17 +193,22 @@ class DaqDevice:
 
     def _read_decode(self) -> protocol.DecodeResult:
         chunks: list[bytes] = []
+        total = 0
         try:
             if self._streaming:  # let a batch of frames collect: one decode per batch, not per frame
                 deadline = time.monotonic() + STREAM_BATCH_S
-                while self.transport.in_waiting < STREAM_BATCH_BYTES and not self._wake.is_set():
+                while total < STREAM_BATCH_BYTES and not self._wake.is_set():
+                    waiting = self.transport.in_waiting
+                    if waiting >= PORT_DRAIN_BYTES:
+                        chunks.append(self.transport.read(waiting))
+                        total += len(chunks[-1])
+                        continue
                     remaining = deadline - time.monotonic()
                     if remaining <= 0:
                         break
                     self._wake.wait(min(remaining, STREAM_POLL_S))
             # take everything waiting (a tty hands it over a few KiB at a time); only what is waiting is
             # read, so nothing already received is lost if the port then goes away
-            total = 0
             while total < MAX_READ_BYTES:
                 waiting = self.transport.in_waiting
                 if not waiting:

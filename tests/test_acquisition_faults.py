@@ -126,6 +126,26 @@ def test_a_slow_device_is_recorded_exactly_and_not_taken_for_a_silent_one(tmp_pa
     np.testing.assert_array_equal(raw, pattern(np.arange(2048)))
 
 
+def test_a_backlog_larger_than_the_port_holds_is_drained_at_once():
+    """A device 0.5 s late has 2049 samples (21 kB) to send, more than a pty holds (~12 kB). Read once per 0.25 s
+    batch, the port let through about what the stream itself sends per batch (11 kB): the backlog took seconds
+    to drain, under CI load longer than a 2.5 s recording (whose rate then read 5100 samples/s). The batch now
+    keeps emptying the port: after 0.6 s the host has what the clock took, less a few hundred samples."""
+    with FakeDevice(late_start_s=0.5, frame=32) as fake:
+        dev = DaqDevice(open_port(fake.path), url=fake.path)
+        dev.identify()
+        dev.start()
+        t_start = time.monotonic()
+        received, lag = 0, []
+        while time.monotonic() - t_start < 1.5:
+            blocks = dev.read().blocks
+            received += sum(len(b.samples) for b in blocks)
+            if blocks and time.monotonic() - t_start > 0.6:
+                lag.append((time.monotonic() - t_start) * FS - received)
+        dev.stop()
+    assert max(lag) < 400, lag  # samples taken but not yet received; the once-per-batch read lagged 670-1570 here
+
+
 # --- 3: counter discontinuities -----------------------------------------------------------------
 def _check_discontinuity(out: Path, result, boundary: int, max_error_s: float = 0.25) -> int:
     """The session around a counter discontinuity before session index ``boundary``: the samples before it
