@@ -403,5 +403,10 @@ def test_the_live_view_counts_impacts_as_the_analysis_does(tmp_path):
     assert counts.per_revolution == pytest.approx(1.0, abs=0.1)  # the simulated rig: one impact per revolution
     assert live_rate == pytest.approx(counts.per_revolution, abs=0.1), (live_rate, counts.describe())
     assert snap["stats"]["impacts"] == sum(r["impacts"] for r in done)
+    # the recording ended: the detector gave up what it held back, so only the revolution the last pulse opened
+    # is still counting (the last ~2 s stayed "counting" before) and the live total is the analysis' own
+    assert snap["status"] == "complete"
+    assert [r["complete"] for r in snap["revolutions"]].count(False) == 1, snap["revolutions"][-8:]
+    assert snap["stats"]["impacts"] == counts.in_complete_revolutions, (snap["stats"], counts.describe())
     transients = len(snap["impacts"])
     assert transients > sum(imp for _, _, imp in snap["impacts"])  # the minor ones are there, marked minor

@@ -39,11 +39,13 @@ def impact_detector(fs: float) -> ImpactDetector:
         one) detection restarts at the new block, keeping the measured noise floor.
         ``detect.final_up_to()``: the absolute sample before which every impact has been reported
         (the detector's processed blocks less its overlap: an impact's onset lies at most that far back).
+        ``detect.finish()``: the recording ended; returns the transients still held back (as ``detect``
+        does) and from then on ``final_up_to()`` is the end of the data.
     """
     from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
     params = ImpactParams(noise_block_s=NOISE_WINDOW_S)
-    state: dict = {"stream": None, "next": None}
+    state: dict = {"stream": None, "next": None, "finished": False}
 
     def detect(first_sample: int, accel_m_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         stream = state["stream"]
@@ -59,17 +61,34 @@ def impact_detector(fs: float) -> ImpactDetector:
             stream = state["stream"] = ImpactStream(fs, params_now, sample_offset=int(first_sample))
         found.append(stream.push(np.asarray(accel_m_s2, dtype=float)))
         state["next"] = int(first_sample) + len(accel_m_s2)
-        samples = np.concatenate([t.sample for t in found]).astype(np.int64)
-        peaks = np.concatenate([t.peak_m_s2 for t in found]).astype(float)
-        sizes = np.concatenate([t.size_m_s2 for t in found]).astype(float)
-        return samples, peaks, sizes
+        return _columns(found)
 
     def final_up_to() -> int:
         stream = state["stream"]
-        return 0 if stream is None else max(int(stream.emitted_up_to) - int(stream.overlap), 0)
+        if stream is None:
+            return 0
+        if state["finished"]:
+            return int(state["next"])
+        return max(int(stream.emitted_up_to) - int(stream.overlap), 0)
+
+    def finish() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        stream = state["stream"]
+        found = [] if stream is None or state["finished"] else [stream.finish()]
+        state["finished"] = stream is not None
+        return _columns(found)
 
     detect.final_up_to = final_up_to  # type: ignore[attr-defined]
+    detect.finish = finish  # type: ignore[attr-defined]
     return detect
+
+
+def _columns(found: list) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sample indices, peak |a|, band-passed size) of the detector's transient tables, concatenated."""
+    if not found:
+        return np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(0)
+    return (np.concatenate([t.sample for t in found]).astype(np.int64),
+            np.concatenate([t.peak_m_s2 for t in found]).astype(float),
+            np.concatenate([t.size_m_s2 for t in found]).astype(float))
 
 
 def impact_classes(samples: np.ndarray, sizes_m_s2: np.ndarray, pulses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

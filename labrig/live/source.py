@@ -187,6 +187,10 @@ class LiveSource:
         """The recording ended (``status`` as in the session: complete, interrupted, failed)."""
         self.drain()
         with self._lock:
+            if getattr(self, "_detect", None) is not None:  # what the detector still held back: nothing more will come
+                samples, peaks, sizes = self._detect.finish()
+                self._impacts.extend(zip(samples.tolist(), peaks.tolist(), sizes.tolist()))
+                self._classify()
             self.status, self.status_reason = status, reason
 
     # --- worker -----------------------------------------------------------------------------
