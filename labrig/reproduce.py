@@ -196,9 +196,18 @@ def model_values(c: Conditions, spring=None) -> dict:
             "peak_torque_Nm": float(np.abs(cyc.input_torque_Nm).max()),
             "peak_contact_force_x_N": float(np.abs(cyc.contact_force_N[:, 0]).max()),
             "peak_contact_force_y_N": float(np.abs(cyc.contact_force_N[:, 1]).max()),
-            "impact_angles_deg": sorted(float(v) for v in np.degrees(np.mod(cyc.impact_angles_rad, 2 * math.pi))),
+            **_impacts_by_angle(cyc.impact_angles_rad, cyc.impact_peak_force_N),
             "impacts_per_revolution": int(cyc.impact_angles_rad.size),
             "ma_sign_changes_deg": ma_sign_changes_deg(c.coupler, c.speed_rpm, spring)}
+
+
+def _impacts_by_angle(angles_rad: np.ndarray, peak_force_N: np.ndarray) -> dict:
+    """The model's impacts in order of crank angle: ``impact_angles_deg`` in [0, 360) and each one's peak contact
+    force ``impact_peak_force_N``."""
+    deg = np.degrees(np.mod(np.asarray(angles_rad, dtype=float), 2 * math.pi))
+    order = np.argsort(deg, kind="stable")
+    return {"impact_angles_deg": [float(v) for v in deg[order]],
+            "impact_peak_force_N": [float(v) for v in np.asarray(peak_force_N, dtype=float)[order]]}
 
 
 def session_name(c: Conditions) -> str:
@@ -235,6 +244,8 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
                "peak_torque_Nm": tq.get("peak_Nm", math.nan) if tq.get("source") else math.nan,
                "impacts_per_revolution": s.get("impacts_per_revolution", math.nan),
                "cluster_angles_deg": [float(v) for v in s.get("cluster_angles_deg", [])],
+               "clusters": [{k: float(cl[k]) for k in ("angle_deg", "per_revolution", "size_median_m_s2",
+                                                       "peak_mean_m_s2")} for cl in s.get("clusters", [])],
                "impact_rule_deg": [float(v) for v in a.predictions.get("impact_rule_deg", [])],
                "n_revolutions": a.crank.get("n_revolutions", 0),
                "precision": a.score["precision"] if a.score else math.nan,
@@ -395,8 +406,30 @@ def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
                      "model_impacts_deg": r["model"]["impact_angles_deg"], "detected_clusters_deg": det,
                      "detected_offsets_deg": [min((_circ(d, a) for a in rule), key=abs) if rule else math.nan
                                               for d in det],
-                     "thesis": "two impacts per revolution, at the two sign changes of M_A (§3.4, Fig. 9)"})
+                     "model_impact_peak_force_N": r["model"].get("impact_peak_force_N", []),
+                     "detected_clusters": r["session"].get("clusters", []),
+                     "thesis": "two impacts per revolution, at the two sign changes of M_A (§3.4, Fig. 9)",
+                     "two_impacts": two_impacts_verdict(len(rule), len(r["model"]["impact_angles_deg"]),
+                                                        [cl["per_revolution"] for cl in r["session"].get("clusters", [])])})
     return rows
+
+
+def two_impacts_verdict(sign_changes: int, model_impacts: int, cluster_rates: Sequence[float]) -> str:
+    """The thesis' statement (two impacts per revolution, at M_A's two sign changes) against one condition.
+
+    A detected cluster counts as an impact of every revolution when it occurs in at least half of them.
+
+    >>> two_impacts_verdict(2, 2, [1.0, 0.9])
+    'agrees: 2 sign changes of M_A, 2 model impacts, 2 clusters in most revolutions'
+    >>> two_impacts_verdict(4, 7, [1.0, 0.2])
+    'differs: 4 sign changes of M_A, 7 model impacts, 1 cluster in most revolutions (1 more, rarer)'
+    """
+    steady = sum(1 for x in cluster_rates if x >= 0.5)
+    rarer = len(cluster_rates) - steady
+    ok = sign_changes == 2 and model_impacts == 2 and steady == 2
+    text = (f"{'agrees' if ok else 'differs'}: {sign_changes} sign changes of M_A, {model_impacts} model impacts, "
+            f"{steady} cluster{'' if steady == 1 else 's'} in most revolutions")
+    return text + (f" ({rarer} more, rarer)" if rarer else "")
 
 
 def check_output_dir(output_dir: str | Path, force: bool = False) -> Path:

@@ -195,6 +195,12 @@ def _list(v) -> str:
     return ", ".join(f"{x:.0f}" for x in v) if v else "none"
 
 
+def _clusters(clusters: Sequence[dict]) -> str:
+    """Each detected cluster as 'angle°: rate/rev, size m/s²' for a table cell."""
+    return "; ".join(f"{c['angle_deg']:.0f}°: {c['per_revolution']:.2f}, {c['size_median_m_s2']:.0f}"
+                     for c in clusters) if clusters else "none"
+
+
 def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
     """The self-contained HTML page of the report."""
     s = rep.summary()
@@ -209,7 +215,10 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
                         "M_A sign changes (deg)": _list(r["ma_sign_changes_deg"]),
                         "model impacts (deg)": _list(r["model_impacts_deg"]),
                         "detected clusters (deg)": _list(r["detected_clusters_deg"]),
-                        "detected − nearest sign change (deg)": _list(r["detected_offsets_deg"])} for r in rep.ma_rule])
+                        "detected − nearest sign change (deg)": _list(r["detected_offsets_deg"]),
+                        "model impact peak force (N)": _list(r.get("model_impact_peak_force_N", [])),
+                        "detected cluster: per rev, median size (m/s²)": _clusters(r.get("detected_clusters", [])),
+                        "thesis: two impacts per revolution": r.get("two_impacts", "")} for r in rep.ma_rule])
     sp = pd.DataFrame([{k: (_list(v) if isinstance(v, list) else v) for k, v in r.items()} for r in rep.spring])
     runs = pd.DataFrame([{**r["conditions"], **{f"session {k}": v for k, v in r["session"].items()
                                                  if not isinstance(v, list)},

@@ -10,7 +10,7 @@ import pytest
 import labrig.analysis.signals
 
 PURE = ["labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.live.impacts", "labrig.live.source",
-        "labrig.demo", "labrig.progress"] + [
+        "labrig.demo", "labrig.progress", "labrig.reproduce", "labrig.acquisition_result"] + [
     m.name for m in pkgutil.iter_modules(labrig.analysis.signals.__path__, "labrig.analysis.signals.")]
 #: modules whose public functions must carry at least one example
 MUST_HAVE_EXAMPLES = ("labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.analysis.signals.strain",

@@ -97,6 +97,14 @@ def test_tiny_reproduction_matches_the_model_called_directly(tiny):
     assert "400" in (rep.output_dir / "model-vs-thesis.md").read_text()
     # M_A rule rows for the condition with clearance; the spring remedy at the run's speed
     assert [r["clearance_mm"] for r in rep.ma_rule] == [1.0] and rep.ma_rule[0]["ma_sign_changes_deg"]
+    # each impact cluster's angle and size against the rule and the thesis' "two impacts per revolution"
+    row, run = rep.ma_rule[0], next(r for r in rep.runs if r["conditions"]["clearance_mm"] == 1.0)
+    assert len(row["model_impact_peak_force_N"]) == len(row["model_impacts_deg"]) == run["model"]["impacts_per_revolution"]
+    assert all(f > 0 for f in row["model_impact_peak_force_N"])
+    assert [c["angle_deg"] for c in row["detected_clusters"]] == pytest.approx(row["detected_clusters_deg"])
+    assert all(c["size_median_m_s2"] > 0 and 0 < c["per_revolution"] for c in row["detected_clusters"])
+    assert row["two_impacts"].startswith(("agrees", "differs")) and f"{len(row['ma_sign_changes_deg'])} sign" in row["two_impacts"]
+    assert "thesis: two impacts per revolution" in (rep.output_dir / "report.html").read_text()
     opt = {r["spring"]: r for r in rep.spring}
     assert opt["optimum"]["ideal_joint_ma_sign_changes"] == 0 < opt["none"]["ideal_joint_ma_sign_changes"]
     assert opt["optimum"]["peak_accel_m_s2"] < opt["none"]["peak_accel_m_s2"]
