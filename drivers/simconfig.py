@@ -1,4 +1,5 @@
-"""Configuration of a simulated rig: :class:`SimConfig`, parsed from and written as a ``sim://rig?...`` URL.
+"""Configuration of a simulated rig: :class:`SimConfig`, parsed from and written as a ``sim://rig?...`` URL, and
+the drive it simulates (:class:`MotorDrive`).
 
 Split from :mod:`labrig.drivers.simulator` (which re-exports every name here): the options, their defaults and
 their validation (docs/drivers.md, "The simulated DAQ" and "Realism").
@@ -10,7 +11,9 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from labrig.errors import UsageError
-from labrig.rig import DAQ_BANDWIDTH_HZ, IDENTIFIED_RIG, NOMINAL_CONDITIONS, Conditions, check_number, clip, shown
+from labrig.rig import (DAQ_BANDWIDTH_HZ, DAQ_CHAIN_PHASE, FLYWHEEL_KG_M2, IDENTIFIED_RIG, MOTOR_NO_LOAD_CURRENT_A,
+                        MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, NOMINAL_CONDITIONS, PULLEY_RATIO,
+                        Conditions, check_number, clip, shown)
 
 
 #: sim:// query keys of the conditions (the transport's short names) -> :class:`Conditions` fields
@@ -40,7 +43,9 @@ class SimConfig:
     model : the rig model played (:data:`MODELS`): ``pre-identification`` (default: the model the impact
     detector and its tests are tuned to, labrig.analysis.model.response.device_cycle) or ``identified``
     (labrig.rig.IDENTIFIED_RIG, response.identified_cycle); bandwidth : the measurement chain's bandwidth (Hz;
-    default the model's own: 0.4 fs = 1639 Hz, or the identified 900 Hz), applied with realism off too.
+    default the model's own: 0.4 fs = 1639 Hz, or the identified 900 Hz), applied with realism off too, with the
+    model's own phase (zero for the pre-identification model, causal — minimum phase — for the identified one:
+    :meth:`chain_phase`).
 
     The conditions are validated by :class:`Conditions` alone; the other options here (UsageError, exit 2).
     """
@@ -100,6 +105,10 @@ class SimConfig:
         """The measurement chain's bandwidth (Hz): ``bandwidth``, else the model's own (:data:`MODELS`)."""
         return float(self.bandwidth) if self.bandwidth is not None else MODELS[self.model][1]
 
+    def chain_phase(self) -> str:
+        """The measurement chain's phase (``"zero"`` or ``"minimum"``: causal), the model's own (:data:`MODELS`)."""
+        return MODELS[self.model][2]
+
     def effect(self, name: str) -> float:
         """A realism option's value as the simulator applies it (0 when ``realism`` is off or, for
         ``adc_noise``, ``noise`` is off)."""
@@ -146,10 +155,32 @@ class SimConfig:
         return self.conditions
 
 
-#: the rig models a simulated device can play: name -> (response function name, chain bandwidth Hz)
-MODELS: dict[str, tuple[str, float]] = {
-    "pre-identification": ("device_cycle", DAQ_BANDWIDTH_HZ),
-    "identified": ("identified_cycle", IDENTIFIED_RIG["bandwidth_hz"]),
+@dataclass(frozen=True)
+class MotorDrive:
+    """DC motor, pulley and flywheel that drive the crank (thesis §3.5: MAGMOTOR C/S 40 Z2 500).
+
+    torque_constant_Nm_per_A : Kt of the motor; 24 V at 2700 rpm gives Ke ≈ 0.085 V·s/rad = Kt.
+    no_load_current_A        : current drawn by friction and windage with the mechanism idle.
+    flywheel_kg_m2           : flywheel on the crank shaft (0.026 kg·m²).
+    motor_inertia_kg_m2      : rotor inertia, reflected to the crank by ratio².
+    pulley_ratio             : motor rpm / crank rpm.
+    current_bandwidth_Hz     : how fast the motor current follows the crank's torque demand (flywheel
+                               plus armature L/R); impact spikes above it do not reach the supply.
+    """
+
+    torque_constant_Nm_per_A: float = MOTOR_TORQUE_CONSTANT_NM_A
+    no_load_current_A: float = MOTOR_NO_LOAD_CURRENT_A
+    flywheel_kg_m2: float = FLYWHEEL_KG_M2
+    motor_inertia_kg_m2: float = MOTOR_ROTOR_INERTIA_KG_M2
+    pulley_ratio: float = PULLEY_RATIO
+    current_bandwidth_Hz: float = 60.0
+
+
+#: the rig models a simulated device can play: name -> (response function name, chain bandwidth Hz, chain phase
+#: as the model's impacts are seen through it: labrig.analysis.model.response.CHAIN_PHASES)
+MODELS: dict[str, tuple[str, float, str]] = {
+    "pre-identification": ("device_cycle", DAQ_BANDWIDTH_HZ, "zero"),
+    "identified": ("identified_cycle", IDENTIFIED_RIG["bandwidth_hz"], DAQ_CHAIN_PHASE),
 }
 
 #: longest stall / disconnect time a simulator URL may ask for (s of device time: a year)

@@ -2,7 +2,7 @@
 
 Three layers:
 
-* :class:`SimConfig` (in :mod:`labrig.drivers.simconfig`, re-exported here) — what to simulate (the
+* :class:`SimConfig` (in :mod:`labrig.drivers.simconfig`, re-exported here with :class:`MotorDrive`) — what to simulate (the
   :class:`~labrig.rig.Conditions`, seed, pacing, faults, realism); parsed from
   ``sim://rig?speed=277&clearance=1.0&coupler=steel-5mm&seed=1&rate=max``.
 * :class:`RigSignals` — deterministic signals as a pure function of the sample index: the same
@@ -16,7 +16,6 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
 
@@ -32,33 +31,10 @@ from labrig.drivers.sensors import (
     Tachometer,
 )
 from labrig.analysis.model.response import lowpass_periodic
-from labrig.drivers.simconfig import MAX_DEVICE_TIME_S, MODELS, URL_CONDITION_KEYS, SimConfig  # noqa: F401 (re-exported)
+from labrig.drivers.simconfig import (MAX_DEVICE_TIME_S, MODELS, URL_CONDITION_KEYS, MotorDrive,  # noqa: F401
+                                      SimConfig)  # (re-exported)
 from labrig.errors import DisconnectedError
-from labrig.rig import (FLYWHEEL_KG_M2, MOTOR_NO_LOAD_CURRENT_A,
-                        MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, PULLEY_RATIO, SAMPLE_PERIOD_NS,
-                        SAMPLE_PERIOD_S)
-
-
-
-@dataclass(frozen=True)
-class MotorDrive:
-    """DC motor, pulley and flywheel that drive the crank (thesis §3.5: MAGMOTOR C/S 40 Z2 500).
-
-    torque_constant_Nm_per_A : Kt of the motor; 24 V at 2700 rpm gives Ke ≈ 0.085 V·s/rad = Kt.
-    no_load_current_A        : current drawn by friction and windage with the mechanism idle.
-    flywheel_kg_m2           : flywheel on the crank shaft (0.026 kg·m²).
-    motor_inertia_kg_m2      : rotor inertia, reflected to the crank by ratio².
-    pulley_ratio             : motor rpm / crank rpm.
-    current_bandwidth_Hz     : how fast the motor current follows the crank's torque demand (flywheel
-                               plus armature L/R); impact spikes above it do not reach the supply.
-    """
-
-    torque_constant_Nm_per_A: float = MOTOR_TORQUE_CONSTANT_NM_A
-    no_load_current_A: float = MOTOR_NO_LOAD_CURRENT_A
-    flywheel_kg_m2: float = FLYWHEEL_KG_M2
-    motor_inertia_kg_m2: float = MOTOR_ROTOR_INERTIA_KG_M2
-    pulley_ratio: float = PULLEY_RATIO
-    current_bandwidth_Hz: float = 60.0
+from labrig.rig import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S
 
 
 class RigSignals:
@@ -115,11 +91,12 @@ class RigSignals:
     def chain(self, accel: np.ndarray) -> np.ndarray:
         """One revolution of follower acceleration (m/s², on the model's crank-angle grid) as the sensor chain
         records it: the accelerometer's mounting resonance (second order, :attr:`MOUNT_Q`, at ``mount`` Hz when
-        realism is on) and the chain's band limit (``bandwidth``, zero-phase raised cosine like
-        :func:`~labrig.analysis.model.response.daq_view`), applied to the periodic revolution."""
+        realism is on) and the chain's band limit (``bandwidth``, the raised cosine of
+        :func:`~labrig.analysis.model.response.daq_view` with the model's phase, :meth:`SimConfig.chain_phase`),
+        applied to the periodic revolution (played forward in time)."""
         _, _, period = self._angle_table
         cfg = self.config
-        out = lowpass_periodic(accel, cfg.chain_bandwidth_hz() * period)
+        out = lowpass_periodic(accel, cfg.chain_bandwidth_hz() * period, cfg.chain_phase())
         fn = cfg.effect("mount")
         if fn > 0:
             f = np.fft.rfftfreq(accel.size, period / accel.size)
@@ -334,20 +311,72 @@ class RigSignals:
 
     def truth(self, n_samples: int, per_sample_limit: int | None = None,
               sample_truth: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Ground truth of samples 0..n_samples-1: impacts, crank angle, speed, strain.
+        """Ground truth of samples 0..n_samples-1: impacts, visible transients without a contact (``transient_*``:
+        recorded, but not impacts; docs/model.md §D12), crank angle, speed, strain.
 
         Impact truth covers all samples; the per-sample arrays the first ``per_sample_limit`` samples.
         ``sample_truth``: the per-sample arrays from :meth:`sample_truth`, computed beforehand for at
         least that many samples (e.g. while recording); they are cut to length.
         """
+        order, t, rev_at, angles, factor, keep = self._played_events(self.cycle.impact_angles_rad, n_samples)
+        n_rev = rev_at.size // max(order.size, 1)
+        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64)[order], n_rev)
+        sizes = np.tile(self.impact_sizes_m_s2()[order], n_rev) * factor
+        phases = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)[order]
+        # visible transients without a contact (the journal sliding while pressed: recorded, not impacts)
+        c = self.cycle
+        tr_order, tr_t, tr_rev, tr_ang, tr_factor, tr_keep = self._played_events(c.transient_angles_rad, n_samples)
+        tr_n_rev = tr_rev.size // max(tr_order.size, 1)
+        tr_span = np.tile(c.transient_span_rad[tr_order] / self.config.conditions.crank_rad_s, tr_n_rev)
+        tr_size = np.tile(c.transient_excess_m_s2[tr_order], tr_n_rev) * tr_factor
+        n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
+        arrays = {
+            "impact_t_s": t[keep],
+            "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
+            "impact_revolution": rev_at[keep].astype(np.int64),
+            "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
+            "impact_peak_contact_force_N": peaks[keep],
+            "impact_size_m_s2": sizes[keep],
+            "transient_t_s": tr_t[tr_keep],
+            "transient_crank_angle_deg": np.degrees(np.mod(tr_ang[tr_keep], 2 * np.pi)),
+            "transient_span_s": tr_span[tr_keep],
+            "transient_size_m_s2": tr_size[tr_keep],
+        }
+        if sample_truth is None or min(len(v) for v in sample_truth.values()) < n_per_sample:
+            sample_truth = self.sample_truth(n_per_sample)
+        arrays.update({name: v[:n_per_sample] for name, v in sample_truth.items()})
+        attrs = {
+            "source": "labrig simulated device",
+            "sim_url": self.config.to_url(),
+            "revolution_period_s": self.revolution_period_s,
+            "impact_angles_per_revolution_deg": np.degrees(phases).tolist(),
+            "units": {"impact_t_s": "s", "crank_angle_deg": "deg", "crank_speed_rpm": "rpm", "accel_m_s2": "m/s^2",
+                      "strain_microstrain": "microstrain", "input_torque_Nm": "N*m",
+                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2",
+                      "transient_t_s": "s", "transient_crank_angle_deg": "deg", "transient_span_s": "s",
+                      "transient_size_m_s2": "m/s^2"},
+            "model": self.cycle.params,
+            "per_sample_truth_samples": n_per_sample,
+            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (chain view, no noise) "
+                                      "from the impact to the next one or 10 deg (an episode: its span) on, times "
+                                      "the revolution's size factor",
+            "accel_noise_rms_m_s2": self.accel_noise_rms(),
+        }
+        return arrays, attrs
+
+    def _played_events(self, angles_rad: np.ndarray, n_samples: int) -> tuple[np.ndarray, ...]:
+        """Where the kernel plays events of the cycle at ``angles_rad`` (one per revolution each) in samples
+        0..n_samples-1: moved and scaled by their revolution's spread (as it plays the impact part). Returns
+        (order of the angles, device time s, revolution, unwrapped crank angle rad, size factor, kept mask), the
+        arrays over revolution x event before the mask."""
         period = self.revolution_period_s
         theta, t_table, _ = self._angle_table
         n_rev = int(np.ceil(self.table_time_of(n_samples * SAMPLE_PERIOD_S) / period)) + 2
-        order = np.argsort(np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi))
-        phases = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)[order]
+        wrapped = np.mod(np.asarray(angles_rad, dtype=np.float64), 2 * np.pi)
+        order = np.argsort(wrapped)
+        phases = wrapped[order]
         rev = np.repeat(np.arange(n_rev), phases.size)
         tau = self._table_time_of_angle(2 * np.pi * rev + np.tile(phases, n_rev))
-        # every impact the physics makes, moved and scaled by its revolution's spread (as the kernel plays it)
         r = self._realism
         draws = np.empty((tau.size, 4))
         _kernels().revolution_draws_many(np.floor((tau - r["cut"]) / period).astype(np.int64), r["rev_key"],
@@ -361,36 +390,7 @@ class RigSignals:
         rev_at = np.floor(tau / period)
         angles = 2 * np.pi * rev_at + np.interp(tau - rev_at * period, t_table, theta)
         keep = (t >= 0) & (t < n_samples * SAMPLE_PERIOD_S)
-        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64)[order], n_rev)
-        sizes = np.tile(self.impact_sizes_m_s2()[order], n_rev) * factor
-        n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
-        arrays = {
-            "impact_t_s": t[keep],
-            "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
-            "impact_revolution": rev_at[keep].astype(np.int64),
-            "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
-            "impact_peak_contact_force_N": peaks[keep],
-            "impact_size_m_s2": sizes[keep],
-        }
-        if sample_truth is None or min(len(v) for v in sample_truth.values()) < n_per_sample:
-            sample_truth = self.sample_truth(n_per_sample)
-        arrays.update({name: v[:n_per_sample] for name, v in sample_truth.items()})
-        attrs = {
-            "source": "labrig simulated device",
-            "sim_url": self.config.to_url(),
-            "revolution_period_s": period,
-            "impact_angles_per_revolution_deg": np.degrees(phases).tolist(),
-            "units": {"impact_t_s": "s", "crank_angle_deg": "deg", "crank_speed_rpm": "rpm", "accel_m_s2": "m/s^2",
-                      "strain_microstrain": "microstrain", "input_torque_Nm": "N*m",
-                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2"},
-            "model": self.cycle.params,
-            "per_sample_truth_samples": n_per_sample,
-            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (chain view, no noise) "
-                                      "from the impact to the next one or 10 deg (an episode: its span) on, times "
-                                      "the revolution's size factor",
-            "accel_noise_rms_m_s2": self.accel_noise_rms(),
-        }
-        return arrays, attrs
+        return order, t, rev_at, angles, factor, keep
 
     def impact_sizes_m_s2(self) -> np.ndarray:
         """Size of each of the cycle's impacts (m/s², in the order of ``cycle.impact_angles_rad``): the largest

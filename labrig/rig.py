@@ -157,6 +157,12 @@ ACCEL_TILT_RAD: float = 0.0
 #: The DAQ's anti-alias bandwidth (Hz). Default 0.4 x the sample rate (1639 Hz): the usual cut-off of a
 #: sampling card; the thesis gives the sample period (0.244 ms) only.
 DAQ_BANDWIDTH_HZ: float = 0.4 * SAMPLE_RATE_HZ
+#: Phase of the measurement chain's low-pass (accelerometer and anti-alias stage): "minimum", the chain's gain
+#: with its minimum phase — a physical chain is causal (it cannot ring before the contact that excites it), and
+#: an analogue anti-alias filter (all poles and zeros in the left half plane) is minimum phase. The identified
+#: rig's devices and impacts use it (docs/model.md §D12); the pre-identification model keeps the zero-phase
+#: chain its contact law was calibrated through, and the identification fitted its bandwidth through (§D9).
+DAQ_CHAIN_PHASE: str = "minimum"
 #: Contact law of joint B as calibrated before the identification (one point: steel-5mm, 277 rpm, 1 mm, with the
 #: coupler then modelled flexible): Coulomb friction and restitution of the Flores law.
 CONTACT_FRICTION: float = 0.33

@@ -6,8 +6,9 @@ benchmarks/score_simulator.py (the tables of docs/analysis.md §2.2, "Realistic 
 A session is recorded through the wire protocol from ``sim://`` (``rate=max``), frame loss made by the
 simulator's bit flips (``corrupt``: one flipped bit loses its frame to the CRC), analysed with
 ``analyse_session`` (model-free defaults) and scored against the simulator's ground truth: precision over every
-detection (against every truth impact the analysed samples can show), recall over the truth impacts at least
-``SNR_MIN`` x the recorded white noise rms (sensor + ADC noise).
+detection (against every truth impact the analysed samples can show) but those that fall on a visible transient
+without a contact, which the truth lists apart (``transient_*``, docs/model.md §D12; counted in their own
+column), recall over the truth impacts at least ``SNR_MIN`` x the recorded white noise rms (sensor + ADC noise).
 """
 from __future__ import annotations
 
@@ -53,6 +54,13 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
     kept = a.truth_impacts["t_s"] if a.truth_impacts is not None else np.zeros(0)
     size = size_all[np.searchsorted(t_all, kept)] if kept.size else np.zeros(0)
     every = score_impacts(a.impacts.t_s, kept, tolerance_s=PARAMS.score_tolerance_s)
+    # a detection of a visible transient without a contact (listed apart in the truth: recorded, not an impact)
+    # is neither a found impact nor a false one; counted apart
+    det_t = np.asarray(a.impacts.t_s, dtype=float)
+    unmatched = np.ones(det_t.size, bool)
+    unmatched[every["pairs"][:, 0] if every["pairs"].size else []] = False
+    on_transient = unmatched & on_transients(det_t, truth, PARAMS.score_tolerance_s)
+    n_counted = det_t.size - int(on_transient.sum())
     big = kept[size >= SNR_MIN * noise]
     matched_true = every["pairs"][:, 1] if every["pairs"].size else np.zeros(0, dtype=np.int64)
     found_big = np.isin(kept[matched_true], big).sum() if big.size else 0
@@ -61,8 +69,10 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
         "coupler": coupler, "speed": speed, "clearance": clearance, "loss": loss, "lost": lost, "noise": noise,
         "n_rev": n_rev, "kept_fraction": a.quality["revolutions_kept_fraction"],
         "n_true": int(kept.size), "n_big": int(big.size), "n_detected": len(a.impacts),
-        "precision": every["precision"], "recall": float(found_big / big.size) if big.size else 1.0,
-        "recall_all": every["recall"], "false_per_10_rev": 10 * (len(a.impacts) - every["matched"]) / max(n_rev, 1),
+        "precision": every["matched"] / n_counted if n_counted else (1.0 if kept.size == 0 else 0.0),
+        "recall": float(found_big / big.size) if big.size else 1.0, "recall_all": every["recall"],
+        "n_transient_true": int(np.size(truth.get("transient_t_s", []))), "n_on_transient": int(on_transient.sum()),
+        "false_per_10_rev": 10 * (n_counted - every["matched"]) / max(n_rev, 1),
         "size_min": float(size.min()) if size.size else float("nan"),
         "clusters": [(c["angle_deg"], c["size_median_m_s2"], c["per_revolution"])
                      for c in a.impact_summary["clusters"]],
@@ -70,16 +80,31 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
     }
 
 
+def on_transients(t_s: np.ndarray, truth, tolerance_s: float) -> np.ndarray:
+    """Which of the times ``t_s`` (s) fall on a visible transient of the truth (``transient_t_s``,
+    ``transient_span_s``: from ``tolerance_s`` before it to its span after)."""
+    t_s = np.asarray(t_s, dtype=float)
+    if "transient_t_s" not in truth or not len(truth["transient_t_s"]):
+        return np.zeros(t_s.size, bool)
+    t0 = np.asarray(truth["transient_t_s"], dtype=float)
+    t1 = t0 + np.asarray(truth["transient_span_s"], dtype=float)
+    order = np.argsort(t0)
+    t0, t1 = t0[order] - tolerance_s, t1[order]
+    i = np.searchsorted(t0, t_s, side="right") - 1
+    return (i >= 0) & (t_s <= t1[np.clip(i, 0, None)])
+
+
 def markdown(rows: list[dict]) -> str:
     """The rows as a markdown table."""
     out = ["| coupler | rpm | clearance (mm) | frame loss | samples lost | revolutions kept | pulses missed / "
-           "spurious (repaired) | truth impacts (≥ 10× noise) | detected | precision | recall (≥ 10× noise) | "
-           "false per 10 rev | clusters (angle °, size m/s², rate/rev) |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "spurious (repaired) | truth impacts (≥ 10× noise) | detected | on transients (truth transients) | precision | "
+           "recall (≥ 10× noise) | false per 10 rev | clusters (angle °, size m/s², rate/rev) |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cl = "; ".join(f"{a:.1f}°, {s:.0f}, {p:.2f}" for a, s, p in r["clusters"]) or "–"
         out.append(f"| {r['coupler']} | {r['speed']:g} | {r['clearance']:g} | {r.get('loss_label') or format(r['loss'], '.0%')} | {r['lost']:.2%} | "
                    f"{r['kept_fraction']:.1%} | {r['pulses_missed']} / {r['pulses_spurious']} | "
-                   f"{r['n_true']} ({r['n_big']}) | {r['n_detected']} | {r['precision']:.3f} | {r['recall']:.3f} | "
+                   f"{r['n_true']} ({r['n_big']}) | {r['n_detected']} | {r['n_on_transient']} ({r['n_transient_true']}) | "
+                   f"{r['precision']:.3f} | {r['recall']:.3f} | "
                    f"{r['false_per_10_rev']:.2f} | {cl} |")
     return "\n".join(out)

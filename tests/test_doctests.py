@@ -9,7 +9,8 @@ import pytest
 
 import labrig.analysis.signals
 
-PURE = ["labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.live.impacts", "labrig.live.source",
+PURE = ["labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.analysis.model.chain",
+        "labrig.analysis.model.episodes", "labrig.live.impacts", "labrig.live.source",
         "labrig.demo", "labrig.progress"] + [
     m.name for m in pkgutil.iter_modules(labrig.analysis.signals.__path__, "labrig.analysis.signals.")]
 #: modules whose public functions must carry at least one example

@@ -22,6 +22,29 @@ def test_episode_gap_is_the_chains_ring_down():
     assert R.episode_gap_s(900.0, 0.01) > R.episode_gap_s(900.0, 0.1)
 
 
+def test_causal_chain_rings_after_the_contact_only():
+    # the identified rig's chain (labrig.rig.DAQ_CHAIN_PHASE): the raised-cosine gain with its minimum phase
+    n = 1 << 14
+    x = np.zeros(n)
+    x[n // 4] = 1.0
+    y, z = R.lowpass_periodic(x, 900.0, "minimum"), R.lowpass_periodic(x, 900.0)
+    assert np.abs(y[:n // 4]).max() < 1e-3 * np.abs(y).max()          # nothing before the contact ...
+    assert np.abs(z[n // 4 - 40:n // 4 - 2]).max() > 0.05 * np.abs(z).max()  # ... the zero-phase one rings there
+    # the same gain, down to the stop band's floor (the 16-bit ADC's resolution)
+    assert np.allclose(np.abs(np.fft.rfft(y)), np.maximum(np.abs(np.fft.rfft(z)), R.CHAIN_STOPBAND), atol=1e-9)
+    with pytest.raises(ValueError):
+        R.lowpass_periodic(x, 900.0, "linear")
+
+
+def test_causal_chains_gap_lies_beyond_a_bounce_trains_spacing():
+    # all its ringing comes after the contact: the causal chain's ring-down is > 2 x the zero-phase one's, and at
+    # the identified 900 Hz longer than the 2-5 ms in which the bounces of one train follow each other (the
+    # independent corpus, tests/independent_signals.py): the model's episodes and the record's bursts agree
+    g_min, g_zero = R.episode_gap_s(900.0, phase="minimum"), R.episode_gap_s(900.0)
+    assert g_min > 2 * g_zero and g_min > 5e-3
+    assert g_min / R.episode_gap_s(1800.0, phase="minimum") == pytest.approx(2.0, rel=0.03)
+
+
 def test_episode_impacts_date_a_train_at_its_first_contact():
     n, w = 3600, 2 * np.pi  # one revolution per second: crank angle (rad) = time (s) x 2 pi
     excess = np.zeros(n)
@@ -42,7 +65,8 @@ def identified():
 def test_identified_impacts_are_contact_episodes(identified):
     c = identified
     gap = c.params["episode_gap_s"]
-    assert c.params["impact_bandwidth_hz"] == 900.0 and gap == R.episode_gap_s(900.0)
+    assert c.params["impact_bandwidth_hz"] == 900.0 and c.params["chain_phase"] == "minimum"
+    assert gap == R.episode_gap_s(900.0, phase="minimum")
     onsets = c.contact_onset_angle_rad
     assert c.impact_angles_rad.size >= 1 and onsets.size > 3 * c.impact_angles_rad.size  # trains of bounces
     for a in c.impact_angles_rad:   # every impact is dated at a contact onset ...
@@ -79,3 +103,26 @@ def test_simulator_plays_a_clockwise_model_forward_in_time(identified):
     assert rel[inside][np.argmax(part[inside])] < 0.5 * span
     truth, _ = s.truth(int(2 / 244e-6), per_sample_limit=0)
     assert np.all(np.diff(truth["impact_t_s"]) > 0)
+
+
+def test_a_visible_slide_without_contact_is_a_transient_not_an_impact():
+    # identified rig, 277 rpm, 0.5 mm: the journal pressed against the sleeve slides and the joint force swings
+    # round within ~1 ms near psi = 48 deg: the recorded acceleration stands out by more than the threshold, no
+    # contact begins there. The truth lists it apart (transient_*), neither an impact nor hidden.
+    from labrig.drivers.simulator import RigSignals, SimConfig
+    from labrig.rig import Conditions
+
+    c = R.in_rotation_sense(R.identified_cycle(277.0, 0.5, "steel-5mm"))
+    thr = c.params["impact_visibility_threshold_m_s2"]
+    assert c.transient_angles_rad.size == 1 and c.transient_excess_m_s2[0] >= thr
+    a, span = c.transient_angles_rad[0], c.transient_span_rad[0]
+    assert 40.0 < np.degrees(a) < 55.0
+    on = c.contact_onset_angle_rad
+    assert not np.any((on >= a - 0.02) & (on <= a + span))                 # no contact begins in it
+    assert np.all(np.abs(c.impact_angles_rad - a) > span)                  # and it is no impact
+    truth, _ = RigSignals(SimConfig(conditions=Conditions(277.0, 0.5, "steel-5mm"), model="identified",
+                                    realism=False)).truth(int(2.0 / 244e-6), per_sample_limit=1)
+    assert truth["transient_t_s"].size >= 8 and truth["impact_t_s"].size >= 8
+    assert np.allclose(np.mod(truth["transient_crank_angle_deg"], 360), np.degrees(a), atol=0.5)
+    # a cycle whose every excursion has a contact lists none (415 rpm, 1 mm: one train per revolution)
+    assert R.identified_cycle(415.0, 1.0, "steel-5mm").transient_angles_rad.size == 0

@@ -40,8 +40,8 @@ def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray,
     grid theta = 2 pi i / n of the periodic revolution); ``onset_t_s``, ``end_t_s`` and ``peak_force_N`` every
     contact of the simulation, times relative to the start of that revolution (s; earlier revolutions negative).
     An episode is an impact of the revolution when its first contact lies in it and its size — the largest
-    |excess| from its first contact to ``gap_s`` after its last one's end (or the next episode's onset, if
-    sooner) — reaches ``threshold``.
+    |excess| over its window (:func:`episode_windows`: from its first contact to ``gap_s`` after its last one's
+    end, or after that one's onset when it slides on) — reaches ``threshold``.
     Returns (angle of the first contact, rad in [0, 2 pi); largest peak normal force, N; size, m/s²; span, rad),
     one entry per impact, by angle.
     """
@@ -51,13 +51,10 @@ def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray,
     period = 2 * math.pi / omega_rad_s
     on, end, pk = (np.asarray(v, dtype=float) for v in (onset_t_s, end_t_s, peak_force_N))
     rows = []
-    for a, b in contact_episodes(on, gap_s):
+    for (a, b), (t0, t1) in zip(contact_episodes(on, gap_s), episode_windows(on, end, gap_s, 0.0)):
         if not 0.0 <= on[a] < period:
             continue
-        stop = end[b] if np.isfinite(end[b]) else on[b]
-        if b + 1 < on.size:
-            stop = min(stop, on[b + 1])   # the burst ends where the next episode's first contact begins
-        a0, a1 = on[a] * omega_rad_s, (stop + gap_s) * omega_rad_s
+        a0, a1 = t0 * omega_rad_s, t1 * omega_rad_s
         idx = np.arange(int(math.floor(a0 / dth)), int(math.ceil(a1 / dth)) + 1) % n
         size = float(x[idx].max())
         if size >= threshold:
@@ -65,3 +62,73 @@ def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray,
     rows.sort()
     cols = [np.asarray(c, dtype=float) for c in zip(*rows)] if rows else [np.zeros(0)] * 4
     return tuple(cols)
+
+
+def episode_windows(onset_t_s: np.ndarray, end_t_s: np.ndarray, gap_s: float, lead_s: float
+                    ) -> list[tuple[float, float]]:
+    """Time windows (s) the contact episodes explain in the record: from ``lead_s`` before an episode's first
+    onset to ``gap_s`` after its last contact's end (or the next episode's onset, if sooner) — the chain's
+    response to its contacts. A last contact that lasts longer than ``gap_s`` is a slide (the journal pressed
+    against the wall, often until the next train): the chain rang with its onset, so the window ends ``gap_s``
+    after that onset; what the slide itself records is the force's doing (:func:`transients`). Every episode,
+    seen or not; times as given (relative to a revolution's start).
+
+    >>> w = episode_windows(np.array([0.0, 1e-3, 20e-3]), np.array([0.5e-3, 1.5e-3, 90e-3]), 3e-3, 0.0)
+    >>> [(round(t0, 6), round(t1, 6)) for t0, t1 in w]     # the last contact slides for 70 ms
+    [(0.0, 0.0045), (0.02, 0.023)]
+    """
+    on, end = np.asarray(onset_t_s, dtype=float), np.asarray(end_t_s, dtype=float)
+    out = []
+    for a, b in contact_episodes(on, gap_s):
+        stop = end[b] if np.isfinite(end[b]) and end[b] - on[b] <= gap_s else on[b]
+        if b + 1 < on.size:
+            stop = min(stop, on[b + 1])   # the burst ends where the next episode's first contact begins
+        out.append((float(on[a] - lead_s), float(stop + gap_s)))
+    return out
+
+
+def transients(excess: np.ndarray, threshold: float, windows: list[tuple[float, float]], omega_rad_s: float,
+               gap_s: float):
+    """Visible transients without a contact (docs/model.md §D12): where the recorded acceleration stands out of
+    the ideal-joint curve by ``threshold`` (m/s²) outside every window a contact episode explains (``windows``,
+    s from the start of the revolution: :func:`episode_windows`). The journal does this when it slides round the
+    sleeve while pressed against it and the joint force swings round within a millisecond: the follower's
+    acceleration follows the force, so a real accelerometer records it too, but it is not an impact (no
+    approach velocity is destroyed). ``excess`` is on the crank grid of the periodic revolution; the windows
+    that overlap it count (the revolution before's reaching into it too).
+
+    Samples above the threshold closer than ``gap_s`` (crank rotation ``gap_s`` x ``omega_rad_s``) are one
+    transient. Returns (angle of its first sample above the threshold, rad in [0, 2 pi); size, m/s²; span, rad
+    to ``gap_s`` after its last one), by angle.
+
+    >>> x = np.zeros(360); x[100:104] = 5.0; x[300] = 5.0
+    >>> ang, size, span = transients(x, 2.0, [(299 / 360, 302 / 360)], 2 * np.pi, 0.01)
+    >>> np.round(np.degrees(ang), 1).tolist(), size.tolist()
+    ([100.0], [5.0])
+    """
+    x = np.abs(np.asarray(excess, dtype=float))
+    n = x.size
+    dth = 2 * math.pi / n
+    explained = np.zeros(n, bool)
+    period = 2 * math.pi / omega_rad_s
+    for t0, t1 in windows:
+        if t1 < 0.0 or t0 >= period:
+            continue   # another revolution's (the settling ones are not the steady revolution's)
+        i0, i1 = int(math.floor(t0 * omega_rad_s / dth)), int(math.ceil(t1 * omega_rad_s / dth))
+        if i1 - i0 >= n:
+            explained[:] = True
+        elif i1 >= i0:
+            explained[np.arange(i0, i1 + 1) % n] = True
+    hot = np.flatnonzero((x >= threshold) & ~explained)
+    if hot.size == 0:
+        return np.zeros(0), np.zeros(0), np.zeros(0)
+    join = max(int(math.ceil(gap_s * omega_rad_s / dth)), 1)
+    cut = np.flatnonzero(np.diff(np.append(hot, hot[0] + n)) > join)   # the ends of the runs, round the circle
+    starts = hot[(cut + 1) % hot.size]
+    ends = hot[cut]
+    rows = []
+    for s, e in zip(starts, ends):
+        idx = np.arange(s, e + (n if e < s else 0) + 1) % n
+        rows.append((s * dth, float(x[idx].max()), (idx.size - 1) * dth + gap_s * omega_rad_s))
+    rows.sort()
+    return tuple(np.asarray(c, dtype=float) for c in zip(*rows))

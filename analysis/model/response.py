@@ -41,12 +41,14 @@ import numpy as np
 
 from labrig.errors import UsageError
 from labrig.rig import (ACCEL_MASS_KG, ACCEL_SENSOR_DISTANCE_M, ACCEL_TILT_RAD, CRANK_DIRECTION,
-                        DAQ_BANDWIDTH_HZ, IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM,
+                        DAQ_BANDWIDTH_HZ, DAQ_CHAIN_PHASE, IDENTIFIED_RIG, JOURNAL_ON, NOMINAL_CONDITIONS, NOMINAL_SPEEDS_RPM,
                         SAMPLE_PERIOD_S, Conditions)
 
+from .chain import (CHAIN_PHASES, CHAIN_STOPBAND, EPISODE_RINGDOWN_LEVEL, daq_view, episode_gap_s,  # noqa: F401
+                    lowpass_periodic, minimum_phase_gain)
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
-from .episodes import contact_episodes, episode_impacts  # noqa: F401
+from .episodes import contact_episodes, episode_impacts, episode_windows, transients  # noqa: F401
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
@@ -66,10 +68,6 @@ IMPACT_CAUSE_LEAD_S = 1.5e-3
 #: impact rules of :func:`steady_state_cycle`: ``"spikes"`` (:func:`visible_impacts`) or ``"episodes"``
 #: (:func:`contact_episodes`: one bounce train = one impact)
 IMPACT_RULES = ("spikes", "episodes")
-#: a contact episode ends when the chain's response to a contact's onset has rung down to this fraction of its
-#: peak envelope before the next contact starts (docs/model.md §D11): -20 dB, i.e. a next contact of comparable
-#: size stands out of the ringing of the one before by 10 x: a burst of its own in the record
-EPISODE_RINGDOWN_LEVEL = 0.1
 
 
 @dataclass
@@ -96,6 +94,12 @@ class CycleResponse:
     #: crank rotation each impact's burst lasts (rad; with the "episodes" rule: first contact to the last one's
     #: end plus the ring-down gap; empty with the "spikes" rule)
     impact_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: visible transients without a contact (the "episodes" rule only; :func:`transients`, docs/model.md §D12):
+    #: angle where each first stands out of the ideal-joint curve by the threshold (rad), its crank rotation to
+    #: the chain's ring-down after it (rad) and its size (m/s²): recorded, but not impacts
+    transient_angles_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    transient_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    transient_excess_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
@@ -105,7 +109,7 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
                        law: ContactLaw | None = None, direction: int = CRANK_DIRECTION,
                        journal_on: str = JOURNAL_ON, accel_mass_kg: float = ACCEL_MASS_KG,
                        accel_tilt_rad: float = ACCEL_TILT_RAD, impacts: str = "spikes",
-                       bandwidth_hz: float = DAQ_BANDWIDTH_HZ) -> CycleResponse:
+                       bandwidth_hz: float = DAQ_BANDWIDTH_HZ, chain_phase: str = "zero") -> CycleResponse:
     """Steady-state response over one crank revolution.
 
     Parameters
@@ -133,6 +137,8 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
         the recorded signal grouped over 10°) or ``"episodes"`` (:func:`contact_episodes`: a bounce train whose
         contacts follow each other within the chain's ring-down is one impact, dated at its first contact)
     bandwidth_hz : the measurement chain's bandwidth (Hz) the impacts are seen through (:func:`daq_view`)
+    chain_phase : that chain's phase (:data:`CHAIN_PHASES`): ``"zero"`` (default) or ``"minimum"`` (causal);
+        it decides which impacts are visible and, with ``impacts="episodes"``, the episode gap
     """
     if isinstance(conditions, Conditions):
         if clearance_mm is not None or coupler is not None:
@@ -144,6 +150,8 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
             where="model", speed_rpm=conditions,
             clearance_mm=NOMINAL_CONDITIONS.clearance_mm if clearance_mm is None else clearance_mm,
             coupler=NOMINAL_CONDITIONS.coupler if coupler is None else coupler)
+    if chain_phase not in CHAIN_PHASES:
+        raise UsageError(f"chain_phase must be one of {', '.join(CHAIN_PHASES)}, not {chain_phase!r}")
     if impacts not in IMPACT_RULES:
         raise UsageError(f"impacts must be one of {', '.join(IMPACT_RULES)}, not {impacts!r}")
     if direction not in (1, -1):
@@ -158,7 +166,7 @@ def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clea
     args = (conditions, mech if direction == 1 else mirrored(mech), int(settle_revolutions), int(n_grid),
             float(sensor_distance_m), int(n_modes), law or rig_contact_law(), str(journal_on),
             float(accel_tilt_rad) * direction,   # the mirror image's sensor tilts the other way
-            impacts, float(bandwidth_hz))
+            impacts, float(bandwidth_hz), str(chain_phase))
     if direction == 1:
         return _cached_cycle(*args)
     return _clockwise(_cached_cycle(*args))
@@ -181,12 +189,14 @@ def identified_cycle(speed_rpm: float, clearance_mm: float, coupler: str, *, spr
     """:func:`steady_state_cycle` of the rig as identified (labrig.rig.IDENTIFIED_RIG, docs/model.md §D9):
     gravity in the plane, crank direction, journal side, friction and restitution; ``spring`` attached
     between coupler and follower (default none). Record it with
-    ``daq_view(..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])``. Its impacts are contact episodes seen
-    through that bandwidth (``impacts="episodes"``, :func:`contact_episodes`; docs/model.md §D11): with
+    ``daq_view(in_rotation_sense(cycle).follower_accel_m_s2, ..., bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"],
+    phase=DAQ_CHAIN_PHASE)`` (a causal chain runs forward in time). Its impacts are contact episodes seen
+    through that chain (``impacts="episodes"``, :func:`contact_episodes`; docs/model.md §D11, §D12): with
     restitution 0.9 the journal bounces in trains, and a train is one impact."""
     r = IDENTIFIED_RIG
     kw.setdefault("impacts", "episodes")
     kw.setdefault("bandwidth_hz", r["bandwidth_hz"])
+    kw.setdefault("chain_phase", DAQ_CHAIN_PHASE)
     law = rig_contact_law(friction=r["friction"], restitution=r["restitution"])
     mech = rig_mechanism(coupler, identified=True)
     if spring is not None:
@@ -215,10 +225,13 @@ def _clockwise(m: CycleResponse) -> CycleResponse:
         params["mirror_of"] = "counter-clockwise mirror image"
     else:
         params.pop("mirror_of", None)
+    t_order = np.argsort(neg(m.transient_angles_rad))
     return CycleResponse(m.speed_rpm, m.clearance_mm, m.coupler, m.crank_angle_rad, -m.follower_accel_m_s2[idx],
                          -m.input_torque_Nm[idx], m.strain_bottom_microstrain[idx], m.strain_top_microstrain[idx],
                          force, neg(m.impact_angles_rad)[order], m.impact_peak_force_N[order], params,
-                         neg(m.contact_onset_angle_rad), neg(m.contact_end_angle_rad), m.contact_peak_force_N, span)
+                         neg(m.contact_onset_angle_rad), neg(m.contact_end_angle_rad), m.contact_peak_force_N, span,
+                         neg(m.transient_angles_rad)[t_order], m.transient_span_rad[t_order],
+                         m.transient_excess_m_s2[t_order])
 
 
 def in_rotation_sense(m: CycleResponse) -> CycleResponse:
@@ -234,7 +247,7 @@ def in_rotation_sense(m: CycleResponse) -> CycleResponse:
 @functools.lru_cache(maxsize=64)
 def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sensor_distance_m, n_modes,
                   law, journal_on="coupler", accel_tilt_rad=0.0, impacts="spikes",
-                  bandwidth_hz=DAQ_BANDWIDTH_HZ) -> CycleResponse:
+                  bandwidth_hz=DAQ_BANDWIDTH_HZ, chain_phase="zero") -> CycleResponse:
     speed_rpm, clearance_mm, coupler = conditions.speed_rpm, conditions.clearance_mm, conditions.coupler
     if n_grid < 3600:
         raise UsageError("n_grid must be >= 3600")
@@ -301,8 +314,8 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     kin_i = kinematics(mech, grid, w2)
     accel_ideal = (ct * kin_i.alpha4 - st_ * kin_i.omega4**2) * r_sensor
     threshold = VISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
-    seen, seen_ideal = daq_view(accel, speed_rpm, bandwidth_hz=bandwidth_hz), daq_view(accel_ideal, speed_rpm,
-                                                                                       bandwidth_hz=bandwidth_hz)
+    # (the mirror image of a clockwise rig turns counter-clockwise: here time runs with the grid's angle)
+    seen, seen_ideal = (daq_view(x, speed_rpm, bandwidth_hz=bandwidth_hz, phase=chain_phase) for x in (accel, accel_ideal))
     ang, pk, excess = visible_impacts(seen, seen_ideal, threshold, (res.onset_t_s - t_start) * w2,
                                       res.onset_peak_force_N, res.normal_force_N[i0],
                                       cause_lead_rad=max(3 * IMPACT_LEAD_RAD, w2 * IMPACT_CAUSE_LEAD_S))
@@ -310,11 +323,17 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     contacts = ((res.onset_t_s[in_rev] - t_start) * w2, (res.onset_end_t_s[in_rev] - t_start) * w2,
                 res.onset_peak_force_N[in_rev])
     span = np.zeros(0)
-    gap_s = episode_gap_s(bandwidth_hz)
+    tr = (np.zeros(0),) * 3
+    gap_s = episode_gap_s(bandwidth_hz, phase=chain_phase)
     if impacts == "episodes":
         params["impact_spikes_deg"] = tuple(float(v) for v in np.degrees(ang))
-        ang, pk, excess, span = episode_impacts(seen - seen_ideal, threshold, res.onset_t_s - t_start,
-                                                res.onset_end_t_s - t_start, res.onset_peak_force_N, w2, gap_s)
+        on_s, end_s = res.onset_t_s - t_start, res.onset_end_t_s - t_start
+        ang, pk, excess, span = episode_impacts(seen - seen_ideal, threshold, on_s, end_s, res.onset_peak_force_N,
+                                                w2, gap_s)
+        # a causal chain answers a contact from its onset on (half a sample early: the box-car); a zero-phase
+        # one from its pre-ringing, up to the cause lead before it
+        lead_s = 0.5 * SAMPLE_PERIOD_S if chain_phase == "minimum" else IMPACT_CAUSE_LEAD_S
+        tr = transients(seen - seen_ideal, threshold, episode_windows(on_s, end_s, gap_s, lead_s), w2, gap_s)
     y_s = np.array([res.theta4[i0[0]], res.omega4[i0[0]]])
     # state one revolution later from the last grid point extrapolated is not available; compare with the
     # first point of the revolution against the end of the previous one via the wrap of the grid
@@ -331,10 +350,10 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
                         f" deg, dated at their first contact onset (from {IMPACT_CAUSE_LEAD_S * 1e3:g} ms before)"
                         if impacts == "spikes" else
                         f"contact episodes: contacts less than {gap_s * 1e3:.2f} ms apart (the {bandwidth_hz:g} Hz "
-                        f"chain's ring-down to {EPISODE_RINGDOWN_LEVEL:g} of its peak) are one impact, dated at the "
+                        f"{chain_phase}-phase chain's ring-down to {EPISODE_RINGDOWN_LEVEL:g} of its peak) are one impact, dated at the "
                         f"first contact, kept when their excess over the ideal-joint curve through the chain is >= "
                         f"{VISIBLE_EXCESS_FRACTION:g} x its peak |a|"),
-        "impact_bandwidth_hz": bandwidth_hz, "episode_gap_s": gap_s,
+        "impact_bandwidth_hz": bandwidth_hz, "chain_phase": chain_phase, "episode_gap_s": gap_s,
         "impact_visibility_threshold_m_s2": threshold,
         "impact_excess_m_s2": tuple(float(x) for x in excess),
         "periodicity_error": float(np.max(np.abs(y_e - y_s) / scale)),
@@ -342,30 +361,7 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     })
     return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, res.input_torque_Nm[i0], top, bot,
                          res.contact_force_N[i0], ang, pk, params, np.mod(contacts[0], 2 * math.pi),
-                         np.mod(contacts[1], 2 * math.pi), contacts[2], span)
-
-
-@functools.lru_cache(maxsize=16)
-def episode_gap_s(bandwidth_hz: float, level: float | None = None) -> float:
-    """The gap that separates two contact episodes (s): how long the measurement chain's response to one
-    contact (an impulse through the zero-phase raised-cosine low-pass of :func:`daq_view` at ``bandwidth_hz``)
-    stays above ``level`` x its peak envelope after the peak. A contact that follows sooner lands in the
-    ringing of the one before: the record shows the two as one burst (docs/model.md §D11).
-
-    >>> round(episode_gap_s(900.0) * 1e3, 1), round(episode_gap_s(1639.0) * 1e3, 1)
-    (3.2, 1.8)
-    """
-    from scipy.signal import hilbert
-
-    level = EPISODE_RINGDOWN_LEVEL if level is None else level
-    if not bandwidth_hz > 0 or not 0 < level < 1:
-        raise UsageError(f"episode_gap_s needs bandwidth_hz > 0 and 0 < level < 1, got {bandwidth_hz}, {level}")
-    n, window_s = 1 << 16, 1.0   # a 1 s periodic window, 15 µs resolution
-    pulse = np.zeros(n)
-    pulse[n // 2] = 1.0
-    env = np.abs(hilbert(lowpass_periodic(pulse, bandwidth_hz * window_s)))
-    above = np.flatnonzero(env > level * env.max())
-    return float((above.max() - int(np.argmax(env))) * window_s / n)
+                         np.mod(contacts[1], 2 * math.pi), contacts[2], span, tr[0], tr[2], tr[1])
 
 
 def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float, onset_angle_rad: np.ndarray,
@@ -505,28 +501,6 @@ THESIS_ACCEL_STEEL5 = {(0.0, _S1): 100.0, (0.0, _S2): 250.0, (0.0, _S3): 500.0, 
                        (0.5, _S2): 600.0, (1.0, _S1): 400.0, (1.0, _S2): 1000.0, (1.0, _S3): 1500.0}
 #: the single point the rig contact law (contact.RIG_FRICTION) was calibrated on
 CALIBRATION_POINT = (1.0, _S1)
-
-
-def lowpass_periodic(values: np.ndarray, cutoff_harmonic: float) -> np.ndarray:
-    """Zero-phase low-pass of one period of a periodic signal: harmonics above ``cutoff_harmonic`` removed,
-    raised-cosine roll-off from 0.8 of it. The DAQ's anti-alias stage as the simulator and the model apply it."""
-    spec = np.fft.rfft(values)
-    k = np.arange(spec.size)
-    taper = np.clip((cutoff_harmonic - k) / max(0.2 * cutoff_harmonic, 1e-9), 0.0, 1.0)
-    return np.fft.irfft(spec * (0.5 - 0.5 * np.cos(np.pi * taper)), n=np.shape(values)[0])
-
-
-def daq_view(accel: np.ndarray, speed_rpm: float, sample_period_s: float = SAMPLE_PERIOD_S,
-             bandwidth_hz: float = DAQ_BANDWIDTH_HZ) -> np.ndarray:
-    """``follower_accel_m_s2`` as the acquisition records it: the DAQ's anti-alias low-pass at ``bandwidth_hz``
-    (default labrig.rig.DAQ_BANDWIDTH_HZ = 0.4 fs, ~1.6 kHz at 4098 Hz; zero-phase, raised-cosine roll-off from
-    0.8 of the cutoff), applied to the periodic revolution at constant speed — the same filter
-    drivers/simulator.py applies. Use it to compare with measured peaks. ``sample_period_s`` is kept for
-    callers that pass it; the cut-off is ``bandwidth_hz``."""
-    if not bandwidth_hz > 0:
-        raise UsageError(f"the DAQ bandwidth must be > 0 Hz, got {bandwidth_hz}")
-    period = 60.0 / speed_rpm
-    return lowpass_periodic(accel, bandwidth_hz * period)  # cutoff in harmonics of the crank frequency
 
 
 def thesis_table(law: ContactLaw | None = None) -> str:
