@@ -3,8 +3,9 @@
 Grid: steel-5mm (rigid) and aluminium-3mm (flexible) x 277 / 415 / 554 rpm x 0 / 0.5 / 1.0 mm x fault levels
 (0 / 1 / 3 % frame loss, and 2 % missed + 2 % doubled index pulses per revolution), 20 s per session, every
 realism effect on at its default (docs/drivers.md, "Realism"). Scoring: tests/sim_scoring.py. A second table
-plays the identified rig model (``model=identified``: its impacts are contact episodes, docs/model.md §D11) on
-the default grid points, to show where the detector stands on it (docs/analysis.md §2.2).
+plays the identified rig model (``model=identified``: its impacts are contact episodes, docs/model.md §D11, seen
+through its causal chain, §D12) on the grid without link faults, to show where the detector stands on it
+(docs/analysis.md §2.2).
 
 Usage::
 
@@ -60,7 +61,7 @@ def main() -> None:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
         rows = grid(Path(d), args.duration)
-        ident = grid(Path(d), args.duration, model="identified", couplers=("steel-5mm",), faults=FAULTS[:1])
+        ident = grid(Path(d), args.duration, model="identified", faults=FAULTS[:1])
     for r in rows:  # the pulse-fault level is shown in the frame-loss column
         if r.get("pulse_faults"):
             r["loss_label"] = "pulses 2 %"
@@ -70,8 +71,9 @@ def main() -> None:
         "fault level of each condition has 2 % missed and 2 % doubled index pulses per revolution instead of frame "
         "loss.", "",
         ss.markdown(rows), "", summary(rows), "",
-        "The identified rig model (`sim://rig?model=identified`, steel-5mm, no link faults; truth: contact "
-        "episodes, docs/model.md §D11): **the targets are not met** (see the text below the table).", "",
+        "The identified rig model (`sim://rig?model=identified`, no link faults; its causal chain; truth: contact "
+        "episodes, and visible transients without a contact listed apart, docs/model.md §D11, §D12): **the targets "
+        "are not met** (see the text below the table).", "",
         ss.markdown(ident), "",
     ]) + "\n"
     print(text)

@@ -45,3 +45,12 @@ def test_realism_is_on_in_these_sessions():
     cfg = SimConfig()
     assert cfg.realism and all(cfg.effect(k) > 0 for k in ("mount", "hum", "drift", "spread", "jitter", "wobble",
                                                             "pulse_faults", "adc_noise"))
+
+
+def test_detections_on_a_truth_transient_are_counted_apart():
+    import numpy as np
+
+    truth = {"transient_t_s": np.array([1.0, 2.0]), "transient_span_s": np.array([0.01, 0.01])}
+    t = np.array([0.9965, 0.998, 1.005, 1.0125, 2.0, 3.0])
+    assert ss.on_transients(t, truth, 0.003).tolist() == [False, True, True, False, True, False]
+    assert not ss.on_transients(t, {"impact_t_s": np.zeros(0)}, 0.003).any()

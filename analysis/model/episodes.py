@@ -101,10 +101,10 @@ def transients(excess: np.ndarray, threshold: float, windows: list[tuple[float, 
     transient. Returns (angle of its first sample above the threshold, rad in [0, 2 pi); size, m/s²; span, rad
     to ``gap_s`` after its last one), by angle.
 
-    >>> x = np.zeros(360); x[100:104] = 5.0; x[300] = 5.0
-    >>> ang, size, span = transients(x, 2.0, [(299 / 360, 302 / 360)], 2 * np.pi, 0.01)
-    >>> np.round(np.degrees(ang), 1).tolist(), size.tolist()
-    ([100.0], [5.0])
+    >>> x = np.zeros(360); x[100:104] = 5.0; x[300] = 5.0; x[306] = 4.0; x[303] = 9.0
+    >>> ang, size, span = transients(x, 2.0, [(302 / 360, 304 / 360)], 2 * np.pi, 0.02)
+    >>> np.round(np.degrees(ang), 1).tolist(), size.tolist()   # 300 and 306 are split by the episode at 303
+    ([100.0, 300.0, 306.0], [5.0, 5.0, 4.0])
     """
     x = np.abs(np.asarray(excess, dtype=float))
     n = x.size
@@ -123,12 +123,19 @@ def transients(excess: np.ndarray, threshold: float, windows: list[tuple[float, 
     if hot.size == 0:
         return np.zeros(0), np.zeros(0), np.zeros(0)
     join = max(int(math.ceil(gap_s * omega_rad_s / dth)), 1)
-    cut = np.flatnonzero(np.diff(np.append(hot, hot[0] + n)) > join)   # the ends of the runs, round the circle
-    starts = hot[(cut + 1) % hot.size]
-    ends = hot[cut]
+    # a run of hot samples ends at a gap longer than the join or at an explained sample (an episode between)
+    seen = np.concatenate(([0], np.cumsum(explained)))                  # explained samples before index i
+    nxt = np.append(hot[1:], hot[0] + n)
+    between = np.where(nxt < n, seen[np.minimum(nxt, n)] - seen[hot + 1],
+                       seen[n] - seen[hot + 1] + seen[np.mod(nxt, n)])
+    cut = np.flatnonzero((nxt - hot > join) | (between > 0))              # the ends of the runs, round the circle
+    if cut.size == 0:
+        cut = np.array([hot.size - 1])
+    starts, ends = hot[(np.roll(cut, 1) + 1) % hot.size], hot[cut]
     rows = []
     for s, e in zip(starts, ends):
         idx = np.arange(s, e + (n if e < s else 0) + 1) % n
-        rows.append((s * dth, float(x[idx].max()), (idx.size - 1) * dth + gap_s * omega_rad_s))
+        size = float(x[idx][~explained[idx]].max())
+        rows.append((s * dth, size, (idx.size - 1) * dth + gap_s * omega_rad_s))
     rows.sort()
     return tuple(np.asarray(c, dtype=float) for c in zip(*rows))
