@@ -39,6 +39,17 @@ def test_realistic_simulator_grid(tmp_path, coupler, speed, clearance, fault):
     _check(ss.score_session(tmp_path, speed, clearance, coupler, loss=f.pop("loss"), duration_s=20.0, **f))
 
 
+@pytest.mark.parametrize("speed, clearance", [
+    pytest.param(277, 0.5, marks=pytest.mark.xfail(
+        strict=True, reason="recall 0.90: a sliding transient rings into the train (docs/analysis.md §2.2)")),
+    (277, 1.0), (415, 0.5), (415, 1.0), (554, 0.5), (554, 1.0)])
+def test_identified_rig_through_its_causal_chain(tmp_path, speed, clearance):
+    # the identified rig's trains are one impact each through its causal chain (docs/model.md §D12); with the
+    # zero-phase chain (3.2 ms episode gap) 415 rpm 1 mm scored precision 0.45, recall 0.11
+    row = ss.score_session(tmp_path, speed, clearance, "steel-5mm", duration_s=12.0, model="identified")
+    _check(row)
+
+
 def test_realism_is_on_in_these_sessions():
     from labrig.drivers.simulator import SimConfig
 
