@@ -181,15 +181,18 @@ def ma_sign_changes_deg(coupler: str, speed_rpm: float, spring=None) -> list[flo
 
 def model_values(c: Conditions, spring=None) -> dict:
     """The rig model's values at ``c`` computed directly (no device, no session): peak recorded acceleration
-    (DAQ view at the identified bandwidth; the ideal joint unfiltered, as the identification scores it), peak
+    (through the devices' causal chain at the identified bandwidth; the ideal joint unfiltered, as the
+    identification scores it), peak
     |strain| (µε), peak |input torque| (N·m), impact angles (deg) and the M_A sign changes."""
-    from labrig.analysis.model.response import daq_view, identified_cycle
+    from labrig.analysis.model.response import DAQ_CHAIN_PHASE, daq_view, identified_cycle, in_rotation_sense
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         cyc = identified_cycle(c.speed_rpm, c.clearance_mm, c.coupler, spring=spring)
     a = cyc.follower_accel_m_s2
-    rec = daq_view(a, c.speed_rpm, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"]) if c.clearance_mm else a
+    # recorded as the simulated devices record it: forward in time through the causal chain (docs/model.md §D12)
+    rec = daq_view(in_rotation_sense(cyc).follower_accel_m_s2, c.speed_rpm, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"],
+                   phase=DAQ_CHAIN_PHASE) if c.clearance_mm else a
     strain = np.concatenate([cyc.strain_top_microstrain, cyc.strain_bottom_microstrain])
     return {"peak_accel_m_s2": float(np.abs(rec).max()),
             "peak_strain_microstrain": float(np.abs(strain).max()) if np.any(strain) else float("nan"),

@@ -68,7 +68,7 @@ def tiny(tmp_path_factory):
 
 
 def test_tiny_reproduction_matches_the_model_called_directly(tiny):
-    from labrig.analysis.model.response import daq_view, identified_cycle
+    from labrig.analysis.model.response import daq_view, identified_cycle, in_rotation_sense
     from labrig.session import open_session
 
     rep, _ = tiny
@@ -76,7 +76,9 @@ def test_tiny_reproduction_matches_the_model_called_directly(tiny):
     assert set(pts) == {(1.0, "accel"), (0.0, "accel")}
     # the model's value: the identified rig run here, independently of labrig.reproduce
     cyc = identified_cycle(277.0, 1.0, "steel-5mm")
-    direct = np.abs(daq_view(cyc.follower_accel_m_s2, 277.0, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"])).max()
+    # as a device records it: forward in time, through a causal (minimum-phase) chain
+    direct = np.abs(daq_view(in_rotation_sense(cyc).follower_accel_m_s2, 277.0, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"],
+                             phase="minimum")).max()
     assert pts[1.0, "accel"]["model"] == pytest.approx(direct, rel=1e-9)
     assert pts[0.0, "accel"]["model"] == pytest.approx(np.abs(identified_cycle(277.0, 0.0, "steel-5mm")
                                                               .follower_accel_m_s2).max(), rel=1e-9)
