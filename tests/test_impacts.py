@@ -339,3 +339,82 @@ def test_trains_chunked_equals_in_memory(chunk_size):
     whole = detect_impacts(x)
     parts = detect_impacts_chunked(x, chunk_size=chunk_size)
     assert np.array_equal(whole.sample, parts.sample) and np.array_equal(whole.peak_sample, parts.peak_sample)
+
+
+# ----------------------------------------------------------------- exact rewrites of the detector's hot paths
+def _group_episodes_walk(env, level, peaks, heights, quiet, max_span):
+    """The episode grouping as first written: one Python step per burst (the reference for the vectorised one)."""
+    from labrig.analysis.signals.impact_episodes import active_runs
+
+    starts, ends = active_runs(env, level)
+    run = np.searchsorted(starts, peaks, side="right") - 1
+    outside = (run < 0) | (ends[np.maximum(run, 0)] < peaks) if starts.size else np.ones(peaks.size, bool)
+    rep, start, first = [], [], []
+    r_prev = -1
+    for i in range(peaks.size):
+        if outside[i]:
+            rep.append(i)
+            start.append(int(peaks[i]))
+            first.append(i)
+            r_prev = -1
+            continue
+        r = run[i]
+        while r > max(r_prev, 0) and starts[r] - ends[r - 1] - 1 < quiet and peaks[i] - starts[r - 1] <= max_span:
+            r -= 1
+        if i and r == r_prev and peaks[i] - start[-1] <= max_span:
+            if heights[i] > heights[rep[-1]]:
+                rep[-1] = i
+        else:
+            rep.append(i)
+            start.append(int(starts[r]))
+            first.append(i)
+        r_prev = int(run[i])
+    return [np.asarray(v, dtype=np.int64) for v in (rep, start, first)]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_group_episodes_equals_the_per_burst_walk(seed):
+    """The vectorised grouping gives the per-burst walk's episodes exactly: on random activity with quiet
+    stretches of every length, peaks inside and outside the stretches, ties and chains longer than max_span."""
+    from labrig.analysis.signals.impact_episodes import group_episodes
+
+    rng = np.random.default_rng(seed)
+    for _ in range(150):
+        n = int(rng.integers(20, 3000))
+        env = rng.exponential(1.0, n) * (rng.random(n) < rng.uniform(0.2, 0.95))
+        env = np.round(env, 1)  # ties among the heights
+        level = rng.uniform(0.1, 1.5) if rng.random() < 0.7 else rng.uniform(0.1, 1.5, n)
+        k = int(rng.integers(0, min(n, 200)))
+        peaks = np.unique(rng.integers(0, n, k)).astype(np.int64)
+        heights = env[peaks] if rng.random() < 0.7 else np.round(rng.uniform(0, 3, peaks.size), 1)
+        quiet, max_span = int(rng.integers(1, 12)), int(rng.integers(5, 400))
+        got = group_episodes(env, level, peaks, heights, quiet, max_span)
+        want = _group_episodes_walk(env, level, peaks, heights, quiet, max_span)
+        for g, w in zip(got, want):
+            assert g.dtype == np.int64 and g.tolist() == w.tolist()
+
+
+def test_loud_near_is_the_dilated_mask_where_it_is_read():
+    """The noise floor's mask, evaluated at every step-th sample only, is the full-rate running maximum's."""
+    from labrig.analysis.signals.impact_band import _dilate, _loud_near
+
+    rng = np.random.default_rng(5)
+    for _ in range(3000):
+        n = int(rng.integers(1, 400))
+        mag = rng.exponential(size=n) * (rng.random(n) < rng.random() ** 2)
+        level = float(rng.choice([0.0, 0.5, 2.0, 5.0]))
+        half, step = int(rng.integers(1, 40)), int(rng.integers(1, 40))
+        want = _dilate(mag > level, half)[::step]
+        assert _loud_near(mag, level, half, step).tolist() == want.tolist()
+
+
+def test_median_is_numpys():
+    from labrig.analysis.signals.impact_band import _median
+
+    rng = np.random.default_rng(6)
+    for n in (1, 2, 3, 4, 4096, 4099):
+        x = rng.normal(size=n)
+        assert _median(x.copy()) == np.median(x)
+    x = rng.normal(size=11)
+    x[4] = np.nan
+    assert np.isnan(_median(x.copy())) and np.isnan(np.median(x))

@@ -72,36 +72,79 @@ def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
     return np.cumsum(edges[:-1]) > 0
 
 
-def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams) -> float:
+def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarray:
+    """At every ``step``-th sample: is a sample of ``mag`` above ``level`` within ``half`` samples?
+
+    ``_dilate(mag > level, half)[::step]`` exactly (a window clipped to the array, as the running maximum's
+    reflected edges are), but the dilation is evaluated only where it is read: the loud samples (found at full
+    rate) are merged into runs of overlapping windows, and each run marks the read samples inside it.
+
+    >>> _loud_near(np.array([0, 0, 0, 0, 9, 0, 0, 0, 0, 0.0]), 5.0, 1, 3).tolist()
+    [False, True, False, False]
+    """
+    idx = np.flatnonzero(mag > level)
+    m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
+    if idx.size == 0:
+        return np.zeros(m, dtype=bool)
+    brk = np.flatnonzero(np.diff(idx) > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
+    bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
+    bounds[0], bounds[-1] = 0, m
+    bounds[1], bounds[-2] = idx[0], idx[-1]
+    bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
+    bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
+    bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
+    bounds[1:-1] = np.clip(bounds[1:-1] // step, 0, m)
+    return np.repeat(np.arange(bounds.size - 1) % 2 == 1, np.diff(bounds))
+
+
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a 1-D float array (the same value: the middle one, or the mean of the middle two), by
+    one in-place partition of ``a`` (which it reorders) without ``np.median``'s generic overhead (half its cost
+    on the noise floor's 4096-sample medians).
+
+    >>> bool(_median(np.array([3.0, 1.0, 2.0, 10.0])) == np.median([3.0, 1.0, 2.0, 10.0]))
+    True
+    """
+    n = a.size
+    if n == 0:
+        return float("nan")
+    k = n // 2
+    a.partition([k - 1, k, -1] if n % 2 == 0 else [k, -1])
+    if np.isnan(a[-1]):  # NaN sorts last: np.median gives NaN
+        return float("nan")
+    return float(a[k]) if n % 2 else float((a[k - 1] + a[k]) / 2.0)
+
+
+def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndarray | None = None) -> float:
     """Robust noise sigma (m/s^2) of band-passed (zero-median) samples: 1.4826 x median |hp|, re-estimated
     twice with the samples near loud bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the
     samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
     found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
-    RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them)."""
+    RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them), and the mask is
+    evaluated only there (``_loud_near``). ``mag``: ``np.abs(hp)`` if the caller has it."""
     hp = np.asarray(hp, dtype=float)
     if hp.size == 0:
         return float("nan")
-    mag = np.abs(hp)
+    mag = np.abs(hp) if mag is None else mag
     step = max(1, mag.size // NOISE_SUBSAMPLE)
-    sigma = float(MAD_TO_SIGMA * np.median(mag[::step]))
+    sub = mag[::step]
+    sigma = float(MAD_TO_SIGMA * _median(sub.copy()))
     # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
     # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
     half = max(int(round(params.refractory_s * fs)), 1)
     for _ in range(2):
         if not np.isfinite(sigma) or sigma <= 0:
             break
-        loud = _dilate(mag > 5.0 * sigma, half)
-        quiet = mag[::step][~loud[::step]]
-        if quiet.size < max(25, mag[::step].size // 5):
+        quiet = sub[~_loud_near(mag, 5.0 * sigma, half, step)]
+        if quiet.size < max(25, sub.size // 5):
             break
         # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
-        sigma = float(MAD_TO_SIGMA * np.median(quiet))
+        sigma = float(MAD_TO_SIGMA * _median(quiet))
     # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
     # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
     if np.isfinite(sigma) and sigma > 0:
-        loud = _dilate(mag > 6.0 * sigma, max(int(round(0.003 * fs)), 1))
-        quiet = hp[::step][~loud[::step]]
-        if quiet.size >= max(25, mag[::step].size // 5):
+        quiet = hp[::step][~_loud_near(mag, 6.0 * sigma, max(int(round(0.003 * fs)), 1), step)]
+        if quiet.size >= max(25, sub.size // 5):
             sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
     return sigma
 

@@ -53,37 +53,56 @@ def group_episodes(env: np.ndarray, level: np.ndarray | float, peaks: np.ndarray
     (array([1, 2]), array([10, 60]), array([0, 2]))
     """
     peaks = np.asarray(peaks, dtype=np.int64)
-    if peaks.size == 0:
+    heights = np.asarray(heights)
+    n = peaks.size
+    if n == 0:
         z = np.zeros(0, dtype=np.int64)
         return z, z.copy(), z.copy()
     starts, ends = active_runs(env, level)
     run = np.searchsorted(starts, peaks, side="right") - 1
     # a peak below the level (a slow spike found in the residual) is a stretch of its own
-    outside = (run < 0) | (ends[np.maximum(run, 0)] < peaks) if starts.size else np.ones(peaks.size, bool)
-    rep, start, first = [], [], []
-    r_prev = -1  # the active stretch of the previous peak (-1: none, or a peak outside the stretches)
-    for i in range(peaks.size):  # events (bursts), not samples
-        if outside[i]:
-            rep.append(i)
-            start.append(int(peaks[i]))
-            first.append(i)
-            r_prev = -1
-            continue
-        # walk back from the peak's stretch through the stretches no quiet of ``quiet`` samples separates
-        # (a first graze whose own peak the finder dropped — a larger burst within its refractory — still
-        # starts the train), down to the previous peak's stretch at most
-        r = run[i]
-        while r > max(r_prev, 0) and starts[r] - ends[r - 1] - 1 < quiet and peaks[i] - starts[r - 1] <= max_span:
-            r -= 1
-        if i and r == r_prev and peaks[i] - start[-1] <= max_span:  # chained to the previous peak: same episode
-            if heights[i] > heights[rep[-1]]:
-                rep[-1] = i
-        else:
-            rep.append(i)
-            start.append(int(starts[r]))
-            first.append(i)
-        r_prev = int(run[i])
-    return np.asarray(rep, dtype=np.int64), np.asarray(start, dtype=np.int64), np.asarray(first, dtype=np.int64)
+    outside = (run < 0) | (ends[np.maximum(run, 0)] < peaks) if starts.size else np.ones(n, bool)
+    inside = ~outside
+    # the first stretch of each peak's train: walk back from its own stretch through the stretches no quiet of
+    # ``quiet`` samples separates (a first graze whose own peak the finder dropped — a larger burst within its
+    # refractory — still starts the train), not past the previous peak's stretch, nor to one starting more
+    # than ``max_span`` before the peak. Each bound stops the walk for good, so the walk ends at the largest.
+    r = np.maximum(run, 0)
+    if starts.size:
+        sep = np.ones(starts.size, dtype=bool)  # a quiet of ``quiet`` samples or more before stretch k
+        sep[1:] = starts[1:] - ends[:-1] - 1 >= quiet
+        chain_from = np.maximum.accumulate(np.where(sep, np.arange(starts.size), 0))
+        prev_in = np.concatenate(([False], inside[:-1]))
+        prev_run = np.concatenate(([0], r[:-1]))
+        lower = np.maximum.reduce([chain_from[r], np.where(prev_in, prev_run, 0),
+                                   np.searchsorted(starts, peaks - max_span, side="left")])
+        r = np.where(inside, np.minimum(r, lower), r)
+        # chained to the previous peak (its stretch is where this train starts): the same episode, while the
+        # episode spans at most ``max_span`` from its first rise
+        chained = inside & prev_in & (r == prev_run)
+    else:
+        chained = np.zeros(n, dtype=bool)
+    begin = np.where(inside, starts[r] if starts.size else peaks, peaks)  # an episode's start if one begins here
+    first = np.flatnonzero(~chained)
+    group_end = np.concatenate((first[1:], [n])) - 1
+    too_long = np.flatnonzero(peaks[group_end] - begin[first] > max_span)
+    if too_long.size:  # chains longer than max_span (long activity): cut them where the span is exceeded
+        extra = []
+        for g in too_long:  # a few chains, their peaks in order
+            span_start = begin[first[g]]
+            for i in range(first[g] + 1, group_end[g] + 1):
+                if peaks[i] - span_start > max_span:
+                    extra.append(i)
+                    span_start = begin[i]
+        first = np.union1d(first, np.asarray(extra, dtype=first.dtype))
+    # each episode's representative: its largest burst (the first of equal ones)
+    opens = np.zeros(n, dtype=np.intp)
+    opens[first] = 1
+    episode = np.cumsum(opens) - 1
+    best = np.maximum.reduceat(heights, first)
+    top = np.flatnonzero(heights == best[episode])
+    rep = top[np.concatenate(([True], episode[top[1:]] != episode[top[:-1]]))]
+    return rep.astype(np.int64), begin[first].astype(np.int64), first.astype(np.int64)
 
 
 def episode_onsets(env: np.ndarray, mag: np.ndarray, start: np.ndarray, rep_peak: np.ndarray, height: np.ndarray,
