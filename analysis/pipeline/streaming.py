@@ -18,8 +18,7 @@ from labrig.analysis.pipeline.params import PROFILE_CHANNELS, PipelineParams
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, crank_angle, crank_angle_at, per_revolution_reduce
 from labrig.analysis.signals.impacts import IMPACT_COLUMNS, ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
-from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
-    torque_per_revolution
+from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_columns, torque_columns
 from labrig.errors import AnalysisError, UsageError
 
 
@@ -420,7 +419,7 @@ class RevolutionAccumulator:
             curves["torque"] = self._torque_rows(crank, gap_rev)
         spd = self._speed()
         if spd is not None:
-            self.per_rev["speed"].add(speed_fluctuation_per_revolution(spd, crank), gap_rev)
+            self.per_rev["speed"].add(speed_fluctuation_columns(spd, crank), gap_rev)
             curves["speed"] = spd
         self._add_profiles(curves, crank, red["revolution"][good].astype(np.int64))
 
@@ -461,7 +460,7 @@ class RevolutionAccumulator:
         tq = crank_torque_from_current(x, kt_Nm_per_A=p.kt_Nm_per_A, noload_current_A=p.noload_current_A,
                                        ratio=p.pulley_ratio, efficiency=p.efficiency) \
             if self.plan.torque_kind == "current" else x
-        self.per_rev["torque"].add(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev)
+        self.per_rev["torque"].add(torque_columns(tq, crank, speed_rpm=self._speed()), gap_rev)
         return tq
 
     def _add_profiles(self, curves: dict[str, np.ndarray], crank: CrankAngle, good_revs: np.ndarray) -> None:

@@ -230,10 +230,10 @@ def crank_angle(
         pulses, missed, spurious = np.sort(raw), [], []
     if pulses.size < 2:
         raise AnalysisError(f"need at least 2 index pulses to define a crank angle, got {pulses.size}; record longer")
-    samples = np.arange(sample_offset, sample_offset + n_samples, dtype=np.int64)
     k = np.arange(pulses.size, dtype=float)
     pulse_angle = index_angle_rad + TWO_PI * k
     if speed_rpm is None:
+        samples = np.arange(sample_offset, sample_offset + n_samples, dtype=np.int64)
         angle = np.interp(samples, pulses, pulse_angle)
         slope_first = TWO_PI / (pulses[1] - pulses[0])
         slope_last = TWO_PI / (pulses[-1] - pulses[-2])
@@ -247,13 +247,18 @@ def crank_angle(
             raise AnalysisError(f"speed_rpm must have one value per sample ({n_samples}), got shape {speed.shape}")
         if np.any(speed <= 0):
             raise AnalysisError("speed_rpm must be positive for speed-weighted crank angle; use linear interpolation")
-        # integrated angle from the speed (rad), trapezoid-free cumulative sum: phi[n] = sum speed[<n] * dt
-        rad_per_sample = speed * (TWO_PI / 60.0) / fs
-        phi = np.concatenate(([0.0], np.cumsum(rad_per_sample[:-1])))
-        inside = (pulses >= samples[0]) & (pulses <= samples[-1]) if n_samples else np.zeros(pulses.size, bool)
+        last = sample_offset + n_samples - 1
+        inside = (pulses >= sample_offset) & (pulses <= last) if n_samples else np.zeros(pulses.size, bool)
         p_in = pulses[inside]
         if p_in.size < 1:
             raise AnalysisError("speed-weighted crank angle needs at least one index pulse inside the samples")
+        # integrated angle from the speed (rad), trapezoid-free cumulative sum: phi[n] = sum speed[<n] * dt
+        # (in place: the per-sample passes are most of the pipeline's own cost)
+        rad_per_sample = speed * (TWO_PI / 60.0)
+        rad_per_sample /= fs
+        phi = np.empty(n_samples)
+        phi[0] = 0.0
+        np.cumsum(rad_per_sample[:-1], out=phi[1:])
         phi_p = phi[p_in - sample_offset]
         ang_p = pulse_angle[inside]
         angle = np.interp(phi, phi_p, ang_p)
@@ -261,9 +266,12 @@ def crank_angle(
         after = phi > phi_p[-1]
         angle[before] = ang_p[0] - (phi_p[0] - phi[before])
         angle[after] = ang_p[-1] + (phi[after] - phi_p[-1])
-    revolution = np.floor((angle - index_angle_rad) / TWO_PI + 1e-9).astype(np.int64)
-    revolution = np.maximum(revolution, -1)
-    revolution = np.minimum(revolution, pulses.size - 1)
+    turns = angle - index_angle_rad
+    turns /= TWO_PI
+    turns += 1e-9
+    revolution = np.floor(turns, out=turns).astype(np.int64)
+    np.maximum(revolution, -1, out=revolution)
+    np.minimum(revolution, pulses.size - 1, out=revolution)
     speed_per_rev = 60.0 * fs / np.diff(pulses).astype(float)
     return CrankAngle(
         angle_rad=angle,

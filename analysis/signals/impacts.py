@@ -40,7 +40,7 @@ import numpy as np
 from scipy import signal
 
 from labrig.analysis.signals.cycles import FS, CrankAngle
-from labrig.analysis.signals.impact_band import (_dilate, _envelope, _noise_from_hp, estimate_noise,
+from labrig.analysis.signals.impact_band import (_dilate, _envelope, _median, _noise_from_hp, estimate_noise,
                                                   highpass)
 from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets, group_episodes, window_peaks
 from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, MAD_TO_SIGMA, ImpactParams, ImpactTable
@@ -121,7 +121,8 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
                                            max(int(round(params.episode_max_s * fs)), 1))
             peaks, h_pk = peaks[rep], h_pk[rep]
             props = {k: v[rep] for k, v in props.items()}
-            slow = slow[np.isin(slow, peaks)]
+            if slow.size:
+                slow = slow[np.isin(slow, peaks)]
             lower = np.concatenate(([0], peaks[:-1] + 1))
             peaks_fine = episode_onsets(env, mag, start, peaks, h_pk,
                                         np.maximum(h_pk, params.episode_fraction * props["peak_heights"]),
@@ -419,7 +420,7 @@ class ImpactStream:
             size_m_s2=mag[pk],
             floor_m_s2=floor_at,
             snr=env / floor_at,
-            noise_m_s2=float(np.median(floor_at)) if idx.size else float("nan"),
+            noise_m_s2=_median(floor_at.copy()) if idx.size else float("nan"),
             fs=fs,
         )
 

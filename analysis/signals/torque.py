@@ -59,17 +59,23 @@ def speed_fluctuation_per_revolution(speed_rpm: np.ndarray, crank: CrankAngle) -
     Returns
     -------
     DataFrame with ``revolution``, ``start_sample``, ``mean_rpm``, ``min_rpm``, ``max_rpm``,
-    ``fluctuation`` = (max - min) / mean (-).
+    ``fluctuation`` = (max - min) / mean (-). :func:`speed_fluctuation_columns` gives the same columns as arrays.
     """
+    return pd.DataFrame(speed_fluctuation_columns(speed_rpm, crank))
+
+
+def speed_fluctuation_columns(speed_rpm: np.ndarray, crank: CrankAngle) -> dict[str, np.ndarray]:
+    """The columns of :func:`speed_fluctuation_per_revolution` as arrays (no DataFrame: a chunked pass that
+    collects rows per chunk saves ~1 ms a chunk)."""
     red = per_revolution_reduce(speed_rpm, crank)
-    return pd.DataFrame({
+    return {
         "revolution": red["revolution"],
         "start_sample": red["start"],
         "mean_rpm": red["mean"],
         "min_rpm": red["min"],
         "max_rpm": red["max"],
         "fluctuation": (red["max"] - red["min"]) / red["mean"],
-    })
+    }
 
 
 def speed_fluctuation_from_index(index_samples: np.ndarray, fs: float = FS, *, window_rev: int | None = None) -> dict:
@@ -105,12 +111,18 @@ def torque_per_revolution(torque_Nm: np.ndarray, crank: CrankAngle, speed_rpm: n
     Returns
     -------
     DataFrame with ``revolution``, ``start_sample``, ``mean_Nm``, ``min_Nm``, ``max_Nm`` and, with a speed,
-    ``mean_power_W`` (mean of T * omega over the revolution).
+    ``mean_power_W`` (mean of T * omega over the revolution). :func:`torque_columns` gives them as arrays.
     """
+    return pd.DataFrame(torque_columns(torque_Nm, crank, speed_rpm))
+
+
+def torque_columns(torque_Nm: np.ndarray, crank: CrankAngle, speed_rpm: np.ndarray | None = None
+                   ) -> dict[str, np.ndarray]:
+    """The columns of :func:`torque_per_revolution` as arrays."""
     red = per_revolution_reduce(torque_Nm, crank)
-    df = pd.DataFrame({"revolution": red["revolution"], "start_sample": red["start"], "mean_Nm": red["mean"],
-                       "min_Nm": red["min"], "max_Nm": red["max"]})
+    cols = {"revolution": red["revolution"], "start_sample": red["start"], "mean_Nm": red["mean"],
+            "min_Nm": red["min"], "max_Nm": red["max"]}
     if speed_rpm is not None:
         power = np.asarray(torque_Nm, dtype=float) * rpm_to_rad_s(np.asarray(speed_rpm, dtype=float))
-        df["mean_power_W"] = per_revolution_reduce(power, crank)["mean"]
-    return df
+        cols["mean_power_W"] = per_revolution_reduce(power, crank)["mean"]
+    return cols
