@@ -418,3 +418,21 @@ def test_median_is_numpys():
     x = rng.normal(size=11)
     x[4] = np.nan
     assert np.isnan(_median(x.copy())) and np.isnan(np.median(x))
+
+
+def test_window_peaks_is_the_max_over_each_whole_window():
+    """The reduceat form of the burst's max |a| is the max over every sample of each clipped window."""
+    from labrig.analysis.signals.impact_episodes import window_peaks
+
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        n = int(rng.integers(1, 200))
+        v = rng.normal(size=n)
+        k = int(rng.integers(0, 20))
+        onset = rng.integers(0, n, k)
+        env_pk = None if rng.random() < 0.3 else np.minimum(onset + rng.integers(-3, 40, k), n - 1)
+        w = int(rng.integers(0, 10))
+        hi = onset if env_pk is None else np.maximum(env_pk, onset)
+        want = [np.abs(v[max(a - w, 0):min(b + w, n - 1) + 1]).max() for a, b in zip(onset, hi)]
+        assert window_peaks(v, onset, w, env_pk).tolist() == want
+        assert window_peaks(np.abs(v), onset, w, env_pk, nonnegative=True).tolist() == want

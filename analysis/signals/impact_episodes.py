@@ -159,19 +159,27 @@ def burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: 
     return cand[np.arange(onset.size), np.argmax(mag[cand], axis=1)].astype(np.int64)
 
 
-def window_peaks(values: np.ndarray, local_idx: np.ndarray, w: int, env_peak_idx: np.ndarray | None = None) -> np.ndarray:
+def window_peaks(values: np.ndarray, local_idx: np.ndarray, w: int, env_peak_idx: np.ndarray | None = None, *,
+                 nonnegative: bool = False) -> np.ndarray:
     """max |values| from ``w`` samples before each impact sample to ``w`` after its envelope peak (the whole
-    burst; vectorised).
+    burst; windows clipped to the array). ``nonnegative``: ``values`` are magnitudes already (no abs taken).
+
+    One ``np.maximum.reduceat`` over the windows' bounds (a pass over the array, whatever the windows' lengths).
 
     >>> window_peaks(np.array([0, -7, 1, 2, 3, 0, 0, 8.0]), np.array([2]), 1, np.array([4])).tolist()
     [7.0]
     """
     if local_idx.size == 0:
         return np.zeros(0)
+    mag = np.asarray(values) if nonnegative else np.abs(values)
+    last = mag.size - 1
     hi_idx = local_idx if env_peak_idx is None else np.maximum(env_peak_idx, local_idx)
-    span = int((hi_idx - local_idx).max()) + 2 * w + 1
-    lo = local_idx - w
-    cand = lo[:, None] + np.arange(span)[None, :]
-    ok = cand <= (hi_idx + w)[:, None]
-    cand = np.clip(np.where(ok, cand, local_idx[:, None]), 0, values.size - 1)
-    return np.abs(values[cand]).max(axis=1)
+    hi = np.minimum(hi_idx + w, last)  # inclusive
+    bounds = np.empty(2 * local_idx.size, dtype=np.intp)
+    bounds[0::2] = np.maximum(local_idx - w, 0)
+    bounds[1::2] = np.minimum(hi + 1, last)  # reduceat's bounds stay inside the array: the last sample below
+    out = np.maximum.reduceat(mag, bounds)[0::2]
+    at_end = hi == last
+    if at_end.any():
+        out[at_end] = np.maximum(out[at_end], mag[last])
+    return out

@@ -55,12 +55,13 @@ SEGMENT_BLOCKS = 4
 
 
 def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
-                 raw_residual: bool = False) -> tuple[np.ndarray, ...]:
+                 raw_residual: bool = False, mag: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
     """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
     ``noise``: the floor sigma, one value or one per sample. ``raw_residual``: ``x`` is ``accel - baseline``
-    (the excess is measured on it, else on the high-pass)."""
-    mag = np.abs(hp)
+    (the excess is measured on it, else on the high-pass). ``mag``: ``np.abs(hp)`` if the caller has it."""
+    mag = np.abs(hp) if mag is None else mag
+    excess_of = x if raw_residual else mag  # the excess: max |x| or max |hp| over the burst
     env_n = max(int(round(params.envelope_s * fs)), 1)
     env = _envelope(hp, env_n)
     noise = np.asarray(noise, dtype=float)
@@ -86,7 +87,7 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     if scaled:
         floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
         if peaks.size:
-            big = _raw_peaks(x if raw_residual else hp, peaks, fs, params, peaks) >= (floor[peaks] if floor.ndim else floor)
+            big = _raw_peaks(excess_of, peaks, fs, params, peaks, not raw_residual) >= (floor[peaks] if floor.ndim else floor)
             peaks, props = peaks[big], {k: v[big] for k, v in props.items()}
         if raw_residual:
             # a soft impact (flexible coupler, small clearance) rises above the rigid-body curve by the same
@@ -135,7 +136,7 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
         is_slow = np.isin(peaks, slow)
         peaks_fine = np.where(is_slow, peaks, peaks_fine)  # a slow spike is dated at its own peak
     prom, heights = props["prominences"], props["peak_heights"]
-    excess = _raw_peaks(x if raw_residual else hp, peaks_fine, fs, params, peaks)
+    excess = _raw_peaks(excess_of, peaks_fine, fs, params, peaks, not raw_residual)
     if params.ideal_peak_m_s2 is not None and peaks.size:
         # an impact is a transient on the scale of the rigid-body acceleration, not any ripple above the noise
         floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
@@ -145,9 +146,11 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
 
 
 def _raw_peaks(accel: np.ndarray, local_idx: np.ndarray, fs: float, params: ImpactParams,
-               env_peak_idx: np.ndarray | None = None) -> np.ndarray:
-    """max |accel| from ``peak_window_s`` before each impact sample to ``peak_window_s`` after its envelope peak."""
-    return window_peaks(accel, local_idx, max(int(round(params.peak_window_s * fs)), 0), env_peak_idx)
+               env_peak_idx: np.ndarray | None = None, nonnegative: bool = False) -> np.ndarray:
+    """max |accel| from ``peak_window_s`` before each impact sample to ``peak_window_s`` after its envelope peak
+    (``nonnegative``: ``accel`` is a magnitude already)."""
+    return window_peaks(accel, local_idx, max(int(round(params.peak_window_s * fs)), 0), env_peak_idx,
+                        nonnegative=nonnegative)
 
 
 def _annotate(table: ImpactTable, crank: CrankAngle | None) -> ImpactTable:
@@ -373,6 +376,7 @@ class ImpactStream:
         else:
             guard = None
         hp = highpass(x, fs, p)
+        mag = np.abs(hp)  # once for the floor, the peak search and the burst peaks
         c0, c1 = core_lo - lo, core_hi - lo
         if p.noise_m_s2 is not None:
             noise = np.float64(p.noise_m_s2)
@@ -383,8 +387,11 @@ class ImpactStream:
             need = max(self.block // 4, 256)
             floors = []
             for e0, e1 in zip(edges[:-1], edges[1:]):  # a few noise blocks per segment
-                part = hp[e0:e1] if guard is None else hp[e0:e1][~guard[e0:e1]]
-                floors.append(_noise_from_hp(part, fs, p) if part.size >= need else np.nan)
+                if guard is None:
+                    part, part_mag = hp[e0:e1], mag[e0:e1]
+                else:
+                    part, part_mag = hp[e0:e1][~guard[e0:e1]], mag[e0:e1][~guard[e0:e1]]
+                floors.append(_noise_from_hp(part, fs, p, part_mag) if part.size >= need else np.nan)
             floors = np.asarray(floors)
             ok = np.isfinite(floors) & (floors > 0)
             if not ok.all():  # a short last block or one mostly in a gap: the segment's valid samples
@@ -397,10 +404,10 @@ class ImpactStream:
             # per sample: the floor of its block (the context takes the nearest block's)
             noise = np.repeat(floors, np.diff(edges))
             noise = np.concatenate((np.full(c0, floors[0]), noise, np.full(hp.size - c1, floors[-1])))
-        idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, noise, raw_residual=self._base is not None)
+        idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, noise, raw_residual=self._base is not None,
+                                                      mag=mag)
         keep = (env_pk >= c0) & (env_pk < c1)
         idx, prom, env, env_pk, excess = idx[keep], prom[keep], env[keep], env_pk[keep], excess[keep]
-        mag = np.abs(hp)
         pk = burst_peaks(mag, idx, env_pk, max(int(round(p.envelope_s * fs)), 1) // 2)
         if guard is not None and idx.size:
             ok = ~(guard[idx] | guard[pk] | guard[env_pk])
