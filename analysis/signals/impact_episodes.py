@@ -25,8 +25,16 @@ def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray,
     (array([1, 5]), array([2, 5]))
     """
     on = np.asarray(env) >= level
-    d = np.diff(np.concatenate(([0], on.view(np.int8), [0])))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
+    if on.size == 0:
+        return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
+    change = np.flatnonzero(on[1:] != on[:-1]) + 1  # the first sample of each new stretch (on or off)
+    rises = change[on[change]]
+    falls = change[~on[change]] - 1
+    if on[0]:
+        rises = np.concatenate(([0], rises))
+    if on[-1]:
+        falls = np.concatenate((falls, [on.size - 1]))
+    return rises, falls
 
 
 def group_episodes(env: np.ndarray, level: np.ndarray | float, peaks: np.ndarray, heights: np.ndarray,
