@@ -223,6 +223,10 @@ class IdealBaseline:
 
 
 # ----------------------------------------------------------------------------------------------- impacts
+#: the impact columns kept during the pass: ``t_s`` (sample / fs) and ``snr`` (envelope / floor) are derived
+_STORED_COLUMNS = tuple(c for c in IMPACT_COLUMNS if c not in ("t_s", "snr"))
+
+
 class ImpactCollector:
     """The chunk-exact impact detector and the crank angle of each impact.
 
@@ -269,7 +273,14 @@ class ImpactCollector:
             ang, rev = crank_angle_at(tab.sample, pulses, fs, clean=False)
             self._store(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
         noise = self.stream.noise
-        impacts = ImpactTable(**self.parts.arrays(), fs=fs) if self.parts.n else ImpactTable.empty(fs, float(noise or np.nan))
+        if self.parts.n:
+            cols = self.parts.arrays()
+            # the two derived columns, not stored: computed as the detector computes them (the same values)
+            impacts = ImpactTable(t_s=cols["sample"] / self.stream.fs, snr=cols["envelope_m_s2"] / cols["floor_m_s2"],
+                                  **cols, fs=fs)
+            del cols
+        else:
+            impacts = ImpactTable.empty(fs, float(noise or np.nan))
         self.parts = _Columns()  # the rows are in the table now: do not hold them twice
         if np.any(np.diff(impacts.sample) < 0):  # in sample order already unless the buffers dated out of order
             impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
@@ -278,7 +289,7 @@ class ImpactCollector:
         return impacts
 
     def _store(self, table: ImpactTable) -> None:
-        self.parts.add({c: getattr(table, c) for c in IMPACT_COLUMNS})
+        self.parts.add({c: getattr(table, c) for c in _STORED_COLUMNS})
 
     def _keep(self, got: ImpactTable) -> None:
         if len(got):
@@ -287,12 +298,16 @@ class ImpactCollector:
 
 # ----------------------------------------------------------------------------------------------- revolutions
 class _Columns:
-    """Rows appended chunk by chunk into one array per column that grows by doubling.
+    """Rows appended chunk by chunk into one array per column that grows by a quarter when full.
 
-    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~log2(n) times)
+    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~4 log2(n) times)
     instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter small
     long-lived blocks among the chunk temporaries (which kept the heap from shrinking: a peak RSS that grew
-    with the session). Values and dtypes are those of ``np.concatenate`` of the pieces."""
+    with the session). Growing by 1.25 x, not 2 x, keeps the unused capacity (resident once the heap has
+    reused the pages) at most a quarter of the rows; :meth:`arrays` trims column by column, so the rows are
+    never held twice. Values and dtypes are those of ``np.concatenate`` of the pieces."""
+
+    GROWTH = 1.25
 
     def __init__(self) -> None:
         self.names: list[str] | None = None
@@ -304,7 +319,7 @@ class _Columns:
             self.names = list(cols)
         k = len(cols[self.names[0]]) if self.names else 0
         cap = len(self.cols[self.names[0]]) if self.cols else 0
-        grow = max(2 * cap, self.n + k, 256) if self.n + k > cap else cap
+        grow = max(int(self.GROWTH * cap), self.n + k, 256) if self.n + k > cap else cap
         for c in self.names:
             v = np.asarray(cols[c])
             old = self.cols.get(c)
@@ -318,8 +333,12 @@ class _Columns:
         self.n += k
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The columns (compact copies)."""
-        return {c: self.cols[c][:self.n].copy() for c in (self.names or [])}
+        """The columns, compact (trimmed to the rows one column at a time; the store keeps the trimmed arrays,
+        so rows added later go into new ones and arrays returned before stay as they were)."""
+        for c in self.names or []:
+            if self.cols[c].size != self.n:
+                self.cols[c] = self.cols[c][:self.n].copy()  # the untrimmed array is freed here
+        return dict(self.cols)
 
 
 class _Rows:

@@ -2,7 +2,7 @@
 the masked zones unknown, crank, strain, torque, speed and data-quality summaries, the score against the truth."""
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import numpy as np
 import pandas as pd
@@ -74,6 +74,16 @@ def masked_zones(gaps: np.ndarray, guard: int) -> tuple[np.ndarray, np.ndarray]:
     return (gaps[:, 0] - guard).astype(np.int64), (gaps[:, 0] + gaps[:, 1] + guard).astype(np.int64)
 
 
+#: the columns summarise_impacts and _unknown_slots read
+_SUMMARY_COLUMNS = ("sample", "revolution", "crank_angle_deg", "peak_m_s2", "size_m_s2", "snr")
+
+
+def _summary_rows(table: ImpactTable, sel: np.ndarray) -> ImpactTable:
+    """The rows ``sel`` of ``table`` with only the columns the summaries read (the others empty): at 1 h the
+    minor transients are ~70 000 rows, a full copy ~7 MB of the analysis' peak."""
+    return replace(ImpactTable.empty(table.fs, table.noise_m_s2), **{c: getattr(table, c)[sel] for c in _SUMMARY_COLUMNS})
+
+
 def classify(transients: ImpactTable, acc_rev: pd.DataFrame, masked: tuple[np.ndarray, np.ndarray],
              p: PipelineParams) -> tuple[ImpactTable, pd.Series, dict]:
     """(impacts, impacts per complete revolution, impact summary) from every burst above the noise threshold.
@@ -86,12 +96,13 @@ def classify(transients: ImpactTable, acc_rev: pd.DataFrame, masked: tuple[np.nd
                                         min_rate=p.min_cluster_rate, n_revolutions=max(n_revs, 1))
     impacts = transients.take(is_impact)
     counts = impacts.per_revolution_counts(complete_revs)
-    counted = impacts.take(np.isin(impacts.revolution, complete_revs))  # one copy for both uses
+    counted = _summary_rows(impacts, np.isin(impacts.revolution, complete_revs))  # one copy for both uses
     summary = summarise_impacts(counted, n_revolutions=n_revs)
     summary["n_unknown"] = _unknown_slots(summary, acc_rev, *masked, counted)
     del counted
     # the minor transients of the complete revolutions, taken in one step (no intermediate copy of them all)
-    minor_summary = summarise_impacts(transients.take(~is_impact & np.isin(transients.revolution, complete_revs)),
+    minor_summary = summarise_impacts(_summary_rows(transients, ~is_impact & np.isin(transients.revolution,
+                                                                                     complete_revs)),
                                       n_revolutions=n_revs)
     summary["minor_transients"] = {"n": minor_summary["n_impacts"], "clusters": minor_summary["clusters"]}
     summary["n_impacts_total"] = len(impacts)
