@@ -1,5 +1,5 @@
 """What keeps analyse_session's memory bounded: the clearance model in a forked child, the result rows in
-doubling column stores, no HDF5 chunk cache for the one pass (issue 11, benchmarks/bench_analysis.py)."""
+doubling column stores (the large ones in their own memory maps), no HDF5 chunk cache for the one pass (issue 11, benchmarks/bench_analysis.py)."""
 from __future__ import annotations
 
 import json
@@ -56,6 +56,31 @@ def test_columns_equal_concatenate_across_growth_and_dtype_promotion():
         want = np.concatenate([p[c] for p in pieces])
         assert got[c].dtype == want.dtype
         np.testing.assert_array_equal(got[c], want)
+
+
+def test_large_columns_in_memory_maps_equal_concatenate_and_stay_put():
+    """Columns past 64 KB live in their own anonymous maps: the same values and dtypes as np.concatenate,
+    trimmed to the rows without a copy, and arrays handed out stay as they were when more rows come."""
+    import mmap
+
+    rng = np.random.default_rng(2)
+    pieces = [{"a": rng.integers(0, 2**40, k), "b": rng.normal(size=k)} for k in (5000, 20000, 1, 40000)]
+    store = _Columns()
+    for p in pieces[:3]:
+        store.add(p)
+    first = store.arrays()
+    root = first["b"]
+    while isinstance(root, np.ndarray):
+        root = root.base
+    assert isinstance(root, memoryview) and isinstance(root.obj, mmap.mmap) and first["b"].size == 25001
+    want_first = {c: np.concatenate([p[c] for p in pieces[:3]]) for c in ("a", "b")}
+    store.add(pieces[3])
+    got = store.arrays()
+    for c in ("a", "b"):
+        want = np.concatenate([p[c] for p in pieces])
+        assert got[c].dtype == want.dtype and got[c].flags.writeable
+        np.testing.assert_array_equal(got[c], want)
+        np.testing.assert_array_equal(first[c], want_first[c])
 
 
 def test_rows_drop_revolutions_and_refuse_changed_columns():

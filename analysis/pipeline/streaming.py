@@ -9,6 +9,7 @@ size plus the per-revolution rows.
 """
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -297,17 +298,27 @@ class ImpactCollector:
 
 
 # ----------------------------------------------------------------------------------------------- revolutions
+def _long_lived_empty(n: int, dtype: np.dtype) -> np.ndarray:
+    """``np.empty(n, dtype)`` for an array that lives through the whole pass: from 64 KB on, in its own
+    anonymous memory map instead of malloc's heap (where it would sit among the chunk temporaries and keep the
+    heap from shrinking), its pages resident only once written (unused capacity costs address space only);
+    the map is released with the array."""
+    dtype = np.dtype(dtype)
+    nbytes = n * dtype.itemsize
+    if nbytes < 1 << 16:
+        return np.empty(n, dtype=dtype)
+    return np.frombuffer(mmap.mmap(-1, nbytes), dtype=dtype, count=n)
+
+
 class _Columns:
-    """Rows appended chunk by chunk into one array per column that grows by a quarter when full.
+    """Rows appended chunk by chunk into one array per column that grows by doubling.
 
-    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~4 log2(n) times)
-    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter small
+    The result tables grow with the session; kept as a few contiguous arrays (reallocated ~log2(n) times)
+    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter
     long-lived blocks among the chunk temporaries (which kept the heap from shrinking: a peak RSS that grew
-    with the session). Growing by 1.25 x, not 2 x, keeps the unused capacity (resident once the heap has
-    reused the pages) at most a quarter of the rows; :meth:`arrays` trims column by column, so the rows are
-    never held twice. Values and dtypes are those of ``np.concatenate`` of the pieces."""
-
-    GROWTH = 1.25
+    with the session): the large ones live in their own memory maps (:func:`_long_lived_empty`), where the
+    unused capacity is never resident. :meth:`arrays` trims them without a second copy of the rows. Values and
+    dtypes are those of ``np.concatenate`` of the pieces."""
 
     def __init__(self) -> None:
         self.names: list[str] | None = None
@@ -319,13 +330,13 @@ class _Columns:
             self.names = list(cols)
         k = len(cols[self.names[0]]) if self.names else 0
         cap = len(self.cols[self.names[0]]) if self.cols else 0
-        grow = max(int(self.GROWTH * cap), self.n + k, 256) if self.n + k > cap else cap
+        grow = max(2 * cap, self.n + k, 256) if self.n + k > cap else cap
         for c in self.names:
             v = np.asarray(cols[c])
             old = self.cols.get(c)
             dtype = v.dtype if old is None else np.result_type(old.dtype, v.dtype)
             if old is None or grow != cap or dtype != old.dtype:
-                new = np.empty(grow, dtype=dtype)
+                new = _long_lived_empty(grow, dtype)
                 if old is not None:
                     new[:self.n] = old[:self.n]
                 self.cols[c] = old = new
@@ -333,11 +344,13 @@ class _Columns:
         self.n += k
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The columns, compact (trimmed to the rows one column at a time; the store keeps the trimmed arrays,
-        so rows added later go into new ones and arrays returned before stay as they were)."""
+        """The columns, compact: a memory-mapped column as a view of its rows (its unwritten capacity was never
+        resident), a small one trimmed by a copy. The store keeps them: rows added later go into new arrays, so
+        arrays returned before stay as they were."""
         for c in self.names or []:
-            if self.cols[c].size != self.n:
-                self.cols[c] = self.cols[c][:self.n].copy()  # the untrimmed array is freed here
+            col = self.cols[c]
+            if col.size != self.n:
+                self.cols[c] = col[:self.n].copy() if col.flags.owndata else col[:self.n]  # mapped: a view
         return dict(self.cols)
 
 
