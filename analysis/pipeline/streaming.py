@@ -188,6 +188,8 @@ class ChunkReader:
             r = self.rails[n]
             if r is not None:
                 x = data[n][~gmask] if n_gap else data[n]  # no copy for a chunk without gaps (most)
+                if x.size and x.min() > r[0] and x.max() < r[1]:
+                    continue  # no sample at a rail (two reductions instead of two comparisons and a count)
                 self.saturated[n] += int(np.count_nonzero((x <= r[0]) | (x >= r[1])))
 
     def _bridged(self, data: dict, gmask: np.ndarray) -> dict:

@@ -263,7 +263,9 @@ class SessionReader:
                 data = counts.astype(np.float64) if mask_gaps else counts
             else:
                 spec = self.channels[name]
-                data = counts.astype(np.float64) * spec.scale + spec.offset
+                data = counts.astype(np.float64)  # then scale and offset in place (the same values)
+                data *= spec.scale
+                data += spec.offset
             out[name] = data
         if mask_gaps:
             for first, count in self.gaps:
