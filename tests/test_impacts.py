@@ -436,3 +436,41 @@ def test_window_peaks_is_the_max_over_each_whole_window():
         want = [np.abs(v[max(a - w, 0):min(b + w, n - 1) + 1]).max() for a, b in zip(onset, hi)]
         assert window_peaks(v, onset, w, env_pk).tolist() == want
         assert window_peaks(np.abs(v), onset, w, env_pk, nonnegative=True).tolist() == want
+
+
+def _greedy_pairs(det, tru, tol):
+    """Greedy one-to-one matching as first written: every candidate pair in order of |dt|, one Python step each."""
+    order_t = np.argsort(tru)
+    ts = tru[order_t]
+    pos = np.searchsorted(ts, det)
+    cd = np.concatenate((np.arange(det.size), np.arange(det.size)))
+    ct = np.concatenate((pos - 1, pos))
+    ok = (ct >= 0) & (ct < tru.size)
+    cd, ct = cd[ok], ct[ok]
+    dt = np.abs(det[cd] - ts[ct])
+    ok = dt <= tol
+    cd, ct, dt = cd[ok], ct[ok], dt[ok]
+    used_d, used_t, pairs = set(), set(), []
+    for i in np.argsort(dt, kind="stable"):
+        if cd[i] not in used_d and ct[i] not in used_t:
+            used_d.add(cd[i])
+            used_t.add(ct[i])
+            pairs.append((int(cd[i]), int(order_t[ct[i]])))
+    return pairs
+
+
+def test_score_matching_equals_the_greedy_walk_over_every_pair():
+    """Only the candidate pairs that share a detection or a true impact are walked; the pairs (and their order)
+    are the full greedy walk's, on detections that double, miss and stray."""
+    rng = np.random.default_rng(8)
+    competing = 0
+    for _ in range(2000):
+        tru = rng.uniform(0, 0.2, int(rng.integers(0, 60)))
+        hit = tru[rng.random(tru.size) < 0.8]
+        det = np.concatenate((hit + rng.normal(0, 0.002, hit.size), rng.uniform(0, 0.2, int(rng.integers(0, 10)))))
+        rng.shuffle(det)
+        want = _greedy_pairs(det, tru, 0.003)
+        got = score_impacts(det, tru, tolerance_s=0.003)
+        assert [tuple(p) for p in got["pairs"].tolist()] == want and got["matched"] == len(want)
+        competing += len(want) < min(det.size, tru.size)
+    assert competing > 100  # the competing case is exercised

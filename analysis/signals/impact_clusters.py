@@ -44,15 +44,18 @@ def score_impacts(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: f
         ok = dt <= tolerance_s
         cand_d, cand_t, dt = cand_d[ok], cand_t[ok], dt[ok]
         order = np.argsort(dt, kind="stable")
+        # a pair whose detection and true impact are in no other pair is always taken; only the pairs that
+        # share one compete, and only with each other: the greedy walk runs over those alone
+        shared = (np.bincount(cand_d, minlength=det.size)[cand_d] > 1) | (np.bincount(cand_t, minlength=tru.size)[cand_t] > 1)
+        take = ~shared
         used_d = np.zeros(det.size, bool)
         used_t = np.zeros(tru.size, bool)
-        chosen = []
-        for i in order:  # loop over candidate pairs (events, not samples)
+        for i in order[shared[order]]:  # loop over competing candidate pairs (events, not samples)
             d, t = cand_d[i], cand_t[i]
             if not used_d[d] and not used_t[t]:
                 used_d[d] = used_t[t] = True
-                chosen.append(i)
-        chosen = np.asarray(chosen, dtype=np.int64)
+                take[i] = True
+        chosen = order[take[order]].astype(np.int64)
         pairs = np.stack((cand_d[chosen], order_t[cand_t[chosen]]), axis=1) if chosen.size else pairs
         dts = dt[chosen] if chosen.size else dts
     m = int(pairs.shape[0])
