@@ -98,21 +98,22 @@ def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarra
 
 
 def _median(a: np.ndarray) -> float:
-    """``np.median`` of a 1-D float array (the same value: the middle one, or the mean of the middle two), by
-    one in-place partition of ``a`` (which it reorders) without ``np.median``'s generic overhead (half its cost
-    on the noise floor's 4096-sample medians).
+    """``np.median`` of a 1-D float array (the same value: the middle one, or the mean of the middle two; NaN if
+    any is NaN), by one in-place single-``kth`` partition of ``a`` (which it reorders): ``np.median``
+    partitions at ``[k - 1, k, -1]``, which costs 4 x as much on the noise floor's 4096-sample medians. (Of
+    a 0.0 and a -0.0 in the middle either may come out: equal values, the sign of a zero aside.)
 
     >>> bool(_median(np.array([3.0, 1.0, 2.0, 10.0])) == np.median([3.0, 1.0, 2.0, 10.0]))
     True
     """
     n = a.size
-    if n == 0:
+    if n == 0 or np.isnan(a).any():
         return float("nan")
     k = n // 2
-    a.partition([k - 1, k, -1] if n % 2 == 0 else [k, -1])
-    if np.isnan(a[-1]):  # NaN sorts last: np.median gives NaN
-        return float("nan")
-    return float(a[k]) if n % 2 else float((a[k - 1] + a[k]) / 2.0)
+    a.partition(k)
+    if n % 2:
+        return float(a[k])
+    return float((a[:k].max() + a[k]) / 2.0)  # a[:k] holds the k smallest: its max is the (k-1)-th
 
 
 def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndarray | None = None) -> float:
