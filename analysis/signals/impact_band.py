@@ -86,15 +86,21 @@ def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarra
     m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
     if idx.size == 0:
         return np.zeros(m, dtype=bool)
-    brk = np.flatnonzero(np.diff(idx) > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
+    # (slicing arithmetic, not np.diff / np.clip: their Python overhead was a third of this function's cost)
+    brk = np.flatnonzero(idx[1:] - idx[:-1] > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
     bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
     bounds[0], bounds[-1] = 0, m
     bounds[1], bounds[-2] = idx[0], idx[-1]
     bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
     bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
     bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
-    bounds[1:-1] = np.clip(bounds[1:-1] // step, 0, m)
-    return np.repeat(np.arange(bounds.size - 1) % 2 == 1, np.diff(bounds))
+    inner = bounds[1:-1]
+    inner //= step
+    np.maximum(inner, 0, out=inner)
+    np.minimum(inner, m, out=inner)
+    inside = np.zeros(bounds.size - 1, dtype=bool)
+    inside[1::2] = True
+    return np.repeat(inside, bounds[1:] - bounds[:-1])
 
 
 def _median(a: np.ndarray) -> float:
