@@ -184,3 +184,22 @@ def test_cycle_average_plot(tmp_path):
     img = mpimg.imread(path)
     assert img.shape[0] == 400 and img.shape[1] == 800  # 10 x 5 in at 80 dpi
     assert img.std() > 0.01  # not blank
+
+
+def test_speed_weighted_angle_extrapolates_head_and_tail_by_the_integrated_speed():
+    """Before the first and after the last pulse of the samples the angle continues with the integrated speed
+    (the head / tail found by binary search on the never-decreasing integral: the per-sample masks' values)."""
+    rng = np.random.default_rng(4)
+    speed = 400.0 + 30.0 * rng.random(3000)
+    pulses = np.array([-500, 700, 1320, 1950, 2600, 3400])  # the first and last outside the samples
+    ca = crank_angle(3000, pulses, speed_rpm=speed, sample_offset=0, clean=False)
+    phi = np.concatenate(([0.0], np.cumsum(speed[:-1] * (2 * np.pi / 60.0) / FS)))
+    inner = pulses[1:-1]
+    k = np.arange(1, 5)
+    want = np.interp(phi, phi[inner], 2 * np.pi * k)
+    head, tail = phi < phi[inner[0]], phi > phi[inner[-1]]
+    want[head] = 2 * np.pi - (phi[inner[0]] - phi[head])
+    want[tail] = 2 * np.pi * 4 + (phi[tail] - phi[inner[-1]])
+    np.testing.assert_allclose(ca.angle_rad, want, rtol=0, atol=1e-9)
+    assert ca.revolution.tolist() == np.clip(np.floor(ca.angle_rad / (2 * np.pi) + 1e-9), -1, 5).astype(int).tolist()
+    assert ca.revolution[0] == -1 and ca.revolution[-1] == 4  # a head reaching back more than a revolution

@@ -262,8 +262,11 @@ def crank_angle(
         phi_p = phi[p_in - sample_offset]
         ang_p = pulse_angle[inside]
         angle = np.interp(phi, phi_p, ang_p)
-        before = phi < phi_p[0]
-        after = phi > phi_p[-1]
+        if np.isfinite(phi[-1]):  # phi never decreases (positive steps): before / after are a head and a tail
+            before = slice(0, int(np.searchsorted(phi, phi_p[0], side="left")))
+            after = slice(int(np.searchsorted(phi, phi_p[-1], side="right")), n_samples)
+        else:
+            before, after = phi < phi_p[0], phi > phi_p[-1]
         angle[before] = ang_p[0] - (phi_p[0] - phi[before])
         angle[after] = ang_p[-1] + (phi[after] - phi_p[-1])
     turns = angle - index_angle_rad
