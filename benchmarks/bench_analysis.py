@@ -29,7 +29,9 @@ Usage::
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/hour.h5 --make-session --hours 1 --repeats 1
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/s0.1h.h5 /tmp/hour.h5 --repeats 1   # ratio + RSS per length
 
-No assertions: it prints figures.
+No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
+2026-12-18, 1 h session: detector alone 0.36-0.39 of the minimal pipeline, ``impacts`` mode 0.24-0.25, default
+0.14-0.15 - the 0.5 target not met; peak RSS 239-241 MB impacts / 261-263 MB default in this benchmark's process).
 """
 from __future__ import annotations
 

@@ -43,7 +43,7 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: Pip
     path_or_reader : str, Path or SessionReader-like
     chunk_samples : int
         Samples read per chunk (bounds memory; the result does not depend on it). Default 2**17 (32 s):
-        peak RSS ~250 MB for a 1 h session, ~225 MB for 6 min (docs/analysis.md §6; 2**18 and 2**20 were
+        peak RSS ~240 MB for a 1 h session, ~222 MB for 6 min (docs/analysis.md §6; 2**18 and 2**20 were
         measured larger at the same speed).
     params : PipelineParams
 
