@@ -83,6 +83,20 @@ def test_large_columns_in_memory_maps_equal_concatenate_and_stay_put():
         np.testing.assert_array_equal(first[c], want_first[c])
 
 
+def test_mapped_columns_are_private_across_a_fork():
+    """A forked child writing into a result column does not change the parent's (as with malloc's memory)."""
+    from labrig.analysis.pipeline.streaming import _long_lived_empty
+
+    col = _long_lived_empty(100_000, np.float64)
+    col[:] = 1.0
+    pid = os.fork()
+    if pid == 0:  # the child
+        col[:] = 2.0
+        os._exit(0)
+    os.waitpid(pid, 0)
+    assert col.min() == col.max() == 1.0
+
+
 def test_rows_drop_revolutions_and_refuse_changed_columns():
     rows = _Rows()
     assert not rows and rows.frame().empty

@@ -309,7 +309,8 @@ def _long_lived_empty(n: int, dtype: np.dtype) -> np.ndarray:
     nbytes = n * dtype.itemsize
     if nbytes < 1 << 16:
         return np.empty(n, dtype=dtype)
-    return np.frombuffer(mmap.mmap(-1, nbytes), dtype=dtype, count=n)
+    # private (copy-on-write across a fork, as malloc's memory is); Python's default for an anonymous map is shared
+    return np.frombuffer(mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), dtype=dtype, count=n)
 
 
 class _Columns:
