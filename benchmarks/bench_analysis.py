@@ -31,7 +31,7 @@ Usage::
 
 No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
 2026-12-18, 1 h session: detector alone 0.36-0.39 of the minimal pipeline, ``impacts`` mode 0.24-0.25, default
-0.14-0.15 - the 0.5 target not met; peak RSS 239-241 MB impacts / 261-263 MB default in this benchmark's process).
+0.14-0.15 - the 0.5 target not met; peak RSS 227 MB impacts / 247 MB default at 1 h, 211 / 226 MB at 0.1 h).
 """
 from __future__ import annotations
 
@@ -267,6 +267,7 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
         t_full = []
         res = None
         for _ in range(repeats):
+            res = None  # the previous repeat's result is not kept alive during this one (peak RSS of one analysis)
             t = time.perf_counter()
             res = analyse_session(path, chunk_samples=chunk_samples, params=params[mode])
             t_full.append(time.perf_counter() - t)
