@@ -29,7 +29,9 @@ Usage::
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/hour.h5 --make-session --hours 1 --repeats 1
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/s0.1h.h5 /tmp/hour.h5 --repeats 1   # ratio + RSS per length
 
-No assertions: it prints figures.
+No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
+2026-12-18, 1 h session: detector alone 0.36-0.39 of the minimal pipeline, ``impacts`` mode 0.24-0.25, default
+0.14-0.15 - the 0.5 target not met; peak RSS 227 MB impacts / 247 MB default at 1 h, 211 / 226 MB at 0.1 h).
 """
 from __future__ import annotations
 
@@ -265,6 +267,7 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
         t_full = []
         res = None
         for _ in range(repeats):
+            res = None  # the previous repeat's result is not kept alive during this one (peak RSS of one analysis)
             t = time.perf_counter()
             res = analyse_session(path, chunk_samples=chunk_samples, params=params[mode])
             t_full.append(time.perf_counter() - t)

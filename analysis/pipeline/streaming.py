@@ -9,6 +9,7 @@ size plus the per-revolution rows.
 """
 from __future__ import annotations
 
+import mmap
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -18,8 +19,7 @@ from labrig.analysis.pipeline.params import PROFILE_CHANNELS, PipelineParams
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, crank_angle, crank_angle_at, per_revolution_reduce
 from labrig.analysis.signals.impacts import IMPACT_COLUMNS, ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
-from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_per_revolution, \
-    torque_per_revolution
+from labrig.analysis.signals.torque import crank_torque_from_current, speed_fluctuation_columns, torque_columns
 from labrig.errors import AnalysisError, UsageError
 
 
@@ -188,6 +188,8 @@ class ChunkReader:
             r = self.rails[n]
             if r is not None:
                 x = data[n][~gmask] if n_gap else data[n]  # no copy for a chunk without gaps (most)
+                if x.size and x.min() > r[0] and x.max() < r[1]:
+                    continue  # no sample at a rail (two reductions instead of two comparisons and a count)
                 self.saturated[n] += int(np.count_nonzero((x <= r[0]) | (x >= r[1])))
 
     def _bridged(self, data: dict, gmask: np.ndarray) -> dict:
@@ -224,6 +226,10 @@ class IdealBaseline:
 
 
 # ----------------------------------------------------------------------------------------------- impacts
+#: the impact columns kept during the pass: ``t_s`` (sample / fs) and ``snr`` (envelope / floor) are derived
+_STORED_COLUMNS = tuple(c for c in IMPACT_COLUMNS if c not in ("t_s", "snr"))
+
+
 class ImpactCollector:
     """The chunk-exact impact detector and the crank angle of each impact.
 
@@ -270,7 +276,14 @@ class ImpactCollector:
             ang, rev = crank_angle_at(tab.sample, pulses, fs, clean=False)
             self._store(replace(tab, revolution=rev, crank_angle_deg=np.degrees(np.mod(ang, TWO_PI))))
         noise = self.stream.noise
-        impacts = ImpactTable(**self.parts.arrays(), fs=fs) if self.parts.n else ImpactTable.empty(fs, float(noise or np.nan))
+        if self.parts.n:
+            cols = self.parts.arrays()
+            # the two derived columns, not stored: computed as the detector computes them (the same values)
+            impacts = ImpactTable(t_s=cols["sample"] / self.stream.fs, snr=cols["envelope_m_s2"] / cols["floor_m_s2"],
+                                  **cols, fs=fs)
+            del cols
+        else:
+            impacts = ImpactTable.empty(fs, float(noise or np.nan))
         self.parts = _Columns()  # the rows are in the table now: do not hold them twice
         if np.any(np.diff(impacts.sample) < 0):  # in sample order already unless the buffers dated out of order
             impacts = impacts.take(np.argsort(impacts.sample, kind="stable"))
@@ -279,7 +292,7 @@ class ImpactCollector:
         return impacts
 
     def _store(self, table: ImpactTable) -> None:
-        self.parts.add({c: getattr(table, c) for c in IMPACT_COLUMNS})
+        self.parts.add({c: getattr(table, c) for c in _STORED_COLUMNS})
 
     def _keep(self, got: ImpactTable) -> None:
         if len(got):
@@ -287,13 +300,28 @@ class ImpactCollector:
 
 
 # ----------------------------------------------------------------------------------------------- revolutions
+def _long_lived_empty(n: int, dtype: np.dtype) -> np.ndarray:
+    """``np.empty(n, dtype)`` for an array that lives through the whole pass: from 64 KB on, in its own
+    anonymous memory map instead of malloc's heap (where it would sit among the chunk temporaries and keep the
+    heap from shrinking), its pages resident only once written (unused capacity costs address space only);
+    the map is released with the array."""
+    dtype = np.dtype(dtype)
+    nbytes = n * dtype.itemsize
+    if nbytes < 1 << 16:
+        return np.empty(n, dtype=dtype)
+    # private (copy-on-write across a fork, as malloc's memory is); Python's default for an anonymous map is shared
+    return np.frombuffer(mmap.mmap(-1, nbytes, flags=mmap.MAP_PRIVATE), dtype=dtype, count=n)
+
+
 class _Columns:
     """Rows appended chunk by chunk into one array per column that grows by doubling.
 
     The result tables grow with the session; kept as a few contiguous arrays (reallocated ~log2(n) times)
-    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter small
+    instead of thousands of per-chunk pieces, they neither cost a Python object per piece nor scatter
     long-lived blocks among the chunk temporaries (which kept the heap from shrinking: a peak RSS that grew
-    with the session). Values and dtypes are those of ``np.concatenate`` of the pieces."""
+    with the session): the large ones live in their own memory maps (:func:`_long_lived_empty`), where the
+    unused capacity is never resident. :meth:`arrays` trims them without a second copy of the rows. Values and
+    dtypes are those of ``np.concatenate`` of the pieces."""
 
     def __init__(self) -> None:
         self.names: list[str] | None = None
@@ -311,7 +339,7 @@ class _Columns:
             old = self.cols.get(c)
             dtype = v.dtype if old is None else np.result_type(old.dtype, v.dtype)
             if old is None or grow != cap or dtype != old.dtype:
-                new = np.empty(grow, dtype=dtype)
+                new = _long_lived_empty(grow, dtype)
                 if old is not None:
                     new[:self.n] = old[:self.n]
                 self.cols[c] = old = new
@@ -319,8 +347,14 @@ class _Columns:
         self.n += k
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The columns (compact copies)."""
-        return {c: self.cols[c][:self.n].copy() for c in (self.names or [])}
+        """The columns, compact: a memory-mapped column as a view of its rows (its unwritten capacity was never
+        resident), a small one trimmed by a copy. The store keeps them: rows added later go into new arrays, so
+        arrays returned before stay as they were."""
+        for c in self.names or []:
+            col = self.cols[c]
+            if col.size != self.n:
+                self.cols[c] = col[:self.n].copy() if col.flags.owndata else col[:self.n]  # mapped: a view
+        return dict(self.cols)
 
 
 class _Rows:
@@ -420,7 +454,7 @@ class RevolutionAccumulator:
             curves["torque"] = self._torque_rows(crank, gap_rev)
         spd = self._speed()
         if spd is not None:
-            self.per_rev["speed"].add(speed_fluctuation_per_revolution(spd, crank), gap_rev)
+            self.per_rev["speed"].add(speed_fluctuation_columns(spd, crank), gap_rev)
             curves["speed"] = spd
         self._add_profiles(curves, crank, red["revolution"][good].astype(np.int64))
 
@@ -461,7 +495,7 @@ class RevolutionAccumulator:
         tq = crank_torque_from_current(x, kt_Nm_per_A=p.kt_Nm_per_A, noload_current_A=p.noload_current_A,
                                        ratio=p.pulley_ratio, efficiency=p.efficiency) \
             if self.plan.torque_kind == "current" else x
-        self.per_rev["torque"].add(torque_per_revolution(tq, crank, speed_rpm=self._speed()), gap_rev)
+        self.per_rev["torque"].add(torque_columns(tq, crank, speed_rpm=self._speed()), gap_rev)
         return tq
 
     def _add_profiles(self, curves: dict[str, np.ndarray], crank: CrankAngle, good_revs: np.ndarray) -> None:
