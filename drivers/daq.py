@@ -198,12 +198,13 @@ class DaqDevice:
             if self._streaming:  # let a batch of frames collect: one decode per batch, not per frame
                 deadline = time.monotonic() + STREAM_BATCH_S
                 while total < STREAM_BATCH_BYTES and not self._wake.is_set():
-                    waiting = self.transport.in_waiting
-                    if waiting >= PORT_DRAIN_BYTES:
-                        chunks.append(self.transport.read(waiting))
-                        total += len(chunks[-1])
-                        continue
                     remaining = deadline - time.monotonic()
+                    if self.transport.in_waiting >= PORT_DRAIN_BYTES:
+                        chunk = self.transport.read(self.transport.in_waiting)
+                        chunks.append(chunk)
+                        total += len(chunk)
+                        if chunk and remaining > 0:
+                            continue
                     if remaining <= 0:
                         break
                     self._wake.wait(min(remaining, STREAM_POLL_S))
@@ -211,10 +212,11 @@ class DaqDevice:
             # read, so nothing already received is lost if the port then goes away
             while total < MAX_READ_BYTES:
                 waiting = self.transport.in_waiting
-                if not waiting:
+                chunk = self.transport.read(waiting) if waiting else b""
+                if not chunk:  # nothing waiting, or a count the port did not honour: do not spin on it
                     break
-                chunks.append(self.transport.read(waiting))
-                total += len(chunks[-1])
+                chunks.append(chunk)
+                total += len(chunk)
             if not chunks:
                 chunks.append(self.transport.read(1))  # nothing there: wait up to the port timeout
             self.received_at = time.monotonic()

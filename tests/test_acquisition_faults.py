@@ -130,7 +130,7 @@ def test_a_backlog_larger_than_the_port_holds_is_drained_at_once():
     """A device 0.5 s late has 2049 samples (21 kB) to send, more than a pty holds (~12 kB). Read once per 0.25 s
     batch, the port let through about what the stream itself sends per batch (11 kB): the backlog took seconds
     to drain, under CI load longer than a 2.5 s recording (whose rate then read 5100 samples/s). The batch now
-    keeps emptying the port: after 0.6 s the host has what the clock took, less a few hundred samples."""
+    keeps emptying the port: after 0.6 s the host has what the clock took, less a few dozen samples."""
     with FakeDevice(late_start_s=0.5, frame=32) as fake:
         dev = DaqDevice(open_port(fake.path), url=fake.path)
         dev.identify()
@@ -143,7 +143,7 @@ def test_a_backlog_larger_than_the_port_holds_is_drained_at_once():
             if blocks and time.monotonic() - t_start > 0.6:
                 lag.append((time.monotonic() - t_start) * FS - received)
         dev.stop()
-    assert max(lag) < 400, lag  # samples taken but not yet received; the once-per-batch read lagged 670-1570 here
+    assert max(lag) < 150, lag  # samples taken but not yet received: now 8-42; the once-per-batch read 344-2591
 
 
 # --- 3: counter discontinuities -----------------------------------------------------------------

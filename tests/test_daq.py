@@ -173,3 +173,33 @@ def test_an_identify_reply_of_another_protocol_version_is_refused():
     t = ExpectedProtocol([(message(COMMAND, 1, {"cmd": "identify"}), message(REPLY, 1, {**IDENTITY, "protocol": 2}))])
     with pytest.raises(DeviceError, match="protocol 2"):
         DaqDevice(t, url="scripted://").identify()
+
+
+class _ClaimsMoreThanItGives:
+    """A port that says 4 KiB wait but hands over nothing (a driver's stale count): the batch must not spin."""
+
+    in_waiting = 4096
+    reads = 0
+
+    def read(self, size: int = 1) -> bytes:
+        self.reads += 1
+        if self.reads > 10_000:  # spinning: end it here rather than hang the test run
+            raise RuntimeError("read() called 10 000 times in one batch")
+        return b""
+
+
+def test_a_port_that_claims_bytes_it_never_gives_does_not_spin_the_batch():
+    import time
+
+    from fakedevice import identification
+
+    from labrig.drivers.daq import STREAM_BATCH_S, STREAM_POLL_S
+
+    port = _ClaimsMoreThanItGives()
+    dev = DaqDevice(port, url="stale://", identification=identification())  # free-running: it streams at once
+    t0 = time.monotonic()
+    result = dev.read()
+    elapsed = time.monotonic() - t0
+    assert result.blocks == [] and elapsed < 2.0
+    # one read per poll of the batch wait, plus the final sweep's and the port-timeout read: never thousands
+    assert port.reads <= 2 * STREAM_BATCH_S / STREAM_POLL_S + 5, port.reads

@@ -49,7 +49,8 @@ def lowpass_periodic(values: np.ndarray, cutoff_harmonic: float, phase: str = "z
     gain = _raised_cosine_gain(n, cutoff_harmonic)
     if phase == "minimum":
         gain = minimum_phase_gain(gain, n)
-    return np.fft.irfft(np.fft.rfft(values) * gain, n=n)
+    spectrum = np.fft.rfft(values, axis=0)
+    return np.fft.irfft(spectrum * gain.reshape((-1,) + (1,) * (spectrum.ndim - 1)), n=n, axis=0)
 
 
 def _raised_cosine_gain(n: int, cutoff_harmonic: float) -> np.ndarray:
