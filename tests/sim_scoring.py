@@ -53,14 +53,11 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
     size_all = np.asarray(truth["impact_size_m_s2"], dtype=float)
     kept = a.truth_impacts["t_s"] if a.truth_impacts is not None else np.zeros(0)
     size = size_all[np.searchsorted(t_all, kept)] if kept.size else np.zeros(0)
-    every = score_impacts(a.impacts.t_s, kept, tolerance_s=PARAMS.score_tolerance_s)
     # a detection of a visible transient without a contact (listed apart in the truth: recorded, not an impact)
-    # is neither a found impact nor a false one; counted apart
-    det_t = np.asarray(a.impacts.t_s, dtype=float)
-    unmatched = np.ones(det_t.size, bool)
-    unmatched[every["pairs"][:, 0] if every["pairs"].size else []] = False
-    on_transient = unmatched & on_transients(det_t, truth, PARAMS.score_tolerance_s)
-    n_counted = det_t.size - int(on_transient.sum())
+    # is neither a found impact nor a false one; counted apart (as the analysis' own score does)
+    neutral = (truth["transient_t_s"], truth["transient_span_s"]) if "transient_t_s" in truth else None
+    every = score_impacts(a.impacts.t_s, kept, tolerance_s=PARAMS.score_tolerance_s, neutral=neutral)
+    n_counted = len(a.impacts) - every["n_on_neutral"]
     big = kept[size >= SNR_MIN * noise]
     matched_true = every["pairs"][:, 1] if every["pairs"].size else np.zeros(0, dtype=np.int64)
     found_big = np.isin(kept[matched_true], big).sum() if big.size else 0
@@ -69,29 +66,15 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
         "coupler": coupler, "speed": speed, "clearance": clearance, "loss": loss, "lost": lost, "noise": noise,
         "n_rev": n_rev, "kept_fraction": a.quality["revolutions_kept_fraction"],
         "n_true": int(kept.size), "n_big": int(big.size), "n_detected": len(a.impacts),
-        "precision": every["matched"] / n_counted if n_counted else (1.0 if kept.size == 0 else 0.0),
+        "precision": every["precision"],
         "recall": float(found_big / big.size) if big.size else 1.0, "recall_all": every["recall"],
-        "n_transient_true": int(np.size(truth.get("transient_t_s", []))), "n_on_transient": int(on_transient.sum()),
+        "n_transient_true": int(np.size(truth.get("transient_t_s", []))), "n_on_transient": every["n_on_neutral"],
         "false_per_10_rev": 10 * (n_counted - every["matched"]) / max(n_rev, 1),
         "size_min": float(size.min()) if size.size else float("nan"),
         "clusters": [(c["angle_deg"], c["size_median_m_s2"], c["per_revolution"])
                      for c in a.impact_summary["clusters"]],
         "pulses_missed": a.quality["index_pulses_missed"], "pulses_spurious": a.quality["index_pulses_spurious"],
     }
-
-
-def on_transients(t_s: np.ndarray, truth, tolerance_s: float) -> np.ndarray:
-    """Which of the times ``t_s`` (s) fall on a visible transient of the truth (``transient_t_s``,
-    ``transient_span_s``: from ``tolerance_s`` before it to its span after)."""
-    t_s = np.asarray(t_s, dtype=float)
-    if "transient_t_s" not in truth or not len(truth["transient_t_s"]):
-        return np.zeros(t_s.size, bool)
-    t0 = np.asarray(truth["transient_t_s"], dtype=float)
-    t1 = t0 + np.asarray(truth["transient_span_s"], dtype=float)
-    order = np.argsort(t0)
-    t0, t1 = t0[order] - tolerance_s, t1[order]
-    i = np.searchsorted(t0, t_s, side="right") - 1
-    return (i >= 0) & (t_s <= t1[np.clip(i, 0, None)])
 
 
 def markdown(rows: list[dict]) -> str:

@@ -61,7 +61,28 @@ def test_realism_is_on_in_these_sessions():
 def test_detections_on_a_truth_transient_are_counted_apart():
     import numpy as np
 
-    truth = {"transient_t_s": np.array([1.0, 2.0]), "transient_span_s": np.array([0.01, 0.01])}
+    from labrig.analysis.signals.impact_clusters import in_intervals, score_impacts
+
+    start, span = np.array([1.0, 2.0]), np.array([0.01, 0.01])
     t = np.array([0.9965, 0.998, 1.005, 1.0125, 2.0, 3.0])
-    assert ss.on_transients(t, truth, 0.003).tolist() == [False, True, True, False, True, False]
-    assert not ss.on_transients(t, {"impact_t_s": np.zeros(0)}, 0.003).any()
+    assert in_intervals(t, start, span, lead_s=0.003).tolist() == [False, True, True, False, True, False]
+    assert not in_intervals(t, np.zeros(0), np.zeros(0), lead_s=0.003).any()
+    # an interval inside a longer earlier one does not end the earlier one
+    assert in_intervals(np.array([1.5]), np.array([1.0, 1.1]), np.array([1.0, 0.1])).tolist() == [True]
+    # one true impact at 3.0: the detections on the transients are neither found nor false; 0.9965 and 1.0125 are false
+    s = score_impacts(t, np.array([3.0]), tolerance_s=0.003, neutral=(start, span))
+    assert (s["matched"], s["n_on_neutral"], s["recall"]) == (1, 3, 1.0)
+    assert s["precision"] == 1 / 3  # 1 found of the 3 counted: 6 detected less 3 on transients
+    assert score_impacts(t, np.array([3.0]), tolerance_s=0.003)["precision"] == 1 / 6
+
+
+def test_the_analysis_scores_a_session_as_the_scorer_does(tmp_path):
+    """`labrig analyze`'s precision is the scoring tables' (docs/analysis.md): detections on the truth's transients
+    are counted apart in both (the analysis once counted them false: 0.46 where the table said 0.94)."""
+    from labrig.analysis.pipeline import analyse_session
+
+    row = ss.score_session(tmp_path, 277.0, 0.5, "steel-5mm", duration_s=6.0, seed=1, model="identified")
+    a = analyse_session(next(tmp_path.glob("r_steel-5mm_277.0_0.5_*.h5")), params=ss.PARAMS)
+    assert row["n_on_transient"] > 0 and a.score["n_on_neutral"] == row["n_on_transient"]
+    assert a.score["precision"] == pytest.approx(row["precision"])
+    assert a.score["precision"] > (a.score["matched"] / a.score["n_detected"])

@@ -93,7 +93,8 @@ def _impact_truth(reader) -> dict | None:
     try:
         if f is not None and "truth" in f:
             grp = f["truth"]
-            return {k: grp[k][()] for k in ("impact_t_s", "impact_crank_angle_deg") if k in grp}
+            return {k: grp[k][()] for k in ("impact_t_s", "impact_crank_angle_deg", "transient_t_s",
+                                            "transient_span_s") if k in grp}
     except (TypeError, KeyError, AttributeError):
         pass
     return getattr(reader, "truth", None)

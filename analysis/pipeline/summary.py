@@ -219,7 +219,9 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
                         masked: tuple[np.ndarray, np.ndarray], p: PipelineParams
                         ) -> tuple[dict | None, dict | None, list | None]:
     """(score, the truth's impacts the analysed samples can show, the true impact angles (deg) for the
-    predictions), all None without a truth. An impact in a gap (or its guard band) is unknown, not absent."""
+    predictions), all None without a truth. An impact in a gap (or its guard band) is unknown, not absent; a
+    detection on one of the truth's transients without a contact is neither found nor false
+    (:func:`score_impacts`' ``neutral``, counted in ``n_on_neutral``)."""
     if truth is None or "impact_t_s" not in truth:
         return None, None, None
     true_t = np.asarray(truth["impact_t_s"], dtype=float)
@@ -229,7 +231,8 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
     if masked_lo.size:
         keep &= ~(np.searchsorted(masked_lo, gs, side="right") > np.searchsorted(masked_hi, gs, side="right"))
     true_t = true_t[keep]
-    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s)
+    neutral = (truth["transient_t_s"], truth["transient_span_s"]) if "transient_t_s" in truth else None
+    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s, neutral=neutral)
     tr_ang = truth.get("impact_crank_angle_deg")
     true_ang = np.asarray(tr_ang, dtype=float)[keep] if tr_ang is not None and len(tr_ang) == keep.size \
         else np.full(true_t.size, np.nan)

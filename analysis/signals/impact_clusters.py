@@ -17,16 +17,41 @@ from labrig.rig import DEFAULT_SPEED_RPM
 from .impacts import ImpactTable, MAD_TO_SIGMA
 
 # --------------------------------------------------------------------------------------------- scoring
-def score_impacts(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: float = 0.003) -> dict:
+def in_intervals(t_s: np.ndarray, start_s: np.ndarray, span_s: np.ndarray, lead_s: float = 0.0) -> np.ndarray:
+    """Which times ``t_s`` (s) fall in an interval from ``lead_s`` before a start to its span after it.
+
+    >>> in_intervals(np.array([0.5, 1.0, 1.25, 3.0]), np.array([1.0, 2.0]), np.array([0.2, 0.1]), lead_s=0.1)
+    array([False,  True, False, False])
+    """
+    t_s = np.asarray(t_s, dtype=float)
+    t0 = np.asarray(start_s, dtype=float).ravel()
+    if not t0.size:
+        return np.zeros(t_s.size, bool)
+    t1 = t0 + np.asarray(span_s, dtype=float).ravel()
+    order = np.argsort(t0)
+    t0, t1 = t0[order] - lead_s, np.maximum.accumulate(t1[order])
+    i = np.searchsorted(t0, t_s, side="right") - 1
+    return (i >= 0) & (t_s <= t1[np.clip(i, 0, None)])
+
+
+def score_impacts(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: float = 0.003, *,
+                  neutral: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
     """Precision/recall of detected impact times against true ones (one-to-one matching within a tolerance).
 
     Matching is greedy by time difference over the candidate pairs (each detection with its two nearest
-    true impacts), so a detection matches at most one true impact and vice versa.
+    true impacts), so a detection matches at most one true impact and vice versa. ``neutral`` (start times,
+    spans; s): events the record shows that are not impacts (a simulated truth's transients without a
+    contact); an unmatched detection on one (from ``tolerance_s`` before it to its span after) is neither a
+    found impact nor a false one: it is counted in ``n_on_neutral`` and left out of the precision.
 
     Returns
     -------
     dict with ``precision``, ``recall``, ``f1``, ``n_true``, ``n_detected``, ``matched`` (number of pairs),
-    ``pairs`` (array (m, 2) of indices detected, true), ``mean_abs_dt_s``.
+    ``pairs`` (array (m, 2) of indices detected, true), ``mean_abs_dt_s``, ``n_on_neutral``.
+
+    >>> s = score_impacts(np.array([1.0, 1.5, 2.001]), np.array([1.0, 2.0]), neutral=(np.array([1.49]), np.array([0.02])))
+    >>> s["matched"], s["n_on_neutral"], s["precision"], s["recall"]
+    (2, 1, 1.0, 1.0)
     """
     det = np.asarray(detected_t_s, dtype=float).ravel()
     tru = np.asarray(true_t_s, dtype=float).ravel()
@@ -59,7 +84,13 @@ def score_impacts(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: f
         pairs = np.stack((cand_d[chosen], order_t[cand_t[chosen]]), axis=1) if chosen.size else pairs
         dts = dt[chosen] if chosen.size else dts
     m = int(pairs.shape[0])
-    precision = m / det.size if det.size else (1.0 if tru.size == 0 else 0.0)
+    n_neutral = 0
+    if neutral is not None and det.size:
+        unmatched = np.ones(det.size, bool)
+        unmatched[pairs[:, 0]] = False
+        n_neutral = int((unmatched & in_intervals(det, neutral[0], neutral[1], lead_s=tolerance_s)).sum())
+    counted = det.size - n_neutral
+    precision = m / counted if counted else (1.0 if tru.size == 0 else 0.0)
     recall = m / tru.size if tru.size else 1.0
     f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
     return {
@@ -71,6 +102,7 @@ def score_impacts(detected_t_s: np.ndarray, true_t_s: np.ndarray, tolerance_s: f
         "matched": m,
         "pairs": pairs,
         "mean_abs_dt_s": float(dts.mean()) if dts.size else float("nan"),
+        "n_on_neutral": n_neutral,
     }
 
 
