@@ -410,3 +410,24 @@ def test_the_live_view_counts_impacts_as_the_analysis_does(tmp_path):
     assert snap["stats"]["impacts"] == counts.in_complete_revolutions, (snap["stats"], counts.describe())
     transients = len(snap["impacts"])
     assert transients > sum(imp for _, _, imp in snap["impacts"])  # the minor ones are there, marked minor
+
+
+def test_the_live_detector_reports_held_back_transients_at_finish_and_restarts_after_it():
+    """finish() gives up what the detector held back; data given after it is detected, not swallowed."""
+    from labrig.live.impacts import impact_detector
+
+    rng = np.random.default_rng(1)
+
+    def block(n, at):
+        x = rng.normal(0.0, 1.0, n)
+        for a in at:
+            x[a:a + 200] += 80 * np.exp(-np.arange(200) / 40) * np.sin(0.9 * np.arange(200))
+        return x
+
+    detect = impact_detector(1 / 0.000244)
+    first = detect(0, block(8192, [3000, 7000]))[0]
+    held = detect.finish()[0]
+    assert sorted(np.concatenate([first, held]).tolist()) == pytest.approx([3000, 7000], abs=8)
+    assert detect.final_up_to() == 8192 and detect.finish()[0].size == 0  # a second finish(): nothing twice
+    after = np.concatenate([detect(8192, block(8192, [2000]))[0], detect.finish()[0]])
+    assert after.tolist() == pytest.approx([10192], abs=8) and detect.final_up_to() == 16384

@@ -40,7 +40,8 @@ def impact_detector(fs: float) -> ImpactDetector:
         ``detect.final_up_to()``: the absolute sample before which every impact has been reported
         (the detector's processed blocks less its overlap: an impact's onset lies at most that far back).
         ``detect.finish()``: the recording ended; returns the transients still held back (as ``detect``
-        does) and from then on ``final_up_to()`` is the end of the data.
+        does) and from then on ``final_up_to()`` is the end of the data. Blocks given after it start a new
+        detection, as after a gap.
     """
     from labrig.analysis.signals.impacts import ImpactParams, ImpactStream
 
@@ -50,8 +51,10 @@ def impact_detector(fs: float) -> ImpactDetector:
     def detect(first_sample: int, accel_m_s2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         stream = state["stream"]
         found = []
-        if stream is not None and first_sample != state["next"]:
-            found.append(stream.finish())
+        if stream is not None and (first_sample != state["next"] or state["finished"]):
+            if not state["finished"]:
+                found.append(stream.finish())
+            state["finished"] = False  # data after finish(): detection starts again on it, as after a gap
             params_now = params if stream.noise is None else ImpactParams(noise_block_s=NOISE_WINDOW_S,
                                                                             noise_m_s2=float(stream.noise))
             stream = None

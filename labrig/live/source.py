@@ -188,8 +188,7 @@ class LiveSource:
         self.drain()
         with self._lock:
             if getattr(self, "_detect", None) is not None:  # what the detector still held back: nothing more will come
-                samples, peaks, sizes = self._detect.finish()
-                self._impacts.extend(zip(samples.tolist(), peaks.tolist(), sizes.tolist()))
+                self._add_transients(self._detect.finish())
                 self._classify()
             self.status, self.status_reason = status, reason
 
@@ -240,13 +239,17 @@ class LiveSource:
                 n += self._process(first, raw, valid, accel_parts)
             found = 0
             for first, (accel,) in _contiguous(accel_parts):  # one detector call per contiguous run
-                samples, peaks, sizes = self._detect(first, accel)
-                self._impacts.extend(zip(samples.tolist(), peaks.tolist(), sizes.tolist()))
-                found += samples.size
+                found += self._add_transients(self._detect(first, accel))
             if found or self._revs_changed:
                 self._classify()
             self._arrivals.append((time.monotonic(), self.ring.next_sample))
         return n
+
+    def _add_transients(self, found: tuple[np.ndarray, np.ndarray, np.ndarray]) -> int:
+        """Keep the detector's transients (sample, peak |a|, band-passed size); returns how many."""
+        samples, peaks, sizes = found
+        self._impacts.extend(zip(samples.tolist(), peaks.tolist(), sizes.tolist()))
+        return int(samples.size)
 
     def _rate_hz(self) -> float:
         """Samples per second arriving, over the last ~2 s (NaN before a second has passed)."""
