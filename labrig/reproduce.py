@@ -181,8 +181,8 @@ def ma_sign_changes_deg(coupler: str, speed_rpm: float, spring=None) -> list[flo
 
 def model_values(c: Conditions, spring=None) -> dict:
     """The rig model's values at ``c`` computed directly (no device, no session): peak recorded acceleration
-    (through the devices' causal chain at the identified bandwidth; the ideal joint unfiltered, as the
-    identification scores it), peak
+    (through the identified rig's causal chain at its bandwidth, as ``model=identified`` devices record it;
+    the ideal joint unfiltered, as the identification scores it), peak
     |strain| (µε), peak |input torque| (N·m), impact angles (deg) and the M_A sign changes."""
     from labrig.analysis.model.response import DAQ_CHAIN_PHASE, daq_view, identified_cycle, in_rotation_sense
 
@@ -190,7 +190,8 @@ def model_values(c: Conditions, spring=None) -> dict:
         warnings.simplefilter("ignore")
         cyc = identified_cycle(c.speed_rpm, c.clearance_mm, c.coupler, spring=spring)
     a = cyc.follower_accel_m_s2
-    # recorded as the simulated devices record it: forward in time through the causal chain (docs/model.md §D12)
+    # recorded as `sim://rig?model=identified` records it: forward in time through the causal chain (docs/model.md
+    # §D12); the session column's devices still play the pre-identification model (zero phase, 1639 Hz)
     rec = daq_view(in_rotation_sense(cyc).follower_accel_m_s2, c.speed_rpm, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"],
                    phase=DAQ_CHAIN_PHASE) if c.clearance_mm else a
     strain = np.concatenate([cyc.strain_top_microstrain, cyc.strain_bottom_microstrain])
@@ -236,7 +237,10 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
     path = Path(session_dir) / f"{session_name(c)}.h5"
     for stale in (path, Path(f"{path}.journal"), Path(f"{path}.lock")):
         stale.unlink(missing_ok=True)
-    acquire(sim_url(c, seed), duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
+    from labrig.drivers.simulator import SimConfig
+
+    url = sim_url(c, seed)
+    acquire(url, duration_s=duration_s, output=path, handle_signals=False, watchdog_s=30.0)
     a = analyse_session(path)
     s, st, tq = a.impact_summary, a.strain, a.torque
     tens = st.get("peak_tension_microstrain", math.nan) if st.get("source") else math.nan
@@ -252,7 +256,8 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
                "impact_rule_deg": [float(v) for v in a.predictions.get("impact_rule_deg", [])],
                "n_revolutions": a.crank.get("n_revolutions", 0),
                "precision": a.score["precision"] if a.score else math.nan,
-               "recall": a.score["recall"] if a.score else math.nan}
+               "recall": a.score["recall"] if a.score else math.nan,
+               "device_model": SimConfig.from_url(url).model}  # the model the simulated devices played
     return to_jsonable({"conditions": {"speed_rpm": c.speed_rpm, "clearance_mm": c.clearance_mm, "coupler": c.coupler},
                         "duration_s": duration_s, "seed": seed, "path": str(path), "session": session,
                         "model": model})
@@ -413,25 +418,27 @@ def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
                      "detected_clusters": r["session"].get("clusters", []),
                      "thesis": "two impacts per revolution, at the two sign changes of M_A (§3.4, Fig. 9)",
                      "two_impacts": two_impacts_verdict(len(rule), len(r["model"]["impact_angles_deg"]),
-                                                        [cl["per_revolution"] for cl in r["session"].get("clusters", [])])})
+                                                        [cl["per_revolution"] for cl in r["session"].get("clusters", [])],
+                                                        r["session"].get("device_model", "?"))})
     return rows
 
 
-def two_impacts_verdict(sign_changes: int, model_impacts: int, cluster_rates: Sequence[float]) -> str:
-    """The thesis' statement (two impacts per revolution, at M_A's two sign changes) against one condition.
+def two_impacts_verdict(sign_changes: int, model_impacts: int, cluster_rates: Sequence[float],
+                        device_model: str = "pre-identification") -> str:
+    """The thesis' statement (two impacts per revolution, at M_A's two sign changes) against one condition: the
+    identified rig's (sign changes and impacts), and the session's clusters apart, since its simulated device
+    plays ``device_model``. A cluster counts as an impact of every revolution when it occurs in at least half.
 
-    A detected cluster counts as an impact of every revolution when it occurs in at least half of them.
-
-    >>> two_impacts_verdict(2, 2, [1.0, 0.9])
-    'agrees: 2 sign changes of M_A, 2 model impacts, 2 clusters in most revolutions'
+    >>> two_impacts_verdict(2, 2, [1.0, 0.9], "identified")
+    'identified rig agrees: 2 sign changes of M_A, 2 impacts; session (identified device): 2 clusters in most revolutions'
     >>> two_impacts_verdict(4, 7, [1.0, 0.2])
-    'differs: 4 sign changes of M_A, 7 model impacts, 1 cluster in most revolutions (1 more, rarer)'
+    'identified rig differs: 4 sign changes of M_A, 7 impacts; session (pre-identification device): 1 cluster in most revolutions (1 more, rarer)'
     """
     steady = sum(1 for x in cluster_rates if x >= 0.5)
     rarer = len(cluster_rates) - steady
-    ok = sign_changes == 2 and model_impacts == 2 and steady == 2
-    text = (f"{'agrees' if ok else 'differs'}: {sign_changes} sign changes of M_A, {model_impacts} model impacts, "
-            f"{steady} cluster{'' if steady == 1 else 's'} in most revolutions")
+    ok = sign_changes == 2 and model_impacts == 2
+    text = (f"identified rig {'agrees' if ok else 'differs'}: {sign_changes} sign changes of M_A, {model_impacts} "
+            f"impacts; session ({device_model} device): {steady} cluster{'' if steady == 1 else 's'} in most revolutions")
     return text + (f" ({rarer} more, rarer)" if rarer else "")
 
 

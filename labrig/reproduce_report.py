@@ -227,8 +227,10 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
     body = [
         "<h1>labrig reproduce: the thesis' campaign</h1>",
         f"<p>{'quick subset' if rep.quick else 'full campaign'}: {len(rep.runs)} conditions, {rep.duration_s:g} s "
-        f"sessions recorded from the simulated rig (<code>sim://</code>, rate=max) and analysed like recordings; "
-        f"model: the identified rig (docs/model.md §D9) computed directly. labrig {html.escape(rep.code_version)}; "
+        f"sessions recorded from the simulated rig (<code>sim://</code>, rate=max; playing the "
+        f"{html.escape(', '.join(sorted({str(r['session'].get('device_model', '?')) for r in rep.runs})))} model) "
+        f"and analysed like recordings; "
+        f"model: the identified rig (docs/model.md §D9) computed directly, seen through its causal chain (§D12). labrig {html.escape(rep.code_version)}; "
         f"{rep.computed} run(s) computed, {rep.cached} from the cache.</p>",
         f"<p>Verdict: within ±{rep.tolerance:.0%} of the thesis' number (a lower bound of the thesis passes from "
         f"{1 - rep.tolerance:.1f}×). Model: {s['model']['within']} within, {s['model']['outside']} outside; "

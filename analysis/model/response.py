@@ -92,7 +92,8 @@ class CycleResponse:
     contact_end_angle_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     contact_peak_force_N: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: crank rotation each impact's burst lasts (rad; with the "episodes" rule: first contact to the last one's
-    #: end plus the ring-down gap; empty with the "spikes" rule)
+    #: end plus the ring-down gap, or to a gap after the last one's onset when it slides on for longer than
+    #: the gap (:func:`episode_windows`); empty with the "spikes" rule)
     impact_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     #: visible transients without a contact (the "episodes" rule only; :func:`transients`, docs/model.md §D12):
     #: angle where each first stands out of the ideal-joint curve by the threshold (rad), its crank rotation to
