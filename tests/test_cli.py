@@ -109,6 +109,8 @@ def test_as_subprocess_exit_codes(tmp_path):
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
+@pytest.mark.ci_step  # 5-11 s of subprocesses: CI runs it as a step of its own (.ci/run)
 def test_info_on_a_live_session(tmp_path):
     """`labrig info` reads a session while another process records it (SWMR)."""
     import time

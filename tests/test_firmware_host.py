@@ -196,7 +196,8 @@ N_SAMPLES = 246_000  # 60.02 s at 244 us
 COUNTER_START = U32 - 100_000  # the counter wraps 24.4 s in, inside the 1.2 s stall at tick 97000
 
 
-@pytest.mark.slow  # 60 s at real time: .ci/run runs it as its own step, so CI always has it (issue 13)
+@pytest.mark.slow
+@pytest.mark.ci_step  # 60 s at real time: .ci/run runs it as a step of its own, so CI always has it (issue 13)
 def test_labrig_acquire_records_60_s_bit_exact_with_exact_overrun_gaps(firmware_host, tmp_path):
     """``labrig acquire --port <pty>`` (the CLI, a subprocess) records >= 60 s at real time from
     the host build with injected overruns and a counter wrapping past 2**32."""

@@ -279,6 +279,8 @@ def test_cli_acquire_live_serves_the_recording(tmp_path):
         assert s.status == "complete" and s.n_samples == final["stats"]["n_samples"] == int(round(3 / 0.000244))
 
 
+@pytest.mark.slow
+@pytest.mark.ci_step  # 5-11 s of subprocesses: CI runs it as a step of its own (.ci/run)
 def test_cli_view_follows_a_session_another_process_records(tmp_path):
     """``labrig view`` in one process follows what ``labrig acquire`` records in another (SWMR): the
     samples grow while it records, and the view shows the end status once the recorder stops."""

@@ -146,6 +146,8 @@ def test_gaps_in_the_recording_become_the_same_gaps_in_the_copy(gappy, tmp_path)
         np.testing.assert_array_equal(b[name], a[name], err_msg=name)
 
 
+@pytest.mark.slow
+@pytest.mark.ci_step  # 5-11 s of subprocesses: CI runs it as a step of its own (.ci/run)
 def test_gaps_survive_a_pty_served_by_a_subprocess(gappy, tmp_path):
     """Through the pty server too, gap samples are not sent (4 s at real time)."""
     code = f"from labrig.replay import serve_replay_pty; serve_replay_pty({str(gappy)!r}, rate='real')"

@@ -590,6 +590,8 @@ def check_race(tmp_path: Path, k: int) -> None:
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(path.name) and p != path]
 
 
+@pytest.mark.slow
+@pytest.mark.ci_step  # 5-11 s of subprocesses: CI runs it as a step of its own (.ci/run)
 def test_twenty_writers_at_once_one_wins_and_keeps_its_journal_and_lock(tmp_path):
     check_race(tmp_path, 0)
 

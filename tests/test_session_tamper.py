@@ -195,6 +195,8 @@ def test_a_session_with_unknown_conditions_still_opens(recording, tmp_path):
 # ------------------------------------------------------------------ a session still being recorded (issue 9 #11)
 
 
+@pytest.mark.slow
+@pytest.mark.ci_step  # 5-11 s of subprocesses: CI runs it as a step of its own (.ci/run)
 def test_export_and_analyze_on_a_live_session_say_the_data_is_partial(tmp_path):
     import signal
     import time
