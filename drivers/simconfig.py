@@ -10,6 +10,8 @@ import urllib.parse
 from dataclasses import dataclass, fields
 from typing import Any
 
+import numpy as np
+
 from labrig.errors import UsageError
 from labrig.rig import (DAQ_BANDWIDTH_HZ, DAQ_CHAIN_PHASE, FLYWHEEL_KG_M2, IDENTIFIED_RIG, MOTOR_NO_LOAD_CURRENT_A,
                         MOTOR_ROTOR_INERTIA_KG_M2, MOTOR_TORQUE_CONSTANT_NM_A, NOMINAL_CONDITIONS, PULLEY_RATIO,
@@ -109,6 +111,18 @@ class SimConfig:
         """The measurement chain's phase (``"zero"`` or ``"minimum"``: causal), the model's own (:data:`MODELS`)."""
         return MODELS[self.model][2]
 
+    def thesis_angle_deg(self, device_angle_deg: float | np.ndarray) -> float | np.ndarray:
+        """A crank angle the device's record gives (deg, counted in the crank's sense of rotation from the index
+        pulse) on the thesis' counter-clockwise angle theta: the same for a counter-clockwise model, 360° - psi
+        for a clockwise one (docs/model.md §D11).
+
+        >>> SimConfig(model="identified").thesis_angle_deg(10.0), SimConfig().thesis_angle_deg(10.0)
+        (350.0, 10.0)
+        """
+        a = np.asarray(device_angle_deg, dtype=float)
+        theta = np.mod(360.0 - a, 360.0) if MODELS[self.model][3] == -1 else np.mod(a, 360.0)
+        return float(theta) if theta.ndim == 0 else theta
+
     def effect(self, name: str) -> float:
         """A realism option's value as the simulator applies it (0 when ``realism`` is off or, for
         ``adc_noise``, ``noise`` is off)."""
@@ -177,10 +191,11 @@ class MotorDrive:
 
 
 #: the rig models a simulated device can play: name -> (response function name, chain bandwidth Hz, chain phase
-#: as the model's impacts are seen through it: labrig.analysis.model.response.CHAIN_PHASES)
-MODELS: dict[str, tuple[str, float, str]] = {
-    "pre-identification": ("device_cycle", DAQ_BANDWIDTH_HZ, "zero"),
-    "identified": ("identified_cycle", IDENTIFIED_RIG["bandwidth_hz"], DAQ_CHAIN_PHASE),
+#: as the model's impacts are seen through it: labrig.analysis.model.response.CHAIN_PHASES, crank direction in
+#: the thesis' counter-clockwise angle: +1, or -1 for a clockwise rig, which the device plays on psi = 360° - theta)
+MODELS: dict[str, tuple[str, float, str, int]] = {
+    "pre-identification": ("device_cycle", DAQ_BANDWIDTH_HZ, "zero", 1),
+    "identified": ("identified_cycle", IDENTIFIED_RIG["bandwidth_hz"], DAQ_CHAIN_PHASE, int(IDENTIFIED_RIG["direction"])),
 }
 
 #: longest stall / disconnect time a simulator URL may ask for (s of device time: a year)

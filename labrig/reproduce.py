@@ -401,13 +401,19 @@ def _circ(a: float, b: float) -> float:
 def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
     """The M_A sign rule against the impact angles, per condition with clearance: the rule's angles (the
     identified rig's and the one the session analysis uses), the model's impacts and the session's detected
-    clusters, with the offset of each detected cluster from the nearest sign change."""
+    clusters, with the offset of each detected cluster from the nearest sign change. Every angle is the thesis'
+    counter-clockwise theta: a session's clusters are converted from the angle its device's model plays on
+    (``SimConfig.thesis_angle_deg``: psi = 360° - theta for the clockwise identified rig)."""
+    from labrig.drivers.simulator import SimConfig
+
     rows = []
     for r in runs:
         c = r["conditions"]
         if not c["clearance_mm"]:
             continue
-        det = r["session"]["cluster_angles_deg"]
+        device = SimConfig(model=r["session"].get("device_model", SimConfig().model))
+        det = [device.thesis_angle_deg(d) for d in r["session"]["cluster_angles_deg"]]
+        clusters = [{**cl, "angle_deg": device.thesis_angle_deg(cl["angle_deg"])} for cl in r["session"].get("clusters", [])]
         rule = r["model"]["ma_sign_changes_deg"]
         rows.append({"coupler": c["coupler"], "clearance_mm": c["clearance_mm"], "speed_rpm": c["speed_rpm"],
                      "ma_sign_changes_deg": rule, "session_rule_deg": r["session"]["impact_rule_deg"],
@@ -415,10 +421,10 @@ def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
                      "detected_offsets_deg": [min((_circ(d, a) for a in rule), key=abs) if rule else math.nan
                                               for d in det],
                      "model_impact_peak_force_N": r["model"].get("impact_peak_force_N", []),
-                     "detected_clusters": r["session"].get("clusters", []),
+                     "detected_clusters": clusters,
                      "thesis": "two impacts per revolution, at the two sign changes of M_A (§3.4, Fig. 9)",
                      "two_impacts": two_impacts_verdict(len(rule), len(r["model"]["impact_angles_deg"]),
-                                                        [cl["per_revolution"] for cl in r["session"].get("clusters", [])],
+                                                        [cl["per_revolution"] for cl in clusters],
                                                         r["session"].get("device_model", "?"))})
     return rows
 

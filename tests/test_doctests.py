@@ -11,7 +11,7 @@ import labrig.analysis.signals
 
 PURE = ["labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.analysis.model.chain",
         "labrig.analysis.model.episodes", "labrig.live.impacts", "labrig.live.source",
-        "labrig.demo", "labrig.progress", "labrig.reproduce", "labrig.acquisition_result"] + [
+        "labrig.demo", "labrig.progress", "labrig.reproduce", "labrig.acquisition_result", "labrig.drivers.simconfig"] + [
     m.name for m in pkgutil.iter_modules(labrig.analysis.signals.__path__, "labrig.analysis.signals.")]
 #: modules whose public functions must carry at least one example
 MUST_HAVE_EXAMPLES = ("labrig.rig", "labrig._json", "labrig.analysis.model.kinematics", "labrig.analysis.signals.strain",

@@ -203,3 +203,23 @@ def test_campaign_sample_data_is_a_subset_of_reproduce_sessions():
             assert {k: s.conditions[k] for k in ("speed_rpm", "clearance_mm", "coupler")} == \
                 {"speed_rpm": c.speed_rpm, "clearance_mm": c.clearance_mm, "coupler": c.coupler}
     assert {names[f.stem].coupler for f in files} == {c.coupler for c in FULL_CONDITIONS}
+
+
+def test_the_m_a_table_puts_a_clockwise_device_s_clusters_on_the_thesis_angle():
+    """A session whose device plays the clockwise identified rig gives its clusters on psi = 360° - theta; the
+    M_A table (rule and model on theta) converts them, so the offsets compare like with like."""
+    from labrig.reproduce import ma_rule_rows
+
+    def run(device_model):
+        return {"conditions": {"coupler": "steel-5mm", "clearance_mm": 1.0, "speed_rpm": 277.0},
+                "model": {"ma_sign_changes_deg": [53.0, 332.0], "impact_angles_deg": [340.0],
+                          "impact_peak_force_N": [100.0]},
+                "session": {"cluster_angles_deg": [15.0], "impact_rule_deg": [],
+                            "clusters": [{"angle_deg": 15.0, "per_revolution": 1.0, "size_median_m_s2": 50.0,
+                                          "peak_mean_m_s2": 80.0}], "device_model": device_model}}
+
+    cw, ccw = ma_rule_rows([run("identified"), run("pre-identification")])
+    assert cw["detected_clusters_deg"] == [345.0] and cw["detected_clusters"][0]["angle_deg"] == 345.0
+    assert cw["detected_offsets_deg"] == [pytest.approx(13.0)]
+    assert ccw["detected_clusters_deg"] == [15.0] and ccw["detected_offsets_deg"] == [pytest.approx(-38.0)]
+    assert "(identified device)" in cw["two_impacts"] and "(pre-identification device)" in ccw["two_impacts"]
