@@ -13,7 +13,6 @@ Three layers:
 """
 from __future__ import annotations
 
-import functools
 import math
 import time
 from functools import cached_property
@@ -31,13 +30,14 @@ from labrig.drivers.sensors import (
     Tachometer,
 )
 from labrig.analysis.model.response import lowpass_periodic
+from labrig.drivers.simtruth import SimTruth, _kernels, _normal_table
 from labrig.drivers.simconfig import (MAX_DEVICE_TIME_S, MODELS, URL_CONDITION_KEYS, MotorDrive,  # noqa: F401
                                       SimConfig)  # (re-exported)
 from labrig.errors import DisconnectedError
 from labrig.rig import SAMPLE_PERIOD_NS, SAMPLE_PERIOD_S
 
 
-class RigSignals:
+class RigSignals(SimTruth):
     """Deterministic sensor signals of the simulated rig as a function of sample index.
 
     The crank angle follows from the flywheel's energy balance over one revolution of the model's
@@ -309,106 +309,6 @@ class RigSignals:
         ``protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)``."""
         return protocol.encode_data_frames(stream_id, first_counter, self.counts(first, n), samples_per_frame)
 
-    def truth(self, n_samples: int, per_sample_limit: int | None = None,
-              sample_truth: dict[str, np.ndarray] | None = None) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """Ground truth of samples 0..n_samples-1: impacts, visible transients without a contact (``transient_*``:
-        recorded, but not impacts; docs/model.md §D12), crank angle, speed, strain.
-
-        Impact truth covers all samples; the per-sample arrays the first ``per_sample_limit`` samples.
-        ``sample_truth``: the per-sample arrays from :meth:`sample_truth`, computed beforehand for at
-        least that many samples (e.g. while recording); they are cut to length.
-        """
-        order, t, rev_at, angles, factor, keep = self._played_events(self.cycle.impact_angles_rad, n_samples)
-        n_rev = rev_at.size // max(order.size, 1)
-        peaks = np.tile(np.asarray(self.cycle.impact_peak_force_N, dtype=np.float64)[order], n_rev)
-        sizes = np.tile(self.impact_sizes_m_s2()[order], n_rev) * factor
-        phases = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)[order]
-        # visible transients without a contact (the journal sliding while pressed: recorded, not impacts)
-        c = self.cycle
-        tr_order, tr_t, tr_rev, tr_ang, tr_factor, tr_keep = self._played_events(c.transient_angles_rad, n_samples)
-        tr_n_rev = tr_rev.size // max(tr_order.size, 1)
-        tr_span = np.tile(c.transient_span_rad[tr_order] / self.config.conditions.crank_rad_s, tr_n_rev)
-        tr_size = np.tile(c.transient_excess_m_s2[tr_order], tr_n_rev) * tr_factor
-        n_per_sample = n_samples if per_sample_limit is None else min(n_samples, per_sample_limit)
-        arrays = {
-            "impact_t_s": t[keep],
-            "impact_sample": np.rint(t[keep] / SAMPLE_PERIOD_S).astype(np.int64),
-            "impact_revolution": rev_at[keep].astype(np.int64),
-            "impact_crank_angle_deg": np.degrees(np.mod(angles[keep], 2 * np.pi)),
-            "impact_peak_contact_force_N": peaks[keep],
-            "impact_size_m_s2": sizes[keep],
-            "transient_t_s": tr_t[tr_keep],
-            "transient_crank_angle_deg": np.degrees(np.mod(tr_ang[tr_keep], 2 * np.pi)),
-            "transient_span_s": tr_span[tr_keep],
-            "transient_size_m_s2": tr_size[tr_keep],
-        }
-        if sample_truth is None or min(len(v) for v in sample_truth.values()) < n_per_sample:
-            sample_truth = self.sample_truth(n_per_sample)
-        arrays.update({name: v[:n_per_sample] for name, v in sample_truth.items()})
-        attrs = {
-            "source": "labrig simulated device",
-            "sim_url": self.config.to_url(),
-            "revolution_period_s": self.revolution_period_s,
-            "impact_angles_per_revolution_deg": np.degrees(phases).tolist(),
-            "units": {"impact_t_s": "s", "crank_angle_deg": "deg", "crank_speed_rpm": "rpm", "accel_m_s2": "m/s^2",
-                      "strain_microstrain": "microstrain", "input_torque_Nm": "N*m",
-                      "impact_peak_contact_force_N": "N", "impact_crank_angle_deg": "deg", "impact_size_m_s2": "m/s^2",
-                      "transient_t_s": "s", "transient_crank_angle_deg": "deg", "transient_span_s": "s",
-                      "transient_size_m_s2": "m/s^2"},
-            "model": self.cycle.params,
-            "per_sample_truth_samples": n_per_sample,
-            "impact_size_definition": "largest |recorded acceleration - ideal-joint curve| (chain view, no noise) "
-                                      "from the impact to the next one or 10 deg (an episode: its span) on, times "
-                                      "the revolution's size factor",
-            "accel_noise_rms_m_s2": self.accel_noise_rms(),
-        }
-        return arrays, attrs
-
-    def _played_events(self, angles_rad: np.ndarray, n_samples: int) -> tuple[np.ndarray, ...]:
-        """Where the kernel plays events of the cycle at ``angles_rad`` (one per revolution each) in samples
-        0..n_samples-1: moved and scaled by their revolution's spread (as it plays the impact part). Returns
-        (order of the angles, device time s, revolution, unwrapped crank angle rad, size factor, kept mask), the
-        arrays over revolution x event before the mask."""
-        period = self.revolution_period_s
-        theta, t_table, _ = self._angle_table
-        n_rev = int(np.ceil(self.table_time_of(n_samples * SAMPLE_PERIOD_S) / period)) + 2
-        wrapped = np.mod(np.asarray(angles_rad, dtype=np.float64), 2 * np.pi)
-        order = np.argsort(wrapped)
-        phases = wrapped[order]
-        rev = np.repeat(np.arange(n_rev), phases.size)
-        tau = self._table_time_of_angle(2 * np.pi * rev + np.tile(phases, n_rev))
-        r = self._realism
-        draws = np.empty((tau.size, 4))
-        _kernels().revolution_draws_many(np.floor((tau - r["cut"]) / period).astype(np.int64), r["rev_key"],
-                                         _normal_table(), draws)
-        if r["spread"] or r["jitter_s"]:
-            tau = tau + r["jitter_s"] * draws[:, 1]
-            factor = np.exp(r["spread"] * draws[:, 0])
-        else:
-            factor = np.ones(tau.size)
-        t = self.time_of_table_time(tau)
-        rev_at = np.floor(tau / period)
-        angles = 2 * np.pi * rev_at + np.interp(tau - rev_at * period, t_table, theta)
-        keep = (t >= 0) & (t < n_samples * SAMPLE_PERIOD_S)
-        return order, t, rev_at, angles, factor, keep
-
-    def impact_sizes_m_s2(self) -> np.ndarray:
-        """Size of each of the cycle's impacts (m/s², in the order of ``cycle.impact_angles_rad``): the largest
-        |impact part| of the recorded acceleration from 1° before the impact to the next one or 10° on (a contact
-        episode: over its span, ``cycle.impact_span_rad``, if the next impact is not sooner)."""
-        grid = self.cycle.crank_angle_rad
-        part = np.abs(self._cycle_tables["impact"])
-        ang = np.mod(np.asarray(self.cycle.impact_angles_rad, dtype=np.float64), 2 * np.pi)
-        ahead = np.sort(ang)
-        spans = np.asarray(self.cycle.impact_span_rad, dtype=np.float64)
-        out = np.empty(ang.size)
-        for i, a in enumerate(ang):
-            nxt = ahead[(np.searchsorted(ahead, a, side="right")) % ahead.size] if ahead.size > 1 else a + 2 * np.pi
-            span = min(np.mod(nxt - a, 2 * np.pi) or 2 * np.pi, spans[i] if spans.size else np.radians(10.0))
-            sel = np.mod(grid - a + np.radians(1.0), 2 * np.pi) <= span + np.radians(1.0)
-            out[i] = part[sel].max() if sel.any() else 0.0
-        return out
-
     def accel_noise_rms(self) -> float:
         """White noise on the recorded acceleration (m/s² rms): sensor noise and ADC noise."""
         lsb = 1.0 / abs(self.accelerometer.counts_affine()[0])
@@ -459,18 +359,6 @@ def _played(name: str, speed_rpm: float, clearance_mm: float, coupler: str):
     from labrig.analysis.model.response import in_rotation_sense
 
     return in_rotation_sense(_model(name)(speed_rpm, clearance_mm, coupler))
-
-
-def _kernels():
-    """The compiled simulator loops (numba, compiled on first use and cached on disk)."""
-    from labrig.drivers import _simkernel
-
-    return _simkernel
-
-
-@functools.cache
-def _normal_table() -> np.ndarray:
-    return _kernels().normal_quantile_table()
 
 
 class SimulatedDaq:

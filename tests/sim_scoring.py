@@ -8,7 +8,8 @@ simulator's bit flips (``corrupt``: one flipped bit loses its frame to the CRC),
 ``analyse_session`` (model-free defaults) and scored against the simulator's ground truth: precision over every
 detection (against every truth impact the analysed samples can show) but those that fall on a visible transient
 without a contact, which the truth lists apart (``transient_*``, docs/model.md §D12; counted in their own
-column), recall over the truth impacts at least ``SNR_MIN`` x the recorded white noise rms (sensor + ADC noise).
+column; and likewise those on the events below the visibility rule that the record still shows, ``subvisible_*``,
+§D13), recall over the truth impacts at least ``SNR_MIN`` x the recorded white noise rms (sensor + ADC noise).
 """
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import numpy as np
 
 from labrig.acquisition import acquire
 from labrig.analysis.pipeline import PipelineParams, analyse_session
+from labrig.analysis.pipeline.summary import truth_neutral
 from labrig.analysis.signals.impact_clusters import score_impacts
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.rig import Conditions
@@ -53,9 +55,10 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
     size_all = np.asarray(truth["impact_size_m_s2"], dtype=float)
     kept = a.truth_impacts["t_s"] if a.truth_impacts is not None else np.zeros(0)
     size = size_all[np.searchsorted(t_all, kept)] if kept.size else np.zeros(0)
-    # a detection of a visible transient without a contact (listed apart in the truth: recorded, not an impact)
-    # is neither a found impact nor a false one; counted apart (as the analysis' own score does)
-    neutral = (truth["transient_t_s"], truth["transient_span_s"]) if "transient_t_s" in truth else None
+    # a detection of a visible transient without a contact or of an event below the visibility rule (listed apart
+    # in the truth: recorded, not required) is neither a found impact nor a false one; counted apart (as the
+    # analysis' own score does)
+    neutral = truth_neutral(truth)
     every = score_impacts(a.impacts.t_s, kept, tolerance_s=PARAMS.score_tolerance_s, neutral=neutral)
     n_counted = len(a.impacts) - every["n_on_neutral"]
     big = kept[size >= SNR_MIN * noise]
@@ -68,7 +71,8 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
         "n_true": int(kept.size), "n_big": int(big.size), "n_detected": len(a.impacts),
         "precision": every["precision"],
         "recall": float(found_big / big.size) if big.size else 1.0, "recall_all": every["recall"],
-        "n_transient_true": int(np.size(truth.get("transient_t_s", []))), "n_on_transient": every["n_on_neutral"],
+        "n_transient_true": int(np.size(truth.get("transient_t_s", []))),
+        "n_subvisible_true": int(np.size(truth.get("subvisible_t_s", []))), "n_on_transient": every["n_on_neutral"],
         "false_per_10_rev": 10 * (n_counted - every["matched"]) / max(n_rev, 1),
         "size_min": float(size.min()) if size.size else float("nan"),
         "clusters": [(c["angle_deg"], c["size_median_m_s2"], c["per_revolution"])
@@ -77,17 +81,24 @@ def score_session(directory: Path, speed: float, clearance: float, coupler: str 
     }
 
 
+def _neutral_true(row: dict) -> str:
+    """The truth's neutral events of a row: its transients, ``+ n`` sub-visible ones when it has any."""
+    n_sub = row.get("n_subvisible_true", 0)
+    return f"{row['n_transient_true']}" + (f" + {n_sub}" if n_sub else "")
+
+
 def markdown(rows: list[dict]) -> str:
     """The rows as a markdown table."""
     out = ["| coupler | rpm | clearance (mm) | frame loss | samples lost | revolutions kept | pulses missed / "
-           "spurious (repaired) | truth impacts (≥ 10× noise) | detected | on transients (truth transients) | precision | "
+           "spurious (repaired) | truth impacts (≥ 10× noise) | detected | on neutral events (truth transients + sub-visible) | "
+           "precision | "
            "recall (≥ 10× noise) | false per 10 rev | clusters (angle °, size m/s², rate/rev) |",
            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         cl = "; ".join(f"{a:.1f}°, {s:.0f}, {p:.2f}" for a, s, p in r["clusters"]) or "–"
         out.append(f"| {r['coupler']} | {r['speed']:g} | {r['clearance']:g} | {r.get('loss_label') or format(r['loss'], '.0%')} | {r['lost']:.2%} | "
                    f"{r['kept_fraction']:.1%} | {r['pulses_missed']} / {r['pulses_spurious']} | "
-                   f"{r['n_true']} ({r['n_big']}) | {r['n_detected']} | {r['n_on_transient']} ({r['n_transient_true']}) | "
+                   f"{r['n_true']} ({r['n_big']}) | {r['n_detected']} | {r['n_on_transient']} ({_neutral_true(r)}) | "
                    f"{r['precision']:.3f} | {r['recall']:.3f} | "
                    f"{r['false_per_10_rev']:.2f} | {cl} |")
     return "\n".join(out)

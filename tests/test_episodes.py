@@ -126,3 +126,37 @@ def test_a_visible_slide_without_contact_is_a_transient_not_an_impact():
     assert np.allclose(np.mod(truth["transient_crank_angle_deg"], 360), np.degrees(a), atol=0.5)
     # a cycle whose every excursion has a contact lists none (415 rpm, 1 mm: one train per revolution)
     assert R.identified_cycle(415.0, 1.0, "steel-5mm").transient_angles_rad.size == 0
+
+
+def test_a_slide_below_the_visibility_rule_is_neutral_in_the_truth():
+    # identified rig, aluminium-3mm, 415 rpm, 0.5 mm: the journal never leaves the wall; its slide near psi = 38 deg
+    # records 0.92 x the visibility threshold — below the rule, so no transient, but far above the noise: the truth
+    # lists it as sub-visible (docs/model.md §D13), and a detection on it is neither found nor false
+    from labrig.analysis.pipeline.summary import truth_neutral
+    from labrig.analysis.signals.impact_clusters import score_impacts
+    from labrig.drivers.simtruth import SUBVISIBLE_NOISE_MULTIPLE
+    from labrig.drivers.simulator import RigSignals, SimConfig
+    from labrig.rig import Conditions
+
+    c = R.in_rotation_sense(R.identified_cycle(415.0, 0.5, "aluminium-3mm"))
+    thr, floor = c.params["impact_visibility_threshold_m_s2"], c.params["subvisible_floor_m_s2"]
+    assert c.impact_angles_rad.size == 0 and c.transient_angles_rad.size == 0 and c.contact_onset_angle_rad.size == 0
+    assert floor == pytest.approx(R.SUBVISIBLE_EXCESS_FRACTION / R.VISIBLE_EXCESS_FRACTION * thr)
+    assert c.subvisible_kind.tolist() == ["transient"]
+    assert floor <= c.subvisible_excess_m_s2[0] < thr and 30.0 < np.degrees(c.subvisible_angles_rad[0]) < 45.0
+    signals = RigSignals(SimConfig(conditions=Conditions(415.0, 0.5, "aluminium-3mm"), model="identified"))
+    n = int(2.0 / 244e-6)
+    truth, attrs = signals.truth(n, per_sample_limit=0)
+    assert truth["impact_t_s"].size == 0 and truth["transient_t_s"].size == 0
+    t, span = truth["subvisible_t_s"], truth["subvisible_span_s"]
+    assert t.size >= 13 and np.allclose(np.diff(t), signals.revolution_period_s, rtol=0.05)   # one per revolution
+    assert set(truth["subvisible_kind"]) == {b"transient"}
+    assert np.all(truth["subvisible_size_m_s2"] >= SUBVISIBLE_NOISE_MULTIPLE * attrs["accel_noise_rms_m_s2"])
+    assert attrs["units"]["subvisible_span_s"] == "s" and "§D13" in attrs["subvisible_definition"]
+    # detections within the slide's span fall on it (the detector's own, end to end: tests/test_sim_scores.py)
+    det = t + 0.3 * span
+    s = score_impacts(det, truth["impact_t_s"], neutral=truth_neutral(truth))
+    assert (s["n_on_neutral"], s["precision"]) == (t.size, 1.0)
+    assert score_impacts(det, truth["impact_t_s"])["precision"] == 0.0   # counted false without the neutral list
+    # the pre-identification model lists none: its truth, and the detector's grid scored on it, are unchanged
+    assert R.device_cycle(415.0, 0.5, "aluminium-3mm").subvisible_angles_rad.size == 0

@@ -86,3 +86,15 @@ def test_the_analysis_scores_a_session_as_the_scorer_does(tmp_path):
     assert row["n_on_transient"] > 0 and a.score["n_on_neutral"] == row["n_on_transient"]
     assert a.score["precision"] == pytest.approx(row["precision"])
     assert a.score["precision"] > (a.score["matched"] / a.score["n_detected"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speed", [415, 554])
+def test_a_slide_below_the_visibility_rule_is_not_counted_false(tmp_path, speed):
+    """Identified rig, aluminium-3mm, 0.5 mm: no impact; the sliding journal's transient records 0.92 / 0.84 x
+    the visibility threshold and the detector finds it every revolution. The truth lists it as sub-visible
+    (docs/model.md §D13): its detections are neither found nor false (precision 0.00 before)."""
+    row = ss.score_session(tmp_path, speed, 0.5, "aluminium-3mm", duration_s=3.0, model="identified")
+    assert row["n_true"] == 0 and row["n_transient_true"] == 0 and row["n_subvisible_true"] >= 20
+    assert row["n_detected"] >= 19 and row["n_on_transient"] >= 0.95 * row["n_detected"]
+    assert row["precision"] >= 0.95

@@ -45,6 +45,13 @@ def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray,
     Returns (angle of the first contact, rad in [0, 2 pi); largest peak normal force, N; size, m/s²; span, rad),
     one entry per impact, by angle.
     """
+    return _columns([r for r in _episode_rows(excess, onset_t_s, end_t_s, peak_force_N, omega_rad_s, gap_s)
+                     if r[2] >= threshold], 4)
+
+
+def _episode_rows(excess, onset_t_s, end_t_s, peak_force_N, omega_rad_s, gap_s) -> list[tuple[float, ...]]:
+    """(angle, largest peak force, size, span) of every episode whose first contact lies in the revolution, by
+    angle (:func:`episode_impacts`, which keeps those that reach the visibility threshold)."""
     n = excess.size
     dth = 2 * math.pi / n
     x = np.abs(np.asarray(excess, dtype=float))
@@ -56,12 +63,45 @@ def episode_impacts(excess: np.ndarray, threshold: float, onset_t_s: np.ndarray,
             continue
         a0, a1 = t0 * omega_rad_s, t1 * omega_rad_s
         idx = np.arange(int(math.floor(a0 / dth)), int(math.ceil(a1 / dth)) + 1) % n
-        size = float(x[idx].max())
-        if size >= threshold:
-            rows.append((a0, float(pk[a:b + 1].max()), size, a1 - a0))
+        rows.append((a0, float(pk[a:b + 1].max()), float(x[idx].max()), a1 - a0))
     rows.sort()
-    cols = [np.asarray(c, dtype=float) for c in zip(*rows)] if rows else [np.zeros(0)] * 4
-    return tuple(cols)
+    return rows
+
+
+def _columns(rows: list[tuple], n_cols: int) -> tuple[np.ndarray, ...]:
+    return tuple(np.asarray(c, dtype=float) for c in zip(*rows)) if rows else (np.zeros(0),) * n_cols
+
+
+def subvisible_events(excess: np.ndarray, threshold: float, floor: float, onset_t_s: np.ndarray,
+                      end_t_s: np.ndarray, omega_rad_s: float, gap_s: float, lead_s: float,
+                      visible_transients: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))):
+    """Events of one steady revolution below the visibility rule that a record can still show (docs/model.md
+    §D13): contact episodes whose size (:func:`episode_impacts`) lies in [``floor``, ``threshold``), and
+    stretches outside every episode's window and every visible transient (``visible_transients``: angles, spans,
+    rad; :func:`transients`) where the excess stands out of the ideal-joint curve by ``floor`` (m/s²) but, there,
+    never by ``threshold``. Arguments as :func:`episode_impacts` and :func:`episode_windows` (``lead_s``).
+
+    Returns (angle, rad in [0, 2 pi); span, rad; size, m/s²; kind: ``"episode"`` or ``"transient"``), by angle.
+
+    >>> x = np.zeros(360); x[10] = 8.0; x[100] = 5.0; x[200] = 3.0; x[300] = 12.0
+    >>> on, end = np.array([10 / 360, 100 / 360]), np.array([10.5 / 360, 100.5 / 360])   # two contacts, 1 s/rev
+    >>> ang, span, size, kind = subvisible_events(x, 10.0, 4.0, on, end, 2 * np.pi, 0.01, 0.0)
+    >>> np.round(np.degrees(ang)).tolist(), size.tolist(), kind.tolist()   # 200 is below the floor, 300 visible
+    ([10.0, 100.0], [8.0, 5.0], ['episode', 'episode'])
+    """
+    on, end = np.asarray(onset_t_s, dtype=float), np.asarray(end_t_s, dtype=float)
+    rows = [(a, span, size, "episode") for a, _, size, span in
+            _episode_rows(excess, on, end, np.zeros(on.size), omega_rad_s, gap_s) if floor <= size < threshold]
+    explained = episode_windows(on, end, gap_s, lead_s) + [
+        (a / omega_rad_s, (a + s) / omega_rad_s) for a, s in zip(*visible_transients)]
+    rows += [(a, span, size, "transient") for a, size, span in
+             zip(*transients(excess, floor, explained, omega_rad_s, gap_s)) if size < threshold]
+    rows.sort()
+    if not rows:
+        return np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, dtype="<U9")
+    ang, span, size, kind = zip(*rows)
+    return np.asarray(ang, dtype=float), np.asarray(span, dtype=float), np.asarray(size, dtype=float), \
+        np.asarray(kind, dtype="<U9")
 
 
 def episode_windows(onset_t_s: np.ndarray, end_t_s: np.ndarray, gap_s: float, lead_s: float
@@ -138,4 +178,4 @@ def transients(excess: np.ndarray, threshold: float, windows: list[tuple[float, 
         size = float(x[idx][~explained[idx]].max())
         rows.append((s * dth, size, (idx.size - 1) * dth + gap_s * omega_rad_s))
     rows.sort()
-    return tuple(np.asarray(c, dtype=float) for c in zip(*rows))
+    return _columns(rows, 3)

@@ -48,7 +48,7 @@ from .chain import (CHAIN_PHASES, CHAIN_STOPBAND, EPISODE_RINGDOWN_LEVEL, daq_vi
                     lowpass_periodic, minimum_phase_gain)
 from .clearance import ClearanceJoint, JOURNAL_RADIUS_M, simulate
 from .contact import ContactLaw, rig_contact_law
-from .episodes import contact_episodes, episode_impacts, episode_windows, transients  # noqa: F401
+from .episodes import contact_episodes, episode_impacts, episode_windows, subvisible_events, transients  # noqa: F401
 from .flexible import BucklingWarning, beam_modes, check_buckling, ideal_joint_strain, strain_midspan
 from .kinematics import kinematics
 from .kinetostatics import kinetostatics
@@ -58,6 +58,10 @@ DEFAULT_SENSOR_DISTANCE_M = ACCEL_SENSOR_DISTANCE_M
 #: an impact is listed when its acceleration spike stands out of the smooth rigid-body (ideal-joint) curve by
 #: at least this fraction of that curve's own peak |a| (docs/model.md §D5, "Impacts")
 VISIBLE_EXCESS_FRACTION = 1.0
+#: ... and it is listed as a sub-visible event (neither required nor false, docs/model.md §D13) from this fraction
+#: of that peak: below it the clearance revolution's ordinary departure from the curve (the coupler's modal
+#: ringing, the journal's offset) runs together over a fifth to a third of the revolution
+SUBVISIBLE_EXCESS_FRACTION = 0.5
 #: spikes within this crank rotation after an impact's first spike are its rebounds and ringing (one impact)
 IMPACT_MERGE_RAD = math.radians(10.0)
 #: contact onsets up to this crank rotation after an impact's last spike still belong to it (grid, box-car)
@@ -101,6 +105,13 @@ class CycleResponse:
     transient_angles_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     transient_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
     transient_excess_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    #: events below the visibility threshold down to SUBVISIBLE_EXCESS_FRACTION x the ideal-joint peak (the
+    #: "episodes" rule only; :func:`subvisible_events`, docs/model.md §D13): angle (rad), span (rad), size (m/s²),
+    #: kind ("episode": a contact episode; "transient": no contact)
+    subvisible_angles_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    subvisible_span_rad: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    subvisible_excess_m_s2: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    subvisible_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype="<U9"))
 
 
 def steady_state_cycle(conditions: Conditions | float = NOMINAL_CONDITIONS, clearance_mm: float | None = None,
@@ -227,12 +238,14 @@ def _clockwise(m: CycleResponse) -> CycleResponse:
     else:
         params.pop("mirror_of", None)
     t_order = np.argsort(neg(m.transient_angles_rad))
+    s_order = np.argsort(neg(m.subvisible_angles_rad))
     return CycleResponse(m.speed_rpm, m.clearance_mm, m.coupler, m.crank_angle_rad, -m.follower_accel_m_s2[idx],
                          -m.input_torque_Nm[idx], m.strain_bottom_microstrain[idx], m.strain_top_microstrain[idx],
                          force, neg(m.impact_angles_rad)[order], m.impact_peak_force_N[order], params,
                          neg(m.contact_onset_angle_rad), neg(m.contact_end_angle_rad), m.contact_peak_force_N, span,
                          neg(m.transient_angles_rad)[t_order], m.transient_span_rad[t_order],
-                         m.transient_excess_m_s2[t_order])
+                         m.transient_excess_m_s2[t_order], neg(m.subvisible_angles_rad)[s_order],
+                         m.subvisible_span_rad[s_order], m.subvisible_excess_m_s2[s_order], m.subvisible_kind[s_order])
 
 
 def in_rotation_sense(m: CycleResponse) -> CycleResponse:
@@ -325,6 +338,7 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
                 res.onset_peak_force_N[in_rev])
     span = np.zeros(0)
     tr = (np.zeros(0),) * 3
+    sub = (np.zeros(0),) * 3 + (np.zeros(0, dtype="<U9"),)
     gap_s = episode_gap_s(bandwidth_hz, phase=chain_phase)
     if impacts == "episodes":
         params["impact_spikes_deg"] = tuple(float(v) for v in np.degrees(ang))
@@ -335,6 +349,8 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
         # one from its pre-ringing, up to the cause lead before it
         lead_s = 0.5 * SAMPLE_PERIOD_S if chain_phase == "minimum" else IMPACT_CAUSE_LEAD_S
         tr = transients(seen - seen_ideal, threshold, episode_windows(on_s, end_s, gap_s, lead_s), w2, gap_s)
+        params["subvisible_floor_m_s2"] = floor = SUBVISIBLE_EXCESS_FRACTION * float(np.abs(accel_ideal).max())
+        sub = subvisible_events(seen - seen_ideal, threshold, floor, on_s, end_s, w2, gap_s, lead_s, (tr[0], tr[2]))
     y_s = np.array([res.theta4[i0[0]], res.omega4[i0[0]]])
     # state one revolution later from the last grid point extrapolated is not available; compare with the
     # first point of the revolution against the end of the previous one via the wrap of the grid
@@ -362,7 +378,7 @@ def _cached_cycle(conditions: Conditions, mech, settle_revolutions, n_grid, sens
     })
     return CycleResponse(speed_rpm, clearance_mm, cname, grid, accel, res.input_torque_Nm[i0], top, bot,
                          res.contact_force_N[i0], ang, pk, params, np.mod(contacts[0], 2 * math.pi),
-                         np.mod(contacts[1], 2 * math.pi), contacts[2], span, tr[0], tr[2], tr[1])
+                         np.mod(contacts[1], 2 * math.pi), contacts[2], span, tr[0], tr[2], tr[1], *sub)
 
 
 def visible_impacts(accel: np.ndarray, accel_ideal: np.ndarray, threshold: float, onset_angle_rad: np.ndarray,

@@ -220,7 +220,7 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
                         ) -> tuple[dict | None, dict | None, list | None]:
     """(score, the truth's impacts the analysed samples can show, the true impact angles (deg) for the
     predictions), all None without a truth. An impact in a gap (or its guard band) is unknown, not absent; a
-    detection on one of the truth's transients without a contact is neither found nor false
+    detection on one of the truth's neutral events (:func:`truth_neutral`) is neither found nor false
     (:func:`score_impacts`' ``neutral``, counted in ``n_on_neutral``)."""
     if truth is None or "impact_t_s" not in truth:
         return None, None, None
@@ -231,11 +231,30 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
     if masked_lo.size:
         keep &= ~(np.searchsorted(masked_lo, gs, side="right") > np.searchsorted(masked_hi, gs, side="right"))
     true_t = true_t[keep]
-    neutral = (truth["transient_t_s"], truth["transient_span_s"]) if "transient_t_s" in truth else None
-    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s, neutral=neutral)
+    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s, neutral=truth_neutral(truth))
     tr_ang = truth.get("impact_crank_angle_deg")
     true_ang = np.asarray(tr_ang, dtype=float)[keep] if tr_ang is not None and len(tr_ang) == keep.size \
         else np.full(true_t.size, np.nan)
     truth_deg = sorted({round(float(a), 1) for a in np.mod(tr_ang, 360.0)})[:16] \
         if tr_ang is not None and len(tr_ang) else []
     return score, {"t_s": true_t, "crank_angle_deg": true_ang}, truth_deg
+
+
+#: the truth's events that are neither required nor false (docs/model.md §D12, §D13), by array prefix
+NEUTRAL_TRUTH = ("transient", "subvisible")
+
+
+def truth_neutral(truth: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """(start times, spans; s) of a simulated session's neutral events: its visible transients without a contact
+    (``transient_*``) and its events below the visibility rule that the record still shows (``subvisible_*``);
+    ``None`` when the truth lists neither (an older session). A detection on one is neither found nor false.
+
+    >>> truth_neutral({"transient_t_s": [1.0], "transient_span_s": [0.01], "subvisible_t_s": [0.5],
+    ...                "subvisible_span_s": [0.02]})
+    (array([1. , 0.5]), array([0.01, 0.02]))
+    """
+    kinds = [k for k in NEUTRAL_TRUTH if f"{k}_t_s" in truth]
+    if not kinds:
+        return None
+    return tuple(np.concatenate([np.asarray(truth[f"{k}_{c}"], dtype=float).ravel() for k in kinds])
+                 for c in ("t_s", "span_s"))
