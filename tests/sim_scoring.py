@@ -19,7 +19,7 @@ import numpy as np
 
 from labrig.acquisition import acquire
 from labrig.analysis.pipeline import PipelineParams, analyse_session
-from labrig.analysis.pipeline.summary import truth_neutral
+from labrig.analysis.pipeline.conditions import truth_neutral
 from labrig.analysis.signals.impact_clusters import score_impacts
 from labrig.drivers.simulator import RigSignals, SimConfig
 from labrig.rig import Conditions

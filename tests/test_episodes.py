@@ -132,7 +132,7 @@ def test_a_slide_below_the_visibility_rule_is_neutral_in_the_truth():
     # identified rig, aluminium-3mm, 415 rpm, 0.5 mm: the journal never leaves the wall; its slide near psi = 38 deg
     # records 0.92 x the visibility threshold — below the rule, so no transient, but far above the noise: the truth
     # lists it as sub-visible (docs/model.md §D13), and a detection on it is neither found nor false
-    from labrig.analysis.pipeline.summary import truth_neutral
+    from labrig.analysis.pipeline.conditions import truth_neutral
     from labrig.analysis.signals.impact_clusters import score_impacts
     from labrig.drivers.simtruth import SUBVISIBLE_NOISE_MULTIPLE
     from labrig.drivers.simulator import RigSignals, SimConfig

@@ -86,6 +86,26 @@ def _ideal_joint_curve(conditions: dict, n_grid: int = 3600) -> tuple[np.ndarray
     return grid, a, float(np.abs(a).max())
 
 
+#: the truth's events that are neither required nor false (docs/model.md §D12, §D13), by array prefix
+NEUTRAL_TRUTH = ("transient", "subvisible")
+
+
+def truth_neutral(truth: dict) -> tuple[np.ndarray, np.ndarray] | None:
+    """(start times, spans; s) of a simulated session's neutral events: its visible transients without a contact
+    (``transient_*``) and its events below the visibility rule that the record still shows (``subvisible_*``);
+    ``None`` when the truth lists neither (an older session). A detection on one is neither found nor false.
+
+    >>> truth_neutral({"transient_t_s": [1.0], "transient_span_s": [0.01], "subvisible_t_s": [0.5],
+    ...                "subvisible_span_s": [0.02]})
+    (array([1. , 0.5]), array([0.01, 0.02]))
+    """
+    kinds = [k for k in NEUTRAL_TRUTH if f"{k}_t_s" in truth]
+    if not kinds:
+        return None
+    return tuple(np.concatenate([np.asarray(truth[f"{k}_{c}"], dtype=float).ravel() for k in kinds])
+                 for c in ("t_s", "span_s"))
+
+
 def _impact_truth(reader) -> dict | None:
     """The impact arrays of the session's truth, without loading the per-sample truth arrays (tens of MB)
     when the reader is a labrig SessionReader (h5py file at ``_file``); other readers: ``reader.truth``."""
@@ -93,8 +113,9 @@ def _impact_truth(reader) -> dict | None:
     try:
         if f is not None and "truth" in f:
             grp = f["truth"]
-            return {k: grp[k][()] for k in ("impact_t_s", "impact_crank_angle_deg", "transient_t_s",
-                                            "transient_span_s") if k in grp}
+            keys = ("impact_t_s", "impact_crank_angle_deg") + tuple(f"{n}_{c}" for n in NEUTRAL_TRUTH
+                                                                      for c in ("t_s", "span_s"))
+            return {k: grp[k][()] for k in keys if k in grp}
     except (TypeError, KeyError, AttributeError):
         pass
     return getattr(reader, "truth", None)

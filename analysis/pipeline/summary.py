@@ -7,6 +7,7 @@ from dataclasses import asdict, replace
 import numpy as np
 import pandas as pd
 
+from labrig.analysis.pipeline.conditions import truth_neutral
 from labrig.analysis.pipeline.params import PipelineParams
 from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, RevolutionAccumulator
 from labrig.analysis.signals.impact_clusters import classify_clusters, score_impacts, summarise_impacts
@@ -239,22 +240,3 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
         if tr_ang is not None and len(tr_ang) else []
     return score, {"t_s": true_t, "crank_angle_deg": true_ang}, truth_deg
 
-
-#: the truth's events that are neither required nor false (docs/model.md §D12, §D13), by array prefix
-NEUTRAL_TRUTH = ("transient", "subvisible")
-
-
-def truth_neutral(truth: dict) -> tuple[np.ndarray, np.ndarray] | None:
-    """(start times, spans; s) of a simulated session's neutral events: its visible transients without a contact
-    (``transient_*``) and its events below the visibility rule that the record still shows (``subvisible_*``);
-    ``None`` when the truth lists neither (an older session). A detection on one is neither found nor false.
-
-    >>> truth_neutral({"transient_t_s": [1.0], "transient_span_s": [0.01], "subvisible_t_s": [0.5],
-    ...                "subvisible_span_s": [0.02]})
-    (array([1. , 0.5]), array([0.01, 0.02]))
-    """
-    kinds = [k for k in NEUTRAL_TRUTH if f"{k}_t_s" in truth]
-    if not kinds:
-        return None
-    return tuple(np.concatenate([np.asarray(truth[f"{k}_{c}"], dtype=float).ravel() for k in kinds])
-                 for c in ("t_s", "span_s"))
