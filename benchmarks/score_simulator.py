@@ -72,7 +72,8 @@ def main() -> None:
         "loss.", "",
         ss.markdown(rows), "", summary(rows), "",
         "The identified rig model (`sim://rig?model=identified`, no link faults; its causal chain; truth: contact "
-        "episodes, and visible transients without a contact listed apart, docs/model.md §D11, §D12): **the targets "
+        "episodes; visible transients without a contact, and the events below the visibility rule that the record "
+        "still shows, listed apart as neutral, docs/model.md §D11–§D13): **the targets "
         "are not met** (see the text below the table).", "",
         ss.markdown(ident), "",
     ]) + "\n"
