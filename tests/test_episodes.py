@@ -153,6 +153,12 @@ def test_a_slide_below_the_visibility_rule_is_neutral_in_the_truth():
     assert set(truth["subvisible_kind"]) == {b"transient"}
     assert np.all(truth["subvisible_size_m_s2"] >= SUBVISIBLE_NOISE_MULTIPLE * attrs["accel_noise_rms_m_s2"])
     assert attrs["units"]["subvisible_span_s"] == "s" and "§D13" in attrs["subvisible_definition"]
+    # buried in noise (bound above the slide's size) it is no event a record can show: the truth leaves it out
+    import labrig.drivers.simtruth as simtruth
+    big = float(truth["subvisible_size_m_s2"].max()) / attrs["accel_noise_rms_m_s2"] + 1.0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(simtruth, "SUBVISIBLE_NOISE_MULTIPLE", big)
+        assert signals.truth(n, per_sample_limit=0)[0]["subvisible_t_s"].size == 0
     # detections within the slide's span fall on it (the detector's own, end to end: tests/test_sim_scores.py)
     det = t + 0.3 * span
     s = score_impacts(det, truth["impact_t_s"], neutral=truth_neutral(truth))
