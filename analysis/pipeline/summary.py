@@ -7,6 +7,7 @@ from dataclasses import asdict, replace
 import numpy as np
 import pandas as pd
 
+from labrig.analysis.pipeline.conditions import truth_neutral
 from labrig.analysis.pipeline.params import PipelineParams
 from labrig.analysis.pipeline.streaming import ChannelPlan, ChunkReader, RevolutionAccumulator
 from labrig.analysis.signals.impact_clusters import classify_clusters, score_impacts, summarise_impacts
@@ -220,7 +221,7 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
                         ) -> tuple[dict | None, dict | None, list | None]:
     """(score, the truth's impacts the analysed samples can show, the true impact angles (deg) for the
     predictions), all None without a truth. An impact in a gap (or its guard band) is unknown, not absent; a
-    detection on one of the truth's transients without a contact is neither found nor false
+    detection on one of the truth's neutral events (:func:`truth_neutral`) is neither found nor false
     (:func:`score_impacts`' ``neutral``, counted in ``n_on_neutral``)."""
     if truth is None or "impact_t_s" not in truth:
         return None, None, None
@@ -231,11 +232,11 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
     if masked_lo.size:
         keep &= ~(np.searchsorted(masked_lo, gs, side="right") > np.searchsorted(masked_hi, gs, side="right"))
     true_t = true_t[keep]
-    neutral = (truth["transient_t_s"], truth["transient_span_s"]) if "transient_t_s" in truth else None
-    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s, neutral=neutral)
+    score = score_impacts(impacts.t_s, true_t, tolerance_s=p.score_tolerance_s, neutral=truth_neutral(truth))
     tr_ang = truth.get("impact_crank_angle_deg")
     true_ang = np.asarray(tr_ang, dtype=float)[keep] if tr_ang is not None and len(tr_ang) == keep.size \
         else np.full(true_t.size, np.nan)
     truth_deg = sorted({round(float(a), 1) for a in np.mod(tr_ang, 360.0)})[:16] \
         if tr_ang is not None and len(tr_ang) else []
     return score, {"t_s": true_t, "crank_angle_deg": true_ang}, truth_deg
+
