@@ -190,8 +190,8 @@ def model_values(c: Conditions, spring=None) -> dict:
         warnings.simplefilter("ignore")
         cyc = identified_cycle(c.speed_rpm, c.clearance_mm, c.coupler, spring=spring)
     a = cyc.follower_accel_m_s2
-    # recorded as `sim://rig?model=identified` records it: forward in time through the causal chain (docs/model.md
-    # §D12); the session column's devices still play the pre-identification model (zero phase, 1639 Hz)
+    # recorded as `sim://rig?model=identified` (the session column's devices) records it: forward in time through
+    # the causal chain (docs/model.md §D12)
     rec = daq_view(in_rotation_sense(cyc).follower_accel_m_s2, c.speed_rpm, bandwidth_hz=IDENTIFIED_RIG["bandwidth_hz"],
                    phase=DAQ_CHAIN_PHASE) if c.clearance_mm else a
     strain = np.concatenate([cyc.strain_top_microstrain, cyc.strain_bottom_microstrain])
@@ -220,10 +220,11 @@ def session_name(c: Conditions) -> str:
 
 
 def sim_url(c: Conditions, seed: int = SEED) -> str:
-    """The ``sim://`` URL that records ``c`` as fast as the host can read (``rate=max``)."""
+    """The ``sim://`` URL that records ``c`` as fast as the host can read (``rate=max``), the device playing the
+    identified rig (``model=identified``: the model column's rig, through the same causal chain)."""
     from labrig.drivers.simulator import SimConfig
 
-    return SimConfig(conditions=c, seed=seed, rate="max").to_url()
+    return SimConfig(conditions=c, seed=seed, rate="max", model="identified").to_url()
 
 
 def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, seed: int = SEED) -> dict:
@@ -245,7 +246,10 @@ def run_condition(c: Conditions, duration_s: float, session_dir: str | Path, see
     s, st, tq = a.impact_summary, a.strain, a.torque
     tens = st.get("peak_tension_microstrain", math.nan) if st.get("source") else math.nan
     comp = st.get("peak_compression_microstrain", math.nan) if st.get("source") else math.nan
-    session = {"peak_accel_m_s2": s.get("peak_accel_m_s2", math.nan),
+    # a typical revolution's peak (median over the revolutions), as the model's one steady revolution gives it
+    # and the thesis reads it off its figures; the largest over the session grows with the impacts' spread
+    session = {"peak_accel_m_s2": s.get("per_revolution_max_abs_accel_m_s2", {}).get("median", math.nan),
+               "largest_peak_accel_m_s2": s.get("peak_accel_m_s2", math.nan),
                "peak_strain_microstrain": float(np.nanmax(np.abs([tens, comp]))) if np.isfinite([tens, comp]).any()
                else math.nan,
                "peak_torque_Nm": tq.get("peak_Nm", math.nan) if tq.get("source") else math.nan,

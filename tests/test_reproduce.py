@@ -106,7 +106,8 @@ def test_tiny_reproduction_matches_the_model_called_directly(tiny):
     assert [c["angle_deg"] for c in row["detected_clusters"]] == pytest.approx(row["detected_clusters_deg"])
     assert all(c["size_median_m_s2"] > 0 and 0 < c["per_revolution"] for c in row["detected_clusters"])
     assert row["two_impacts"].startswith(("identified rig agrees", "identified rig differs"))
-    assert f"{len(row['ma_sign_changes_deg'])} sign" in row["two_impacts"] and "(pre-identification device)" in row["two_impacts"]
+    assert f"{len(row['ma_sign_changes_deg'])} sign" in row["two_impacts"] and "(identified device)" in row["two_impacts"]
+    assert run["session"]["device_model"] == "identified"  # the sessions play the model column's rig
     assert "thesis: two impacts per revolution" in (rep.output_dir / "report.html").read_text()
     opt = {r["spring"]: r for r in rep.spring}
     assert opt["optimum"]["ideal_joint_ma_sign_changes"] == 0 < opt["none"]["ideal_joint_ma_sign_changes"]
