@@ -201,6 +201,7 @@ def model_values(c: Conditions, spring=None) -> dict:
             "peak_contact_force_x_N": float(np.abs(cyc.contact_force_N[:, 0]).max()),
             "peak_contact_force_y_N": float(np.abs(cyc.contact_force_N[:, 1]).max()),
             **_impacts_by_angle(cyc.impact_angles_rad, cyc.impact_peak_force_N),
+            "transient_angles_deg": sorted(float(v) for v in np.degrees(np.mod(cyc.transient_angles_rad, 2 * math.pi))),
             "impacts_per_revolution": int(cyc.impact_angles_rad.size),
             "ma_sign_changes_deg": ma_sign_changes_deg(c.coupler, c.speed_rpm, spring)}
 
@@ -425,6 +426,7 @@ def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
                      "detected_offsets_deg": [min((_circ(d, a) for a in rule), key=abs) if rule else math.nan
                                               for d in det],
                      "model_impact_peak_force_N": r["model"].get("impact_peak_force_N", []),
+                     "model_transients_deg": r["model"].get("transient_angles_deg", []),
                      "detected_clusters": clusters,
                      "thesis": "two impacts per revolution, at the two sign changes of M_A (§3.4, Fig. 9)",
                      "two_impacts": two_impacts_verdict(len(rule), len(r["model"]["impact_angles_deg"]),

@@ -119,14 +119,17 @@ def plot_ma_rule(rows: Sequence[dict], path: Path) -> Path:
     n = max(len(rows), 1)
     fig = new_figure(10.0, max(3.0, 0.4 * n + 1.5))
     ax = fig.add_subplot(111)
+    labelled: set[str] = set()  # each kind in the legend once, from the first row that has it
     for i, r in enumerate(rows):
         y = n - 1 - i
         for key, mk, col, lab, dy in (("ma_sign_changes_deg", "|", "k", "M_A sign change (identified rig)", 0.0),
                                       ("model_impacts_deg", "v", "tab:blue", "model impact", 0.18),
+                                      ("model_transients_deg", "x", "tab:green", "model transient (no contact)", 0.18),
                                       ("detected_clusters_deg", "o", "tab:orange", "detected cluster (session)", -0.18)):
-            v = r[key]
+            v = r.get(key, [])
             ax.plot(v, [y + dy] * len(v), mk, color=col, ms=8 if mk == "|" else 5, ls="none",
-                    label=lab if i == 0 else None)
+                    label=lab if v and lab not in labelled else None)
+            labelled.update([lab] if v else [])
     ax.set_yticks(range(n))
     ax.set_yticklabels([f"{r['coupler']} {r['clearance_mm']:g} mm {r['speed_rpm']:g} rpm" for r in rows][::-1],
                        fontsize="x-small")
@@ -217,6 +220,7 @@ def write_html(rep: Reproduction, figures: dict[str, Path], path: Path) -> Path:
                         "detected clusters (deg)": _list(r["detected_clusters_deg"]),
                         "detected − nearest sign change (deg)": _list(r["detected_offsets_deg"]),
                         "model impact peak force (N)": _list(r.get("model_impact_peak_force_N", [])),
+                        "model transients without a contact (deg)": _list(r.get("model_transients_deg", [])),
                         "detected cluster: per rev, median size (m/s²)": _clusters(r.get("detected_clusters", [])),
                         "thesis: two impacts per revolution": r.get("two_impacts", "")} for r in rep.ma_rule])
     sp = pd.DataFrame([{k: (_list(v) if isinstance(v, list) else v) for k, v in r.items()} for r in rep.spring])
