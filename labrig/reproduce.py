@@ -443,14 +443,15 @@ def two_impacts_verdict(sign_changes: int, model_impacts: int, cluster_rates: Se
 
     >>> two_impacts_verdict(2, 2, [1.0, 0.9], "identified")
     'identified rig agrees: 2 sign changes of M_A, 2 impacts; session (identified device): 2 clusters in most revolutions'
-    >>> two_impacts_verdict(4, 7, [1.0, 0.2])
-    'identified rig differs: 4 sign changes of M_A, 7 impacts; session (pre-identification device): 1 cluster in most revolutions (1 more, rarer)'
+    >>> two_impacts_verdict(4, 1, [1.0, 0.2])
+    'identified rig differs: 4 sign changes of M_A, 1 impact; session (pre-identification device): 1 cluster in most revolutions (1 more, rarer)'
     """
     steady = sum(1 for x in cluster_rates if x >= 0.5)
     rarer = len(cluster_rates) - steady
     ok = sign_changes == 2 and model_impacts == 2
     text = (f"identified rig {'agrees' if ok else 'differs'}: {sign_changes} sign changes of M_A, {model_impacts} "
-            f"impacts; session ({device_model} device): {steady} cluster{'' if steady == 1 else 's'} in most revolutions")
+            f"impact{'' if model_impacts == 1 else 's'}; session ({device_model} device): {steady} "
+            f"cluster{'' if steady == 1 else 's'} in most revolutions")
     return text + (f" ({rarer} more, rarer)" if rarer else "")
 
 
