@@ -201,17 +201,23 @@ def model_values(c: Conditions, spring=None) -> dict:
             "peak_contact_force_x_N": float(np.abs(cyc.contact_force_N[:, 0]).max()),
             "peak_contact_force_y_N": float(np.abs(cyc.contact_force_N[:, 1]).max()),
             **_impacts_by_angle(cyc.impact_angles_rad, cyc.impact_peak_force_N),
-            "transient_angles_deg": sorted(float(v) for v in np.degrees(np.mod(cyc.transient_angles_rad, 2 * math.pi))),
+            "transient_angles_deg": _by_angle(cyc.transient_angles_rad)[0],
             "impacts_per_revolution": int(cyc.impact_angles_rad.size),
             "ma_sign_changes_deg": ma_sign_changes_deg(c.coupler, c.speed_rpm, spring)}
+
+
+def _by_angle(angles_rad: np.ndarray) -> tuple[list[float], np.ndarray]:
+    """Crank angles (rad) as degrees in [0, 360), in increasing order, and that order (indices)."""
+    deg = np.degrees(np.mod(np.asarray(angles_rad, dtype=float), 2 * math.pi))
+    order = np.argsort(deg, kind="stable")
+    return [float(v) for v in deg[order]], order
 
 
 def _impacts_by_angle(angles_rad: np.ndarray, peak_force_N: np.ndarray) -> dict:
     """The model's impacts in order of crank angle: ``impact_angles_deg`` in [0, 360) and each one's peak contact
     force ``impact_peak_force_N``."""
-    deg = np.degrees(np.mod(np.asarray(angles_rad, dtype=float), 2 * math.pi))
-    order = np.argsort(deg, kind="stable")
-    return {"impact_angles_deg": [float(v) for v in deg[order]],
+    deg, order = _by_angle(angles_rad)
+    return {"impact_angles_deg": deg,
             "impact_peak_force_N": [float(v) for v in np.asarray(peak_force_N, dtype=float)[order]]}
 
 
@@ -406,7 +412,8 @@ def _circ(a: float, b: float) -> float:
 def ma_rule_rows(runs: Sequence[dict]) -> list[dict]:
     """The M_A sign rule against the impact angles, per condition with clearance: the rule's angles (the
     identified rig's and the one the session analysis uses), the model's impacts and the session's detected
-    clusters, with the offset of each detected cluster from the nearest sign change. Every angle is the thesis'
+    clusters, with the offset of each detected cluster from the nearest sign change. Every angle but
+    ``session_rule_deg`` (the session analysis' own rule, on the record's angle, JSON only) is the thesis'
     counter-clockwise theta: a session's clusters are converted from the angle its device's model plays on
     (``SimConfig.thesis_angle_deg``: psi = 360° - theta for the clockwise identified rig)."""
     from labrig.drivers.simulator import SimConfig

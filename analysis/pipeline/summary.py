@@ -239,4 +239,3 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
     truth_deg = sorted({round(float(a), 1) for a in np.mod(tr_ang, 360.0)})[:16] \
         if tr_ang is not None and len(tr_ang) else []
     return score, {"t_s": true_t, "crank_angle_deg": true_ang}, truth_deg
-
