@@ -31,11 +31,14 @@ Usage::
 
 No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
 2026-12-18, 1 h session: detector alone 0.36-0.39 of the minimal pipeline, ``impacts`` mode 0.24-0.25, default
-0.14-0.15 - the 0.5 target not met; peak RSS 227 MB impacts / 247 MB default at 1 h, 211 / 226 MB at 0.1 h).
+0.14-0.15 - the 0.5 target not met; peak RSS 227 MB impacts / 247 MB default at 1 h, 211 / 226 MB at 0.1 h;
+with the compiled kernel and two threads, same day: detector alone 0.46-0.48, ``impacts`` 0.29-0.31 on one thread and
+0.36-0.42 on two, default 0.23).
 """
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import tempfile
@@ -263,17 +266,24 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
     print(f"  peak RSS of the two baselines {rss0:.0f} MB")
     params = {"impacts": PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False),
               "full": PipelineParams(model_comparison=False), "default": PipelineParams()}
+    from labrig.analysis.signals import kernel
+
+    print(f"  analysis kernel: {'compiled' if kernel.COMPILED else 'NOT built (numpy / scipy path)'}; "
+          f"threads: mode:N gives N, else analyse_session's default ({os.cpu_count()} cores here)")
     for mode in modes:
+        name, _, n_threads = mode.partition(":")
         t_full = []
         res = None
         for _ in range(repeats):
             res = None  # the previous repeat's result is not kept alive during this one (peak RSS of one analysis)
             t = time.perf_counter()
-            res = analyse_session(path, chunk_samples=chunk_samples, params=params[mode])
+            res = analyse_session(path, chunk_samples=chunk_samples, params=params[name],
+                                  threads=int(n_threads) if n_threads else None)
             t_full.append(time.perf_counter() - t)
         out[mode] = {"t": med(t_full), "ratio": med(t_min) / med(t_full), "rss": peak_rss_mb(),
                      "rss_children": children_peak_rss_mb()}
-        print(f"  analyse_session {SESSION_MODES[mode]}: {n / med(t_full) / 1e6:7.2f} Msamples/s ({med(t_full):.2f} s; "
+        print(f"  analyse_session {SESSION_MODES[name]}{f' on {n_threads} thread(s)' if n_threads else ''}: "
+              f"{n / med(t_full) / 1e6:7.2f} Msamples/s ({med(t_full):.2f} s; "
               f"{n / med(t_full) / FS:,.0f} x real time)")
         print(f"    ratio to the minimal pipeline = {med(t_min) / med(t_full):.3f}   (target >= 0.5)")
         print(f"    peak RSS so far {peak_rss_mb():.0f} MB  (target <= 300 MB); largest finished child process so far "
@@ -323,9 +333,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="session mode: print the figures as JSON on the last line")
     ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
     ap.add_argument("--chunk-samples", type=int, default=1 << 17)  # analyse_session's default
-    ap.add_argument("--modes", default="impacts,default", help="session mode: analyse_session modes, comma-separated "
-                    "(impacts: impacts_only=True, no cycle profiles, no model; default: PipelineParams(); "
-                    "full: every channel, no model)")
+    ap.add_argument("--modes", default="impacts:1,impacts,default", help="session mode: analyse_session modes, "
+                    "comma-separated (impacts: impacts_only=True, no cycle profiles, no model; default: "
+                    "PipelineParams(); full: every channel, no model); MODE:N runs it on N threads")
     ap.add_argument("--hours", type=float, default=1.0)
     ap.add_argument("--chunk-s", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)

@@ -7,6 +7,8 @@ and the model's predictions.
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -34,8 +36,8 @@ def _open(path_or_reader):
     return open_session(path_or_reader, chunk_cache_bytes=0), True
 
 
-def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None
-                    ) -> SessionAnalysis:
+def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None,
+                    threads: int | None = None) -> SessionAnalysis:
     """Analyse a session in chunks (see the module docstring).
 
     Parameters
@@ -46,6 +48,10 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: Pip
         peak RSS ~240 MB for a 1 h session, ~222 MB for 6 min (docs/analysis.md §6; 2**18 and 2**20 were
         measured larger at the same speed).
     params : PipelineParams
+    threads : int, optional
+        Threads of the pass: the impact detector (its segments on ``threads`` threads) beside the per-revolution
+        reductions. The result does not depend on it, bit for bit. Default: 2 if the machine has 2 cores or
+        more, else 1 (``1``: everything on the calling thread).
 
     Returns
     -------
@@ -63,13 +69,21 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: Pip
         raise UsageError(f"chunk_samples must be >= 1024, got {chunk_samples}")
     reader, owned = _open(path_or_reader)
     try:
-        return _analyse(reader, int(chunk_samples), params)
+        return _analyse(reader, int(chunk_samples), params, _threads(threads))
     finally:
         if owned:
             reader.close()
 
 
-def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
+def _threads(threads: int | None) -> int:
+    if threads is None:
+        return 2 if (os.cpu_count() or 1) >= 2 else 1
+    if int(threads) < 1:
+        raise UsageError(f"threads must be >= 1, got {threads}")
+    return int(threads)
+
+
+def _analyse(reader, chunk_samples: int, p: PipelineParams, threads: int) -> SessionAnalysis:
     channels = dict(reader.channels)
     n_total = int(reader.n_samples)
     fs = 1.0 / float(reader.sample_period_s)
@@ -90,14 +104,15 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
     # before the chunked pass: the model's memory (numba) must not stack on the pass's (forked child if it can)
     model = clearance_model(model_conditions) if p.model_comparison else None
 
-    collector = ImpactCollector(fs, p.impacts)
+    collector = ImpactCollector(fs, p.impacts, threads=threads)
     source = ChunkReader(reader, plan.names, channels, gaps, chunk_samples)
     acc = RevolutionAccumulator(plan, p, pulses, fs, plan.initial_strain_zero(channels, p), collector)
-    for lo, hi, data, gap_mask in source.chunks():
-        collector.push(data["accel"], baseline.at(lo, hi) if baseline is not None else None, gap_mask)
-        acc.append(data, gap_mask)
-    collector.close()
+    try:
+        _pass(source, collector, acc, baseline, threads)
+    finally:
+        collector.stream.close()  # its threads, also when the pass stopped early
     acc.process(final=True)
+    acc.date_impacts()
 
     edge = int(round(p.edge_guard_s * fs))
     transients, n_edge_dropped = drop_edges(collector.table(pulses, fs), n_total, edge)
@@ -126,6 +141,27 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams) -> SessionAnalysis:
         kind=session_kind({"simulated": getattr(reader, "simulated", False),
                            "transport_urls": getattr(reader, "transport_urls", [])}),
     )
+
+
+def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumulator,
+          baseline: IdealBaseline | None, threads: int) -> None:
+    """The chunked pass: each chunk to the detector and to the per-revolution reductions (``threads > 1``: the
+    detector on a thread of its own beside them; the impacts are dated after both have seen the chunk, so the
+    result is the one-thread result)."""
+    if threads > 1:
+        with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") as detector:
+            for lo, hi, data, gap_mask in source.chunks():
+                found = detector.submit(collector.stream.push, data["accel"],
+                                        baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+                acc.append(data, gap_mask)
+                collector.keep(found.result())
+                acc.date_impacts()
+    else:
+        for lo, hi, data, gap_mask in source.chunks():
+            collector.push(data["accel"], baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+            acc.append(data, gap_mask)
+            acc.date_impacts()
+    collector.close()
 
 
 def _with_baseline(p: PipelineParams, model_conditions: dict, pulses: np.ndarray

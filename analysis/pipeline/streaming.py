@@ -237,19 +237,19 @@ class ImpactCollector:
     buffers are kept (a few MB) until no later impact can fall into them; ``pending`` holds the impacts not
     dated yet, ``parts`` the dated ones."""
 
-    def __init__(self, fs: float, params: ImpactParams) -> None:
-        self.stream = ImpactStream(fs, params)
+    def __init__(self, fs: float, params: ImpactParams, threads: int = 1) -> None:
+        self.stream = ImpactStream(fs, params, threads=threads)
         self.pending: list[ImpactTable] = []
         self.parts = _Columns()  # the dated impacts (IMPACT_COLUMNS)
         self.cranks: list[tuple[int, int, CrankAngle]] = []  # recent crank angles and the range each is final for
 
     def push(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray) -> None:
         """Feed one chunk (the detector masks the gap samples and a guard band beside them itself)."""
-        self._keep(self.stream.push(accel, baseline, gap_mask))
+        self.keep(self.stream.push(accel, baseline, gap_mask))
 
     def close(self) -> None:
         """The end of the record: the detector's last impacts."""
-        self._keep(self.stream.finish())
+        self.keep(self.stream.finish())
 
     def annotate(self, crank: CrankAngle, upto: int | None) -> None:
         """Date the pending impacts with the recent buffers' crank angles (``crank`` final up to ``upto``, all
@@ -294,7 +294,8 @@ class ImpactCollector:
     def _store(self, table: ImpactTable) -> None:
         self.parts.add({c: getattr(table, c) for c in _STORED_COLUMNS})
 
-    def _keep(self, got: ImpactTable) -> None:
+    def keep(self, got: ImpactTable) -> None:
+        """Hold impacts the detector returned until a crank angle dates them."""
         if len(got):
             self.pending.append(got)
 
@@ -408,6 +409,8 @@ class RevolutionAccumulator:
         self.kept_rev: list[np.ndarray] = []
         self.angle_mode = {"speed": 0, "linear": 0}
         self.n_rev_seen = 0
+        #: the crank angles of the buffers processed, to date the impacts with (:meth:`date_impacts`)
+        self.to_date: list[tuple[CrankAngle, int | None]] = []
 
     def append(self, data: dict[str, np.ndarray], gap_mask: np.ndarray) -> None:
         """Add one chunk (gap samples bridged) and process the revolutions it completes."""
@@ -424,7 +427,7 @@ class RevolutionAccumulator:
             return  # wait for a whole revolution
         crank = self._crank(b0, b1, inside)
         last_pulse = int(inside[-1]) if inside.size else b0
-        self.impacts.annotate(crank, None if final else last_pulse)
+        self.to_date.append((crank, None if final else last_pulse))
         if inside.size >= 2:
             self._revolutions(crank, inside)
         if not final:
@@ -432,6 +435,13 @@ class RevolutionAccumulator:
             self.buf = {k: v[cut:] for k, v in self.buf.items()}
             self.buf_gap = self.buf_gap[cut:]
             self.buf_start = last_pulse
+
+    def date_impacts(self) -> None:
+        """Date the impacts found so far with the crank angles of the buffers processed since the last call
+        (after the detector has seen the same samples: the impacts are then dated as if in one thread)."""
+        for crank, upto in self.to_date:
+            self.impacts.annotate(crank, upto)
+        self.to_date.clear()
 
     def _crank(self, b0: int, b1: int, inside: np.ndarray) -> CrankAngle:
         # gap samples are bridged linearly (the tachometer too), so the speed-weighted angle holds across them

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.ndimage import median_filter
 
+from labrig.analysis.signals import kernel
 from labrig.errors import AnalysisError
 from labrig.rig import SAMPLE_PERIOD_S
 
@@ -252,6 +253,10 @@ def crank_angle(
         p_in = pulses[inside]
         if p_in.size < 1:
             raise AnalysisError("speed-weighted crank angle needs at least one index pulse inside the samples")
+        compiled = kernel.speed_angle(speed, fs, p_in - sample_offset, pulse_angle[inside], index_angle_rad,
+                                      pulses.size - 1)
+        if compiled is not None:  # the same values as the numpy path below, in two passes
+            return _crank(compiled[0], compiled[1], pulses, missed, spurious, fs, sample_offset, index_angle_rad)
         # integrated angle from the speed (rad), trapezoid-free cumulative sum: phi[n] = sum speed[<n] * dt
         # (in place: the per-sample passes are most of the pipeline's own cost)
         rad_per_sample = speed * (TWO_PI / 60.0)
@@ -275,14 +280,18 @@ def crank_angle(
     revolution = np.floor(turns, out=turns).astype(np.int64)
     np.maximum(revolution, -1, out=revolution)
     np.minimum(revolution, pulses.size - 1, out=revolution)
-    speed_per_rev = 60.0 * fs / np.diff(pulses).astype(float)
+    return _crank(angle, revolution, pulses, missed, spurious, fs, sample_offset, index_angle_rad)
+
+
+def _crank(angle: np.ndarray, revolution: np.ndarray, pulses: np.ndarray, missed: list, spurious: list, fs: float,
+           sample_offset: int, index_angle_rad: float) -> CrankAngle:
     return CrankAngle(
         angle_rad=angle,
         revolution=revolution,
         index_samples=pulses,
         missed_pulses=missed,
         spurious_pulses=spurious,
-        speed_rpm_per_rev=speed_per_rev,
+        speed_rpm_per_rev=60.0 * fs / np.diff(pulses).astype(float),
         sample_offset=int(sample_offset),
         fs=float(fs),
         index_angle_rad=float(index_angle_rad),

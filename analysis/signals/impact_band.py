@@ -8,6 +8,8 @@ from functools import lru_cache
 import numpy as np
 from scipy import ndimage, signal
 
+from labrig.analysis.signals import kernel
+from labrig.analysis.signals.kernel import _loud_near  # noqa: F401 (its tests' old home)
 from labrig.analysis.signals.cycles import FS
 from labrig.analysis.signals.impact_params import MAD_TO_SIGMA, ImpactParams
 from labrig.errors import AnalysisError
@@ -48,8 +50,11 @@ def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = Impa
     pad = min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0))  # scipy's default padlen for sosfiltfilt
     if pad < 1:
         return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
-    ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
     zi = _highpass_zi(*key)
+    compiled = kernel.filtfilt(sos, zi, x, pad)
+    if compiled is not None:  # the same values, without the copies between the steps
+        return compiled
+    ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
     y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
     y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])
     return y[::-1][pad:-pad]
@@ -72,37 +77,6 @@ def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
     return np.cumsum(edges[:-1]) > 0
 
 
-def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarray:
-    """At every ``step``-th sample: is a sample of ``mag`` above ``level`` within ``half`` samples?
-
-    ``_dilate(mag > level, half)[::step]`` exactly (a window clipped to the array, as the running maximum's
-    reflected edges are), but the dilation is evaluated only where it is read: the loud samples (found at full
-    rate) are merged into runs of overlapping windows, and each run marks the read samples inside it.
-
-    >>> _loud_near(np.array([0, 0, 0, 0, 9, 0, 0, 0, 0, 0.0]), 5.0, 1, 3).tolist()
-    [False, True, False, False]
-    """
-    idx = np.flatnonzero(mag > level)
-    m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
-    if idx.size == 0:
-        return np.zeros(m, dtype=bool)
-    # (slicing arithmetic, not np.diff / np.clip: their Python overhead was a third of this function's cost)
-    brk = np.flatnonzero(idx[1:] - idx[:-1] > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
-    bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
-    bounds[0], bounds[-1] = 0, m
-    bounds[1], bounds[-2] = idx[0], idx[-1]
-    bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
-    bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
-    bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
-    inner = bounds[1:-1]
-    inner //= step
-    np.maximum(inner, 0, out=inner)
-    np.minimum(inner, m, out=inner)
-    inside = np.zeros(bounds.size - 1, dtype=bool)
-    inside[1::2] = True
-    return np.repeat(inside, bounds[1:] - bounds[:-1])
-
-
 def _median(a: np.ndarray) -> float:
     """``np.median`` of a 1-D float array (the same value: the middle one, or the mean of the middle two; NaN if
     any is NaN), by one in-place single-``kth`` partition of ``a`` (which it reorders): ``np.median``
@@ -122,13 +96,15 @@ def _median(a: np.ndarray) -> float:
     return float((a[:k].max() + a[k]) / 2.0)  # a[:k] holds the k smallest: its max is the (k-1)-th
 
 
-def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndarray | None = None) -> float:
+def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndarray | None = None, *,
+                   compiled: bool | None = None) -> float:
     """Robust noise sigma (m/s^2) of band-passed (zero-median) samples: 1.4826 x median |hp|, re-estimated
     twice with the samples near loud bursts (> 5 sigma, +- refractory) masked out, raised to the RMS of the
     samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
     found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
     RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them), and the mask is
-    evaluated only there (``_loud_near``). ``mag``: ``np.abs(hp)`` if the caller has it."""
+    evaluated only there (:func:`kernel.quiet_reads`; ``compiled`` forces its path, same result).
+    ``mag``: ``np.abs(hp)`` if the caller has it."""
     hp = np.asarray(hp, dtype=float)
     if hp.size == 0:
         return float("nan")
@@ -142,7 +118,7 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     for _ in range(2):
         if not np.isfinite(sigma) or sigma <= 0:
             break
-        quiet = sub[~_loud_near(mag, 5.0 * sigma, half, step)]
+        quiet = kernel.quiet_reads(mag, mag, 5.0 * sigma, half, step, compiled=compiled)
         if quiet.size < max(25, sub.size // 5):
             break
         # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
@@ -150,7 +126,8 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
     # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
     if np.isfinite(sigma) and sigma > 0:
-        quiet = hp[::step][~_loud_near(mag, 6.0 * sigma, max(int(round(0.003 * fs)), 1), step)]
+        quiet = kernel.quiet_reads(hp, mag, 6.0 * sigma, max(int(round(0.003 * fs)), 1), step,
+                                          compiled=compiled)
         if quiet.size >= max(25, sub.size // 5):
             sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
     return sigma
@@ -179,8 +156,4 @@ def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams 
 
 def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
     """RMS envelope sqrt(moving mean of hp^2) over ``env_n`` samples (short-time energy detector)."""
-    if env_n <= 1:
-        return np.abs(hp)
-    env = ndimage.uniform_filter1d(hp * hp, size=env_n, mode="nearest")
-    np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
-    return env
+    return kernel.envelope(hp, env_n)[0]

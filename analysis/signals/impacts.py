@@ -33,14 +33,16 @@ so :func:`detect_impacts` and any chunking give the same impacts bit for bit.
 """
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from typing import Iterable, Iterator
 
 import numpy as np
 from scipy import signal
 
+from labrig.analysis.signals import kernel
 from labrig.analysis.signals.cycles import FS, CrankAngle
-from labrig.analysis.signals.impact_band import (_dilate, _envelope, _median, _noise_from_hp, estimate_noise,
+from labrig.analysis.signals.impact_band import (_dilate, _median, _noise_from_hp, estimate_noise,
                                                   highpass)
 from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets, group_episodes, window_peaks
 from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, MAD_TO_SIGMA, ImpactParams, ImpactTable
@@ -55,21 +57,22 @@ SEGMENT_BLOCKS = 4
 
 
 def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
-                 raw_residual: bool = False, mag: np.ndarray | None = None) -> tuple[np.ndarray, ...]:
+                 raw_residual: bool = False, mag: np.ndarray | None = None, env: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, ...]:
     """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
     ``noise``: the floor sigma, one value or one per sample. ``raw_residual``: ``x`` is ``accel - baseline``
     (the excess is measured on it, else on the high-pass). ``mag``: ``np.abs(hp)`` if the caller has it."""
-    mag = np.abs(hp) if mag is None else mag
-    excess_of = x if raw_residual else mag  # the excess: max |x| or max |hp| over the burst
     env_n = max(int(round(params.envelope_s * fs)), 1)
-    env = _envelope(hp, env_n)
+    if env is None or mag is None:
+        env, mag = kernel.envelope(hp, env_n)
+    excess_of = x if raw_residual else mag  # the excess: max |x| or max |hp| over the burst
     noise = np.asarray(noise, dtype=float)
     height = np.maximum(params.threshold_sigma * noise, params.min_height_m_s2)
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
     scaled = params.ideal_peak_m_s2 is not None
-    peaks, props = signal.find_peaks(
+    peaks, props = kernel.find_peaks(
         env,
         height=height,
         prominence=np.maximum(params.prominence_sigma * noise, params.min_height_m_s2),
@@ -259,6 +262,9 @@ class ImpactStream:
         Context kept on each side of a block (s); default ``params.context_samples(fs) / fs``.
     sample_offset : int
         Absolute index of the first sample pushed.
+    threads : int
+        Threads the segments of a push are searched on (numpy and the compiled kernel release the GIL): the
+        same impacts, in the same order, as one thread. The pool ends with :meth:`finish`.
 
     Attributes
     ----------
@@ -269,7 +275,7 @@ class ImpactStream:
     """
 
     def __init__(self, fs: float = FS, params: ImpactParams = ImpactParams(), *, overlap_s: float | None = None,
-                 sample_offset: int = 0) -> None:
+                 sample_offset: int = 0, threads: int = 1) -> None:
         self.fs = float(fs)
         self.params = params
         self.overlap = int(np.ceil(overlap_s * fs)) if overlap_s is not None else params.context_samples(fs)
@@ -285,6 +291,8 @@ class ImpactStream:
         self._next = int(sample_offset)  # first sample of the next block core to process
         self._with_base: bool | None = None
         self.floors: list[float] = []
+        #: threads the segments of one push are searched on (the same impacts as one thread, in the same order)
+        self._pool = ThreadPoolExecutor(threads, thread_name_prefix="labrig-impacts") if threads > 1 else None
 
     @property
     def emitted_up_to(self) -> int:
@@ -327,15 +335,31 @@ class ImpactStream:
         """Process what is left (the last block with the context there is); returns its impacts."""
         return self._process(final=True)
 
+    def close(self) -> None:
+        """End the threads of ``threads > 1`` (:meth:`finish` does; call it when a pass stops early)."""
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
     def _process(self, final: bool) -> ImpactTable:
-        parts = []
+        cores = []
         buf_end = self._buf_start + self._buf.size
         while self._next < buf_end:
             core_hi = min((self._next // self.segment + 1) * self.segment, buf_end)
             if not final and (core_hi == buf_end or core_hi + self.overlap > buf_end):
                 break  # wait for the whole block and its right context
-            parts.append(self._block(self._next, core_hi, buf_end))
+            cores.append((self._next, core_hi))
             self._next = core_hi
+        # the segments are independent (each reads its own samples of the buffer): in parallel if asked
+        if self._pool is not None and len(cores) > 1:
+            done = list(self._pool.map(lambda c: self._block(c[0], c[1], buf_end), cores))
+        else:
+            done = [self._block(lo, hi, buf_end) for lo, hi in cores]
+        parts = [table for table, _ in done]
+        for _, floors in done:
+            self.floors.extend(floors)
+        if final:
+            self.close()
         # keep the left context of the next block
         keep_from = max(self._start, self._next - self.overlap)
         cut = keep_from - self._buf_start
@@ -351,9 +375,9 @@ class ImpactStream:
         table.fs = self.fs
         return table
 
-    def _block(self, core_lo: int, core_hi: int, buf_end: int) -> ImpactTable:
+    def _block(self, core_lo: int, core_hi: int, buf_end: int) -> tuple[ImpactTable, list[float]]:
         """Detect in the segment core [core_lo, core_hi) with its context: one band-pass, one noise floor per
-        noise block inside it (per-sample thresholds), one peak search."""
+        noise block inside it (per-sample thresholds), one peak search. Returns the impacts and the floors."""
         p, fs = self.params, self.fs
         lo = max(self._start, core_lo - self.overlap)
         hi = min(buf_end, core_hi + self.overlap)
@@ -362,7 +386,7 @@ class ImpactStream:
         m = self._mask[s0:s0 + hi - lo]
         empty = ImpactTable.empty(fs)
         if raw.size - int(m.sum()) < 16:
-            return empty
+            return empty, []
         x = raw - self._base[s0:s0 + hi - lo] if self._base is not None else raw
         raw_filled = raw
         if m.any():  # bridge the gaps linearly (the filters need samples; nothing there is trusted)
@@ -376,8 +400,10 @@ class ImpactStream:
         else:
             guard = None
         hp = highpass(x, fs, p)
-        mag = np.abs(hp)  # once for the floor, the peak search and the burst peaks
+        # |hp| once for the floor, the peak search and the burst peaks; the envelope in the same pass
+        env_full, mag = kernel.envelope(hp, max(int(round(p.envelope_s * fs)), 1))
         c0, c1 = core_lo - lo, core_hi - lo
+        new_floors: list[float] = []
         if p.noise_m_s2 is not None:
             noise = np.float64(p.noise_m_s2)
         else:
@@ -398,14 +424,14 @@ class ImpactStream:
                 whole = hp[c0:c1] if guard is None else hp[c0:c1][~guard[c0:c1]]
                 fallback = _noise_from_hp(whole if whole.size >= 256 else (hp if guard is None else hp[~guard]), fs, p)
                 if not (np.isfinite(fallback) and fallback > 0):
-                    return empty
+                    return empty, []
                 floors = np.where(ok, floors, fallback)
-            self.floors.extend(float(f) for f in floors)
+            new_floors = [float(f) for f in floors]
             # per sample: the floor of its block (the context takes the nearest block's)
             noise = np.repeat(floors, np.diff(edges))
             noise = np.concatenate((np.full(c0, floors[0]), noise, np.full(hp.size - c1, floors[-1])))
         idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, noise, raw_residual=self._base is not None,
-                                                      mag=mag)
+                                                      mag=mag, env=env_full)
         keep = (env_pk >= c0) & (env_pk < c1)
         idx, prom, env, env_pk, excess = idx[keep], prom[keep], env[keep], env_pk[keep], excess[keep]
         pk = burst_peaks(mag, idx, env_pk, max(int(round(p.envelope_s * fs)), 1) // 2)
@@ -414,7 +440,7 @@ class ImpactStream:
             idx, prom, env, env_pk, excess, pk = idx[ok], prom[ok], env[ok], env_pk[ok], excess[ok], pk[ok]
         absolute = idx + lo
         floor_at = noise[env_pk] if noise.ndim else np.full(idx.size, float(noise))
-        return ImpactTable(
+        table = ImpactTable(
             t_s=absolute / fs,
             sample=absolute.astype(np.int64),
             revolution=np.full(idx.size, -1, dtype=np.int64),
@@ -430,6 +456,7 @@ class ImpactStream:
             noise_m_s2=_median(floor_at.copy()) if idx.size else float("nan"),
             fs=fs,
         )
+        return table, new_floors
 
 
 def detect_impacts_chunked(

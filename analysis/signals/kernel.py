@@ -1,0 +1,195 @@
+"""The analysis' per-sample loops (the impact detector's, the crank angle's): compiled when the optional C
+extension ``_kernel`` was built at install time, else numpy and scipy. Both give the same values bit for bit (tests/test_kernel.py), so a
+machine without a C compiler gets the same impacts, only slower (``benchmarks/bench_analysis.py`` prints which
+path ran).
+
+The compiled path wins by doing in one pass what numpy does in several, and only on the samples it needs:
+
+* :func:`filtfilt` is the detector's zero-phase high-pass (scipy's ``sosfiltfilt``) without the copies between
+  its steps;
+* :func:`envelope` gives the RMS envelope and ``|hp|`` in one pass (numpy: square, running mean, clip, square
+  root, absolute value);
+
+* :func:`find_peaks` is ``scipy.signal.find_peaks`` (height per sample, distance, prominence with ``wlen``,
+  width): the local maxima and the height test are one compiled pass, so the distance rule and the
+  prominences (scipy's own ``peak_prominences`` and ``peak_widths``) run on the few peaks above the height
+  instead of on every local maximum of the envelope;
+* :func:`speed_angle` is the speed-weighted crank angle and revolution of every sample in two passes (numpy: a
+  dozen);
+* :func:`quiet_reads` gives the noise floor's masked reads (``impact_band._noise_from_hp``): one compiled pass
+  marks the read samples near loud ones and gathers the others, where numpy built the mask from index arrays
+  (the medians stay numpy's partition, which is faster than a plain quickselect).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage, signal
+
+try:  # built by setuptools from _kernel.c (optional: no compiler, no extension)
+    from labrig.analysis.signals import _kernel as _k
+except ImportError:  # pragma: no cover - exercised on machines without a compiler
+    _k = None
+
+#: True when the compiled loops are in use
+COMPILED = _k is not None
+TWO_PI = 2.0 * np.pi  # cycles.TWO_PI (this module sits below cycles)
+
+
+def _use(compiled: bool | None) -> bool:
+    if compiled and _k is None:
+        raise RuntimeError("the compiled impact kernel is not built (reinstall labrig with a C compiler present)")
+    return COMPILED if compiled is None else bool(compiled)
+
+
+def find_peaks(x: np.ndarray, *, height: float | np.ndarray, prominence: float | np.ndarray | None = None,
+               distance: float | None = None, wlen: int | None = None, width: float | None = None,
+               rel_height: float = 0.5, compiled: bool | None = None) -> tuple[np.ndarray, dict]:
+    """``scipy.signal.find_peaks(x, height=..., prominence=..., distance=..., wlen=..., width=..., rel_height=...)``
+    with a lower bound on the height only (the detector's use), the same peaks and the properties
+    ``peak_heights``, ``prominences``, ``left_bases``, ``right_bases`` (and the width ones with ``width``).
+
+    ``compiled``: force the compiled (True) or the scipy path (False); default: compiled if built.
+
+    Examples
+    --------
+    >>> x = np.array([0, 5, 0, 3, 0, 9, 9, 0, 1, 0.0])
+    >>> find_peaks(x, height=2.0, distance=3)[0].tolist()
+    [1, 5]
+    >>> find_peaks(x, height=2.0, distance=3, compiled=False)[0].tolist()
+    [1, 5]
+    """
+    if not _use(compiled):
+        return signal.find_peaks(x, height=height, prominence=prominence, distance=distance, wlen=wlen,
+                                 width=width, rel_height=rel_height)
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    if x.ndim != 1:
+        raise ValueError("`x` must be a 1-D array")
+    h = np.ascontiguousarray(height, dtype=np.float64).reshape(-1)
+    if h.size not in (1, x.size):
+        raise ValueError("array size of lower interval border must match x")
+    if distance is not None and distance < 1:
+        raise ValueError("`distance` must be greater or equal to 1")
+    out = np.empty(x.size // 2 + 1, dtype=np.int64)
+    h_low = float(h.min()) if h.size else 0.0
+    peaks = out[:_k.local_peaks(x, h, h_low if h_low == h_low else -np.inf, out)].astype(np.intp)
+    props = {"peak_heights": x[peaks]}
+    if distance is not None and peaks.size:
+        keep = np.empty(peaks.size, dtype=np.uint8)
+        _k.select_distance(peaks.astype(np.int64), np.argsort(props["peak_heights"]).astype(np.int64),
+                           int(np.ceil(distance)), keep)
+        peaks, props = _keep(peaks, props, keep.view(bool))
+    if prominence is not None or width is not None:
+        props.update(zip(("prominences", "left_bases", "right_bases"), signal.peak_prominences(x, peaks, wlen=wlen)))
+    if prominence is not None:
+        peaks, props = _keep(peaks, props, _lower(prominence, peaks) <= props["prominences"])
+    if width is not None:
+        props.update(zip(("widths", "width_heights", "left_ips", "right_ips"),
+                         signal.peak_widths(x, peaks, rel_height,
+                                            (props["prominences"], props["left_bases"], props["right_bases"]))))
+        peaks, props = _keep(peaks, props, _lower(width, peaks) <= props["widths"])
+    return peaks, props
+
+
+def envelope(hp: np.ndarray, size: int, *, compiled: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """RMS envelope ``sqrt(moving mean of hp**2 over size samples)`` (``scipy.ndimage.uniform_filter1d``, mode
+    "nearest"; ``size <= 1``: ``|hp|``) and ``|hp|``, in one compiled pass when built.
+
+    >>> env, mag = envelope(np.array([0.0, 3.0, 0.0, -4.0, 0.0]), 2)
+    >>> env.round(3).tolist(), mag.tolist()
+    ([0.0, 2.121, 2.121, 2.828, 2.828], [0.0, 3.0, 0.0, 4.0, 0.0])
+    """
+    hp = np.ascontiguousarray(hp, dtype=np.float64)
+    if size <= 1:
+        mag = np.abs(hp)
+        return mag, mag
+    if not _use(compiled):
+        env = ndimage.uniform_filter1d(hp * hp, size=size, mode="nearest")
+        np.sqrt(np.maximum(env, 0.0, out=env), out=env)  # the running mean can round to -1e-13 after a big step
+        return env, np.abs(hp)
+    env, mag = np.empty_like(hp), np.empty_like(hp)
+    _k.envelope(hp, int(size), env, mag)
+    return env, mag
+
+
+def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, pulse_angle: np.ndarray,
+                index_angle_rad: float, rev_max: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """The compiled speed-weighted crank angle of :func:`~labrig.analysis.signals.cycles.crank_angle` (which
+    holds the method and the numpy path): angle (rad) and revolution of every sample, or None when the kernel
+    is not built or the integrated speed is not finite (the numpy path then runs)."""
+    if _k is None or not COMPILED:
+        return None
+    speed = np.ascontiguousarray(speed_rpm, dtype=np.float64)
+    angle, revolution = np.empty(speed.size), np.empty(speed.size, dtype=np.int64)
+    finite = _k.speed_angle(speed, TWO_PI / 60.0, float(fs), np.ascontiguousarray(pulses_local, dtype=np.int64),
+                            np.ascontiguousarray(pulse_angle, dtype=np.float64), float(index_angle_rad), TWO_PI,
+                            int(rev_max), angle, revolution)
+    return (angle, revolution) if finite else None
+
+
+def filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray | None:
+    """The compiled zero-phase filter of :func:`~labrig.analysis.signals.impact_band.highpass` (which holds the
+    method and the scipy path): None when the kernel is not built or the signal is too short for ``pad``."""
+    if _k is None or not COMPILED or not 1 <= pad < x.size:
+        return None
+    x = np.ascontiguousarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    _k.filtfilt(x, np.ascontiguousarray(sos, dtype=np.float64), np.ascontiguousarray(zi, dtype=np.float64), int(pad),
+                np.empty(x.size + 2 * pad), out)
+    return out
+
+
+def _lower(bound: float | np.ndarray, peaks: np.ndarray) -> float | np.ndarray:
+    return bound[peaks] if isinstance(bound, np.ndarray) else bound
+
+
+def _keep(peaks: np.ndarray, props: dict, keep: np.ndarray) -> tuple[np.ndarray, dict]:
+    return peaks[keep], {k: v[keep] for k, v in props.items()}
+
+
+def quiet_reads(src: np.ndarray, mag: np.ndarray, level: float, half: int, step: int, *,
+                compiled: bool | None = None) -> np.ndarray:
+    """``src[::step]`` at the read samples that no sample of ``mag`` above ``level`` lies within ``half`` samples
+    of (the noise floor's masked reads; ``src`` is ``mag`` or the band-passed signal it is ``abs`` of).
+
+    >>> mag = np.array([0, 1, 0, 0, 9, 0, 0, 2, 0, 0.0])         # one loud sample, at 4
+    >>> src = np.arange(10.0)                                     # reads 0, 3, 6, 9: 3 lies within 1 of it
+    >>> quiet_reads(src, mag, 5.0, 1, 3).tolist(), quiet_reads(src, mag, 5.0, 1, 3, compiled=False).tolist()
+    ([0.0, 6.0, 9.0], [0.0, 6.0, 9.0])
+    """
+    if not _use(compiled):
+        return src[::step][~_loud_near(mag, level, half, step)]
+    src = np.ascontiguousarray(src, dtype=np.float64)
+    mag = np.ascontiguousarray(mag, dtype=np.float64)
+    out = np.empty((mag.size - 1) // step + 1 if mag.size else 0)
+    return out[:_k.quiet_reads(src, mag, float(level), int(half), int(step), out)]
+
+
+def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarray:
+    """At every ``step``-th sample: is a sample of ``mag`` above ``level`` within ``half`` samples?
+
+    ``_dilate(mag > level, half)[::step]`` exactly (a window clipped to the array, as the running maximum's
+    reflected edges are), but the dilation is evaluated only where it is read: the loud samples (found at full
+    rate) are merged into runs of overlapping windows, and each run marks the read samples inside it.
+
+    >>> _loud_near(np.array([0, 0, 0, 0, 9, 0, 0, 0, 0, 0.0]), 5.0, 1, 3).tolist()
+    [False, True, False, False]
+    """
+    idx = np.flatnonzero(mag > level)
+    m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
+    if idx.size == 0:
+        return np.zeros(m, dtype=bool)
+    # (slicing arithmetic, not np.diff / np.clip: their Python overhead was a third of this function's cost)
+    brk = np.flatnonzero(idx[1:] - idx[:-1] > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
+    bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
+    bounds[0], bounds[-1] = 0, m
+    bounds[1], bounds[-2] = idx[0], idx[-1]
+    bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
+    bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
+    bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
+    inner = bounds[1:-1]
+    inner //= step
+    np.maximum(inner, 0, out=inner)
+    np.minimum(inner, m, out=inner)
+    inside = np.zeros(bounds.size - 1, dtype=bool)
+    inside[1::2] = True
+    return np.repeat(inside, bounds[1:] - bounds[:-1])

@@ -1,0 +1,185 @@
+"""The compiled analysis kernel (analysis/signals/_kernel.c) against the numpy / scipy code it replaces.
+
+Every compiled loop must give bit for bit what its numpy / scipy path gives, on random signals, on quantised ones
+(plateaus and equal heights, where the order of ties matters), at the edges and on real sessions; and the
+analysis must not depend on the kernel or on its thread count. On a machine without a C compiler the kernel is
+not built and these comparisons skip; in CI (``CI=true``, gcc installed by .ci/run) a missing kernel fails.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from labrig.analysis.pipeline import PipelineParams, analyse_session
+from labrig.analysis.signals import kernel
+from labrig.analysis.signals.cycles import crank_angle
+from labrig.analysis.signals.impact_band import _noise_from_hp, highpass
+from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, ImpactParams
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
+
+compiled_only = pytest.mark.skipif(not kernel.COMPILED and os.environ.get("CI") != "true",
+                                   reason="the compiled kernel is not built (no C compiler at install time)")
+
+
+def test_the_kernel_is_built_in_ci():
+    """.ci/run installs gcc before the README's install: there the kernel must have been built."""
+    if os.environ.get("CI") != "true":
+        pytest.skip("outside CI the kernel is optional")
+    assert kernel.COMPILED, "labrig.analysis.signals._kernel was not built although CI installs a C compiler"
+
+
+def _signals(rng, n_trials=60):
+    """Envelope-like signals: noise with bursts, some quantised to 0.5 (plateaus, equal peak heights)."""
+    for trial in range(n_trials):
+        n = int(rng.integers(3, 40_000))
+        x = np.abs(rng.normal(0.0, 1.0, n)) * (1.0 + 30.0 * (rng.random(n) < 0.01))
+        x = np.convolve(x, np.ones(4) / 4, mode="same")
+        if trial % 3 == 0:
+            x = np.round(x * 2.0) / 2.0
+        yield trial, x
+
+
+@compiled_only
+def test_find_peaks_is_scipys():
+    rng = np.random.default_rng(11)
+    n_peaks = 0
+    for trial, x in _signals(rng):
+        height = np.where(np.arange(x.size) < x.size // 2, 2.0, 3.5) if trial % 2 else 2.5
+        prominence = np.full(x.size, 1.0) if trial % 4 == 1 else 1.5
+        kw = dict(height=height, prominence=prominence, distance=[None, 41, 7.5][trial % 3], wlen=83,
+                  width=2.0 if trial % 5 == 0 else None, rel_height=0.5)
+        got = kernel.find_peaks(x, compiled=True, **kw)
+        want = signal.find_peaks(x, **kw)
+        assert got[0].tolist() == want[0].tolist(), trial
+        assert sorted(got[1]) == sorted(want[1])
+        for key, values in want[1].items():
+            assert np.array_equal(got[1][key], values), (trial, key)
+        n_peaks += got[0].size
+    assert n_peaks > 500  # the comparison saw peaks, not only empty results
+
+
+@compiled_only
+def test_find_peaks_rejects_what_scipy_rejects():
+    x = np.arange(10.0)
+    with pytest.raises(ValueError, match="distance"):
+        kernel.find_peaks(x, height=1.0, distance=0.5, compiled=True)
+    with pytest.raises(ValueError, match="size"):
+        kernel.find_peaks(x, height=np.ones(3), compiled=True)
+
+
+@compiled_only
+@pytest.mark.parametrize("size", [2, 3, 5, 8])
+def test_envelope_is_ndimages(size):
+    rng = np.random.default_rng(size)
+    for n in (1, 2, 3, size, size + 1, 1000, 33_333):
+        hp = rng.normal(0.0, 3.0, n) * (1.0 + 50.0 * (rng.random(n) < 0.01))
+        env, mag = kernel.envelope(hp, size, compiled=True)
+        env_np, mag_np = kernel.envelope(hp, size, compiled=False)
+        assert np.array_equal(env, env_np), (size, n)
+        assert np.array_equal(mag, mag_np)
+
+
+@compiled_only
+def test_quiet_reads_are_the_masked_reads():
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(1, 20_000))
+        hp = rng.normal(0.0, 1.0, n) * (1.0 + 20.0 * (rng.random(n) < 0.005))
+        mag = np.abs(hp)
+        level, half, step = float(rng.uniform(1.0, 8.0)), int(rng.integers(0, 60)), int(rng.integers(1, 9))
+        for src in (mag, hp):
+            got = kernel.quiet_reads(src, mag, level, half, step, compiled=True)
+            assert np.array_equal(got, kernel.quiet_reads(src, mag, level, half, step, compiled=False)), trial
+
+
+@compiled_only
+def test_noise_floor_is_the_same(monkeypatch):
+    rng = np.random.default_rng(8)
+    p = ImpactParams()
+    for trial in range(40):
+        n = int(rng.integers(300, 70_000))
+        hp = rng.laplace(0.0, 2.0, n) if trial % 2 else rng.normal(0.0, 2.0, n)
+        hp[rng.random(n) < 0.02] *= 40.0
+        assert _noise_from_hp(hp, 4098.36, p, compiled=True) == _noise_from_hp(hp, 4098.36, p, compiled=False)
+
+
+@compiled_only
+def test_highpass_is_the_scipy_path(monkeypatch):
+    rng = np.random.default_rng(2)
+    for n in (2, 3, 19, 20, 21, 200, 65_536, 71_003):
+        x = rng.normal(0.0, 5.0, n) + np.cumsum(rng.normal(0.0, 1.0, n))
+        got = highpass(x)
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = highpass(x)
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        assert np.array_equal(got, want), n
+
+
+@compiled_only
+def test_speed_weighted_crank_angle_is_the_numpy_path(monkeypatch):
+    rng = np.random.default_rng(4)
+    for trial in range(30):
+        n = int(rng.integers(2_000, 60_000))
+        period = rng.uniform(400, 900)
+        pulses = np.round(np.cumsum(rng.uniform(0.97, 1.03, 200) * period) - rng.uniform(0, 3 * period)).astype(np.int64)
+        offset = int(rng.integers(0, 500))
+        inside = pulses[(pulses >= offset) & (pulses < offset + n)]
+        if inside.size < 1:
+            continue
+        speed = 415.0 * (1.0 + 0.05 * np.sin(np.arange(n) / 700.0)) + rng.normal(0, 1.0, n)
+        got = crank_angle(n, pulses, speed_rpm=speed, sample_offset=offset, clean=False)
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = crank_angle(n, pulses, speed_rpm=speed, sample_offset=offset, clean=False)
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        assert np.array_equal(got.angle_rad, want.angle_rad), trial
+        assert np.array_equal(got.revolution, want.revolution), trial
+        assert (got.revolution == -1).any() or offset >= pulses[0]  # the head before the first pulse was covered
+
+
+def _digest(res) -> tuple:
+    tables = tuple(np.ascontiguousarray(getattr(t, c)).tobytes() for t in (res.impacts, res.transients)
+                   for c in IMPACT_COLUMNS)
+    return json.dumps(res.as_dict(), sort_keys=True, default=str), tables, res.revolutions_accel.tobytes()
+
+
+@pytest.fixture(scope="module")
+def lossy_session(tmp_path_factory):
+    """40 s of the realistic simulated rig at 554 rpm with 2 % of the frames lost (gaps) and index-pulse faults."""
+    from labrig.acquisition import acquire
+    from labrig.analysis.signals.cycles import FS
+
+    from sim_scoring import corrupt_for_frame_loss
+
+    path = tmp_path_factory.mktemp("kernel") / "lossy.h5"
+    acquire(simulate=True, rate="max", n_samples=int(40 * FS), speed_rpm=554, clearance_mm=1.0, coupler="aluminium-3mm",
+            output=path, seed=3, sim_options={"corrupt": corrupt_for_frame_loss(0.02), "pulse_faults": 0.02})
+    return path
+
+
+@compiled_only
+@pytest.mark.parametrize("mode", ["every channel", "impacts only"])
+def test_the_analysis_does_not_depend_on_the_kernel_or_the_threads(monkeypatch, lossy_session, mode):
+    """The whole pass: compiled on 2 threads against numpy / scipy on the calling thread, on a session with gaps
+    and repaired index pulses, in 2**14-sample chunks (many chunk and segment boundaries)."""
+    params = PipelineParams(model_comparison=False) if mode == "every channel" else \
+        PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
+    fast = _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=1 << 14))
+    monkeypatch.setattr(kernel, "COMPILED", False)
+    plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=1 << 14))
+    assert fast[0] == plain[0]
+    assert fast[1] == plain[1] and fast[2] == plain[2]
+    summary = json.loads(fast[0])
+    assert summary["impact_summary"]["n_impacts"] > 300 and summary["quality"]["n_gaps"] > 20, summary["quality"]
+
+
+def test_threads_must_be_positive():
+    from labrig.errors import UsageError
+
+    with pytest.raises(UsageError, match="threads"):
+        analyse_session(SAMPLE / "sim_277rpm_1mm_steel-5mm.h5", threads=0)
