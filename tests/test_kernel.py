@@ -142,6 +142,77 @@ def test_speed_weighted_crank_angle_is_the_numpy_path(monkeypatch):
         assert (got.revolution == -1).any() or offset >= pulses[0]  # the head before the first pulse was covered
 
 
+@compiled_only
+def test_active_runs_and_window_maxima_are_the_numpy_ones(monkeypatch):
+    from labrig.analysis.signals.impact_episodes import active_runs, window_peaks
+
+    rng = np.random.default_rng(9)
+    for trial, x in _signals(rng, 80):
+        level = np.where(np.arange(x.size) % 3000 < 1500, 1.5, 2.5) if trial % 2 else 2.0
+        idx = np.sort(rng.choice(x.size, size=min(x.size, 40), replace=False))
+        env_pk = np.minimum(idx + rng.integers(0, 30, idx.size), x.size - 1)
+        signed = x * np.where(rng.random(x.size) < 0.5, -1.0, 1.0)
+        if trial % 7 == 0:
+            signed[rng.integers(0, x.size)] = np.nan  # a NaN wins, as in np.maximum
+        got = (active_runs(x, level), window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = (active_runs(x, level), window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        assert np.array_equal(got[0][0], want[0][0]) and np.array_equal(got[0][1], want[0][1]), trial
+        assert np.array_equal(got[1], want[1], equal_nan=True) and np.array_equal(got[2], want[2]), trial
+
+
+@compiled_only
+def test_episode_onsets_and_burst_peaks_are_the_numpy_ones(monkeypatch):
+    from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets
+
+    rng = np.random.default_rng(12)
+    n_checked = 0
+    for trial, env in _signals(rng, 80):
+        if env.size < 50:
+            continue
+        mag = env * rng.uniform(0.5, 2.0, env.size)
+        k = int(rng.integers(1, 40))
+        start = np.sort(rng.integers(0, env.size - 1, k))
+        rep = np.minimum(start + rng.integers(0, 120, k), env.size - 1)
+        height = rng.uniform(1.0, 3.0, k)
+        level = np.maximum(height, rng.uniform(0.5, 4.0, k))
+        lower = np.maximum(start - rng.integers(0, 20, k), 0)
+        half = int(rng.integers(0, 5))
+        args = (env, mag, start, rep, height, level, 0.5, half, lower)
+        got = (episode_onsets(*args), burst_peaks(mag, start, rep, half))
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = (episode_onsets(*args), burst_peaks(mag, start, rep, half))
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        assert got[0].tolist() == want[0].tolist(), trial
+        assert got[1].tolist() == want[1].tolist(), trial
+        n_checked += k
+    assert n_checked > 500
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_speed_that_is_not_positive_falls_back_to_the_linear_angle_or_raises(monkeypatch, compiled):
+    from labrig.errors import AnalysisError
+
+    if compiled and not kernel.COMPILED:
+        pytest.skip("the compiled kernel is not built")
+    monkeypatch.setattr(kernel, "COMPILED", compiled)
+    pulses = np.arange(100, 10_000, 800)
+    linear = crank_angle(9000, pulses, clean=False)
+    for bad in (0.0, -3.0, np.nan):
+        speed = np.full(9000, 415.0)
+        speed[4321] = bad
+        got = crank_angle(9000, pulses, speed_rpm=speed, clean=False, nonpositive="linear")
+        assert not got.speed_weighted and np.array_equal(got.angle_rad, linear.angle_rad)
+        if np.isnan(bad):  # as before: a NaN speed alone is not refused, its angles are NaN from there on
+            with np.errstate(invalid="ignore"):  # the NaN's revolution number is cast from NaN
+                assert np.isnan(crank_angle(9000, pulses, speed_rpm=speed, clean=False).angle_rad[-1])
+        else:
+            with pytest.raises(AnalysisError, match="positive"):
+                crank_angle(9000, pulses, speed_rpm=speed, clean=False)
+    assert crank_angle(9000, pulses, speed_rpm=np.full(9000, 415.0), clean=False).speed_weighted
+
+
 def _digest(res) -> tuple:
     tables = tuple(np.ascontiguousarray(getattr(t, c)).tobytes() for t in (res.impacts, res.transients)
                    for c in IMPACT_COLUMNS)

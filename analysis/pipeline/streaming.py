@@ -446,10 +446,11 @@ class RevolutionAccumulator:
     def _crank(self, b0: int, b1: int, inside: np.ndarray) -> CrankAngle:
         # gap samples are bridged linearly (the tachometer too), so the speed-weighted angle holds across them
         spd = self._speed()
-        use_speed = self.p.speed_weighted_angle and spd is not None and inside.size >= 1 and np.all(spd > 0)
-        self.angle_mode["speed" if use_speed else "linear"] += 1
-        return crank_angle(b1 - b0, self.pulses, speed_rpm=spd if use_speed else None, fs=self.fs,
-                           sample_offset=b0, clean=False)
+        use_speed = self.p.speed_weighted_angle and spd is not None and inside.size >= 1
+        crank = crank_angle(b1 - b0, self.pulses, speed_rpm=spd if use_speed else None, fs=self.fs,
+                            sample_offset=b0, clean=False, nonpositive="linear")  # a speed <= 0: linear
+        self.angle_mode["speed" if crank.speed_weighted else "linear"] += 1
+        return crank
 
     def _speed(self) -> np.ndarray | None:
         return self.buf[self.plan.speed_name] if self.plan.speed_name else None

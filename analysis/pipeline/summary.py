@@ -236,6 +236,24 @@ def score_against_truth(truth: dict | None, impacts: ImpactTable, fs: float, n_t
     tr_ang = truth.get("impact_crank_angle_deg")
     true_ang = np.asarray(tr_ang, dtype=float)[keep] if tr_ang is not None and len(tr_ang) == keep.size \
         else np.full(true_t.size, np.nan)
-    truth_deg = sorted({round(float(a), 1) for a in np.mod(tr_ang, 360.0)})[:16] \
-        if tr_ang is not None and len(tr_ang) else []
+    truth_deg = _lowest_rounded(np.mod(tr_ang, 360.0), 16) if tr_ang is not None and len(tr_ang) else []
     return score, {"t_s": true_t, "crank_angle_deg": true_ang}, truth_deg
+
+
+def _lowest_rounded(values: np.ndarray, k: int) -> list[float]:
+    """``sorted({round(float(v), 1) for v in values})[:k]`` without Python's ``round`` on every value: numpy's
+    rounding (within 0.1 of Python's, which rounds the decimal correctly) picks the candidates, Python's rounds
+    them.
+
+    >>> _lowest_rounded(np.array([0.25, 3.14, 0.35, 359.96, 0.25]), 3)
+    [0.2, 0.3, 3.1]
+    """
+    v = np.asarray(values, dtype=float)
+    approx = np.round(v, 1)
+    lowest = np.unique(approx)
+    if lowest.size > k:
+        cut = lowest[k - 1] + 0.25
+        got = sorted({round(float(a), 1) for a in v[approx <= cut]})[:k]
+        if len(got) == k and got[-1] < cut - 0.15:  # a value left out rounds to at least cut - 0.1
+            return got
+    return sorted({round(float(a), 1) for a in v})[:k]

@@ -8,6 +8,12 @@
  *   envelope         sqrt(scipy.ndimage.uniform_filter1d(hp * hp, size, mode="nearest")), and |hp|
  *   local_peaks      scipy.signal.find_peaks' local maxima (plateau midpoints) with its height test
  *   select_distance  scipy.signal.find_peaks' distance rule, given the same np.argsort of the heights
+ *   noise_floor      impact_band._noise_from_hp of one block: the masked medians (radix select) and the RMS
+ *                    (numpy's pairwise sums)
+ *   active_runs      impact_episodes.active_runs: the stretches where the envelope reaches a level
+ *   window_max       impact_episodes.window_peaks: the largest (|value|) in each window, only there
+ *   burst_peaks,     impact_episodes' burst peaks and episode onsets, each window walked per burst instead of
+ *   episode_onsets   gathered into a bursts x longest-window matrix
  *   quiet_reads      the noise floor's masked reads: every step-th sample with no loud sample near it
  *   speed_angle      cycles.crank_angle's speed-weighted crank angle and revolution of every sample
  *
@@ -21,6 +27,11 @@
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
+#define MAD_TO_SIGMA 1.482602218505602  /* impact_params.MAD_TO_SIGMA */
 
 
 static int need(Py_buffer *b, Py_ssize_t itemsize, const char *name) {
@@ -226,23 +237,404 @@ done:
     return ret;
 }
 
+/* is any of b[0:n] above level (NaN is not)? 32 at a time with SSE2 where the compiler has it (x86-64 always);
+ * gcc does not vectorise the plain loop (a comparison's int result beside double loads) */
+static inline int any_above(const double *b, Py_ssize_t n, double level) {
+    int any = 0;
+    for (Py_ssize_t j = 0; j < n; j++) any |= b[j] > level;
+    return any;
+}
+#if defined(__SSE2__)
+static inline int any_above32(const double *b, double level) {
+    const __m128d lv = _mm_set1_pd(level);
+    __m128d acc = _mm_setzero_pd();
+    for (int j = 0; j < 32; j += 2) acc = _mm_or_pd(acc, _mm_cmpgt_pd(_mm_loadu_pd(b + j), lv));
+    return _mm_movemask_pd(acc);
+}
+#else
+static inline int any_above32(const double *b, double level) { return any_above(b, 32, level); }
+#endif
+
 /* quiet[r] = 1 for the read samples r * step of mag (r < m) that no sample above level lies within half of
  * (impact_band._loud_near, negated: a window clipped to the array) */
 static void mark_quiet(const double *mag, Py_ssize_t n, double level, Py_ssize_t half, Py_ssize_t step,
                        uint8_t *quiet, Py_ssize_t m) {
     Py_ssize_t done_to = -1;  /* read samples up to here are cleared already (windows overlap) */
     memset(quiet, 1, (size_t)m);
-    for (Py_ssize_t i = 0; i < n; i++) {
-        if (mag[i] > level) {
-            Py_ssize_t lo = i - half, hi = i + half;  /* the window; its read samples are cleared */
-            Py_ssize_t r0 = lo <= 0 ? 0 : (lo + step - 1) / step;
-            Py_ssize_t r1 = hi / step;
-            if (r1 >= m) r1 = m - 1;
-            if (r0 <= done_to) r0 = done_to + 1;
-            for (Py_ssize_t r = r0; r <= r1; r++) quiet[r] = 0;
-            if (r1 > done_to) done_to = r1;
+    for (Py_ssize_t i0 = 0; i0 < n; i0 += 32) {
+        const Py_ssize_t i1 = i0 + 32 < n ? i0 + 32 : n;
+        /* most blocks of 32 hold no loud sample: one vector test each */
+        if (i1 - i0 == 32 ? !any_above32(mag + i0, level) : !any_above(mag + i0, i1 - i0, level)) continue;
+        for (Py_ssize_t i = i0; i < i1; i++) {
+            if (mag[i] > level) {
+                Py_ssize_t lo = i - half, hi = i + half;  /* the window; its read samples are cleared */
+                Py_ssize_t r0 = lo <= 0 ? 0 : (lo + step - 1) / step;
+                Py_ssize_t r1 = hi / step;
+                if (r1 >= m) r1 = m - 1;
+                if (r0 <= done_to) r0 = done_to + 1;
+                for (Py_ssize_t r = r0; r <= r1; r++) quiet[r] = 0;
+                if (r1 > done_to) done_to = r1;
+            }
         }
     }
+}
+
+/* numpy's pairwise summation of a contiguous float64 array (np.add.reduce: 8 accumulators per block of up to
+ * 128, halves above), so that a mean here is np.mean's to the bit */
+static double pairwise_sum(const double *a, Py_ssize_t n) {
+    if (n < 8) {
+        double res = 0.;
+        for (Py_ssize_t i = 0; i < n; i++) res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        Py_ssize_t i;
+        for (int j = 0; j < 8; j++) r[j] = a[j];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++) r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++) res += a[i];
+        return res;
+    }
+    Py_ssize_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+/* the k-th smallest of n non-negative doubles (their bit patterns sort as the values do): a radix select on
+ * 8-bit digits from the top (a digit all candidates share costs one counting pass, no copy). a is the working
+ * copy (reordered, shrunk). *rank: k's rank among the last few candidates (0: the (k-1)-th lies outside them). */
+static double select_nonneg(uint64_t *a, Py_ssize_t n, Py_ssize_t k, Py_ssize_t *rank) {
+    int32_t count[4][256];  /* four interleaved histograms: equal digits in a row do not wait on one counter */
+    for (int shift = 56; shift >= 0 && n > 16; shift -= 8) {
+        memset(count, 0, sizeof count);
+        Py_ssize_t i = 0;
+        for (; i + 4 <= n; i += 4) {
+            count[0][(a[i] >> shift) & 255]++;
+            count[1][(a[i + 1] >> shift) & 255]++;
+            count[2][(a[i + 2] >> shift) & 255]++;
+            count[3][(a[i + 3] >> shift) & 255]++;
+        }
+        for (; i < n; i++) count[0][(a[i] >> shift) & 255]++;
+        uint64_t bkt = 0;
+        Py_ssize_t c;
+        for (;; bkt++) {
+            c = count[0][bkt] + count[1][bkt] + count[2][bkt] + count[3][bkt];
+            if (k < c) break;
+            k -= c;
+        }
+        if (c == n) continue;  /* every candidate has this digit */
+        Py_ssize_t m = 0;
+        for (i = 0; i < n; i++) {
+            const uint64_t v = a[i];
+            a[m] = v;
+            m += ((v >> shift) & 255) == bkt;
+        }
+        n = m;
+    }
+    for (Py_ssize_t i = 1; i < n; i++) {  /* a few left: insertion sort */
+        const uint64_t v = a[i];
+        Py_ssize_t j = i;
+        while (j > 0 && a[j - 1] > v) { a[j] = a[j - 1]; j--; }
+        a[j] = v;
+    }
+    *rank = k;
+    double out;
+    memcpy(&out, &a[k], sizeof out);
+    return out;
+}
+
+/* impact_band._median of m non-negative values (NaN if one is NaN); work: m words */
+static double median_nonneg(const double *v, Py_ssize_t m, uint64_t *work) {
+    if (m == 0) return NAN;
+    for (Py_ssize_t i = 0; i < m; i++) if (v[i] != v[i]) return NAN;
+    memcpy(work, v, (size_t)m * sizeof(double));
+    Py_ssize_t rank;
+    const double hi = select_nonneg(work, m, m / 2, &rank);
+    if (m % 2) return hi;
+    double lower;
+    if (rank > 0) memcpy(&lower, &work[rank - 1], sizeof lower);  /* the (k-1)-th is among the last candidates */
+    else {
+        memcpy(work, v, (size_t)m * sizeof(double));
+        lower = select_nonneg(work, m, m / 2 - 1, &rank);
+    }
+    return (lower + hi) / 2.0;
+}
+
+/* noise_floor(hp, mag, half, half_rms, subsample) -> sigma: impact_band._noise_from_hp of one block, whole */
+static PyObject *noise_floor(PyObject *self, PyObject *args) {
+    Py_buffer hb, mb;
+    Py_ssize_t half, half_rms, subsample;
+    if (!PyArg_ParseTuple(args, "y*y*nnn", &hb, &mb, &half, &half_rms, &subsample)) return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = mb.len / 8;
+    double *vals = NULL;
+    uint64_t *work = NULL;
+    uint8_t *quiet = NULL;
+    if (!need(&mb, 8, "mag") || hb.len != mb.len || n < 1 || half < 0 || half_rms < 0 || subsample < 1) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "noise_floor: hp and mag of one length >= 1");
+        goto done;
+    }
+    {
+        const Py_ssize_t step = n / subsample > 1 ? n / subsample : 1;
+        const Py_ssize_t m = (n - 1) / step + 1;
+        const Py_ssize_t min_quiet = m / 5 > 25 ? m / 5 : 25;
+        vals = (double *)malloc((size_t)m * sizeof(double));
+        work = (uint64_t *)malloc((size_t)m * sizeof(uint64_t));
+        quiet = (uint8_t *)malloc((size_t)m);
+        if (!vals || !work || !quiet) { PyErr_NoMemory(); goto done; }
+        const double *hp = (const double *)hb.buf, *mag = (const double *)mb.buf;
+        double sigma;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t r = 0; r < m; r++) vals[r] = mag[r * step];
+        sigma = MAD_TO_SIGMA * median_nonneg(vals, m, work);
+        for (int it = 0; it < 2; it++) {
+            if (!isfinite(sigma) || sigma <= 0) break;
+            mark_quiet(mag, n, 5.0 * sigma, half, step, quiet, m);
+            Py_ssize_t q = 0;
+            for (Py_ssize_t r = 0; r < m; r++) { vals[q] = mag[r * step]; q += quiet[r]; }
+            if (q < min_quiet) break;
+            sigma = MAD_TO_SIGMA * median_nonneg(vals, q, work);
+        }
+        if (isfinite(sigma) && sigma > 0) {
+            mark_quiet(mag, n, 6.0 * sigma, half_rms, step, quiet, m);
+            Py_ssize_t q = 0;
+            for (Py_ssize_t r = 0; r < m; r++) { vals[q] = hp[r * step]; q += quiet[r]; }
+            if (q >= min_quiet) {
+                /* np.sqrt(np.mean((quiet - quiet.mean()) ** 2)) */
+                const double mean = pairwise_sum(vals, q) / (double)q;
+                for (Py_ssize_t r = 0; r < q; r++) { const double d = vals[r] - mean; vals[r] = d * d; }
+                const double rms = sqrt(pairwise_sum(vals, q) / (double)q);
+                if (rms > sigma) sigma = rms;
+            }
+        }
+        Py_END_ALLOW_THREADS
+        ret = PyFloat_FromDouble(sigma);
+    }
+done:
+    free(vals);
+    free(work);
+    free(quiet);
+    PyBuffer_Release(&hb);
+    PyBuffer_Release(&mb);
+    return ret;
+}
+
+/* active_runs(env, level, starts, ends) -> count: impact_episodes.active_runs, the stretches where env >= level
+ * (first and last samples, inclusive); level has one value or one per sample */
+static PyObject *active_runs(PyObject *self, PyObject *args) {
+    Py_buffer eb, lb, sb, fb;
+    if (!PyArg_ParseTuple(args, "y*y*w*w*", &eb, &lb, &sb, &fb)) return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = eb.len / 8, nl = lb.len / 8;
+    if (!need(&eb, 8, "env") || !need(&lb, 8, "level") || !(nl == 1 || nl == n) || sb.len / 8 < n / 2 + 1 ||
+        fb.len / 8 < n / 2 + 1) {
+        if (!PyErr_Occurred())
+            PyErr_SetString(PyExc_ValueError, "active_runs: level of 1 or len(env) values, outputs len(env) // 2 + 1");
+        goto done;
+    }
+    {
+        const double *e = (const double *)eb.buf, *lv = (const double *)lb.buf;
+        int64_t *st = (int64_t *)sb.buf, *en = (int64_t *)fb.buf;
+        Py_ssize_t c = 0;
+        Py_BEGIN_ALLOW_THREADS
+        int on = 0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            const int now = e[i] >= lv[nl == 1 ? 0 : i];
+            if (now && !on) st[c] = i;
+            if (!now && on) en[c++] = i - 1;
+            on = now;
+        }
+        if (on) en[c++] = n - 1;
+        Py_END_ALLOW_THREADS
+        ret = PyLong_FromSsize_t(c);
+    }
+done:
+    PyBuffer_Release(&eb);
+    PyBuffer_Release(&lb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&fb);
+    return ret;
+}
+
+/* window_max(values, lo, hi, absolute, out): out[i] = max of values[lo[i] .. hi[i]] (inclusive; of |values| if
+ * absolute): impact_episodes.window_peaks without the pass over the samples between the windows. NaN-propagating
+ * like np.maximum. */
+static PyObject *window_max(PyObject *self, PyObject *args) {
+    Py_buffer vb, lb, hb, ob;
+    int absolute;
+    if (!PyArg_ParseTuple(args, "y*y*y*pw*", &vb, &lb, &hb, &absolute, &ob)) return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = vb.len / 8, w = lb.len / 8;
+    if (!need(&vb, 8, "values") || !need(&lb, 8, "lo") || hb.len != lb.len || ob.len != lb.len) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "window_max: lo, hi and out of one length");
+        goto done;
+    }
+    {
+        const double *v = (const double *)vb.buf;
+        const int64_t *lo = (const int64_t *)lb.buf, *hi = (const int64_t *)hb.buf;
+        double *out = (double *)ob.buf;
+        int bad = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < w && !bad; i++) {
+            if (lo[i] < 0 || hi[i] >= n || hi[i] < lo[i]) { bad = 1; break; }
+            double m = absolute ? fabs(v[lo[i]]) : v[lo[i]];
+            for (int64_t j = lo[i] + 1; j <= hi[i]; j++) {
+                const double x = absolute ? fabs(v[j]) : v[j];
+                if (!(m >= x) && m == m) m = x;  /* np.maximum: a NaN wins and stays */
+            }
+            out[i] = m;
+        }
+        Py_END_ALLOW_THREADS
+        if (bad) { PyErr_SetString(PyExc_ValueError, "window_max: a window lies outside the values"); goto done; }
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&vb);
+    PyBuffer_Release(&lb);
+    PyBuffer_Release(&hb);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
+/* NaN-propagating maximum (np.maximum) */
+static inline double nanmax2(double m, double x) { return (!(m >= x) && m == m) ? x : m; }
+
+/* argmax over x[lo..hi] (inclusive; hi < lo: lo alone), as np.argmax: the first maximum, the first NaN if any */
+static inline Py_ssize_t first_argmax(const double *x, Py_ssize_t lo, Py_ssize_t hi) {
+    Py_ssize_t best = lo;
+    for (Py_ssize_t j = lo + 1; j <= hi; j++) {
+        if (x[best] != x[best]) break;
+        if (x[j] > x[best] || x[j] != x[j]) best = j;
+    }
+    return best;
+}
+
+/* burst_peaks(mag, onset, env_peak, half, out): impact_episodes.burst_peaks, the sample of the largest |band| from
+ * each burst's onset to its envelope peak + half (clipped to the samples) */
+static PyObject *burst_peaks(PyObject *self, PyObject *args) {
+    Py_buffer mb, ob, eb, rb;
+    Py_ssize_t half;
+    if (!PyArg_ParseTuple(args, "y*y*y*nw*", &mb, &ob, &eb, &half, &rb)) return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = mb.len / 8, w = ob.len / 8;
+    if (!need(&mb, 8, "mag") || !need(&ob, 8, "onset") || eb.len != ob.len || rb.len != ob.len || n < 1) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "burst_peaks: onset, env_peak and out of one length");
+        goto done;
+    }
+    {
+        const double *mag = (const double *)mb.buf;
+        const int64_t *on = (const int64_t *)ob.buf, *ep = (const int64_t *)eb.buf;
+        int64_t *out = (int64_t *)rb.buf;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < w; i++) {
+            Py_ssize_t lo = on[i], hi = ep[i] + half;
+            if (hi < lo) hi = lo;
+            if (lo < 0) lo = 0;  /* np.clip of the candidates */
+            if (lo > n - 1) lo = n - 1;
+            if (hi > n - 1) hi = n - 1;
+            out[i] = first_argmax(mag, lo, hi);
+        }
+        Py_END_ALLOW_THREADS
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&mb);
+    PyBuffer_Release(&ob);
+    PyBuffer_Release(&eb);
+    PyBuffer_Release(&rb);
+    return ret;
+}
+
+/* episode_onsets(env, mag, start, rep_peak, height, episode_level, onset_fraction, half, lower, out):
+ * impact_episodes.episode_onsets, its candidate windows walked per episode instead of gathered as matrices
+ * (the windows' lengths as numpy's: the third step's is one for all episodes) */
+static PyObject *episode_onsets(PyObject *self, PyObject *args) {
+    Py_buffer envb, magb, sb, rb, hb, lb, lob, ob;
+    double frac;
+    Py_ssize_t half;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*y*y*dny*w*", &envb, &magb, &sb, &rb, &hb, &lb, &frac, &half, &lob, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = envb.len / 8, w = sb.len / 8;
+    int64_t *first = NULL, *back = NULL;
+    double *level = NULL;
+    if (!need(&envb, 8, "env") || magb.len != envb.len || !need(&sb, 8, "start") || rb.len != sb.len ||
+        hb.len != sb.len || lb.len != sb.len || lob.len != sb.len || ob.len != sb.len) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "episode_onsets: per-episode arrays of one length");
+        goto done;
+    }
+    first = (int64_t *)malloc((size_t)(w ? w : 1) * sizeof(int64_t));
+    back = (int64_t *)malloc((size_t)(w ? w : 1) * sizeof(int64_t));
+    level = (double *)malloc((size_t)(w ? w : 1) * sizeof(double));
+    if (!first || !back || !level) { PyErr_NoMemory(); goto done; }
+    {
+        const double *env = (const double *)envb.buf, *mag = (const double *)magb.buf;
+        const double *height = (const double *)hb.buf, *ep_level = (const double *)lb.buf;
+        const int64_t *start = (const int64_t *)sb.buf, *rep = (const int64_t *)rb.buf, *lower = (const int64_t *)lob.buf;
+        int64_t *out = (int64_t *)ob.buf;
+        int bad = 0;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t e = 0; e < w && !bad; e++)
+            if (start[e] < 0 || rep[e] < 0 || rep[e] >= n || start[e] >= n) bad = 1;
+        int64_t reach = 0;  /* the third window's length beyond 2 half + 3: the largest first - back */
+        int have_reach = 0;
+        for (Py_ssize_t e = 0; e < w && !bad; e++) {
+            /* 1. the first contact: the first sample from start on (to rep) at the episode level */
+            int64_t f = rep[e];
+            for (int64_t p = start[e]; p <= rep[e]; p++) if (env[p] >= ep_level[e]) { f = p; break; }
+            first[e] = f;
+            /* 2. its own peak within one envelope window after it (never past rep) */
+            int64_t hi = f + 2 * half + 1;
+            if (hi > rep[e]) hi = rep[e];
+            double mx = env[f < rep[e] ? f : rep[e]];
+            for (int64_t p = f + 1; p <= hi; p++) mx = nanmax2(mx, env[p]);
+            const double fl = frac * mx;
+            level[e] = nanmax2(height[e], fl);
+            int64_t b = f - 2 * half - 2;
+            back[e] = b > start[e] ? b : start[e];
+            if (!have_reach || f - back[e] > reach) { reach = f - back[e]; have_reach = 1; }
+        }
+        for (Py_ssize_t e = 0; e < w && !bad; e++) {
+            /* 3. the rise: the first sample from back on at the level (window of the common length) */
+            const int64_t len = reach + 2 * half + 3;
+            int64_t rise = first[e];
+            for (int64_t k = 0; k < len; k++) {
+                const int64_t p = back[e] + k < rep[e] ? back[e] + k : rep[e];
+                if (env[p] >= level[e]) { rise = p; break; }
+            }
+            /* 4. from half a window before it (never before lower), the first sample whose |band| exceeds it */
+            int64_t lo = rise - half - 1;
+            if (lo < lower[e]) lo = lower[e];
+            if (lo < 0) lo = 0;
+            int64_t found = rise;
+            for (int64_t k = 0; k < 2 * half + 3; k++) {
+                const int64_t p = lo + k < rep[e] ? lo + k : rep[e];
+                if (mag[p] > level[e]) { found = p; break; }
+            }
+            out[e] = found;
+        }
+        Py_END_ALLOW_THREADS
+        if (bad) { PyErr_SetString(PyExc_ValueError, "episode_onsets: an episode lies outside the samples"); goto done; }
+    }
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    free(first);
+    free(back);
+    free(level);
+    PyBuffer_Release(&envb);
+    PyBuffer_Release(&magb);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&hb);
+    PyBuffer_Release(&lb);
+    PyBuffer_Release(&lob);
+    PyBuffer_Release(&ob);
+    return ret;
 }
 
 /* quiet_reads(src, mag, level, half, step, out) -> q: out[:q] = the src[r * step] (r * step < len(mag)) that no
@@ -285,12 +677,20 @@ done:
 }
 
 
+/* floor of a double well inside the int64 range, without libm's call: truncate, then step down for negative
+ * non-integers */
+static inline double floor_fast(double t) {
+    const double r = (double)(int64_t)t;
+    return r > t ? r - 1.0 : r;
+}
+
 /* speed_angle(speed, rad_per_rpm, fs, pulses_local, pulse_angle, index_angle, two_pi, rev_max, angle_out, rev_out)
- * -> finite: cycles.crank_angle's speed-weighted angle, in two passes where numpy takes a dozen. phi = the
+ * -> status: cycles.crank_angle's speed-weighted angle, in two passes where numpy takes a dozen. phi = the
  * cumulative sum of speed * rad_per_rpm / fs (phi[0] = 0); the angle is np.interp(phi, phi at the pulses,
  * pulse_angle), extrapolated with slope 1 in phi before the first and after the last pulse; the revolution
- * floor((angle - index_angle) / two_pi + 1e-9), clipped to [-1, rev_max]. Returns False (nothing written past
- * phi) when phi is not finite: the caller takes numpy's path, which handles that case. */
+ * floor((angle - index_angle) / two_pi + 1e-9), clipped to [-1, rev_max]. Returns 1; 2 (nothing written past
+ * phi) when a speed is not positive; 0 when phi is not finite (the caller takes numpy's path, which handles
+ * that case). */
 static PyObject *speed_angle(PyObject *self, PyObject *args) {
     Py_buffer sb, pb, ab, ob, rb;
     double rad_per_rpm, fs, index_angle, two_pi;
@@ -309,18 +709,21 @@ static PyObject *speed_angle(PyObject *self, PyObject *args) {
         const double *speed = (const double *)sb.buf, *ang_p = (const double *)ab.buf;
         const int64_t *pl = (const int64_t *)pb.buf;
         double *phi = (double *)ob.buf;  /* phi first, overwritten by the angle */
+        const double inv_two_pi = 1.0 / two_pi;
         int64_t *rev = (int64_t *)rb.buf;
-        int finite = 1, bad_pulse = 0;
+        int finite = 1, bad_pulse = 0, positive = 1;
         Py_BEGIN_ALLOW_THREADS
         double acc = 0.0;
         phi[0] = 0.0;
         for (Py_ssize_t i = 1; i < n; i++) {
             double r = speed[i - 1] * rad_per_rpm;
+            positive &= speed[i - 1] > 0;
             r /= fs;
             acc += r;
             phi[i] = acc;
         }
-        if (!isfinite(phi[n - 1])) finite = 0;
+        positive &= speed[n - 1] > 0;
+        if (!positive || !isfinite(phi[n - 1])) finite = 0;
         for (Py_ssize_t k = 0; k < np_ && finite; k++) if (pl[k] < 0 || pl[k] >= n) bad_pulse = 1;
         if (finite && !bad_pulse) {
             /* the pulses' phi, kept aside: phi is overwritten in place */
@@ -351,13 +754,16 @@ static PyObject *speed_angle(PyObject *self, PyObject *args) {
                     }
                     phi[i] = a;
                     double t = a - index_angle;
-                    t /= two_pi;
-                    t += 1e-9;
-                    /* floor without libm's call: truncate, then step down for negative non-integers */
+                    /* t / two_pi by a multiplication (within a few ulp of it: far less than 1e-6 of a turn for
+                     * any session below 10^9 turns); the exact division only where that could move the floor */
+                    const double ta = t * inv_two_pi + 1e-9;
+                    const double frac = ta - floor_fast(ta);
+                    if (frac < 1e-6 || frac > 1.0 - 1e-6) { t /= two_pi; t += 1e-9; }
+                    else t = ta;
                     int64_t r;
                     if (t < -1.0) r = -1;
                     else if (t >= (double)rev_max) r = (int64_t)rev_max;
-                    else { r = (int64_t)t; if ((double)r > t) r -= 1; }
+                    else r = (int64_t)floor_fast(t);
                     rev[i] = r;
                 }
                 free(xp);
@@ -366,7 +772,7 @@ static PyObject *speed_angle(PyObject *self, PyObject *args) {
         Py_END_ALLOW_THREADS
         if (bad_pulse == 2) { PyErr_NoMemory(); goto done; }
         if (bad_pulse) { PyErr_SetString(PyExc_ValueError, "speed_angle: a pulse lies outside the samples"); goto done; }
-        ret = PyBool_FromLong(finite);
+        ret = PyLong_FromLong(!positive ? 2 : finite);
     }
 done:
     PyBuffer_Release(&sb);
@@ -382,7 +788,12 @@ static PyMethodDef methods[] = {
     {"envelope", envelope, METH_VARARGS, "envelope(hp, size, env_out, mag_out): RMS envelope and |hp|"},
     {"local_peaks", local_peaks, METH_VARARGS, "local_peaks(x, hmin, out) -> m: local maxima with x >= hmin"},
     {"select_distance", select_distance, METH_VARARGS, "select_distance(peaks, order, distance, keep)"},
-    {"speed_angle", speed_angle, METH_VARARGS, "speed_angle(...) -> finite: speed-weighted crank angle"},
+    {"speed_angle", speed_angle, METH_VARARGS, "speed_angle(...) -> status: speed-weighted crank angle"},
+    {"noise_floor", noise_floor, METH_VARARGS, "noise_floor(hp, mag, half, half_rms, subsample) -> sigma"},
+    {"active_runs", active_runs, METH_VARARGS, "active_runs(env, level, starts, ends) -> count"},
+    {"window_max", window_max, METH_VARARGS, "window_max(values, lo, hi, absolute, out)"},
+    {"burst_peaks", burst_peaks, METH_VARARGS, "burst_peaks(mag, onset, env_peak, half, out)"},
+    {"episode_onsets", episode_onsets, METH_VARARGS, "episode_onsets(env, mag, start, rep, height, level, frac, half, lower, out)"},
     {"quiet_reads", quiet_reads, METH_VARARGS, "quiet_reads(src, mag, level, half, step, out) -> q"},
     {NULL, NULL, 0, NULL},
 };

@@ -50,6 +50,8 @@ class CrankAngle:
         Sample rate (Hz).
     index_angle_rad : float
         Crank angle at an index pulse (rad).
+    speed_weighted : bool
+        The angle advances with the measured speed between pulses (else linearly in time).
     """
 
     angle_rad: np.ndarray
@@ -61,6 +63,7 @@ class CrankAngle:
     sample_offset: int = 0
     fs: float = FS
     index_angle_rad: float = 0.0
+    speed_weighted: bool = False
 
     @property
     def n_samples(self) -> int:
@@ -78,6 +81,10 @@ class CrankAngle:
     def crank_angle_deg_at(self, samples: np.ndarray) -> np.ndarray:
         """Crank angle in degrees in [0, 360) at absolute sample indices."""
         return np.degrees(np.mod(self.angle_at(samples), TWO_PI))
+
+    def _replace_pulses(self, missed: list[int], spurious: list[int]) -> "CrankAngle":
+        self.missed_pulses, self.spurious_pulses = missed, spurious
+        return self
 
     def _local(self, samples: np.ndarray) -> np.ndarray:
         local = np.asarray(samples, dtype=np.int64) - self.sample_offset
@@ -191,6 +198,7 @@ def crank_angle(
     index_angle_rad: float = 0.0,
     sample_offset: int = 0,
     clean: bool = True,
+    nonpositive: str = "raise",
 ) -> CrankAngle:
     """Crank angle and revolution number for every sample.
 
@@ -212,6 +220,9 @@ def crank_angle(
         Absolute index of the first sample computed.
     clean : bool
         Repair missed and spurious pulses (:func:`clean_index_pulses`) first.
+    nonpositive : {"raise", "linear"}
+        With ``speed_rpm`` not all positive (a zero, a negative or a NaN speed): raise AnalysisError (a NaN speed
+        alone gives NaN angles), or fall back to the linear angle (``speed_weighted`` False).
 
     Returns
     -------
@@ -246,17 +257,22 @@ def crank_angle(
         speed = np.asarray(speed_rpm, dtype=float)
         if speed.shape != (n_samples,):
             raise AnalysisError(f"speed_rpm must have one value per sample ({n_samples}), got shape {speed.shape}")
-        if np.any(speed <= 0):
-            raise AnalysisError("speed_rpm must be positive for speed-weighted crank angle; use linear interpolation")
         last = sample_offset + n_samples - 1
         inside = (pulses >= sample_offset) & (pulses <= last) if n_samples else np.zeros(pulses.size, bool)
         p_in = pulses[inside]
+        compiled = kernel.speed_angle(speed, fs, p_in - sample_offset, pulse_angle[inside], index_angle_rad,
+                                      pulses.size - 1) if p_in.size else None
+        not_positive = compiled is kernel.NOT_POSITIVE or compiled is None and not np.all(speed > 0)
+        if not_positive and nonpositive == "linear":
+            return crank_angle(n_samples, pulses, None, fs, index_angle_rad=index_angle_rad,
+                               sample_offset=sample_offset, clean=False)._replace_pulses(missed, spurious)
+        if compiled is not None and compiled is not kernel.NOT_POSITIVE:  # the numpy path's values, in two passes
+            return _crank(compiled[0], compiled[1], pulses, missed, spurious, fs, sample_offset, index_angle_rad,
+                          speed_weighted=True)
+        if np.any(speed <= 0):
+            raise AnalysisError("speed_rpm must be positive for speed-weighted crank angle; use linear interpolation")
         if p_in.size < 1:
             raise AnalysisError("speed-weighted crank angle needs at least one index pulse inside the samples")
-        compiled = kernel.speed_angle(speed, fs, p_in - sample_offset, pulse_angle[inside], index_angle_rad,
-                                      pulses.size - 1)
-        if compiled is not None:  # the same values as the numpy path below, in two passes
-            return _crank(compiled[0], compiled[1], pulses, missed, spurious, fs, sample_offset, index_angle_rad)
         # integrated angle from the speed (rad), trapezoid-free cumulative sum: phi[n] = sum speed[<n] * dt
         # (in place: the per-sample passes are most of the pipeline's own cost)
         rad_per_sample = speed * (TWO_PI / 60.0)
@@ -280,11 +296,12 @@ def crank_angle(
     revolution = np.floor(turns, out=turns).astype(np.int64)
     np.maximum(revolution, -1, out=revolution)
     np.minimum(revolution, pulses.size - 1, out=revolution)
-    return _crank(angle, revolution, pulses, missed, spurious, fs, sample_offset, index_angle_rad)
+    return _crank(angle, revolution, pulses, missed, spurious, fs, sample_offset, index_angle_rad,
+                  speed_weighted=speed_rpm is not None)
 
 
 def _crank(angle: np.ndarray, revolution: np.ndarray, pulses: np.ndarray, missed: list, spurious: list, fs: float,
-           sample_offset: int, index_angle_rad: float) -> CrankAngle:
+           sample_offset: int, index_angle_rad: float, *, speed_weighted: bool) -> CrankAngle:
     return CrankAngle(
         angle_rad=angle,
         revolution=revolution,
@@ -295,6 +312,7 @@ def _crank(angle: np.ndarray, revolution: np.ndarray, pulses: np.ndarray, missed
         sample_offset=int(sample_offset),
         fs=float(fs),
         index_angle_rad=float(index_angle_rad),
+        speed_weighted=speed_weighted,
     )
 
 

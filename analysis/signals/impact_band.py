@@ -109,12 +109,17 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     if hp.size == 0:
         return float("nan")
     mag = np.abs(hp) if mag is None else mag
+    half = max(int(round(params.refractory_s * fs)), 1)
+    half_rms = max(int(round(0.003 * fs)), 1)
+    if compiled is not False:
+        sigma = kernel.noise_floor(hp, mag, half, half_rms, NOISE_SUBSAMPLE)
+        if sigma is not None:  # the whole of what follows, compiled: the same value
+            return sigma
     step = max(1, mag.size // NOISE_SUBSAMPLE)
     sub = mag[::step]
     sigma = float(MAD_TO_SIGMA * _median(sub.copy()))
     # the ringing bursts inflate the MAD by the fraction of samples they cover (up to ~20 % at 554 rpm):
     # mask everything within +-refractory of a sample above 5 sigma and re-estimate (twice)
-    half = max(int(round(params.refractory_s * fs)), 1)
     for _ in range(2):
         if not np.isfinite(sigma) or sigma <= 0:
             break
@@ -126,8 +131,7 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
     # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
     if np.isfinite(sigma) and sigma > 0:
-        quiet = kernel.quiet_reads(hp, mag, 6.0 * sigma, max(int(round(0.003 * fs)), 1), step,
-                                          compiled=compiled)
+        quiet = kernel.quiet_reads(hp, mag, 6.0 * sigma, half_rms, step, compiled=compiled)
         if quiet.size >= max(25, sub.size // 5):
             sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
     return sigma

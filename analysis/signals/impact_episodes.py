@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from labrig.analysis.signals import kernel
+
 
 def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
     """Stretches where ``env >= level``: (first samples, last samples), inclusive, in order.
@@ -24,6 +26,9 @@ def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray,
     >>> active_runs(np.array([0, 5, 6, 0, 0, 7, 0.0]), 4.0)
     (array([1, 5]), array([2, 5]))
     """
+    compiled = kernel.active_runs(env, level) if np.size(env) else None
+    if compiled is not None:  # the same stretches, in one pass
+        return compiled
     on = np.asarray(env) >= level
     if on.size == 0:
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)
@@ -135,6 +140,9 @@ def episode_onsets(env: np.ndarray, mag: np.ndarray, start: np.ndarray, rep_peak
     rep_peak = np.asarray(rep_peak, dtype=np.int64)
     if start.size == 0:
         return start
+    compiled = kernel.episode_onsets(env, mag, start, rep_peak, height, episode_level, onset_fraction, half, lower)
+    if compiled is not None:  # the same onsets, each window walked instead of gathered
+        return compiled
     rows = np.arange(start.size)
     span = int((rep_peak - start).max()) + 1
     cand = np.minimum(start[:, None] + np.arange(span)[None, :], rep_peak[:, None])
@@ -160,6 +168,9 @@ def burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: 
     """
     if onset.size == 0:
         return onset.astype(np.int64)
+    compiled = kernel.burst_peaks(mag, onset, env_peak, half)
+    if compiled is not None:  # the same samples, each window walked instead of gathered
+        return compiled
     hi = np.maximum(env_peak + half, onset)
     span = int((hi - onset).max()) + 1
     cand = onset[:, None] + np.arange(span)[None, :]
@@ -179,10 +190,13 @@ def window_peaks(values: np.ndarray, local_idx: np.ndarray, w: int, env_peak_idx
     """
     if local_idx.size == 0:
         return np.zeros(0)
-    mag = np.asarray(values) if nonnegative else np.abs(values)
-    last = mag.size - 1
+    last = np.size(values) - 1
     hi_idx = local_idx if env_peak_idx is None else np.maximum(env_peak_idx, local_idx)
     hi = np.minimum(hi_idx + w, last)  # inclusive
+    compiled = kernel.window_max(values, np.maximum(local_idx - w, 0), hi, absolute=not nonnegative)
+    if compiled is not None:  # the same maxima, reading only the windows
+        return compiled
+    mag = np.asarray(values) if nonnegative else np.abs(values)
     bounds = np.empty(2 * local_idx.size, dtype=np.intp)
     bounds[0::2] = np.maximum(local_idx - w, 0)
     bounds[1::2] = np.minimum(hi + 1, last)  # reduceat's bounds stay inside the array: the last sample below

@@ -56,26 +56,48 @@ __all__ = ["IMPACT_COLUMNS", "MAD_TO_SIGMA", "ImpactParams", "ImpactStream", "Im
 SEGMENT_BLOCKS = 4
 
 
+class _Blocks:
+    """A value per sample that is constant over blocks: ``values[k]`` for ``counts[k]`` samples (the noise floor
+    of a segment; thresholds are computed per block and spread once, not per sample)."""
+
+    ndim = 1
+
+    def __init__(self, values: np.ndarray, counts: np.ndarray) -> None:
+        self.values, self.counts = values, counts
+        self._ends = np.cumsum(counts)
+
+    def map(self, f) -> np.ndarray:
+        """``f`` of every block's value, one per sample."""
+        return np.repeat(f(self.values), self.counts)
+
+    def __getitem__(self, idx: np.ndarray) -> np.ndarray:
+        return self.values[np.searchsorted(self._ends, idx, side="right")]
+
+
 def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
                  raw_residual: bool = False, mag: np.ndarray | None = None, env: np.ndarray | None = None
                  ) -> tuple[np.ndarray, ...]:
     """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
-    ``noise``: the floor sigma, one value or one per sample. ``raw_residual``: ``x`` is ``accel - baseline``
+    ``noise``: the floor sigma, one value, one per sample or one per block (:class:`_Blocks`). ``raw_residual``: ``x`` is ``accel - baseline``
     (the excess is measured on it, else on the high-pass). ``mag``: ``np.abs(hp)`` if the caller has it."""
     env_n = max(int(round(params.envelope_s * fs)), 1)
     if env is None or mag is None:
         env, mag = kernel.envelope(hp, env_n)
     excess_of = x if raw_residual else mag  # the excess: max |x| or max |hp| over the burst
-    noise = np.asarray(noise, dtype=float)
-    height = np.maximum(params.threshold_sigma * noise, params.min_height_m_s2)
+    if isinstance(noise, _Blocks):
+        per_sample = noise.map  # a threshold per block, spread over its samples once
+    else:
+        noise = np.asarray(noise, dtype=float)
+        per_sample = lambda f: f(noise)  # noqa: E731
+    height = per_sample(lambda v: np.maximum(params.threshold_sigma * v, params.min_height_m_s2))
     distance = max(int(round(params.refractory_s * fs)), 1)
     wlen = 2 * distance + 1
     scaled = params.ideal_peak_m_s2 is not None
     peaks, props = kernel.find_peaks(
         env,
         height=height,
-        prominence=np.maximum(params.prominence_sigma * noise, params.min_height_m_s2),
+        prominence=per_sample(lambda v: np.maximum(params.prominence_sigma * v, params.min_height_m_s2)),
         # with a rigid-body scale the refractory is applied after the excess test (below), so that a ripple
         # that is no impact cannot suppress a soft impact next to it
         distance=None if scaled else distance,
@@ -88,7 +110,8 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     props = {k: v[rel] for k, v in props.items()}
     slow = np.zeros(0, dtype=np.intp)  # impacts seen in the residual itself, with too little energy above the high-pass
     if scaled:
-        floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        floor = per_sample(lambda v: np.maximum(params.threshold_sigma * v,
+                                                params.min_excess_fraction * float(params.ideal_peak_m_s2)))
         if peaks.size:
             big = _raw_peaks(excess_of, peaks, fs, params, peaks, not raw_residual) >= (floor[peaks] if floor.ndim else floor)
             peaks, props = peaks[big], {k: v[big] for k, v in props.items()}
@@ -118,7 +141,7 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
         peaks_fine = cand[np.arange(peaks.size), np.argmax(mag[cand], axis=1)]
         if params.locate == "onset":
             # one impact per episode (a bounce train), dated at its first rise (impact_episodes)
-            quiet = np.maximum(params.episode_level_sigma * noise, params.min_height_m_s2)
+            quiet = per_sample(lambda v: np.maximum(params.episode_level_sigma * v, params.min_height_m_s2))
             h_pk = quiet[peaks] if quiet.ndim else np.full(peaks.size, float(quiet))
             rep, start, _ = group_episodes(env, quiet, peaks, props["peak_heights"],
                                            max(int(round(params.episode_quiet_s * fs)), 1),
@@ -142,7 +165,8 @@ def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams,
     excess = _raw_peaks(excess_of, peaks_fine, fs, params, peaks, not raw_residual)
     if params.ideal_peak_m_s2 is not None and peaks.size:
         # an impact is a transient on the scale of the rigid-body acceleration, not any ripple above the noise
-        floor = np.maximum(params.threshold_sigma * noise, params.min_excess_fraction * float(params.ideal_peak_m_s2))
+        floor = per_sample(lambda v: np.maximum(params.threshold_sigma * v,
+                                                params.min_excess_fraction * float(params.ideal_peak_m_s2)))
         big = excess >= (floor[peaks_fine] if floor.ndim else floor)
         peaks_fine, prom, heights, peaks, excess = peaks_fine[big], prom[big], heights[big], peaks[big], excess[big]
     return peaks_fine, prom, heights, peaks, excess
@@ -428,8 +452,8 @@ class ImpactStream:
                 floors = np.where(ok, floors, fallback)
             new_floors = [float(f) for f in floors]
             # per sample: the floor of its block (the context takes the nearest block's)
-            noise = np.repeat(floors, np.diff(edges))
-            noise = np.concatenate((np.full(c0, floors[0]), noise, np.full(hp.size - c1, floors[-1])))
+            noise = _Blocks(np.concatenate((floors[:1], floors, floors[-1:])),
+                            np.concatenate(([c0], np.diff(edges), [hp.size - c1])))
         idx, prom, env, env_pk, excess = _detect_core(hp, x, fs, p, noise, raw_residual=self._base is not None,
                                                       mag=mag, env=env_full)
         keep = (env_pk >= c0) & (env_pk < c1)

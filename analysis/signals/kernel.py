@@ -16,9 +16,13 @@ The compiled path wins by doing in one pass what numpy does in several, and only
   instead of on every local maximum of the envelope;
 * :func:`speed_angle` is the speed-weighted crank angle and revolution of every sample in two passes (numpy: a
   dozen);
-* :func:`quiet_reads` gives the noise floor's masked reads (``impact_band._noise_from_hp``): one compiled pass
-  marks the read samples near loud ones and gathers the others, where numpy built the mask from index arrays
-  (the medians stay numpy's partition, which is faster than a plain quickselect).
+* :func:`active_runs` is the episodes' active stretches in one pass (numpy: compare, change, nonzero, gather);
+* :func:`episode_onsets` and :func:`burst_peaks` walk each burst's windows, where numpy gathered a bursts x
+  longest-window matrix;
+* :func:`window_max` is the largest |value| in each burst's window, reading only the windows;
+* :func:`noise_floor` is a block's whole noise floor (``impact_band._noise_from_hp``): its masked reads in one
+  pass each, its medians by radix select, its RMS by numpy's pairwise sums; :func:`quiet_reads` is its masked
+  reads alone (the compiled half of the numpy path, kept for tests and the gap case).
 """
 from __future__ import annotations
 
@@ -112,18 +116,23 @@ def envelope(hp: np.ndarray, size: int, *, compiled: bool | None = None) -> tupl
 
 
 def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, pulse_angle: np.ndarray,
-                index_angle_rad: float, rev_max: int) -> tuple[np.ndarray, np.ndarray] | None:
+                index_angle_rad: float, rev_max: int) -> tuple[np.ndarray, np.ndarray] | str | None:
     """The compiled speed-weighted crank angle of :func:`~labrig.analysis.signals.cycles.crank_angle` (which
     holds the method and the numpy path): angle (rad) and revolution of every sample, or None when the kernel
-    is not built or the integrated speed is not finite (the numpy path then runs)."""
+    is not built or the integrated speed is not finite (the numpy path then runs); :data:`NOT_POSITIVE` when a
+    speed is not positive (checked in the same pass)."""
     if _k is None or not COMPILED:
         return None
     speed = np.ascontiguousarray(speed_rpm, dtype=np.float64)
     angle, revolution = np.empty(speed.size), np.empty(speed.size, dtype=np.int64)
-    finite = _k.speed_angle(speed, TWO_PI / 60.0, float(fs), np.ascontiguousarray(pulses_local, dtype=np.int64),
+    status = _k.speed_angle(speed, TWO_PI / 60.0, float(fs), np.ascontiguousarray(pulses_local, dtype=np.int64),
                             np.ascontiguousarray(pulse_angle, dtype=np.float64), float(index_angle_rad), TWO_PI,
                             int(rev_max), angle, revolution)
-    return (angle, revolution) if finite else None
+    return NOT_POSITIVE if status == 2 else ((angle, revolution) if status == 1 else None)
+
+
+#: :func:`speed_angle`'s answer when a speed is not positive
+NOT_POSITIVE = "not positive"
 
 
 def filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray | None:
@@ -135,6 +144,65 @@ def filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.nda
     out = np.empty_like(x)
     _k.filtfilt(x, np.ascontiguousarray(sos, dtype=np.float64), np.ascontiguousarray(zi, dtype=np.float64), int(pad),
                 np.empty(x.size + 2 * pad), out)
+    return out
+
+
+def noise_floor(hp: np.ndarray, mag: np.ndarray, half: int, half_rms: int, subsample: int) -> float | None:
+    """The compiled noise floor of one block, :func:`~labrig.analysis.signals.impact_band._noise_from_hp` whole
+    (which holds the method and the numpy path; its medians here by radix select on the values' bit patterns, its
+    RMS by numpy's own pairwise summation): None when the kernel is not built."""
+    if _k is None or not COMPILED:
+        return None
+    return _k.noise_floor(np.ascontiguousarray(hp, dtype=np.float64), np.ascontiguousarray(mag, dtype=np.float64),
+                          int(half), int(half_rms), int(subsample))
+
+
+def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray, np.ndarray] | None:
+    """The compiled :func:`~labrig.analysis.signals.impact_episodes.active_runs` (stretches where
+    ``env >= level``: first and last samples, inclusive), or None when the kernel is not built."""
+    if _k is None or not COMPILED:
+        return None
+    env = np.ascontiguousarray(env, dtype=np.float64)
+    lv = np.ascontiguousarray(level, dtype=np.float64).reshape(-1)
+    if lv.size not in (1, env.size):
+        raise ValueError("level must have one value or one per sample")
+    starts, ends = np.empty(env.size // 2 + 1, dtype=np.int64), np.empty(env.size // 2 + 1, dtype=np.int64)
+    c = _k.active_runs(env, lv, starts, ends)
+    return starts[:c].astype(np.intp), ends[:c].astype(np.intp)
+
+
+def window_max(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, absolute: bool) -> np.ndarray | None:
+    """The compiled maximum of ``values[lo[i]:hi[i] + 1]`` (of ``|values|`` if ``absolute``), or None when the
+    kernel is not built (:func:`~labrig.analysis.signals.impact_episodes.window_peaks` holds the numpy path)."""
+    if _k is None or not COMPILED:
+        return None
+    out = np.empty(np.size(lo))
+    _k.window_max(np.ascontiguousarray(values, dtype=np.float64), np.ascontiguousarray(lo, dtype=np.int64),
+                  np.ascontiguousarray(hi, dtype=np.int64), bool(absolute), out)
+    return out
+
+
+def burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: int) -> np.ndarray | None:
+    """The compiled :func:`~labrig.analysis.signals.impact_episodes.burst_peaks`, or None when not built."""
+    if _k is None or not COMPILED or np.size(mag) == 0:
+        return None
+    out = np.empty(np.size(onset), dtype=np.int64)
+    _k.burst_peaks(np.ascontiguousarray(mag, dtype=np.float64), np.ascontiguousarray(onset, dtype=np.int64),
+                   np.ascontiguousarray(env_peak, dtype=np.int64), int(half), out)
+    return out
+
+
+def episode_onsets(env: np.ndarray, mag: np.ndarray, start: np.ndarray, rep_peak: np.ndarray, height: np.ndarray,
+                   episode_level: np.ndarray, onset_fraction: float, half: int, lower: np.ndarray) -> np.ndarray | None:
+    """The compiled :func:`~labrig.analysis.signals.impact_episodes.episode_onsets`, or None when not built."""
+    if _k is None or not COMPILED:
+        return None
+    f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, np.shape(start)), dtype=np.float64)  # noqa: E731
+    i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
+    out = np.empty(np.size(start), dtype=np.int64)
+    _k.episode_onsets(np.ascontiguousarray(env, dtype=np.float64), np.ascontiguousarray(mag, dtype=np.float64),
+                      i64(start), i64(rep_peak), f64(height), f64(episode_level), float(onset_fraction), int(half),
+                      i64(np.broadcast_to(lower, np.shape(start))), out)
     return out
 
 
