@@ -213,6 +213,28 @@ def test_a_speed_that_is_not_positive_falls_back_to_the_linear_angle_or_raises(m
     assert crank_angle(9000, pulses, speed_rpm=np.full(9000, 415.0), clean=False).speed_weighted
 
 
+@compiled_only
+def test_episode_grouping_is_the_numpy_one(monkeypatch):
+    from labrig.analysis.signals.impact_episodes import group_episodes
+
+    rng = np.random.default_rng(13)
+    n_peaks = n_chained = 0
+    for trial, env in _signals(rng, 120):
+        level = 1.2 if trial % 2 else np.where(np.arange(env.size) % 5000 < 2500, 1.0, 1.6)
+        peaks = np.unique(rng.integers(0, env.size, int(rng.integers(0, 80))))
+        heights = env[peaks] if trial % 3 else np.round(env[peaks])  # equal heights: the first is the representative
+        quiet, max_span = int(rng.integers(1, 30)), int(rng.integers(5, 400))
+        got = group_episodes(env, level, peaks, heights, quiet, max_span)
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = group_episodes(env, level, peaks, heights, quiet, max_span)
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        for a, b in zip(got, want):
+            assert a.tolist() == b.tolist(), trial
+        n_peaks += peaks.size
+        n_chained += int(got[2].size < peaks.size)  # some bursts were grouped into one episode
+    assert n_peaks > 2000 and n_chained > 10
+
+
 def _digest(res) -> tuple:
     tables = tuple(np.ascontiguousarray(getattr(t, c)).tobytes() for t in (res.impacts, res.transients)
                    for c in IMPACT_COLUMNS)

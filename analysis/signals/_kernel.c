@@ -12,6 +12,7 @@
  *                    (numpy's pairwise sums)
  *   active_runs      impact_episodes.active_runs: the stretches where the envelope reaches a level
  *   window_max       impact_episodes.window_peaks: the largest (|value|) in each window, only there
+ *   group_episodes   impact_episodes.group_episodes: bursts into episodes (bounce trains), their representatives
  *   burst_peaks,     impact_episodes' burst peaks and episode onsets, each window walked per burst instead of
  *   episode_onsets   gathered into a bursts x longest-window matrix
  *   quiet_reads      the noise floor's masked reads: every step-th sample with no loud sample near it
@@ -637,6 +638,108 @@ done:
     return ret;
 }
 
+/* group_episodes(starts, ends, peaks, heights, quiet, max_span, rep, begin, first) -> (n_episodes, n_rep):
+ * impact_episodes.group_episodes on the active stretches [starts, ends] (active_runs) and the burst peaks (in
+ * order); the outputs hold len(peaks) values, the first n_episodes (n_rep for rep) of them are the answer */
+static PyObject *group_episodes(PyObject *self, PyObject *args) {
+    Py_buffer sb, eb, pb, hb, rb, bb, fb;
+    Py_ssize_t quiet, max_span;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*nnw*w*w*", &sb, &eb, &pb, &hb, &quiet, &max_span, &rb, &bb, &fb)) return NULL;
+    PyObject *ret = NULL;
+    const Py_ssize_t m = sb.len / 8, n = pb.len / 8;
+    int64_t *r = NULL, *chain_from = NULL, *begin_all = NULL;
+    uint8_t *inside = NULL, *opens = NULL;
+    if (!need(&sb, 8, "starts") || eb.len != sb.len || !need(&pb, 8, "peaks") || hb.len != pb.len ||
+        rb.len != pb.len || bb.len != pb.len || fb.len != pb.len) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "group_episodes: mismatched buffers");
+        goto done;
+    }
+    r = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
+    begin_all = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
+    chain_from = (int64_t *)malloc((size_t)(m + 1) * sizeof(int64_t));
+    inside = (uint8_t *)malloc((size_t)(n + 1));
+    opens = (uint8_t *)malloc((size_t)(n + 1));
+    if (!r || !begin_all || !chain_from || !inside || !opens) { PyErr_NoMemory(); goto done; }
+    {
+        const int64_t *st = (const int64_t *)sb.buf, *en = (const int64_t *)eb.buf, *pk = (const int64_t *)pb.buf;
+        const double *h = (const double *)hb.buf;
+        int64_t *rep = (int64_t *)rb.buf, *begin = (int64_t *)bb.buf, *first = (int64_t *)fb.buf;
+        Py_ssize_t n_ep = 0, n_rep = 0;
+        Py_BEGIN_ALLOW_THREADS
+        /* each peak's stretch (the last starting at or before it) and whether the peak lies inside it */
+        Py_ssize_t k = 0;
+        for (Py_ssize_t i = 0; i < n; i++) {
+            while (k < m && st[k] <= pk[i]) k++;
+            const int64_t run = (int64_t)k - 1;
+            r[i] = run < 0 ? 0 : run;
+            inside[i] = m > 0 && run >= 0 && en[r[i]] >= pk[i];
+        }
+        if (m > 0) {
+            /* chain_from[k]: the latest stretch at or before k with a quiet of `quiet` samples or more before it */
+            int64_t cf = 0;
+            for (Py_ssize_t q = 0; q < m; q++) {
+                const int sep = q == 0 || st[q] - en[q - 1] - 1 >= quiet;
+                if (sep && q > cf) cf = q;
+                chain_from[q] = cf;
+            }
+            Py_ssize_t lb = 0;  /* searchsorted(starts, peak - max_span, "left"), peaks in order */
+            int prev_in = 0;
+            int64_t prev_run = 0;
+            for (Py_ssize_t i = 0; i < n; i++) {
+                while (lb < m && st[lb] < pk[i] - max_span) lb++;
+                const int64_t own = r[i];
+                int64_t lower = chain_from[own];
+                if (prev_in && prev_run > lower) lower = prev_run;
+                if ((int64_t)lb > lower) lower = lb;
+                int64_t ri = own;
+                if (inside[i] && lower < ri) ri = lower;
+                opens[i] = !(inside[i] && prev_in && ri == prev_run);  /* not chained: an episode opens */
+                begin_all[i] = inside[i] ? st[ri] : pk[i];
+                prev_in = inside[i];
+                prev_run = own;
+            }
+        } else {
+            for (Py_ssize_t i = 0; i < n; i++) { opens[i] = 1; begin_all[i] = pk[i]; }
+        }
+        /* the groups, cut where one spans more than max_span from its first rise */
+        for (Py_ssize_t i = 0; i < n;) {
+            Py_ssize_t e = i + 1;
+            while (e < n && !opens[e]) e++;
+            first[n_ep++] = i;
+            if (pk[e - 1] - begin_all[i] > max_span) {
+                int64_t span_start = begin_all[i];
+                for (Py_ssize_t q = i + 1; q < e; q++)
+                    if (pk[q] - span_start > max_span) { first[n_ep++] = q; span_start = begin_all[q]; }
+            }
+            i = e;
+        }
+        /* each episode's representative: its largest burst (the first of equal ones; none if its max is NaN) */
+        for (Py_ssize_t g = 0; g < n_ep; g++) {
+            const Py_ssize_t lo = first[g], hi = g + 1 < n_ep ? first[g + 1] : n;
+            double best = h[lo];
+            for (Py_ssize_t q = lo + 1; q < hi; q++) best = nanmax2(best, h[q]);
+            for (Py_ssize_t q = lo; q < hi; q++) if (h[q] == best) { rep[n_rep++] = q; break; }
+        }
+        for (Py_ssize_t g = 0; g < n_ep; g++) begin[g] = begin_all[first[g]];
+        Py_END_ALLOW_THREADS
+        ret = Py_BuildValue("nn", n_ep, n_rep);
+    }
+done:
+    free(r);
+    free(begin_all);
+    free(chain_from);
+    free(inside);
+    free(opens);
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&eb);
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&hb);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&bb);
+    PyBuffer_Release(&fb);
+    return ret;
+}
+
 /* quiet_reads(src, mag, level, half, step, out) -> q: out[:q] = the src[r * step] (r * step < len(mag)) that no
  * sample of mag above level lies within half of: impact_band._loud_near's complement, gathered */
 static PyObject *quiet_reads(PyObject *self, PyObject *args) {
@@ -684,6 +787,36 @@ static inline double floor_fast(double t) {
     return r > t ? r - 1.0 : r;
 }
 
+/* the revolution of crank angle a: floor((a - index_angle) / two_pi + 1e-9), clipped to [-1, rev_max] */
+static inline int64_t revolution_of(double a, double index_angle, double two_pi, Py_ssize_t rev_max) {
+    double t = a - index_angle;
+    t /= two_pi;
+    t += 1e-9;
+    if (t < -1.0) return -1;
+    if (t >= (double)rev_max) return (int64_t)rev_max;
+    return (int64_t)floor_fast(t);
+}
+
+/* rev[lo..hi] = revolution_of(angle[...]) for one region of the angle (before the first pulse, one interval, or
+ * from the last pulse on): one formula, whose every step rounds monotonically, so the angle and its revolution
+ * never decrease there; where the ends agree, everything between does, and the region is filled without
+ * computing it (else it is halved). */
+static void fill_revolutions(const double *angle, int64_t *rev, Py_ssize_t lo, Py_ssize_t hi, double index_angle,
+                             double two_pi, Py_ssize_t rev_max) {
+    while (lo <= hi) {
+        const int64_t r_lo = revolution_of(angle[lo], index_angle, two_pi, rev_max);
+        const int64_t r_hi = revolution_of(angle[hi], index_angle, two_pi, rev_max);
+        if (r_lo == r_hi || hi - lo < 8) {
+            if (r_lo == r_hi) for (Py_ssize_t i = lo; i <= hi; i++) rev[i] = r_lo;
+            else for (Py_ssize_t i = lo; i <= hi; i++) rev[i] = revolution_of(angle[i], index_angle, two_pi, rev_max);
+            return;
+        }
+        const Py_ssize_t mid = lo + (hi - lo) / 2;
+        fill_revolutions(angle, rev, lo, mid, index_angle, two_pi, rev_max);
+        lo = mid + 1;
+    }
+}
+
 /* speed_angle(speed, rad_per_rpm, fs, pulses_local, pulse_angle, index_angle, two_pi, rev_max, angle_out, rev_out)
  * -> status: cycles.crank_angle's speed-weighted angle, in two passes where numpy takes a dozen. phi = the
  * cumulative sum of speed * rad_per_rpm / fs (phi[0] = 0); the angle is np.interp(phi, phi at the pulses,
@@ -709,20 +842,22 @@ static PyObject *speed_angle(PyObject *self, PyObject *args) {
         const double *speed = (const double *)sb.buf, *ang_p = (const double *)ab.buf;
         const int64_t *pl = (const int64_t *)pb.buf;
         double *phi = (double *)ob.buf;  /* phi first, overwritten by the angle */
-        const double inv_two_pi = 1.0 / two_pi;
         int64_t *rev = (int64_t *)rb.buf;
         int finite = 1, bad_pulse = 0, positive = 1;
         Py_BEGIN_ALLOW_THREADS
-        double acc = 0.0;
+        /* the steps first (independent divisions: the compiler pairs them), then their running sum in place */
         phi[0] = 0.0;
         for (Py_ssize_t i = 1; i < n; i++) {
             double r = speed[i - 1] * rad_per_rpm;
-            positive &= speed[i - 1] > 0;
             r /= fs;
-            acc += r;
+            phi[i] = r;
+        }
+        for (Py_ssize_t i = 0; i < n; i++) positive &= speed[i] > 0;
+        double acc = 0.0;
+        for (Py_ssize_t i = 1; i < n; i++) {
+            acc += phi[i];
             phi[i] = acc;
         }
-        positive &= speed[n - 1] > 0;
         if (!positive || !isfinite(phi[n - 1])) finite = 0;
         for (Py_ssize_t k = 0; k < np_ && finite; k++) if (pl[k] < 0 || pl[k] >= n) bad_pulse = 1;
         if (finite && !bad_pulse) {
@@ -735,37 +870,35 @@ static PyObject *speed_angle(PyObject *self, PyObject *args) {
                 for (Py_ssize_t k = 0; k < np_; k++) xp[k] = phi[pl[k]];
                 for (Py_ssize_t k = 0; k + 1 < np_; k++) slope[k] = (ang_p[k + 1] - ang_p[k]) / (xp[k + 1] - xp[k]);
                 Py_ssize_t j = 0;
+                Py_ssize_t region_start = 0, region = -2;  /* -1: before the first pulse, j: interval j, np_: after */
                 for (Py_ssize_t i = 0; i < n; i++) {
                     const double x = phi[i];
                     double a;
-                    if (x < first_phi) a = ang_p[0] - (first_phi - x);
-                    else if (x > last_phi) a = ang_p[np_ - 1] + (x - last_phi);
+                    Py_ssize_t here;
+                    if (x < first_phi) { a = ang_p[0] - (first_phi - x); here = -1; }
+                    else if (x > last_phi) { a = ang_p[np_ - 1] + (x - last_phi); here = np_; }
                     else {
                         /* np.interp: dx[j] <= x < dx[j + 1] (x non-decreasing: j only moves forward) */
                         while (j + 1 < np_ && xp[j + 1] <= x) j++;
-                        if (j == np_ - 1 || xp[j] == x) a = ang_p[j];
+                        if (j == np_ - 1) { a = ang_p[j]; here = np_; }  /* the last pulse: with the tail */
+                        else if (xp[j] == x) { a = ang_p[j]; here = j; }
                         else {
                             a = slope[j] * (x - xp[j]) + ang_p[j];
                             if (a != a) {
                                 a = slope[j] * (x - xp[j + 1]) + ang_p[j + 1];
                                 if (a != a && ang_p[j] == ang_p[j + 1]) a = ang_p[j];
                             }
+                            here = j;
                         }
                     }
                     phi[i] = a;
-                    double t = a - index_angle;
-                    /* t / two_pi by a multiplication (within a few ulp of it: far less than 1e-6 of a turn for
-                     * any session below 10^9 turns); the exact division only where that could move the floor */
-                    const double ta = t * inv_two_pi + 1e-9;
-                    const double frac = ta - floor_fast(ta);
-                    if (frac < 1e-6 || frac > 1.0 - 1e-6) { t /= two_pi; t += 1e-9; }
-                    else t = ta;
-                    int64_t r;
-                    if (t < -1.0) r = -1;
-                    else if (t >= (double)rev_max) r = (int64_t)rev_max;
-                    else r = (int64_t)floor_fast(t);
-                    rev[i] = r;
+                    if (here != region) {  /* a region ends: its revolutions */
+                        if (region != -2) fill_revolutions(phi, rev, region_start, i - 1, index_angle, two_pi, rev_max);
+                        region = here;
+                        region_start = i;
+                    }
                 }
+                fill_revolutions(phi, rev, region_start, n - 1, index_angle, two_pi, rev_max);
                 free(xp);
             }
         }
@@ -794,6 +927,7 @@ static PyMethodDef methods[] = {
     {"window_max", window_max, METH_VARARGS, "window_max(values, lo, hi, absolute, out)"},
     {"burst_peaks", burst_peaks, METH_VARARGS, "burst_peaks(mag, onset, env_peak, half, out)"},
     {"episode_onsets", episode_onsets, METH_VARARGS, "episode_onsets(env, mag, start, rep, height, level, frac, half, lower, out)"},
+    {"group_episodes", group_episodes, METH_VARARGS, "group_episodes(starts, ends, peaks, heights, quiet, max_span, rep, begin, first)"},
     {"quiet_reads", quiet_reads, METH_VARARGS, "quiet_reads(src, mag, level, half, step, out) -> q"},
     {NULL, NULL, 0, NULL},
 };

@@ -72,6 +72,9 @@ def group_episodes(env: np.ndarray, level: np.ndarray | float, peaks: np.ndarray
         z = np.zeros(0, dtype=np.int64)
         return z, z.copy(), z.copy()
     starts, ends = active_runs(env, level)
+    compiled = kernel.group_episodes(starts, ends, peaks, heights, quiet, max_span)
+    if compiled is not None:  # the same episodes, in one walk
+        return compiled
     run = np.searchsorted(starts, peaks, side="right") - 1
     # a peak below the level (a slow spike found in the residual) is a stretch of its own
     outside = (run < 0) | (ends[np.maximum(run, 0)] < peaks) if starts.size else np.ones(n, bool)

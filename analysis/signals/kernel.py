@@ -17,6 +17,7 @@ The compiled path wins by doing in one pass what numpy does in several, and only
 * :func:`speed_angle` is the speed-weighted crank angle and revolution of every sample in two passes (numpy: a
   dozen);
 * :func:`active_runs` is the episodes' active stretches in one pass (numpy: compare, change, nonzero, gather);
+* :func:`group_episodes` groups the bursts into episodes in one walk (numpy: a dozen array steps per segment);
 * :func:`episode_onsets` and :func:`burst_peaks` walk each burst's windows, where numpy gathered a bursts x
   longest-window matrix;
 * :func:`window_max` is the largest |value| in each burst's window, reading only the windows;
@@ -204,6 +205,21 @@ def episode_onsets(env: np.ndarray, mag: np.ndarray, start: np.ndarray, rep_peak
                       i64(start), i64(rep_peak), f64(height), f64(episode_level), float(onset_fraction), int(half),
                       i64(np.broadcast_to(lower, np.shape(start))), out)
     return out
+
+
+def group_episodes(starts: np.ndarray, ends: np.ndarray, peaks: np.ndarray, heights: np.ndarray, quiet: int,
+                   max_span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The compiled :func:`~labrig.analysis.signals.impact_episodes.group_episodes` on the active stretches
+    ``starts``/``ends`` (its :func:`active_runs`), or None when the kernel is not built."""
+    if _k is None or not COMPILED:
+        return None
+    n = np.size(peaks)
+    rep, begin, first = (np.empty(n, dtype=np.int64) for _ in range(3))
+    n_ep, n_rep = _k.group_episodes(np.ascontiguousarray(starts, dtype=np.int64), np.ascontiguousarray(ends, dtype=np.int64),
+                                    np.ascontiguousarray(peaks, dtype=np.int64),
+                                    np.ascontiguousarray(heights, dtype=np.float64), int(quiet), int(max_span),
+                                    rep, begin, first)
+    return rep[:n_rep], begin[:n_ep], first[:n_ep]
 
 
 def _lower(bound: float | np.ndarray, peaks: np.ndarray) -> float | np.ndarray:
