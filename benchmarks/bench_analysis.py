@@ -236,7 +236,7 @@ SESSION_MODES = {
 }
 
 
-def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str, ...] = ("impacts", "default")
+def bench_session(path: Path, repeats: int, chunk_samples: int | None, modes: tuple[str, ...] = ("impacts", "default")
                   ) -> dict:
     """Pipeline throughput and peak RSS on a real session file, beside the minimal hand-written pipeline and
     the detector alone, in this process (run one session per process: RSS is the process maximum)."""
@@ -249,15 +249,15 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
     t_min, t_det = [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        n_min = minimal_pipeline(path, chunk_samples)
+        n_min = minimal_pipeline(path, 1 << 17)
         t_min.append(time.perf_counter() - t)
         t = time.perf_counter()
-        n_det = detector_only(path, chunk_samples)
+        n_det = detector_only(path, chunk_samples or 1 << 18)
         t_det.append(time.perf_counter() - t)
     rss0 = peak_rss_mb()
     out = {"path": str(path), "hours": n / FS / 3600, "n": n, "t_min": med(t_min), "t_det": med(t_det),
            "rss_before": rss0}
-    print(f"session {path}: {n:,} samples ({n / FS / 3600:.2f} h), chunk {chunk_samples:,} samples, "
+    print(f"session {path}: {n:,} samples ({n / FS / 3600:.2f} h), chunk {f'{chunk_samples:,}' if chunk_samples else 'default'} samples, "
           f"repeats {repeats}")
     print(f"  minimal pipeline (h5py read accel, sosfiltfilt 600 Hz high-pass, find_peaks): "
           f"{n / med(t_min) / 1e6:7.2f} Msamples/s ({med(t_min):.2f} s; {n_min} peaks)")
@@ -296,7 +296,7 @@ def bench_session(path: Path, repeats: int, chunk_samples: int, modes: tuple[str
     return out
 
 
-def bench_lengths(paths: list[Path], repeats: int, chunk_samples: int, modes: tuple[str, ...]) -> None:
+def bench_lengths(paths: list[Path], repeats: int, chunk_samples: int | None, modes: tuple[str, ...]) -> None:
     """:func:`bench_session` on each session in its own process (peak RSS is a process maximum), then one
     table: throughput ratio and peak RSS per session length."""
     import json
@@ -305,8 +305,8 @@ def bench_lengths(paths: list[Path], repeats: int, chunk_samples: int, modes: tu
 
     rows = []
     for path in paths:
-        cmd = [sys.executable, __file__, "--session", str(path), "--repeats", str(repeats), "--chunk-samples",
-               str(chunk_samples), "--modes", ",".join(modes), "--json"]
+        cmd = [sys.executable, __file__, "--session", str(path), "--repeats", str(repeats), "--modes", ",".join(modes),
+               "--json"] + (["--chunk-samples", str(chunk_samples)] if chunk_samples else [])
         got = subprocess.run(cmd, capture_output=True, text=True, check=True)
         lines = got.stdout.splitlines()
         print("\n".join(lines[:-1]))
@@ -332,7 +332,9 @@ def main() -> None:
                          "then one table of ratio and peak RSS per length)")
     ap.add_argument("--json", action="store_true", help="session mode: print the figures as JSON on the last line")
     ap.add_argument("--make-session", action="store_true", help="record --session first (simulated, --hours long)")
-    ap.add_argument("--chunk-samples", type=int, default=1 << 17)  # analyse_session's default
+    ap.add_argument("--chunk-samples", type=int, default=None,
+                    help="session mode: analyse_session's chunk (default: its own, 2**17 full / 2**18 impacts alone); "
+                         "the minimal pipeline reads 2**17-sample chunks, the detector alone 2**18")
     ap.add_argument("--modes", default="impacts:1,impacts,default", help="session mode: analyse_session modes, "
                     "comma-separated (impacts: impacts_only=True, no cycle profiles, no model; default: "
                     "PipelineParams(); full: every channel, no model); MODE:N runs it on N threads")

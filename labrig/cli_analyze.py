@@ -24,7 +24,7 @@ FileArg = typer.Argument(..., help="Session file (.h5).")
 JsonOpt = typer.Option(False, "--json", help="Print one JSON document.")
 PlotOpt = typer.Option(None, "--plot", help="Also write a figure (PNG, SVG or PDF by extension).")
 ChunkOpt = typer.Option(None, "--chunk-samples", help="Samples read per chunk (memory bound) [analyse_session's "
-                        "default, 2**17: 1 h in ~250 MB; 2**20 took ~460 MB].")
+                        "default: 2**17 for a full analysis, 2**18 for impacts alone: 1 h in ~230-260 MB; 2**20 took 460 MB].")
 ForceOpt = force_option()
 ProgressOpt = typer.Option(None, "--progress/--no-progress", help="Progress on stderr [on when stderr is a terminal].")
 

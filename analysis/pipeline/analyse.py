@@ -36,17 +36,24 @@ def _open(path_or_reader):
     return open_session(path_or_reader, chunk_cache_bytes=0), True
 
 
-def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: PipelineParams | None = None,
+#: channel samples per chunk when ``chunk_samples`` is not given: 2**17 samples of the 4 channels of a full
+#: analysis (32 s), 2**18 of the 2 (acceleration, tachometer) of ``impacts_only`` — the same memory, and half the
+#: per-chunk work for the impacts alone (docs/analysis.md §6)
+CHUNK_CHANNEL_SAMPLES = 1 << 19
+
+
+def analyse_session(path_or_reader, *, chunk_samples: int | None = None, params: PipelineParams | None = None,
                     threads: int | None = None) -> SessionAnalysis:
     """Analyse a session in chunks (see the module docstring).
 
     Parameters
     ----------
     path_or_reader : str, Path or SessionReader-like
-    chunk_samples : int
-        Samples read per chunk (bounds memory; the result does not depend on it). Default 2**17 (32 s):
-        peak RSS ~240 MB for a 1 h session, ~222 MB for 6 min (docs/analysis.md §6; 2**18 and 2**20 were
-        measured larger at the same speed).
+    chunk_samples : int, optional
+        Samples read per chunk (bounds memory; the result does not depend on it, except crank angles in the
+        last digits: ~1e-11 deg, the speed integral starting at each buffer). Default
+        ``CHUNK_CHANNEL_SAMPLES`` divided by the channels the analysis reads, at least 2**17: 2**17 (32 s) for
+        a full analysis (peak RSS ~256 MB for a 1 h session, docs/analysis.md §6), 2**18 for ``impacts_only``.
     params : PipelineParams
     threads : int, optional
         Threads of the pass: the impact detector (its segments on ``threads`` threads) beside the per-revolution
@@ -65,11 +72,11 @@ def analyse_session(path_or_reader, *, chunk_samples: int = 1 << 17, params: Pip
         The session lacks what the analysis needs (accel channel, index pulses...).
     """
     params = params or PipelineParams()
-    if chunk_samples < 1024:
+    if chunk_samples is not None and chunk_samples < 1024:
         raise UsageError(f"chunk_samples must be >= 1024, got {chunk_samples}")
     reader, owned = _open(path_or_reader)
     try:
-        return _analyse(reader, int(chunk_samples), params, _threads(threads))
+        return _analyse(reader, chunk_samples, params, _threads(threads))
     finally:
         if owned:
             reader.close()
@@ -83,7 +90,7 @@ def _threads(threads: int | None) -> int:
     return int(threads)
 
 
-def _analyse(reader, chunk_samples: int, p: PipelineParams, threads: int) -> SessionAnalysis:
+def _analyse(reader, chunk_samples: int | None, p: PipelineParams, threads: int) -> SessionAnalysis:
     channels = dict(reader.channels)
     n_total = int(reader.n_samples)
     fs = 1.0 / float(reader.sample_period_s)
@@ -105,7 +112,9 @@ def _analyse(reader, chunk_samples: int, p: PipelineParams, threads: int) -> Ses
     model = clearance_model(model_conditions) if p.model_comparison else None
 
     collector = ImpactCollector(fs, p.impacts, threads=threads)
-    source = ChunkReader(reader, plan.names, channels, gaps, chunk_samples)
+    if chunk_samples is None:
+        chunk_samples = max(CHUNK_CHANNEL_SAMPLES // max(len(plan.names), 1), 1 << 17)
+    source = ChunkReader(reader, plan.names, channels, gaps, int(chunk_samples))
     acc = RevolutionAccumulator(plan, p, pulses, fs, plan.initial_strain_zero(channels, p), collector)
     try:
         _pass(source, collector, acc, baseline, threads)
