@@ -30,10 +30,9 @@ Usage::
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/s0.1h.h5 /tmp/hour.h5 --repeats 1   # ratio + RSS per length
 
 No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
-2026-12-18, 1 h session: detector alone 0.36-0.39 of the minimal pipeline, ``impacts`` mode 0.24-0.25, default
-0.14-0.15 - the 0.5 target not met; peak RSS 227 MB impacts / 247 MB default at 1 h, 211 / 226 MB at 0.1 h;
-with the compiled kernel and two threads, same day: detector alone 0.46-0.48, ``impacts`` 0.29-0.31 on one thread and
-0.36-0.42 on two, default 0.23).
+2026-12-18, 1 h session, compiled kernel: detector alone 0.65-0.68 of the minimal pipeline, ``impacts`` mode
+0.55-0.56 on two threads (the default) and 0.38-0.41 on one, default 0.23; peak RSS 243-246 MB impacts /
+256-258 MB default at 1 h, 228-236 / 232-241 MB at 0.1 h - the growth with the length is the result tables).
 """
 from __future__ import annotations
 

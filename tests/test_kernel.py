@@ -23,15 +23,21 @@ from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, ImpactParams
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 
-compiled_only = pytest.mark.skipif(not kernel.COMPILED and os.environ.get("CI") != "true",
+compiled_only = pytest.mark.skipif(kernel._k is None and os.environ.get("CI") != "true",
                                    reason="the compiled kernel is not built (no C compiler at install time)")
+
+
+@pytest.fixture(autouse=True)
+def _kernel_on(monkeypatch):
+    """These tests compare the two paths: the compiled one on (also under LABRIG_NO_KERNEL=1) where built."""
+    monkeypatch.setattr(kernel, "COMPILED", kernel._k is not None)
 
 
 def test_the_kernel_is_built_in_ci():
     """.ci/run installs gcc before the README's install: there the kernel must have been built."""
     if os.environ.get("CI") != "true":
         pytest.skip("outside CI the kernel is optional")
-    assert kernel.COMPILED, "labrig.analysis.signals._kernel was not built although CI installs a C compiler"
+    assert kernel._k is not None, "labrig.analysis.signals._kernel was not built although CI installs a C compiler"
 
 
 def _signals(rng, n_trials=60):

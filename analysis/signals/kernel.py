@@ -1,7 +1,7 @@
-"""The analysis' per-sample loops (the impact detector's, the crank angle's): compiled when the optional C
-extension ``_kernel`` was built at install time, else numpy and scipy. Both give the same values bit for bit (tests/test_kernel.py), so a
-machine without a C compiler gets the same impacts, only slower (``benchmarks/bench_analysis.py`` prints which
-path ran).
+"""The analysis' per-sample loops (the impact detector's and the crank angle's): compiled when the optional C
+extension ``_kernel`` (``_kernel*.c`` beside this file) was built at install time, else numpy and scipy. Both
+give the same values bit for bit (tests/test_kernel.py), so a machine without a C compiler gets the same
+results, only slower (``benchmarks/bench_analysis.py`` prints which path ran).
 
 The compiled path wins by doing in one pass what numpy does in several, and only on the samples it needs:
 
@@ -9,7 +9,6 @@ The compiled path wins by doing in one pass what numpy does in several, and only
   its steps;
 * :func:`envelope` gives the RMS envelope and ``|hp|`` in one pass (numpy: square, running mean, clip, square
   root, absolute value);
-
 * :func:`find_peaks` is ``scipy.signal.find_peaks`` (height per sample, distance, prominence with ``wlen``,
   width): the local maxima and the height test are one compiled pass, so the distance rule and the
   prominences (scipy's own ``peak_prominences`` and ``peak_widths``) run on the few peaks above the height
@@ -27,22 +26,27 @@ The compiled path wins by doing in one pass what numpy does in several, and only
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from scipy import ndimage, signal
+
+from labrig.errors import AnalysisError
 
 try:  # built by setuptools from _kernel.c (optional: no compiler, no extension)
     from labrig.analysis.signals import _kernel as _k
 except ImportError:  # pragma: no cover - exercised on machines without a compiler
     _k = None
 
-#: True when the compiled loops are in use
-COMPILED = _k is not None
+#: True when the compiled loops are in use (``LABRIG_NO_KERNEL=1`` in the environment: the numpy / scipy path,
+#: as on a machine without a compiler)
+COMPILED = _k is not None and not os.environ.get("LABRIG_NO_KERNEL")
 TWO_PI = 2.0 * np.pi  # cycles.TWO_PI (this module sits below cycles)
 
 
 def _use(compiled: bool | None) -> bool:
     if compiled and _k is None:
-        raise RuntimeError("the compiled impact kernel is not built (reinstall labrig with a C compiler present)")
+        raise AnalysisError("the compiled analysis kernel is not built; reinstall labrig where a C compiler is")
     return COMPILED if compiled is None else bool(compiled)
 
 

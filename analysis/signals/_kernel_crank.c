@@ -1,0 +1,131 @@
+/* The speed-weighted crank angle (cycles.crank_angle). */
+#include "_kernel.h"
+
+/* the revolution of crank angle a: floor((a - index_angle) / two_pi + 1e-9), clipped to [-1, rev_max] */
+static inline int64_t revolution_of(double a, double index_angle, double two_pi, Py_ssize_t rev_max) {
+    double t = a - index_angle;
+    t /= two_pi;
+    t += 1e-9;
+    if (t < -1.0) return -1;
+    if (t >= (double)rev_max) return (int64_t)rev_max;
+    return (int64_t)floor_fast(t);
+}
+
+/* rev[lo..hi] = revolution_of(angle[...]) for one region of the angle (before the first pulse, one interval, or
+ * from the last pulse on): one formula, whose every step rounds monotonically, so the angle and its revolution
+ * never decrease there; where the ends agree, everything between does, and the region is filled without
+ * computing it (else it is halved). */
+static void fill_revolutions(const double *angle, int64_t *rev, Py_ssize_t lo, Py_ssize_t hi, double index_angle,
+                             double two_pi, Py_ssize_t rev_max) {
+    while (lo <= hi) {
+        const int64_t r_lo = revolution_of(angle[lo], index_angle, two_pi, rev_max);
+        const int64_t r_hi = revolution_of(angle[hi], index_angle, two_pi, rev_max);
+        if (r_lo == r_hi || hi - lo < 8) {
+            if (r_lo == r_hi) for (Py_ssize_t i = lo; i <= hi; i++) rev[i] = r_lo;
+            else for (Py_ssize_t i = lo; i <= hi; i++) rev[i] = revolution_of(angle[i], index_angle, two_pi, rev_max);
+            return;
+        }
+        const Py_ssize_t mid = lo + (hi - lo) / 2;
+        fill_revolutions(angle, rev, lo, mid, index_angle, two_pi, rev_max);
+        lo = mid + 1;
+    }
+}
+
+/* speed_angle(speed, rad_per_rpm, fs, pulses_local, pulse_angle, index_angle, two_pi, rev_max, angle_out, rev_out)
+ * -> status: cycles.crank_angle's speed-weighted angle, in two passes where numpy takes a dozen. phi = the
+ * cumulative sum of speed * rad_per_rpm / fs (phi[0] = 0); the angle is np.interp(phi, phi at the pulses,
+ * pulse_angle), extrapolated with slope 1 in phi before the first and after the last pulse; the revolution
+ * floor((angle - index_angle) / two_pi + 1e-9), clipped to [-1, rev_max]. Returns 1; 2 (nothing written past
+ * phi) when a speed is not positive; 0 when phi is not finite (the caller takes numpy's path, which handles
+ * that case). */
+PyObject *k_speed_angle(PyObject *self, PyObject *args) {
+    Py_buffer sb, pb, ab, ob, rb;
+    double rad_per_rpm, fs, index_angle, two_pi;
+    Py_ssize_t rev_max;
+    if (!PyArg_ParseTuple(args, "y*ddy*y*ddnw*w*", &sb, &rad_per_rpm, &fs, &pb, &ab, &index_angle, &two_pi, &rev_max,
+                          &ob, &rb))
+        return NULL;
+    PyObject *ret = NULL;
+    Py_ssize_t n = sb.len / 8, np_ = pb.len / 8;
+    if (!need(&sb, 8, "speed") || !need(&pb, 8, "pulses") || ab.len != pb.len || ob.len != sb.len ||
+        rb.len != sb.len || np_ < 1 || n < 1) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "speed_angle: mismatched buffers or no pulse");
+        goto done;
+    }
+    {
+        const double *speed = (const double *)sb.buf, *ang_p = (const double *)ab.buf;
+        const int64_t *pl = (const int64_t *)pb.buf;
+        double *phi = (double *)ob.buf;  /* phi first, overwritten by the angle */
+        int64_t *rev = (int64_t *)rb.buf;
+        int finite = 1, bad_pulse = 0, positive = 1;
+        Py_BEGIN_ALLOW_THREADS
+        /* the steps first (independent divisions: the compiler pairs them), then their running sum in place */
+        phi[0] = 0.0;
+        for (Py_ssize_t i = 1; i < n; i++) {
+            double r = speed[i - 1] * rad_per_rpm;
+            r /= fs;
+            phi[i] = r;
+        }
+        for (Py_ssize_t i = 0; i < n; i++) positive &= speed[i] > 0;
+        double acc = 0.0;
+        for (Py_ssize_t i = 1; i < n; i++) {
+            acc += phi[i];
+            phi[i] = acc;
+        }
+        if (!positive || !isfinite(phi[n - 1])) finite = 0;
+        for (Py_ssize_t k = 0; k < np_ && finite; k++) if (pl[k] < 0 || pl[k] >= n) bad_pulse = 1;
+        if (finite && !bad_pulse) {
+            /* the pulses' phi, kept aside: phi is overwritten in place */
+            double first_phi = phi[pl[0]], last_phi = phi[pl[np_ - 1]];
+            double *xp = (double *)malloc((size_t)(2 * np_) * sizeof(double));
+            if (!xp) bad_pulse = 2;
+            else {
+                double *slope = xp + np_;  /* per interval, as np.interp precomputes them (len(xp) <= len(x)) */
+                for (Py_ssize_t k = 0; k < np_; k++) xp[k] = phi[pl[k]];
+                for (Py_ssize_t k = 0; k + 1 < np_; k++) slope[k] = (ang_p[k + 1] - ang_p[k]) / (xp[k + 1] - xp[k]);
+                Py_ssize_t j = 0;
+                Py_ssize_t region_start = 0, region = -2;  /* -1: before the first pulse, j: interval j, np_: after */
+                for (Py_ssize_t i = 0; i < n; i++) {
+                    const double x = phi[i];
+                    double a;
+                    Py_ssize_t here;
+                    if (x < first_phi) { a = ang_p[0] - (first_phi - x); here = -1; }
+                    else if (x > last_phi) { a = ang_p[np_ - 1] + (x - last_phi); here = np_; }
+                    else {
+                        /* np.interp: dx[j] <= x < dx[j + 1] (x non-decreasing: j only moves forward) */
+                        while (j + 1 < np_ && xp[j + 1] <= x) j++;
+                        if (j == np_ - 1) { a = ang_p[j]; here = np_; }  /* the last pulse: with the tail */
+                        else if (xp[j] == x) { a = ang_p[j]; here = j; }
+                        else {
+                            a = slope[j] * (x - xp[j]) + ang_p[j];
+                            if (a != a) {
+                                a = slope[j] * (x - xp[j + 1]) + ang_p[j + 1];
+                                if (a != a && ang_p[j] == ang_p[j + 1]) a = ang_p[j];
+                            }
+                            here = j;
+                        }
+                    }
+                    phi[i] = a;
+                    if (here != region) {  /* a region ends: its revolutions */
+                        if (region != -2) fill_revolutions(phi, rev, region_start, i - 1, index_angle, two_pi, rev_max);
+                        region = here;
+                        region_start = i;
+                    }
+                }
+                fill_revolutions(phi, rev, region_start, n - 1, index_angle, two_pi, rev_max);
+                free(xp);
+            }
+        }
+        Py_END_ALLOW_THREADS
+        if (bad_pulse == 2) { PyErr_NoMemory(); goto done; }
+        if (bad_pulse) { PyErr_SetString(PyExc_ValueError, "speed_angle: a pulse lies outside the samples"); goto done; }
+        ret = PyLong_FromLong(!positive ? 2 : finite);
+    }
+done:
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&pb);
+    PyBuffer_Release(&ab);
+    PyBuffer_Release(&ob);
+    PyBuffer_Release(&rb);
+    return ret;
+}
