@@ -124,6 +124,30 @@ def circular_std_deg(angles_deg: np.ndarray) -> float:
     return float(np.degrees(np.sqrt(max(-2.0 * np.log(max(r, 1e-300)), 0.0))))
 
 
+def _nearest(a: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Index of the nearest centre (circular distance in deg) of each angle, the first of equally near ones:
+    ``np.argmin(np.abs(_wrap180(a[:, None] - centres[None, :])), axis=1)``, one centre at a time (the angles x
+    centres matrix and its temporaries were most of a long session's peak memory: 282 000 transients in 3 h).
+
+    >>> _nearest(np.array([1.0, 100.0, 359.0, 180.0]), np.array([0.5, 90.5, 270.5])).tolist()
+    [0, 1, 0, 1]
+    """
+    best = np.full(a.size, np.inf)
+    labels = np.zeros(a.size, dtype=np.intp)
+    d = np.empty(a.size)
+    closer = np.empty(a.size, dtype=bool)
+    for k, c in enumerate(centres):  # a handful of centres; _wrap180's steps in place
+        np.subtract(a, c, out=d)
+        d += 180.0
+        d %= 360.0
+        d -= 180.0
+        np.abs(d, out=d)
+        np.less(d, best, out=closer)
+        labels[closer] = k
+        np.copyto(best, d, where=closer)
+    return labels
+
+
 def cluster_angles(angles_deg: np.ndarray, *, smoothing_deg: float = 4.0, min_separation_deg: float = 20.0,
                    min_fraction: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
     """Cluster crank angles on the circle: peaks of a wrapped, Gaussian-smoothed 1-deg histogram.
@@ -134,10 +158,14 @@ def cluster_angles(angles_deg: np.ndarray, *, smoothing_deg: float = 4.0, min_se
         Circular means of the clusters (sorted) and the cluster of each angle (nearest centre).
     """
     a = np.mod(np.asarray(angles_deg, dtype=float), 360.0)
-    a = a[np.isfinite(a)] if a.size else a
+    if a.size and not np.isfinite(a).all():
+        a = a[np.isfinite(a)]
     if a.size == 0:
         return np.zeros(0), np.zeros(0, dtype=np.int64)
-    hist = np.bincount(np.floor(a).astype(np.int64) % 360, minlength=360).astype(float)
+    whole = a.astype(np.int64)  # floor: a >= 0 after the mod
+    whole %= 360
+    hist = np.bincount(whole, minlength=360).astype(float)
+    del whole
     smooth = ndimage.gaussian_filter1d(hist, smoothing_deg, mode="wrap")
     tiled = np.concatenate((smooth, smooth, smooth))
     pk, _ = signal.find_peaks(tiled, height=min_fraction * smooth.max(), distance=int(min_separation_deg),
@@ -146,8 +174,7 @@ def cluster_angles(angles_deg: np.ndarray, *, smoothing_deg: float = 4.0, min_se
     if pk.size == 0:
         pk = np.array([int(np.argmax(smooth))])
     centres0 = pk + 0.5
-    dist = np.abs(_wrap180(a[:, None] - centres0[None, :]))
-    labels = np.argmin(dist, axis=1)
+    labels = _nearest(a, centres0)
     centres = np.array([circular_mean_deg(a[labels == k]) if np.any(labels == k) else centres0[k]
                         for k in range(centres0.size)])  # loop over clusters
     order = np.argsort(centres)
@@ -189,16 +216,19 @@ def summarise_impacts(table: ImpactTable, n_revolutions: int | None = None, **cl
     angles = table.crank_angle_deg
     finite = np.isfinite(angles)
     if finite.any():
-        centres, labels = cluster_angles(angles[finite], **cluster_kw)
-        pk = peaks[finite]
-        size = table.size_m_s2[finite] if table.size_m_s2.size == n else np.full(int(finite.sum()), np.nan)
-        snr = table.snr[finite] if table.snr.size == n else np.full(int(finite.sum()), np.nan)
+        every = bool(finite.all())  # (the usual case: every row has an angle, the columns are used as they are)
+        pick = (lambda col: col) if every else (lambda col: col[finite])  # noqa: E731
+        ang = pick(angles)
+        centres, labels = cluster_angles(ang, **cluster_kw)
+        pk = pick(peaks)
+        size = pick(table.size_m_s2) if table.size_m_s2.size == n else np.full(int(finite.sum()), np.nan)
+        snr = pick(table.snr) if table.snr.size == n else np.full(int(finite.sum()), np.nan)
         for k, c in enumerate(centres):
             sel = labels == k
             q25, q50, q75 = np.percentile(size[sel], [25, 50, 75])
             clusters.append({
                 "angle_deg": float(c),
-                "std_deg": circular_std_deg(angles[finite][sel]),
+                "std_deg": circular_std_deg(ang[sel]),
                 "n": int(sel.sum()),
                 "per_revolution": float(sel.sum() / n_revolutions) if n_revolutions else float("nan"),
                 "peak_mean_m_s2": float(pk[sel].mean()),
