@@ -8,7 +8,7 @@ and the model's predictions.
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 
 import numpy as np
@@ -157,20 +157,29 @@ def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumu
     """The chunked pass: each chunk to the detector and to the per-revolution reductions (``threads > 1``: the
     detector on a thread of its own beside them; the impacts are dated after both have seen the chunk, so the
     result is the one-thread result)."""
-    if threads > 1:
-        with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") as detector:
-            for lo, hi, data, gap_mask in source.chunks():
-                found = detector.submit(collector.stream.push, data["accel"],
-                                        baseline.at(lo, hi) if baseline is not None else None, gap_mask)
-                acc.append(data, gap_mask)
-                collector.keep(found.result())
-                acc.date_impacts()
-    else:
+    with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") if threads > 1 else _InThread() as detector:
         for lo, hi, data, gap_mask in source.chunks():
-            collector.push(data["accel"], baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+            found = detector.submit(collector.stream.push, data["accel"],
+                                    baseline.at(lo, hi) if baseline is not None else None, gap_mask)
             acc.append(data, gap_mask)
+            collector.keep(found.result())
             acc.date_impacts()
     collector.close()
+
+
+class _InThread:
+    """An executor that runs each call at once, on the calling thread (``threads=1``)."""
+
+    def __enter__(self) -> "_InThread":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def submit(self, fn, *args) -> Future:
+        done: Future = Future()
+        done.set_result(fn(*args))
+        return done
 
 
 def _with_baseline(p: PipelineParams, model_conditions: dict, pulses: np.ndarray

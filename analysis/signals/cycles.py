@@ -13,7 +13,7 @@ in-memory result. With speed weighting the chunk must contain the whole pulse in
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import median_filter
@@ -81,10 +81,6 @@ class CrankAngle:
     def crank_angle_deg_at(self, samples: np.ndarray) -> np.ndarray:
         """Crank angle in degrees in [0, 360) at absolute sample indices."""
         return np.degrees(np.mod(self.angle_at(samples), TWO_PI))
-
-    def _replace_pulses(self, missed: list[int], spurious: list[int]) -> "CrankAngle":
-        self.missed_pulses, self.spurious_pulses = missed, spurious
-        return self
 
     def _local(self, samples: np.ndarray) -> np.ndarray:
         local = np.asarray(samples, dtype=np.int64) - self.sample_offset
@@ -264,8 +260,9 @@ def crank_angle(
                                       pulses.size - 1) if p_in.size else None
         not_positive = compiled is kernel.NOT_POSITIVE or compiled is None and not np.all(speed > 0)
         if not_positive and nonpositive == "linear":
-            return crank_angle(n_samples, pulses, None, fs, index_angle_rad=index_angle_rad,
-                               sample_offset=sample_offset, clean=False)._replace_pulses(missed, spurious)
+            return replace(crank_angle(n_samples, pulses, None, fs, index_angle_rad=index_angle_rad,
+                                       sample_offset=sample_offset, clean=False),
+                           missed_pulses=missed, spurious_pulses=spurious)
         if compiled is not None and compiled is not kernel.NOT_POSITIVE:  # the numpy path's values, in two passes
             return _crank(compiled[0], compiled[1], pulses, missed, spurious, fs, sample_offset, index_angle_rad,
                           speed_weighted=True)
