@@ -149,23 +149,21 @@ def test_speed_weighted_crank_angle_is_the_numpy_path(monkeypatch):
 
 
 @compiled_only
-def test_active_runs_and_window_maxima_are_the_numpy_ones(monkeypatch):
-    from labrig.analysis.signals.impact_episodes import active_runs, window_peaks
+def test_window_maxima_are_the_numpy_ones(monkeypatch):
+    from labrig.analysis.signals.impact_episodes import window_peaks
 
     rng = np.random.default_rng(9)
     for trial, x in _signals(rng, 80):
-        level = np.where(np.arange(x.size) % 3000 < 1500, 1.5, 2.5) if trial % 2 else 2.0
         idx = np.sort(rng.choice(x.size, size=min(x.size, 40), replace=False))
         env_pk = np.minimum(idx + rng.integers(0, 30, idx.size), x.size - 1)
         signed = x * np.where(rng.random(x.size) < 0.5, -1.0, 1.0)
         if trial % 7 == 0:
             signed[rng.integers(0, x.size)] = np.nan  # a NaN wins, as in np.maximum
-        got = (active_runs(x, level), window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
+        got = (window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
         monkeypatch.setattr(kernel, "COMPILED", False)
-        want = (active_runs(x, level), window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
+        want = (window_peaks(signed, idx, 5, env_pk), window_peaks(x, idx, 0, None, nonnegative=True))
         monkeypatch.setattr(kernel, "COMPILED", True)
-        assert np.array_equal(got[0][0], want[0][0]) and np.array_equal(got[0][1], want[0][1]), trial
-        assert np.array_equal(got[1], want[1], equal_nan=True) and np.array_equal(got[2], want[2]), trial
+        assert np.array_equal(got[0], want[0], equal_nan=True) and np.array_equal(got[1], want[1]), trial
 
 
 @compiled_only

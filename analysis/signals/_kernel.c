@@ -11,7 +11,6 @@
  *   select_distance  scipy.signal.find_peaks' distance rule, given the same np.argsort of the heights
  *   noise_floor      impact_band._noise_from_hp of one block: the masked medians (radix select) and the RMS
  *                    (numpy's pairwise sums)
- *   active_runs      impact_episodes.active_runs: the stretches where the envelope reaches a level
  *   window_max       impact_episodes.window_peaks: the largest (|value|) in each window, only there
  *   group_episodes   impact_episodes.group_episodes: bursts into episodes (bounce trains), their representatives
  *   burst_peaks,     impact_episodes' burst peaks and episode onsets, each window walked per burst instead of
@@ -32,7 +31,6 @@ static PyMethodDef methods[] = {
     {"select_distance", k_select_distance, METH_VARARGS, "select_distance(peaks, order, distance, keep)"},
     {"speed_angle", k_speed_angle, METH_VARARGS, "speed_angle(...) -> status: speed-weighted crank angle"},
     {"noise_floor", k_noise_floor, METH_VARARGS, "noise_floor(hp, mag, half, half_rms, subsample) -> sigma"},
-    {"active_runs", k_active_runs, METH_VARARGS, "active_runs(env, level, starts, ends) -> count"},
     {"window_max", k_window_max, METH_VARARGS, "window_max(values, lo, hi, absolute, out)"},
     {"burst_peaks", k_burst_peaks, METH_VARARGS, "burst_peaks(mag, onset, env_peak, half, out)"},
     {"episode_onsets", k_episode_onsets, METH_VARARGS, "episode_onsets(env, mag, start, rep, height, level, frac, half, lower, out)"},

@@ -69,7 +69,6 @@ PyObject *k_noise_floor(PyObject *self, PyObject *args);
 PyObject *k_quiet_reads(PyObject *self, PyObject *args);
 PyObject *k_local_peaks(PyObject *self, PyObject *args);
 PyObject *k_select_distance(PyObject *self, PyObject *args);
-PyObject *k_active_runs(PyObject *self, PyObject *args);
 PyObject *k_window_max(PyObject *self, PyObject *args);
 PyObject *k_burst_peaks(PyObject *self, PyObject *args);
 PyObject *k_episode_onsets(PyObject *self, PyObject *args);

@@ -81,43 +81,6 @@ done:
     return ret;
 }
 
-/* active_runs(env, level, starts, ends) -> count: impact_episodes.active_runs, the stretches where env >= level
- * (first and last samples, inclusive); level has one value or one per sample */
-PyObject *k_active_runs(PyObject *self, PyObject *args) {
-    Py_buffer eb, lb, sb, fb;
-    if (!PyArg_ParseTuple(args, "y*y*w*w*", &eb, &lb, &sb, &fb)) return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = eb.len / 8, nl = lb.len / 8;
-    if (!need(&eb, 8, "env") || !need(&lb, 8, "level") || !(nl == 1 || nl == n) || sb.len / 8 < n / 2 + 1 ||
-        fb.len / 8 < n / 2 + 1) {
-        if (!PyErr_Occurred())
-            PyErr_SetString(PyExc_ValueError, "active_runs: level of 1 or len(env) values, outputs len(env) // 2 + 1");
-        goto done;
-    }
-    {
-        const double *e = (const double *)eb.buf, *lv = (const double *)lb.buf;
-        int64_t *st = (int64_t *)sb.buf, *en = (int64_t *)fb.buf;
-        Py_ssize_t c = 0;
-        Py_BEGIN_ALLOW_THREADS
-        int on = 0;
-        for (Py_ssize_t i = 0; i < n; i++) {
-            const int now = e[i] >= lv[nl == 1 ? 0 : i];
-            if (now && !on) st[c] = i;
-            if (!now && on) en[c++] = i - 1;
-            on = now;
-        }
-        if (on) en[c++] = n - 1;
-        Py_END_ALLOW_THREADS
-        ret = PyLong_FromSsize_t(c);
-    }
-done:
-    PyBuffer_Release(&eb);
-    PyBuffer_Release(&lb);
-    PyBuffer_Release(&sb);
-    PyBuffer_Release(&fb);
-    return ret;
-}
-
 /* window_max(values, lo, hi, absolute, out): out[i] = max of values[lo[i] .. hi[i]] (inclusive; of |values| if
  * absolute): impact_episodes.window_peaks without the pass over the samples between the windows. NaN-propagating
  * like np.maximum. */

@@ -26,9 +26,6 @@ def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray,
     >>> active_runs(np.array([0, 5, 6, 0, 0, 7, 0.0]), 4.0)
     (array([1, 5]), array([2, 5]))
     """
-    compiled = kernel.active_runs(env, level) if np.size(env) else None
-    if compiled is not None:  # the same stretches, in one pass
-        return compiled
     on = np.asarray(env) >= level
     if on.size == 0:
         return np.zeros(0, dtype=np.intp), np.zeros(0, dtype=np.intp)

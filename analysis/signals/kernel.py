@@ -15,7 +15,6 @@ The compiled path wins by doing in one pass what numpy does in several, and only
   instead of on every local maximum of the envelope;
 * :func:`speed_angle` is the speed-weighted crank angle and revolution of every sample in two passes (numpy: a
   dozen);
-* :func:`active_runs` is the episodes' active stretches in one pass (numpy: compare, change, nonzero, gather);
 * :func:`group_episodes` groups the bursts into episodes in one walk (numpy: a dozen array steps per segment);
 * :func:`episode_onsets` and :func:`burst_peaks` walk each burst's windows, where numpy gathered a bursts x
   longest-window matrix;
@@ -160,20 +159,6 @@ def noise_floor(hp: np.ndarray, mag: np.ndarray, half: int, half_rms: int, subsa
         return None
     return _k.noise_floor(np.ascontiguousarray(hp, dtype=np.float64), np.ascontiguousarray(mag, dtype=np.float64),
                           int(half), int(half_rms), int(subsample))
-
-
-def active_runs(env: np.ndarray, level: np.ndarray | float) -> tuple[np.ndarray, np.ndarray] | None:
-    """The compiled :func:`~labrig.analysis.signals.impact_episodes.active_runs` (stretches where
-    ``env >= level``: first and last samples, inclusive), or None when the kernel is not built."""
-    if _k is None or not COMPILED:
-        return None
-    env = np.ascontiguousarray(env, dtype=np.float64)
-    lv = np.ascontiguousarray(level, dtype=np.float64).reshape(-1)
-    if lv.size not in (1, env.size):
-        raise ValueError("level must have one value or one per sample")
-    starts, ends = np.empty(env.size // 2 + 1, dtype=np.int64), np.empty(env.size // 2 + 1, dtype=np.int64)
-    c = _k.active_runs(env, lv, starts, ends)
-    return starts[:c].astype(np.intp), ends[:c].astype(np.intp)
 
 
 def window_max(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, absolute: bool) -> np.ndarray | None:
