@@ -92,19 +92,6 @@ def test_envelope_is_ndimages(size):
 
 
 @compiled_only
-def test_quiet_reads_are_the_masked_reads():
-    rng = np.random.default_rng(5)
-    for trial in range(200):
-        n = int(rng.integers(1, 20_000))
-        hp = rng.normal(0.0, 1.0, n) * (1.0 + 20.0 * (rng.random(n) < 0.005))
-        mag = np.abs(hp)
-        level, half, step = float(rng.uniform(1.0, 8.0)), int(rng.integers(0, 60)), int(rng.integers(1, 9))
-        for src in (mag, hp):
-            got = kernel.quiet_reads(src, mag, level, half, step, compiled=True)
-            assert np.array_equal(got, kernel.quiet_reads(src, mag, level, half, step, compiled=False)), trial
-
-
-@compiled_only
 def test_noise_floor_is_the_same(monkeypatch):
     rng = np.random.default_rng(8)
     p = ImpactParams()

@@ -15,7 +15,6 @@
  *   group_episodes   impact_episodes.group_episodes: bursts into episodes (bounce trains), their representatives
  *   burst_peaks,     impact_episodes' burst peaks and episode onsets, each window walked per burst instead of
  *   episode_onsets   gathered into a bursts x longest-window matrix
- *   quiet_reads      the noise floor's masked reads: every step-th sample with no loud sample near it
  *   speed_angle      cycles.crank_angle's speed-weighted crank angle and revolution of every sample
  *
  * Arrays come in as buffers (numpy arrays, C-contiguous; float64 / intp / uint8 as named), outputs are
@@ -35,7 +34,6 @@ static PyMethodDef methods[] = {
     {"burst_peaks", k_burst_peaks, METH_VARARGS, "burst_peaks(mag, onset, env_peak, half, out)"},
     {"episode_onsets", k_episode_onsets, METH_VARARGS, "episode_onsets(env, mag, start, rep, height, level, frac, half, lower, out)"},
     {"group_episodes", k_group_episodes, METH_VARARGS, "group_episodes(starts, ends, peaks, heights, quiet, max_span, rep, begin, first)"},
-    {"quiet_reads", k_quiet_reads, METH_VARARGS, "quiet_reads(src, mag, level, half, step, out) -> q"},
     {NULL, NULL, 0, NULL},
 };
 

@@ -66,7 +66,6 @@ static inline double floor_fast(double t) {
 PyObject *k_filtfilt(PyObject *self, PyObject *args);
 PyObject *k_envelope(PyObject *self, PyObject *args);
 PyObject *k_noise_floor(PyObject *self, PyObject *args);
-PyObject *k_quiet_reads(PyObject *self, PyObject *args);
 PyObject *k_local_peaks(PyObject *self, PyObject *args);
 PyObject *k_select_distance(PyObject *self, PyObject *args);
 PyObject *k_window_max(PyObject *self, PyObject *args);

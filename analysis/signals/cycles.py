@@ -258,8 +258,7 @@ def crank_angle(
         p_in = pulses[inside]
         compiled = kernel.speed_angle(speed, fs, p_in - sample_offset, pulse_angle[inside], index_angle_rad,
                                       pulses.size - 1) if p_in.size else None
-        not_positive = compiled is kernel.NOT_POSITIVE or compiled is None and not np.all(speed > 0)
-        if not_positive and nonpositive == "linear":
+        if nonpositive == "linear" and (compiled is kernel.NOT_POSITIVE or compiled is None and not np.all(speed > 0)):
             return replace(crank_angle(n_samples, pulses, None, fs, index_angle_rad=index_angle_rad,
                                        sample_offset=sample_offset, clean=False),
                            missed_pulses=missed, spurious_pulses=spurious)

@@ -9,7 +9,6 @@ import numpy as np
 from scipy import ndimage, signal
 
 from labrig.analysis.signals import kernel
-from labrig.analysis.signals.kernel import _loud_near  # noqa: F401 (its tests' old home)
 from labrig.analysis.signals.cycles import FS
 from labrig.analysis.signals.impact_params import MAD_TO_SIGMA, ImpactParams
 from labrig.errors import AnalysisError
@@ -77,6 +76,37 @@ def _dilate(flags: np.ndarray, half: int) -> np.ndarray:
     return np.cumsum(edges[:-1]) > 0
 
 
+def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarray:
+    """At every ``step``-th sample: is a sample of ``mag`` above ``level`` within ``half`` samples?
+
+    ``_dilate(mag > level, half)[::step]`` exactly (a window clipped to the array, as the running maximum's
+    reflected edges are), but the dilation is evaluated only where it is read: the loud samples (found at full
+    rate) are merged into runs of overlapping windows, and each run marks the read samples inside it.
+
+    >>> _loud_near(np.array([0, 0, 0, 0, 9, 0, 0, 0, 0, 0.0]), 5.0, 1, 3).tolist()
+    [False, True, False, False]
+    """
+    idx = np.flatnonzero(mag > level)
+    m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
+    if idx.size == 0:
+        return np.zeros(m, dtype=bool)
+    # (slicing arithmetic, not np.diff / np.clip: their Python overhead was a third of this function's cost)
+    brk = np.flatnonzero(idx[1:] - idx[:-1] > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
+    bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
+    bounds[0], bounds[-1] = 0, m
+    bounds[1], bounds[-2] = idx[0], idx[-1]
+    bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
+    bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
+    bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
+    inner = bounds[1:-1]
+    inner //= step
+    np.maximum(inner, 0, out=inner)
+    np.minimum(inner, m, out=inner)
+    inside = np.zeros(bounds.size - 1, dtype=bool)
+    inside[1::2] = True
+    return np.repeat(inside, bounds[1:] - bounds[:-1])
+
+
 def _median(a: np.ndarray) -> float:
     """``np.median`` of a 1-D float array (the same value: the middle one, or the mean of the middle two; NaN if
     any is NaN), by one in-place single-``kth`` partition of ``a`` (which it reorders): ``np.median``
@@ -103,7 +133,8 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     samples away from anything above 6 sigma if that is larger (heavy-tailed noise). The loud samples are
     found at full rate (a 1.5 kHz ringing sampled sparsely would slip through the mask); the medians and the
     RMS are taken over every k-th remaining sample (at most ``NOISE_SUBSAMPLE`` of them), and the mask is
-    evaluated only there (:func:`kernel.quiet_reads`; ``compiled`` forces its path, same result).
+    evaluated only there (``_loud_near``). All of it runs compiled when the kernel is built (``compiled``
+    forces a path; the same value).
     ``mag``: ``np.abs(hp)`` if the caller has it."""
     hp = np.asarray(hp, dtype=float)
     if hp.size == 0:
@@ -123,7 +154,7 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     for _ in range(2):
         if not np.isfinite(sigma) or sigma <= 0:
             break
-        quiet = kernel.quiet_reads(mag, mag, 5.0 * sigma, half, step, compiled=compiled)
+        quiet = sub[~_loud_near(mag, 5.0 * sigma, half, step)]
         if quiet.size < max(25, sub.size // 5):
             break
         # a sample of Gaussian noise truncated by the mask loses almost nothing at 5 sigma: no correction needed
@@ -131,7 +162,7 @@ def _noise_from_hp(hp: np.ndarray, fs: float, params: ImpactParams, mag: np.ndar
     # the MAD underestimates the RMS of heavy-tailed noise (Laplace: by 27 %), which would put the thresholds
     # too low: also take the RMS of the samples away from anything above 6 sigma (+-3 ms), and use the larger
     if np.isfinite(sigma) and sigma > 0:
-        quiet = kernel.quiet_reads(hp, mag, 6.0 * sigma, half_rms, step, compiled=compiled)
+        quiet = hp[::step][~_loud_near(mag, 6.0 * sigma, half_rms, step)]
         if quiet.size >= max(25, sub.size // 5):
             sigma = max(sigma, float(np.sqrt(np.mean((quiet - quiet.mean()) ** 2))))
     return sigma
@@ -156,8 +187,3 @@ def estimate_noise(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams 
     if baseline is not None:
         x = x - np.asarray(baseline[:n], dtype=float)
     return _noise_from_hp(highpass(x, fs, params), fs, params)
-
-
-def _envelope(hp: np.ndarray, env_n: int) -> np.ndarray:
-    """RMS envelope sqrt(moving mean of hp^2) over ``env_n`` samples (short-time energy detector)."""
-    return kernel.envelope(hp, env_n)[0]

@@ -75,15 +75,13 @@ class _Blocks:
 
 
 def _detect_core(hp: np.ndarray, x: np.ndarray, fs: float, params: ImpactParams, noise: float | np.ndarray,
-                 raw_residual: bool = False, mag: np.ndarray | None = None, env: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, ...]:
+                 raw_residual: bool, mag: np.ndarray, env: np.ndarray) -> tuple[np.ndarray, ...]:
     """Impacts of a band-passed signal ``hp`` (of the residual ``x``): local indices and values.
 
-    ``noise``: the floor sigma, one value, one per sample or one per block (:class:`_Blocks`). ``raw_residual``: ``x`` is ``accel - baseline``
-    (the excess is measured on it, else on the high-pass). ``mag``: ``np.abs(hp)`` if the caller has it."""
+    ``noise``: the floor sigma, one value, one per sample or one per block (:class:`_Blocks`).
+    ``raw_residual``: ``x`` is ``accel - baseline`` (the excess is measured on it, else on the high-pass).
+    ``mag``, ``env``: ``|hp|`` and its RMS envelope (:func:`kernel.envelope`)."""
     env_n = max(int(round(params.envelope_s * fs)), 1)
-    if env is None or mag is None:
-        env, mag = kernel.envelope(hp, env_n)
     excess_of = x if raw_residual else mag  # the excess: max |x| or max |hp| over the burst
     if isinstance(noise, _Blocks):
         per_sample = noise.map  # a threshold per block, spread over its samples once

@@ -20,8 +20,7 @@ The compiled path wins by doing in one pass what numpy does in several, and only
   longest-window matrix;
 * :func:`window_max` is the largest |value| in each burst's window, reading only the windows;
 * :func:`noise_floor` is a block's whole noise floor (``impact_band._noise_from_hp``): its masked reads in one
-  pass each, its medians by radix select, its RMS by numpy's pairwise sums; :func:`quiet_reads` is its masked
-  reads alone (the compiled half of the numpy path, kept for tests and the gap case).
+  pass each, its medians by radix select, its RMS by numpy's pairwise sums.
 """
 from __future__ import annotations
 
@@ -41,6 +40,11 @@ except ImportError:  # pragma: no cover - exercised on machines without a compil
 #: as on a machine without a compiler)
 COMPILED = _k is not None and not os.environ.get("LABRIG_NO_KERNEL")
 TWO_PI = 2.0 * np.pi  # cycles.TWO_PI (this module sits below cycles)
+
+
+def _on() -> bool:
+    """The compiled loops are built and in use (the numpy / scipy path is taken otherwise)."""
+    return _k is not None and COMPILED
 
 
 def _use(compiled: bool | None) -> bool:
@@ -125,7 +129,7 @@ def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, puls
     holds the method and the numpy path): angle (rad) and revolution of every sample, or None when the kernel
     is not built or the integrated speed is not finite (the numpy path then runs); :data:`NOT_POSITIVE` when a
     speed is not positive (checked in the same pass)."""
-    if _k is None or not COMPILED:
+    if not _on():
         return None
     speed = np.ascontiguousarray(speed_rpm, dtype=np.float64)
     angle, revolution = np.empty(speed.size), np.empty(speed.size, dtype=np.int64)
@@ -142,7 +146,7 @@ NOT_POSITIVE = "not positive"
 def filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray | None:
     """The compiled zero-phase filter of :func:`~labrig.analysis.signals.impact_band.highpass` (which holds the
     method and the scipy path): None when the kernel is not built or the signal is too short for ``pad``."""
-    if _k is None or not COMPILED or not 1 <= pad < x.size:
+    if not _on() or not 1 <= pad < x.size:
         return None
     x = np.ascontiguousarray(x, dtype=np.float64)
     out = np.empty_like(x)
@@ -155,7 +159,7 @@ def noise_floor(hp: np.ndarray, mag: np.ndarray, half: int, half_rms: int, subsa
     """The compiled noise floor of one block, :func:`~labrig.analysis.signals.impact_band._noise_from_hp` whole
     (which holds the method and the numpy path; its medians here by radix select on the values' bit patterns, its
     RMS by numpy's own pairwise summation): None when the kernel is not built."""
-    if _k is None or not COMPILED:
+    if not _on():
         return None
     return _k.noise_floor(np.ascontiguousarray(hp, dtype=np.float64), np.ascontiguousarray(mag, dtype=np.float64),
                           int(half), int(half_rms), int(subsample))
@@ -164,7 +168,7 @@ def noise_floor(hp: np.ndarray, mag: np.ndarray, half: int, half_rms: int, subsa
 def window_max(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, absolute: bool) -> np.ndarray | None:
     """The compiled maximum of ``values[lo[i]:hi[i] + 1]`` (of ``|values|`` if ``absolute``), or None when the
     kernel is not built (:func:`~labrig.analysis.signals.impact_episodes.window_peaks` holds the numpy path)."""
-    if _k is None or not COMPILED:
+    if not _on():
         return None
     out = np.empty(np.size(lo))
     _k.window_max(np.ascontiguousarray(values, dtype=np.float64), np.ascontiguousarray(lo, dtype=np.int64),
@@ -174,7 +178,7 @@ def window_max(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, absolute: 
 
 def burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: int) -> np.ndarray | None:
     """The compiled :func:`~labrig.analysis.signals.impact_episodes.burst_peaks`, or None when not built."""
-    if _k is None or not COMPILED or np.size(mag) == 0:
+    if not _on() or np.size(mag) == 0:
         return None
     out = np.empty(np.size(onset), dtype=np.int64)
     _k.burst_peaks(np.ascontiguousarray(mag, dtype=np.float64), np.ascontiguousarray(onset, dtype=np.int64),
@@ -185,7 +189,7 @@ def burst_peaks(mag: np.ndarray, onset: np.ndarray, env_peak: np.ndarray, half: 
 def episode_onsets(env: np.ndarray, mag: np.ndarray, start: np.ndarray, rep_peak: np.ndarray, height: np.ndarray,
                    episode_level: np.ndarray, onset_fraction: float, half: int, lower: np.ndarray) -> np.ndarray | None:
     """The compiled :func:`~labrig.analysis.signals.impact_episodes.episode_onsets`, or None when not built."""
-    if _k is None or not COMPILED:
+    if not _on():
         return None
     f64 = lambda a: np.ascontiguousarray(np.broadcast_to(a, np.shape(start)), dtype=np.float64)  # noqa: E731
     i64 = lambda a: np.ascontiguousarray(a, dtype=np.int64)  # noqa: E731
@@ -200,7 +204,7 @@ def group_episodes(starts: np.ndarray, ends: np.ndarray, peaks: np.ndarray, heig
                    max_span: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """The compiled :func:`~labrig.analysis.signals.impact_episodes.group_episodes` on the active stretches
     ``starts``/``ends`` (its :func:`active_runs`), or None when the kernel is not built."""
-    if _k is None or not COMPILED:
+    if not _on():
         return None
     n = np.size(peaks)
     rep, begin, first = (np.empty(n, dtype=np.int64) for _ in range(3))
@@ -217,52 +221,3 @@ def _lower(bound: float | np.ndarray, peaks: np.ndarray) -> float | np.ndarray:
 
 def _keep(peaks: np.ndarray, props: dict, keep: np.ndarray) -> tuple[np.ndarray, dict]:
     return peaks[keep], {k: v[keep] for k, v in props.items()}
-
-
-def quiet_reads(src: np.ndarray, mag: np.ndarray, level: float, half: int, step: int, *,
-                compiled: bool | None = None) -> np.ndarray:
-    """``src[::step]`` at the read samples that no sample of ``mag`` above ``level`` lies within ``half`` samples
-    of (the noise floor's masked reads; ``src`` is ``mag`` or the band-passed signal it is ``abs`` of).
-
-    >>> mag = np.array([0, 1, 0, 0, 9, 0, 0, 2, 0, 0.0])         # one loud sample, at 4
-    >>> src = np.arange(10.0)                                     # reads 0, 3, 6, 9: 3 lies within 1 of it
-    >>> quiet_reads(src, mag, 5.0, 1, 3).tolist(), quiet_reads(src, mag, 5.0, 1, 3, compiled=False).tolist()
-    ([0.0, 6.0, 9.0], [0.0, 6.0, 9.0])
-    """
-    if not _use(compiled):
-        return src[::step][~_loud_near(mag, level, half, step)]
-    src = np.ascontiguousarray(src, dtype=np.float64)
-    mag = np.ascontiguousarray(mag, dtype=np.float64)
-    out = np.empty((mag.size - 1) // step + 1 if mag.size else 0)
-    return out[:_k.quiet_reads(src, mag, float(level), int(half), int(step), out)]
-
-
-def _loud_near(mag: np.ndarray, level: float, half: int, step: int) -> np.ndarray:
-    """At every ``step``-th sample: is a sample of ``mag`` above ``level`` within ``half`` samples?
-
-    ``_dilate(mag > level, half)[::step]`` exactly (a window clipped to the array, as the running maximum's
-    reflected edges are), but the dilation is evaluated only where it is read: the loud samples (found at full
-    rate) are merged into runs of overlapping windows, and each run marks the read samples inside it.
-
-    >>> _loud_near(np.array([0, 0, 0, 0, 9, 0, 0, 0, 0, 0.0]), 5.0, 1, 3).tolist()
-    [False, True, False, False]
-    """
-    idx = np.flatnonzero(mag > level)
-    m = (mag.size - 1) // step + 1  # the read samples 0, step, 2 step, ...
-    if idx.size == 0:
-        return np.zeros(m, dtype=bool)
-    # (slicing arithmetic, not np.diff / np.clip: their Python overhead was a third of this function's cost)
-    brk = np.flatnonzero(idx[1:] - idx[:-1] > 2 * half + 1)  # windows [i - half, i + half] apart: a new run
-    bounds = np.empty(2 * brk.size + 4, dtype=np.intp)  # 0, first read sample of each run, its end, ..., m
-    bounds[0], bounds[-1] = 0, m
-    bounds[1], bounds[-2] = idx[0], idx[-1]
-    bounds[3:-2:2], bounds[2:-3:2] = idx[brk + 1], idx[brk]
-    bounds[1:-1:2] += step - 1 - half  # ceil((start - half) / step)
-    bounds[2:-1:2] += step + half  # floor((end + half) / step) + 1
-    inner = bounds[1:-1]
-    inner //= step
-    np.maximum(inner, 0, out=inner)
-    np.minimum(inner, m, out=inner)
-    inside = np.zeros(bounds.size - 1, dtype=bool)
-    inside[1::2] = True
-    return np.repeat(inside, bounds[1:] - bounds[:-1])
