@@ -156,11 +156,15 @@ def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumu
           baseline: IdealBaseline | None, threads: int) -> None:
     """The chunked pass: each chunk to the detector and to the per-revolution reductions (``threads > 1``: the
     detector on a thread of its own beside them; the impacts are dated after both have seen the chunk, so the
-    result is the one-thread result)."""
+    result is the one-thread result). The next chunk is read while the detector works on this one."""
     with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") if threads > 1 else _InThread() as detector:
-        for lo, hi, data, gap_mask in source.chunks():
+        chunks = source.chunks()
+        chunk = next(chunks, None)
+        while chunk is not None:
+            lo, hi, data, gap_mask = chunk
             found = detector.submit(collector.stream.push, data["accel"],
                                     baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+            chunk = next(chunks, None)  # in sample order still: the reader's state does not depend on the rest
             acc.append(data, gap_mask)
             collector.keep(found.result())
             acc.date_impacts()
