@@ -17,8 +17,8 @@ from scipy import signal
 
 from labrig.analysis.pipeline import PipelineParams, analyse_session
 from labrig.analysis.signals import kernel
-from labrig.analysis.signals.cycles import crank_angle
-from labrig.analysis.signals.impact_band import _noise_from_hp, highpass
+from labrig.analysis.signals.cycles import FS, crank_angle
+from labrig.analysis.signals.impact_band import _noise_from_hp, highpass, highpass_many
 from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, ImpactParams
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
@@ -112,6 +112,25 @@ def test_highpass_is_the_scipy_path(monkeypatch):
         want = highpass(x)
         monkeypatch.setattr(kernel, "COMPILED", True)
         assert np.array_equal(got, want), n
+
+
+@compiled_only
+def test_two_signals_filtered_together_are_each_filtered_alone(monkeypatch):
+    """The paired recursion (two signals step by step) against scipy's sosfiltfilt of each: equal and unequal
+    lengths (either one longer), the shortest signals, and an odd count (the last signal alone)."""
+    rng = np.random.default_rng(12)
+    sizes = [(65_572, 65_572), (65_572, 40_001), (300, 66_000), (2, 3), (21, 20), (5000, 5000, 7001)]
+    for trial, lengths in enumerate(sizes):
+        xs = [rng.normal(0.0, 5.0, n) + np.cumsum(rng.normal(0.0, 1.0, n)) for n in lengths]
+        got = highpass_many(xs)
+        monkeypatch.setattr(kernel, "COMPILED", False)
+        want = [highpass(x) for x in xs]
+        monkeypatch.setattr(kernel, "COMPILED", True)
+        sos = signal.butter(4, 600.0, btype="highpass", fs=FS, output="sos")
+        for g, w, x in zip(got, want, xs):
+            assert np.array_equal(g, w), (trial, x.size)
+            if x.size > 15:  # sosfiltfilt's own padding needs more samples (highpass shortens it)
+                assert np.array_equal(w, signal.sosfiltfilt(sos, x)), (trial, x.size)
 
 
 @compiled_only

@@ -5,7 +5,8 @@
  * steps with numpy and scipy. Every function here gives bit for bit what its numpy/scipy counterpart gives
  * (tests/test_kernel.py compares them on random, quantised and real signals):
  *
- *   filtfilt         impact_band.highpass: scipy.signal.sosfiltfilt's odd extension and two sosfilt passes
+ *   filtfilt         impact_band.highpass: scipy.signal.sosfiltfilt's odd extension and two sosfilt passes,
+ *                    of two signals at once (step by step) when given two
  *   envelope         sqrt(scipy.ndimage.uniform_filter1d(hp * hp, size, mode="nearest")), and |hp|
  *   local_peaks      scipy.signal.find_peaks' local maxima (plateau midpoints) with its height test
  *   select_distance  scipy.signal.find_peaks' distance rule, given the same np.argsort of the heights
@@ -24,7 +25,7 @@
 #include "_kernel.h"
 
 static PyMethodDef methods[] = {
-    {"filtfilt", k_filtfilt, METH_VARARGS, "filtfilt(x, sos, zi, pad, work, out): zero-phase sos filter"},
+    {"filtfilt", k_filtfilt, METH_VARARGS, "filtfilt(sos, zi, (x, pad, work, out)[, (x, pad, work, out)]): zero-phase sos filter of one or two signals"},
     {"envelope", k_envelope, METH_VARARGS, "envelope(hp, size, env_out, mag_out): RMS envelope and |hp|"},
     {"local_peaks", k_local_peaks, METH_VARARGS, "local_peaks(x, hmin, h_low, out) -> m: local maxima with x >= hmin"},
     {"select_distance", k_select_distance, METH_VARARGS, "select_distance(peaks, order, distance, keep)"},

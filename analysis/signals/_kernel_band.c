@@ -18,46 +18,101 @@ static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, P
     }
 }
 
-/* filtfilt(x, sos, zi, pad, work, out): impact_band.highpass (scipy's sosfiltfilt: odd extension by pad
- * samples, forward from zi * first, backward from zi * last) into out; work holds len(x) + 2 pad samples. */
-PyObject *k_filtfilt(PyObject *self, PyObject *args) {
-    Py_buffer xb, sb, zb, wb, ob;
-    Py_ssize_t pad;
-    if (!PyArg_ParseTuple(args, "y*y*y*nw*w*", &xb, &sb, &zb, &pad, &wb, &ob)) return NULL;
-    PyObject *ret = NULL;
-    Py_ssize_t n = xb.len / 8, nsec = sb.len / 48, len = n + 2 * pad;
-    double *zi = NULL;
-    if (!need(&xb, 8, "x") || sb.len != 48 * nsec || zb.len != 16 * nsec || nsec < 1 || pad < 1 || pad >= n ||
-        wb.len / 8 < len || ob.len != xb.len) {
-        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "filtfilt: bad buffers (sos n x 6, zi n x 2, 1 <= pad < len(x))");
-        goto done;
+/* sos_run on two signals at once, step by step (two independent recursions: the core overlaps their latency);
+ * each signal's operations are sos_run's, in its order */
+static void sos_run2(const double *sos, Py_ssize_t nsec, double *za, double *xa, Py_ssize_t na,
+                     double *zb, double *xb, Py_ssize_t nb, Py_ssize_t stride) {
+    const Py_ssize_t both = na < nb ? na : nb;
+    for (Py_ssize_t i = 0; i < both; i++) {
+        double ca = xa[i * stride], cb = xb[i * stride];
+        for (Py_ssize_t s = 0; s < nsec; s++) {
+            const double *c = sos + 6 * s;
+            double *u = za + 2 * s, *v = zb + 2 * s;
+            const double wa = c[0] * ca + u[0], wb = c[0] * cb + v[0];
+            u[0] = c[1] * ca - c[4] * wa + u[1];
+            v[0] = c[1] * cb - c[4] * wb + v[1];
+            u[1] = c[2] * ca - c[5] * wa;
+            v[1] = c[2] * cb - c[5] * wb;
+            ca = wa;
+            cb = wb;
+        }
+        xa[i * stride] = ca;
+        xb[i * stride] = cb;
     }
-    zi = (double *)malloc((size_t)(2 * nsec) * sizeof(double));
+    if (na > both) sos_run(sos, nsec, za, xa + both * stride, na - both, stride);
+    if (nb > both) sos_run(sos, nsec, zb, xb + both * stride, nb - both, stride);
+}
+
+/* the odd extension of x (n samples) by pad on each side into y (n + 2 pad) */
+static void odd_extend(const double *x, Py_ssize_t n, Py_ssize_t pad, double *y) {
+    const double head = 2 * x[0], tail = 2 * x[n - 1];
+    for (Py_ssize_t k = 0; k < pad; k++) y[k] = head - x[pad - k];
+    memcpy(y + pad, x, (size_t)n * sizeof(double));
+    for (Py_ssize_t k = 0; k < pad; k++) y[pad + n + k] = tail - x[n - 2 - k];
+}
+
+/* filtfilt(sos, zi, (x, pad, work, out), ...): impact_band.highpass (scipy's sosfiltfilt: odd extension by pad
+ * samples, forward from zi * first, backward from zi * last) of one or two signals, each into its out; work
+ * holds len(x) + 2 pad samples. Two signals run step by step together: the same values, in less time. */
+PyObject *k_filtfilt(PyObject *self, PyObject *args) {
+    Py_buffer sb = {0}, zb = {0}, xb[2] = {{0}}, wb[2] = {{0}}, ob[2] = {{0}};
+    Py_ssize_t pad[2] = {0, 0}, n[2] = {0, 0}, len[2] = {0, 0};
+    PyObject *sig[2] = {NULL, NULL}, *ret = NULL;
+    int got = 0;
+    double *zi = NULL;
+    if (!PyArg_ParseTuple(args, "y*y*O|O", &sb, &zb, &sig[0], &sig[1])) return NULL;
+    const Py_ssize_t nsec = sb.len / 48, m = sig[1] ? 2 : 1;
+    for (; got < m; got++) {
+        if (!PyArg_ParseTuple(sig[got], "y*nw*w*", &xb[got], &pad[got], &wb[got], &ob[got])) goto done;
+        n[got] = xb[got].len / 8;
+        len[got] = n[got] + 2 * pad[got];
+        if (!need(&xb[got], 8, "x") || pad[got] < 1 || pad[got] >= n[got] || wb[got].len / 8 < len[got] ||
+            ob[got].len != xb[got].len) {
+            got++;
+            goto bad;
+        }
+    }
+    if (sb.len != 48 * nsec || zb.len != 16 * nsec || nsec < 1) goto bad;
+    zi = (double *)malloc((size_t)(4 * nsec) * sizeof(double));
     if (!zi) { PyErr_NoMemory(); goto done; }
     {
-        const double *x = (const double *)xb.buf, *sos = (const double *)sb.buf, *zi0 = (const double *)zb.buf;
-        double *y = (double *)wb.buf, *out = (double *)ob.buf;
+        const double *sos = (const double *)sb.buf, *zi0 = (const double *)zb.buf;
+        double *y0 = (double *)wb[0].buf, *y1 = m > 1 ? (double *)wb[1].buf : NULL, *z1 = zi + 2 * nsec;
         Py_BEGIN_ALLOW_THREADS
-        const double head = 2 * x[0], tail = 2 * x[n - 1];
-        for (Py_ssize_t k = 0; k < pad; k++) y[k] = head - x[pad - k];
-        memcpy(y + pad, x, (size_t)n * sizeof(double));
-        for (Py_ssize_t k = 0; k < pad; k++) y[pad + n + k] = tail - x[n - 2 - k];
-        for (Py_ssize_t k = 0; k < 2 * nsec; k++) zi[k] = zi0[k] * y[0];
-        sos_run(sos, nsec, zi, y, len, 1);
-        for (Py_ssize_t k = 0; k < 2 * nsec; k++) zi[k] = zi0[k] * y[len - 1];
-        sos_run(sos, nsec, zi, y + len - 1, len, -1);  /* backwards, in place */
-        memcpy(out, y + pad, (size_t)n * sizeof(double));
+        for (Py_ssize_t j = 0; j < m; j++) {
+            double *y = (double *)wb[j].buf;
+            odd_extend((const double *)xb[j].buf, n[j], pad[j], y);
+            for (Py_ssize_t k = 0; k < 2 * nsec; k++) zi[2 * nsec * j + k] = zi0[k] * y[0];
+        }
+        if (m > 1) sos_run2(sos, nsec, zi, y0, len[0], z1, y1, len[1], 1);
+        else sos_run(sos, nsec, zi, y0, len[0], 1);
+        for (Py_ssize_t j = 0; j < m; j++) {
+            const double *y = (const double *)wb[j].buf;
+            for (Py_ssize_t k = 0; k < 2 * nsec; k++) zi[2 * nsec * j + k] = zi0[k] * y[len[j] - 1];
+        }
+        /* backwards, in place */
+        if (m > 1) sos_run2(sos, nsec, zi, y0 + len[0] - 1, len[0], z1, y1 + len[1] - 1, len[1], -1);
+        else sos_run(sos, nsec, zi, y0 + len[0] - 1, len[0], -1);
+        for (Py_ssize_t j = 0; j < m; j++)
+            memcpy(ob[j].buf, (const double *)wb[j].buf + pad[j], (size_t)n[j] * sizeof(double));
         Py_END_ALLOW_THREADS
     }
     ret = Py_None;
     Py_INCREF(ret);
+    goto done;
+bad:
+    if (!PyErr_Occurred())
+        PyErr_SetString(PyExc_ValueError, "filtfilt: bad buffers (sos n x 6, zi n x 2; each signal (x, pad, work, "
+                        "out) with 1 <= pad < len(x), len(work) >= len(x) + 2 pad, len(out) = len(x))");
 done:
     free(zi);
-    PyBuffer_Release(&xb);
+    for (int j = 0; j < got; j++) {
+        PyBuffer_Release(&xb[j]);
+        PyBuffer_Release(&wb[j]);
+        PyBuffer_Release(&ob[j]);
+    }
     PyBuffer_Release(&sb);
     PyBuffer_Release(&zb);
-    PyBuffer_Release(&wb);
-    PyBuffer_Release(&ob);
     return ret;
 }
 

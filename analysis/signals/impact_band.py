@@ -41,18 +41,38 @@ def highpass(accel_m_s2: np.ndarray, fs: float = FS, params: ImpactParams = Impa
     >>> bool(np.allclose(highpass(x), signal.sosfiltfilt(sos, x), rtol=0, atol=1e-12))
     True
     """
-    x = np.asarray(accel_m_s2, dtype=float)
+    return highpass_many([accel_m_s2], fs, params)[0]
+
+
+def highpass_many(signals: list[np.ndarray], fs: float = FS, params: ImpactParams = ImpactParams()
+                  ) -> list[np.ndarray]:
+    """:func:`highpass` of each signal (the compiled kernel filters two at a time, step by step: the same
+    values, in less time).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> a, b = np.random.default_rng(1).normal(size=(2, 3000))
+    >>> [bool(np.array_equal(y, highpass(x))) for x, y in zip((a, b[:2000]), highpass_many([a, b[:2000]]))]
+    [True, True]
+    """
+    xs = [np.asarray(x, dtype=float) for x in signals]
     if params.highpass_hz is None:
-        return x - np.median(x) if x.size else x
+        return [x - np.median(x) if x.size else x for x in xs]
     key = (float(params.highpass_hz), int(params.filter_order), float(fs))
     sos = _highpass_sos(*key)
-    pad = min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0))  # scipy's default padlen for sosfiltfilt
-    if pad < 1:
-        return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
+    pads = [min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0)) for x in xs]  # scipy's default padlen
     zi = _highpass_zi(*key)
-    compiled = kernel.filtfilt(sos, zi, x, pad)
+    compiled = kernel.filtfilt(sos, zi, list(zip(xs, pads)))
     if compiled is not None:  # the same values, without the copies between the steps
         return compiled
+    return [_filtfilt(sos, zi, x, pad) for x, pad in zip(xs, pads)]
+
+
+def _filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray:
+    """scipy's ``sosfiltfilt(sos, x)`` (odd extension by ``pad``), with ``zi = sosfilt_zi(sos)`` given."""
+    if pad < 1:
+        return signal.sosfiltfilt(sos, x, padlen=0) if x.size else x
     ext = np.concatenate((2 * x[0] - x[pad:0:-1], x, 2 * x[-1] - x[-2:-pad - 2:-1]))
     y, _ = signal.sosfilt(sos, ext, zi=zi * ext[0])
     y, _ = signal.sosfilt(sos, y[::-1], zi=zi * y[-1])

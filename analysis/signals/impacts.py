@@ -34,7 +34,7 @@ so :func:`detect_impacts` and any chunking give the same impacts bit for bit.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -43,7 +43,7 @@ from scipy import signal
 from labrig.analysis.signals import kernel
 from labrig.analysis.signals.cycles import FS, CrankAngle
 from labrig.analysis.signals.impact_band import (_dilate, _median, _noise_from_hp, estimate_noise,
-                                                  highpass)
+                                                  highpass, highpass_many)
 from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets, group_episodes, window_peaks
 from labrig.analysis.signals.impact_params import IMPACT_COLUMNS, MAD_TO_SIGMA, ImpactParams, ImpactTable
 from labrig.errors import AnalysisError
@@ -264,6 +264,21 @@ def detect_impacts(
     return _annotate(table, crank)
 
 
+@dataclass
+class _Segment:
+    """One segment of :class:`ImpactStream`: its core ``[core_lo, core_hi)`` and, from absolute sample ``lo``,
+    the detector's input ``x`` (gaps bridged, baseline removed), the raw samples (gaps bridged), the gap guard
+    mask (None without gaps) and, once filtered, the high-pass ``hp``."""
+
+    core_lo: int
+    core_hi: int
+    lo: int
+    x: np.ndarray
+    raw_filled: np.ndarray
+    guard: np.ndarray | None
+    hp: np.ndarray | None = None
+
+
 class ImpactStream:
     """Chunked impact detection giving the same impacts as :func:`detect_impacts` on the whole signal.
 
@@ -314,6 +329,7 @@ class ImpactStream:
         self._with_base: bool | None = None
         self.floors: list[float] = []
         #: threads the segments of one push are searched on (the same impacts as one thread, in the same order)
+        self._threads = max(int(threads), 1)
         self._pool = ThreadPoolExecutor(threads, thread_name_prefix="labrig-impacts") if threads > 1 else None
 
     @property
@@ -372,11 +388,14 @@ class ImpactStream:
                 break  # wait for the whole block and its right context
             cores.append((self._next, core_hi))
             self._next = core_hi
-        # the segments are independent (each reads its own samples of the buffer): in parallel if asked
-        if self._pool is not None and len(cores) > 1:
-            done = list(self._pool.map(lambda c: self._block(c[0], c[1], buf_end), cores))
+        # the segments are independent (each reads its own samples of the buffer): in parallel if asked, in
+        # pairs when there are enough for every thread (their high-passes step by step together: less time)
+        pair = 2 if len(cores) >= 2 * self._threads else 1
+        groups = [cores[i:i + pair] for i in range(0, len(cores), pair)]
+        if self._pool is not None and len(groups) > 1:
+            done = [r for rs in self._pool.map(lambda g: self._blocks(g, buf_end), groups) for r in rs]
         else:
-            done = [self._block(lo, hi, buf_end) for lo, hi in cores]
+            done = [r for g in groups for r in self._blocks(g, buf_end)]
         parts = [table for table, _ in done]
         for _, floors in done:
             self.floors.extend(floors)
@@ -397,18 +416,24 @@ class ImpactStream:
         table.fs = self.fs
         return table
 
-    def _block(self, core_lo: int, core_hi: int, buf_end: int) -> tuple[ImpactTable, list[float]]:
-        """Detect in the segment core [core_lo, core_hi) with its context: one band-pass, one noise floor per
-        noise block inside it (per-sample thresholds), one peak search. Returns the impacts and the floors."""
-        p, fs = self.params, self.fs
+    def _blocks(self, cores: list[tuple[int, int]], buf_end: int) -> list[tuple[ImpactTable, list[float]]]:
+        """:meth:`_block` of each segment core ``(core_lo, core_hi)``, their high-passes in one call."""
+        segments = [self._segment(lo, hi, buf_end) for lo, hi in cores]
+        live = [seg for seg in segments if seg is not None]
+        for seg, hp in zip(live, highpass_many([seg.x for seg in live], self.fs, self.params)):
+            seg.hp = hp
+        return [(ImpactTable.empty(self.fs), []) if seg is None else self._block(seg) for seg in segments]
+
+    def _segment(self, core_lo: int, core_hi: int, buf_end: int) -> _Segment | None:
+        """The samples of the segment core [core_lo, core_hi) with its context, gaps bridged (None: fewer than
+        16 recorded samples)."""
         lo = max(self._start, core_lo - self.overlap)
         hi = min(buf_end, core_hi + self.overlap)
         s0 = lo - self._buf_start
         raw = self._buf[s0:s0 + hi - lo]
         m = self._mask[s0:s0 + hi - lo]
-        empty = ImpactTable.empty(fs)
         if raw.size - int(m.sum()) < 16:
-            return empty, []
+            return None
         x = raw - self._base[s0:s0 + hi - lo] if self._base is not None else raw
         raw_filled = raw
         if m.any():  # bridge the gaps linearly (the filters need samples; nothing there is trusted)
@@ -421,7 +446,15 @@ class ImpactStream:
             guard = _dilate(m, self._guard)
         else:
             guard = None
-        hp = highpass(x, fs, p)
+        return _Segment(core_lo, core_hi, lo, x, raw_filled, guard)
+
+    def _block(self, seg: _Segment) -> tuple[ImpactTable, list[float]]:
+        """Detect in one segment (its high-pass ``seg.hp`` done): one noise floor per noise block inside it
+        (per-sample thresholds), one peak search. Returns the impacts and the floors."""
+        p, fs = self.params, self.fs
+        core_lo, core_hi, lo, x, raw_filled, guard, hp = (seg.core_lo, seg.core_hi, seg.lo, seg.x, seg.raw_filled,
+                                                          seg.guard, seg.hp)
+        empty = ImpactTable.empty(fs)
         # |hp| once for the floor, the peak search and the burst peaks; the envelope in the same pass
         env_full, mag = kernel.envelope(hp, max(int(round(p.envelope_s * fs)), 1))
         c0, c1 = core_lo - lo, core_hi - lo

@@ -6,7 +6,7 @@ results, only slower (``benchmarks/bench_analysis.py`` prints which path ran).
 The compiled path wins by doing in one pass what numpy does in several, and only on the samples it needs:
 
 * :func:`filtfilt` is the detector's zero-phase high-pass (scipy's ``sosfiltfilt``) without the copies between
-  its steps;
+  its steps, two segments at a time (two recursions step by step: the core overlaps their latency);
 * :func:`envelope` gives the RMS envelope and ``|hp|`` in one pass (numpy: square, running mean, clip, square
   root, absolute value);
 * :func:`find_peaks` is ``scipy.signal.find_peaks`` (height per sample, distance, prominence with ``wlen``,
@@ -143,15 +143,19 @@ def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, puls
 NOT_POSITIVE = "not positive"
 
 
-def filtfilt(sos: np.ndarray, zi: np.ndarray, x: np.ndarray, pad: int) -> np.ndarray | None:
-    """The compiled zero-phase filter of :func:`~labrig.analysis.signals.impact_band.highpass` (which holds the
-    method and the scipy path): None when the kernel is not built or the signal is too short for ``pad``."""
-    if not _on() or not 1 <= pad < x.size:
+def filtfilt(sos: np.ndarray, zi: np.ndarray, signals: list[tuple[np.ndarray, int]]) -> list[np.ndarray] | None:
+    """The compiled zero-phase filter of :func:`~labrig.analysis.signals.impact_band.highpass_many` (which holds
+    the method and the scipy path) of each ``(x, pad)``, two at a time (their recursions step by step together:
+    the same values, in less time): None when the kernel is not built or a signal is too short for its ``pad``."""
+    if not _on() or not all(1 <= pad < np.size(x) for x, pad in signals):
         return None
-    x = np.ascontiguousarray(x, dtype=np.float64)
-    out = np.empty_like(x)
-    _k.filtfilt(x, np.ascontiguousarray(sos, dtype=np.float64), np.ascontiguousarray(zi, dtype=np.float64), int(pad),
-                np.empty(x.size + 2 * pad), out)
+    sos = np.ascontiguousarray(sos, dtype=np.float64)
+    zi = np.ascontiguousarray(zi, dtype=np.float64)
+    work = [(np.ascontiguousarray(x, dtype=np.float64), int(pad)) for x, pad in signals]
+    out = [np.empty_like(x) for x, _ in work]
+    for i in range(0, len(work), 2):  # a few signals per call
+        _k.filtfilt(sos, zi, *((x, pad, np.empty(x.size + 2 * pad), y)
+                               for (x, pad), y in zip(work[i:i + 2], out[i:i + 2])))
     return out
 
 
