@@ -8,6 +8,7 @@ and the model's predictions.
 from __future__ import annotations
 
 import os
+from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import replace
 
@@ -154,20 +155,27 @@ def _analyse(reader, chunk_samples: int | None, p: PipelineParams, threads: int)
 
 def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumulator,
           baseline: IdealBaseline | None, threads: int) -> None:
-    """The chunked pass: each chunk to the detector and to the per-revolution reductions (``threads > 1``: the
-    detector on a thread of its own beside them; the impacts are dated after both have seen the chunk, so the
-    result is the one-thread result). The next chunk is read while the detector works on this one."""
+    """The chunked pass: each chunk to the detector and to the per-revolution reductions.
+
+    ``threads > 1``: the detector on a thread of its own, up to a chunk ahead: while it searches chunk k (and
+    k + 1 waits in its queue), this thread reads chunk k + 1 and reduces the revolutions of chunk k. An impact
+    is dated once both have seen its samples, with the detector's mark taken with it, so the result is the
+    one-thread result."""
     with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") if threads > 1 else _InThread() as detector:
+        searching: deque[Future] = deque()
         chunks = source.chunks()
         chunk = next(chunks, None)
         while chunk is not None:
             lo, hi, data, gap_mask = chunk
-            found = detector.submit(collector.stream.push, data["accel"],
-                                    baseline.at(lo, hi) if baseline is not None else None, gap_mask)
+            searching.append(detector.submit(collector.detect, data["accel"],
+                                             baseline.at(lo, hi) if baseline is not None else None, gap_mask))
             chunk = next(chunks, None)  # in sample order still: the reader's state does not depend on the rest
             acc.append(data, gap_mask)
-            collector.keep(found.result())
-            acc.date_impacts()
+            # the impacts of the chunk before (this one's are searched meanwhile); all of them at the end
+            while searching and (len(searching) > 1 or searching[0].done() or chunk is None):
+                found, emitted_up_to = searching.popleft().result()
+                collector.keep(found)
+                acc.date_impacts(emitted_up_to)
     collector.close()
 
 

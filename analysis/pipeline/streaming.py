@@ -245,17 +245,29 @@ class ImpactCollector:
 
     def push(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray) -> None:
         """Feed one chunk (the detector masks the gap samples and a guard band beside them itself)."""
-        self.keep(self.stream.push(accel, baseline, gap_mask))
+        self.keep(self.detect(accel, baseline, gap_mask)[0])
+
+    def detect(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray
+               ) -> tuple[ImpactTable, int]:
+        """The detector on one chunk: the impacts that became final, and the sample up to which it has emitted
+        them (taken with them, on the detector's thread: the impacts may be dated while it searches the next
+        chunk, see :meth:`date`)."""
+        return self.stream.push(accel, baseline, gap_mask), self.stream.emitted_up_to
 
     def close(self) -> None:
         """The end of the record: the detector's last impacts."""
         self.keep(self.stream.finish())
 
-    def annotate(self, crank: CrankAngle, upto: int | None) -> None:
-        """Date the pending impacts with the recent buffers' crank angles (``crank`` final up to ``upto``, all
-        of it if None)."""
+    def add_crank(self, crank: CrankAngle, upto: int | None) -> None:
+        """A buffer's crank angle, final up to sample ``upto`` (all of it if None), to date impacts with."""
         lo = crank.sample_offset
         self.cranks.append((lo, lo + crank.n_samples if upto is None else upto, crank))
+
+    def date(self, emitted_up_to: int | None = None) -> None:
+        """Date the pending impacts with the recent buffers' crank angles, then forget the buffers no later
+        impact can fall into. ``emitted_up_to``: the detector's mark when the last of them was emitted (default:
+        its mark now). The buffers' ranges do not overlap, so an impact gets the same angle whichever call
+        dates it."""
         if self.pending:
             tab = ImpactTable.concatenate(self.pending)
             done = np.zeros(len(tab), dtype=bool)
@@ -266,7 +278,8 @@ class ImpactCollector:
                     done |= sel
             rest = tab.take(~done)
             self.pending = [rest] if len(rest) else []
-        oldest = self.stream.emitted_up_to - self.stream.overlap - 1  # no impact emitted from now on lies before
+        mark = self.stream.emitted_up_to if emitted_up_to is None else emitted_up_to
+        oldest = mark - self.stream.overlap - 1  # no impact emitted after the mark lies before
         self.cranks[:] = [e for e in self.cranks if e[1] > oldest]
 
     def table(self, pulses: np.ndarray, fs: float) -> ImpactTable:
@@ -436,12 +449,14 @@ class RevolutionAccumulator:
             self.buf_gap = self.buf_gap[cut:]
             self.buf_start = last_pulse
 
-    def date_impacts(self) -> None:
-        """Date the impacts found so far with the crank angles of the buffers processed since the last call
-        (after the detector has seen the same samples: the impacts are then dated as if in one thread)."""
+    def date_impacts(self, emitted_up_to: int | None = None) -> None:
+        """Date the impacts found so far with the crank angles of the buffers processed up to now (each
+        impact once the detector and this accumulator have both seen its samples: the impacts are dated as in
+        one thread). ``emitted_up_to``: :meth:`ImpactCollector.date`."""
         for crank, upto in self.to_date:
-            self.impacts.annotate(crank, upto)
+            self.impacts.add_crank(crank, upto)
         self.to_date.clear()
+        self.impacts.date(emitted_up_to)
 
     def _crank(self, b0: int, b1: int, inside: np.ndarray) -> CrankAngle:
         # gap samples are bridged linearly (the tachometer too), so the speed-weighted angle holds across them
