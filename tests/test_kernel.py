@@ -281,6 +281,89 @@ def test_the_analysis_does_not_depend_on_the_kernel_or_the_threads(monkeypatch, 
     assert summary["impact_summary"]["n_impacts"] > 300 and summary["quality"]["n_gaps"] > 20, summary["quality"]
 
 
+@pytest.mark.parametrize("slow", ["detector", "reductions"])
+def test_impacts_are_dated_as_in_one_thread_whichever_thread_lags(monkeypatch, lossy_session, slow):
+    """The detector runs up to a chunk ahead of the revolution reductions, or behind them: slowed on purpose
+    (a sleep per chunk on one side), each order happens, and the impacts are dated as on one thread."""
+    import threading
+    import time
+
+    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
+
+    params = PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
+    plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=1 << 14))
+    events, lock = [], threading.Lock()
+    detect, append = ImpactCollector.detect, RevolutionAccumulator.append
+
+    def slow_detect(self, *args):
+        if slow == "detector":
+            time.sleep(0.004)
+        out = detect(self, *args)
+        with lock:
+            events.append("searched")
+        return out
+
+    def slow_append(self, *args):
+        if slow == "reductions":
+            time.sleep(0.004)
+        with lock:
+            events.append("reduced")
+        return append(self, *args)
+
+    monkeypatch.setattr(ImpactCollector, "detect", slow_detect)
+    monkeypatch.setattr(RevolutionAccumulator, "append", slow_append)
+    lagged = _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=1 << 14))
+    assert lagged == plain
+    # the lagging side fell behind: the reductions two chunks ahead of a slow detector (one waits in its queue),
+    # a fast detector done with a chunk before its reduction began
+    lead = np.cumsum([1 if e == ("reduced" if slow == "detector" else "searched") else -1 for e in events])
+    assert lead.max() >= (2 if slow == "detector" else 1), events[:20]
+
+
+@pytest.mark.parametrize("slow_parity", [0, 1])
+def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_session, slow_parity):
+    """Two searches finished when the older one's impacts are dated (a slow search, then a fast one, within one
+    slow reduction): the crank buffers kept for the newer one's impacts follow the mark the detector had when
+    it emitted the older ones, not its mark now (which would forget buffers the newer impacts need)."""
+    import threading
+    import time
+
+    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
+
+    params = PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
+    plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=1 << 13))
+    lock = threading.Lock()
+    state = {"searches": 0, "finished": 0, "dated": 0, "two_finished": 0}
+    detect, append, date = ImpactCollector.detect, RevolutionAccumulator.append, RevolutionAccumulator.date_impacts
+
+    def uneven_detect(self, *args):
+        with lock:
+            k = state["searches"]
+            state["searches"] += 1
+        if k % 2 == slow_parity:
+            time.sleep(0.020)
+        out = detect(self, *args)
+        with lock:
+            state["finished"] += 1
+        return out
+
+    def slow_append(self, *args):
+        time.sleep(0.015)
+        return append(self, *args)
+
+    def counted_date(self, *args):
+        with lock:
+            state["two_finished"] += state["finished"] - state["dated"] >= 2
+            state["dated"] += 1
+        return date(self, *args)
+
+    monkeypatch.setattr(ImpactCollector, "detect", uneven_detect)
+    monkeypatch.setattr(RevolutionAccumulator, "append", slow_append)
+    monkeypatch.setattr(RevolutionAccumulator, "date_impacts", counted_date)
+    assert _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=1 << 13)) == plain
+    assert state["two_finished"] >= 3, state
+
+
 def test_threads_must_be_positive():
     from labrig.errors import UsageError
 
