@@ -550,7 +550,8 @@ def test_mat_v73_hdf5_file_is_read(recorded, tmp_path):
 @pytest.mark.slow
 def test_every_analysis_command_reads_an_imported_session(tmp_path):
     """overlay, compare and report (besides impacts and strain, tested above) on a CSV import of a recording:
-    compare's numbers equal the original's, except the scores against the simulator's truth (not exported)."""
+    compare's numbers equal the original's, except the scores against the simulator's truth and the
+    simulated / recorded kind (neither is exported: the import is a recording)."""
     original = SAMPLE_DATA / "sim_277rpm_1mm_steel-5mm.h5"
     _ok("export", original, "--csv", tmp_path / "s.csv")
     _ok("import", tmp_path / "s.csv", "-o", tmp_path / "imp.h5", *CONDITIONS)
@@ -559,7 +560,8 @@ def test_every_analysis_command_reads_an_imported_session(tmp_path):
     assert (tmp_path / "overlay.png").stat().st_size > 10_000 and "imp.h5" in (tmp_path / "report.html").read_text()
     rows = {Path(r["path"]).name: r for r in _json("analyze", "compare", original, tmp_path / "imp.h5")["sessions"]}
     worst = _compare(rows[original.name], rows["imp.h5"], skip=("path", "precision", "recall", "score", "truth",
-                                                                  "n_truth", "simulated", "source"))
+                                                                  "n_truth", "simulated", "kind", "source"))
+    assert rows["imp.h5"]["kind"] == "recorded" and rows[original.name]["kind"] == "simulated"
     assert worst < 1e-12
 
 
