@@ -61,7 +61,9 @@ def highpass_many(signals: list[np.ndarray], fs: float = FS, params: ImpactParam
         return [x - np.median(x) if x.size else x for x in xs]
     key = (float(params.highpass_hz), int(params.filter_order), float(fs))
     sos = _highpass_sos(*key)
-    pads = [min(3 * (2 * sos.shape[0] + 1), max(x.size - 1, 0)) for x in xs]  # scipy's default padlen
+    # scipy's default padlen: 3 x the taps, less the zero ones of an odd order's first-order section
+    taps = 2 * sos.shape[0] + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    pads = [min(3 * taps, max(x.size - 1, 0)) for x in xs]
     zi = _highpass_zi(*key)
     compiled = kernel.filtfilt(sos, zi, list(zip(xs, pads)))
     if compiled is not None:  # the same values, without the copies between the steps
