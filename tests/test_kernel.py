@@ -131,6 +131,14 @@ def test_two_signals_filtered_together_are_each_filtered_alone(monkeypatch):
             assert np.array_equal(g, w), (trial, x.size)
             if x.size > 15:  # sosfiltfilt's own padding needs more samples (highpass shortens it)
                 assert np.array_equal(w, signal.sosfiltfilt(sos, x)), (trial, x.size)
+    # every filter order: 1-4 sections (the states in registers) and more (the general loop)
+    for order in (1, 2, 3, 5, 7, 8, 10):
+        p = ImpactParams(filter_order=order)
+        xs = [rng.normal(0.0, 5.0, n) for n in (20_000, 12_345)]
+        got = highpass_many(xs, FS, p)
+        sos = signal.butter(order, 600.0, btype="highpass", fs=FS, output="sos")
+        for g, x in zip(got, xs):
+            assert np.array_equal(g, signal.sosfiltfilt(sos, x)), (order, x.size)
 
 
 @compiled_only

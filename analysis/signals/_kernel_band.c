@@ -1,6 +1,8 @@
 /* The impact band: zero-phase high-pass, envelope, noise floor (impact_band.py, kernel.py). */
 #include "_kernel.h"
 
+#define MAX_FIXED_SECTIONS 4
+
 /* run the second-order sections over x[0:n] in place, from zi (n_sections x 2, updated), as scipy's sosfilt
  * (_sosfilt.pyx: direct form II transposed, the same operations in the same order) */
 static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, Py_ssize_t n, Py_ssize_t stride) {
@@ -19,25 +21,42 @@ static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, P
 }
 
 /* sos_run on two signals at once, step by step (two independent recursions: the core overlaps their latency);
- * each signal's operations are sos_run's, in its order */
-static void sos_run2(const double *sos, Py_ssize_t nsec, double *za, double *xa, Py_ssize_t na,
-                     double *zb, double *xb, Py_ssize_t nb, Py_ssize_t stride) {
-    const Py_ssize_t both = na < nb ? na : nb;
-    for (Py_ssize_t i = 0; i < both; i++) {
+ * each signal's operations are sos_run's, in its order. For nsec known at compile time the states live in
+ * locals (registers): through the zi pointers they would be reloaded after every store of an output, which
+ * might alias them, and the reload sits on the recursion's critical path (~25 % of the time). */
+static inline __attribute__((always_inline)) void sos_pair(const double *sos, const int nsec, double *za, double *xa,
+                                                           double *zb, double *xb, Py_ssize_t n, Py_ssize_t stride) {
+    double u[2 * MAX_FIXED_SECTIONS], v[2 * MAX_FIXED_SECTIONS];
+    for (int k = 0; k < 2 * nsec; k++) { u[k] = za[k]; v[k] = zb[k]; }
+    for (Py_ssize_t i = 0; i < n; i++) {
         double ca = xa[i * stride], cb = xb[i * stride];
-        for (Py_ssize_t s = 0; s < nsec; s++) {
+        for (int s = 0; s < nsec; s++) {
             const double *c = sos + 6 * s;
-            double *u = za + 2 * s, *v = zb + 2 * s;
-            const double wa = c[0] * ca + u[0], wb = c[0] * cb + v[0];
-            u[0] = c[1] * ca - c[4] * wa + u[1];
-            v[0] = c[1] * cb - c[4] * wb + v[1];
-            u[1] = c[2] * ca - c[5] * wa;
-            v[1] = c[2] * cb - c[5] * wb;
+            const double wa = c[0] * ca + u[2 * s], wb = c[0] * cb + v[2 * s];
+            u[2 * s] = c[1] * ca - c[4] * wa + u[2 * s + 1];
+            v[2 * s] = c[1] * cb - c[4] * wb + v[2 * s + 1];
+            u[2 * s + 1] = c[2] * ca - c[5] * wa;
+            v[2 * s + 1] = c[2] * cb - c[5] * wb;
             ca = wa;
             cb = wb;
         }
         xa[i * stride] = ca;
         xb[i * stride] = cb;
+    }
+    for (int k = 0; k < 2 * nsec; k++) { za[k] = u[k]; zb[k] = v[k]; }
+}
+
+static void sos_run2(const double *sos, Py_ssize_t nsec, double *za, double *xa, Py_ssize_t na,
+                     double *zb, double *xb, Py_ssize_t nb, Py_ssize_t stride) {
+    const Py_ssize_t both = na < nb ? na : nb;
+    switch (nsec) {  /* Butterworth orders 1-8 (the detector's default: 4, two sections) */
+    case 1: sos_pair(sos, 1, za, xa, zb, xb, both, stride); break;
+    case 2: sos_pair(sos, 2, za, xa, zb, xb, both, stride); break;
+    case 3: sos_pair(sos, 3, za, xa, zb, xb, both, stride); break;
+    case 4: sos_pair(sos, 4, za, xa, zb, xb, both, stride); break;
+    default:
+        sos_run(sos, nsec, za, xa, both, stride);
+        sos_run(sos, nsec, zb, xb, both, stride);
     }
     if (na > both) sos_run(sos, nsec, za, xa + both * stride, na - both, stride);
     if (nb > both) sos_run(sos, nsec, zb, xb + both * stride, nb - both, stride);
