@@ -83,34 +83,53 @@ PyObject *k_speed_angle(PyObject *self, PyObject *args) {
                 double *slope = xp + np_;  /* per interval, as np.interp precomputes them (len(xp) <= len(x)) */
                 for (Py_ssize_t k = 0; k < np_; k++) xp[k] = phi[pl[k]];
                 for (Py_ssize_t k = 0; k + 1 < np_; k++) slope[k] = (ang_p[k + 1] - ang_p[k]) / (xp[k + 1] - xp[k]);
-                Py_ssize_t j = 0;
-                Py_ssize_t region_start = 0, region = -2;  /* -1: before the first pulse, j: interval j, np_: after */
-                for (Py_ssize_t i = 0; i < n; i++) {
+                /* a stretch of samples at a time: the head (before the first pulse), one interval between two
+                 * pulses (np.interp: xp[j] <= x < xp[j + 1]; x never decreases, so j only moves forward), the last
+                 * pulse and the tail after it; each stretch one region of the revolution fill */
+                const double ang_last = ang_p[np_ - 1];
+                Py_ssize_t i = 0, j = 0, region_start = 0, region = -2;
+                while (i < n) {
                     const double x = phi[i];
-                    double a;
-                    Py_ssize_t here;
-                    if (x < first_phi) { a = ang_p[0] - (first_phi - x); here = -1; }
-                    else if (x > last_phi) { a = ang_p[np_ - 1] + (x - last_phi); here = np_; }
-                    else {
-                        /* np.interp: dx[j] <= x < dx[j + 1] (x non-decreasing: j only moves forward) */
+                    Py_ssize_t k = i + 1, here;
+                    if (x < first_phi) {
+                        const double a0 = ang_p[0];
+                        phi[i] = a0 - (first_phi - x);
+                        for (; k < n && phi[k] < first_phi; k++) phi[k] = a0 - (first_phi - phi[k]);
+                        here = -1;
+                    } else if (x > last_phi) {
+                        phi[i] = ang_last + (x - last_phi);
+                        for (; k < n && phi[k] > last_phi; k++) phi[k] = ang_last + (phi[k] - last_phi);
+                        here = np_;
+                    } else {
                         while (j + 1 < np_ && xp[j + 1] <= x) j++;
-                        if (j == np_ - 1) { a = ang_p[j]; here = np_; }  /* the last pulse: with the tail */
-                        else if (xp[j] == x) { a = ang_p[j]; here = j; }
-                        else {
-                            a = slope[j] * (x - xp[j]) + ang_p[j];
-                            if (a != a) {
-                                a = slope[j] * (x - xp[j + 1]) + ang_p[j + 1];
-                                if (a != a && ang_p[j] == ang_p[j + 1]) a = ang_p[j];
+                        if (j == np_ - 1) {  /* the last pulse: with the tail */
+                            phi[i] = ang_p[j];
+                            here = np_;
+                        } else {
+                            const double xj = xp[j], xn = xp[j + 1], sj = slope[j], aj = ang_p[j], an = ang_p[j + 1];
+                            k = i;
+                            for (; k < n && phi[k] < xn; k++) {
+                                const double v = phi[k];
+                                double a;
+                                if (xj == v) a = aj;
+                                else {
+                                    a = sj * (v - xj) + aj;
+                                    if (a != a) {
+                                        a = sj * (v - xn) + an;
+                                        if (a != a && aj == an) a = aj;
+                                    }
+                                }
+                                phi[k] = a;
                             }
                             here = j;
                         }
                     }
-                    phi[i] = a;
                     if (here != region) {  /* a region ends: its revolutions */
                         if (region != -2) fill_revolutions(phi, rev, region_start, i - 1, index_angle, two_pi, rev_max);
                         region = here;
                         region_start = i;
                     }
+                    i = k;
                 }
                 fill_revolutions(phi, rev, region_start, n - 1, index_angle, two_pi, rev_max);
                 free(xp);
