@@ -23,7 +23,7 @@ from _timing import median_time  # noqa: E402
 
 from labrig.analysis.signals import kernel  # noqa: E402
 from labrig.analysis.signals.cycles import FS, crank_angle  # noqa: E402
-from labrig.analysis.signals.impact_band import _noise_from_hp, highpass  # noqa: E402
+from labrig.analysis.signals.impact_band import _noise_from_hp, highpass, highpass_many  # noqa: E402
 from labrig.analysis.signals.impact_episodes import burst_peaks, episode_onsets, group_episodes, window_peaks  # noqa: E402
 from labrig.analysis.signals.impact_params import ImpactParams  # noqa: E402
 
@@ -44,7 +44,7 @@ def _data(directory: Path) -> dict:
     noise = _noise_from_hp(hp, FS, p, mag)
     height = np.full(hp.size, 4.0 * noise)
     peaks, props = kernel.find_peaks(env, height=height, prominence=3.0 * noise, distance=41, wlen=83)
-    return {"seg": seg, "hp": hp, "env": env, "mag": mag, "noise": noise, "height": height, "peaks": peaks,
+    return {"seg": seg, "seg2": chunk["accel"][70_000:70_000 + 65_572], "hp": hp, "env": env, "mag": mag, "noise": noise, "height": height, "peaks": peaks,
             "heights": props["peak_heights"], "speed": chunk["tach"], "pulses": pulses, "p": p}
 
 
@@ -73,6 +73,7 @@ def _pairs(d: dict) -> list[tuple[str, object, object]]:
     pulses = d["pulses"]
     jobs = {
         "high-pass (filtfilt)": lambda: highpass(d["seg"]),
+        "high-pass of two segments (filtfilt, paired)": lambda: highpass_many([d["seg"], d["seg2"]]),
         "envelope and |hp|": lambda: kernel.envelope(hp, 5, compiled=kernel.COMPILED),
         "noise floor, 4 blocks": lambda: [_noise_from_hp(h, FS, p, m, compiled=kernel.COMPILED) for h, m in blocks],
         "find_peaks (height, distance, prominence)": lambda: kernel.find_peaks(

@@ -4,8 +4,8 @@
 #define MAX_FIXED_SECTIONS 4
 
 /* run the second-order sections over x[0:n] in place, from zi (n_sections x 2, updated), as scipy's sosfilt
- * (_sosfilt.pyx: direct form II transposed, the same operations in the same order) */
-static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, Py_ssize_t n, Py_ssize_t stride) {
+ * (_sosfilt.pyx: direct form II transposed, the same operations in the same order); any number of sections */
+static void sos_any(const double *sos, Py_ssize_t nsec, double *zi, double *x, Py_ssize_t n, Py_ssize_t stride) {
     for (Py_ssize_t i = 0; i < n; i++) {
         double cur = x[i * stride];
         for (Py_ssize_t s = 0; s < nsec; s++) {
@@ -20,10 +20,39 @@ static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, P
     }
 }
 
+/* sos_any for nsec known at compile time: the states in locals (registers). Through the zi pointers they are
+ * reloaded after every store of an output (which might alias them), and the reload sits on the recursion's
+ * critical path: this is ~2x faster. */
+static inline __attribute__((always_inline)) void sos_fixed(const double *sos, const int nsec, double *zi, double *x,
+                                                            Py_ssize_t n, Py_ssize_t stride) {
+    double u[2 * MAX_FIXED_SECTIONS];
+    for (int k = 0; k < 2 * nsec; k++) u[k] = zi[k];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        double cur = x[i * stride];
+        for (int s = 0; s < nsec; s++) {
+            const double *c = sos + 6 * s;
+            const double nw = c[0] * cur + u[2 * s];
+            u[2 * s] = c[1] * cur - c[4] * nw + u[2 * s + 1];
+            u[2 * s + 1] = c[2] * cur - c[5] * nw;
+            cur = nw;
+        }
+        x[i * stride] = cur;
+    }
+    for (int k = 0; k < 2 * nsec; k++) zi[k] = u[k];
+}
+
+static void sos_run(const double *sos, Py_ssize_t nsec, double *zi, double *x, Py_ssize_t n, Py_ssize_t stride) {
+    switch (nsec) {  /* Butterworth orders 1-8 (the detector's default: 4, two sections) */
+    case 1: sos_fixed(sos, 1, zi, x, n, stride); break;
+    case 2: sos_fixed(sos, 2, zi, x, n, stride); break;
+    case 3: sos_fixed(sos, 3, zi, x, n, stride); break;
+    case 4: sos_fixed(sos, 4, zi, x, n, stride); break;
+    default: sos_any(sos, nsec, zi, x, n, stride);
+    }
+}
+
 /* sos_run on two signals at once, step by step (two independent recursions: the core overlaps their latency);
- * each signal's operations are sos_run's, in its order. For nsec known at compile time the states live in
- * locals (registers): through the zi pointers they would be reloaded after every store of an output, which
- * might alias them, and the reload sits on the recursion's critical path (~25 % of the time). */
+ * each signal's operations are sos_run's, in its order; the states in locals as in sos_fixed. */
 static inline __attribute__((always_inline)) void sos_pair(const double *sos, const int nsec, double *za, double *xa,
                                                            double *zb, double *xb, Py_ssize_t n, Py_ssize_t stride) {
     double u[2 * MAX_FIXED_SECTIONS], v[2 * MAX_FIXED_SECTIONS];
