@@ -132,7 +132,7 @@ def test_two_signals_filtered_together_are_each_filtered_alone(monkeypatch):
             if x.size > 15:  # sosfiltfilt's own padding needs more samples (highpass shortens it)
                 assert np.array_equal(w, signal.sosfiltfilt(sos, x)), (trial, x.size)
     # every filter order: 1-4 sections (the states in registers) and more (the general loop)
-    for order in (1, 2, 3, 5, 7, 8, 10):
+    for order in range(1, 11):
         p = ImpactParams(filter_order=order)
         xs = [rng.normal(0.0, 5.0, n) for n in (20_000, 12_345)]
         got = highpass_many(xs, FS, p)
@@ -305,7 +305,7 @@ def test_impacts_are_dated_as_in_one_thread_whichever_thread_lags(monkeypatch, l
 
     def slow_detect(self, *args):
         if slow == "detector":
-            time.sleep(0.004)
+            time.sleep(0.010)
         out = detect(self, *args)
         with lock:
             events.append("searched")
@@ -313,7 +313,7 @@ def test_impacts_are_dated_as_in_one_thread_whichever_thread_lags(monkeypatch, l
 
     def slow_append(self, *args):
         if slow == "reductions":
-            time.sleep(0.004)
+            time.sleep(0.010)
         with lock:
             events.append("reduced")
         return append(self, *args)
@@ -323,34 +323,39 @@ def test_impacts_are_dated_as_in_one_thread_whichever_thread_lags(monkeypatch, l
     lagged = _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=1 << 14))
     assert lagged == plain
     # the lagging side fell behind: the reductions two chunks ahead of a slow detector (one waits in its queue),
-    # a fast detector done with a chunk before its reduction began
+    # a fast detector done with a chunk while its reduction still ran
     lead = np.cumsum([1 if e == ("reduced" if slow == "detector" else "searched") else -1 for e in events])
     assert lead.max() >= (2 if slow == "detector" else 1), events[:20]
 
 
-@pytest.mark.parametrize("slow_parity", [0, 1])
-def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_session, slow_parity):
-    """Two searches finished when the older one's impacts are dated (a slow search, then a fast one, within one
-    slow reduction): the crank buffers kept for the newer one's impacts follow the mark the detector had when
-    it emitted the older ones, not its mark now (which would forget buffers the newer impacts need)."""
+def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_session):
+    """Two searches finished when the older one's impacts are dated: each search before one that emits a
+    segment's impacts is slowed, the emitting one is not, and a slow reduction lets both finish. The crank
+    buffers kept for the newer one's impacts must follow the mark the detector had when it emitted the older
+    ones, not its mark now (which would forget buffers the newer impacts need: that version fails here)."""
     import threading
     import time
 
     from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
 
+    chunk = 1 << 13
     params = PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
-    plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=1 << 13))
+    plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=chunk))
     lock = threading.Lock()
-    state = {"searches": 0, "finished": 0, "dated": 0, "two_finished": 0}
+    state = {"pushed": 0, "finished": 0, "dated": 0, "slowed": 0, "two_finished": 0}
     detect, append, date = ImpactCollector.detect, RevolutionAccumulator.append, RevolutionAccumulator.date_impacts
 
-    def uneven_detect(self, *args):
-        with lock:
-            k = state["searches"]
-            state["searches"] += 1
-        if k % 2 == slow_parity:
-            time.sleep(0.020)
-        out = detect(self, *args)
+    def next_one_emits(stream) -> bool:
+        """The next push (``chunk`` more samples) completes a segment and its right context."""
+        core_hi = (stream.emitted_up_to // stream.segment + 1) * stream.segment
+        return core_hi + stream.overlap <= state["pushed"] + chunk
+
+    def uneven_detect(self, accel, *args):
+        out = detect(self, accel, *args)
+        state["pushed"] += accel.size  # one detector thread: pushes in order
+        if next_one_emits(self.stream):
+            state["slowed"] += 1
+            time.sleep(0.020)  # this one finishes late, the emitting one right after it
         with lock:
             state["finished"] += 1
         return out
@@ -368,8 +373,40 @@ def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_s
     monkeypatch.setattr(ImpactCollector, "detect", uneven_detect)
     monkeypatch.setattr(RevolutionAccumulator, "append", slow_append)
     monkeypatch.setattr(RevolutionAccumulator, "date_impacts", counted_date)
-    assert _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=1 << 13)) == plain
-    assert state["two_finished"] >= 3, state
+    assert _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=chunk)) == plain
+    assert state["slowed"] >= 2 and state["two_finished"] >= 2, state
+
+
+def test_a_failed_pass_searches_no_queued_chunk(monkeypatch, lossy_session):
+    """A failure in the reductions ends the pass: the chunk queued for the detector is not searched after it
+    (slow searches keep one queued), and no thread is left."""
+    import threading
+    import time
+
+    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
+
+    calls = {"detect": 0, "append": 0}
+    detect, append = ImpactCollector.detect, RevolutionAccumulator.append
+
+    def slow_detect(self, *args):
+        calls["detect"] += 1
+        time.sleep(0.050)
+        return detect(self, *args)
+
+    def failing_append(self, *args):
+        calls["append"] += 1
+        if calls["append"] == 3:
+            raise RuntimeError("reduction failed")
+        return append(self, *args)
+
+    monkeypatch.setattr(ImpactCollector, "detect", slow_detect)
+    monkeypatch.setattr(RevolutionAccumulator, "append", failing_append)
+    before = threading.active_count()
+    with pytest.raises(RuntimeError, match="reduction failed"):
+        analyse_session(lossy_session, params=PipelineParams(model_comparison=False, impacts_only=True,
+                                                             cycle_profiles=False), threads=2, chunk_samples=1 << 13)
+    assert calls["detect"] == 2, calls  # chunks 1 and 2; chunk 3's search was cancelled in the queue
+    assert threading.active_count() == before
 
 
 def test_threads_must_be_positive():

@@ -163,19 +163,23 @@ def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumu
     one-thread result."""
     with ThreadPoolExecutor(1, thread_name_prefix="labrig-detector") if threads > 1 else _InThread() as detector:
         searching: deque[Future] = deque()
-        chunks = source.chunks()
-        chunk = next(chunks, None)
-        while chunk is not None:
-            lo, hi, data, gap_mask = chunk
-            searching.append(detector.submit(collector.detect, data["accel"],
-                                             baseline.at(lo, hi) if baseline is not None else None, gap_mask))
-            chunk = next(chunks, None)  # in sample order still: the reader's state does not depend on the rest
-            acc.append(data, gap_mask)
-            # the impacts of the chunk before (this one's are searched meanwhile); all of them at the end
-            while searching and (len(searching) > 1 or searching[0].done() or chunk is None):
-                found, emitted_up_to = searching.popleft().result()
-                collector.keep(found)
-                acc.date_impacts(emitted_up_to)
+        try:
+            chunks = source.chunks()
+            chunk = next(chunks, None)
+            while chunk is not None:
+                lo, hi, data, gap_mask = chunk
+                searching.append(detector.submit(collector.detect, data["accel"],
+                                                 baseline.at(lo, hi) if baseline is not None else None, gap_mask))
+                chunk = next(chunks, None)  # in sample order still: the reader's state does not depend on the rest
+                acc.append(data, gap_mask)
+                # the impacts of the chunk before (this one's are searched meanwhile); all of them at the end
+                while searching and (len(searching) > 1 or searching[0].done() or chunk is None):
+                    found, emitted_up_to = searching.popleft().result()
+                    collector.keep(found)
+                    acc.date_impacts(emitted_up_to)
+        finally:  # a failure: no search of a chunk still waiting in the queue
+            for queued in searching:
+                queued.cancel()
     collector.close()
 
 

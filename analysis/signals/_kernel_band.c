@@ -111,6 +111,10 @@ PyObject *k_filtfilt(PyObject *self, PyObject *args) {
     if (!PyArg_ParseTuple(args, "y*y*O|O", &sb, &zb, &sig[0], &sig[1])) return NULL;
     const Py_ssize_t nsec = sb.len / 48, m = sig[1] ? 2 : 1;
     for (; got < m; got++) {
+        if (!PyTuple_Check(sig[got])) {
+            PyErr_SetString(PyExc_TypeError, "filtfilt: each signal is a tuple (x, pad, work, out)");
+            goto done;
+        }
         if (!PyArg_ParseTuple(sig[got], "y*nw*w*", &xb[got], &pad[got], &wb[got], &ob[got])) goto done;
         n[got] = xb[got].len / 8;
         len[got] = n[got] + 2 * pad[got];
