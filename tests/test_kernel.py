@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import json
 import os
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +18,7 @@ import pytest
 from scipy import signal
 
 from labrig.analysis.pipeline import PipelineParams, analyse_session
+from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
 from labrig.analysis.signals import kernel
 from labrig.analysis.signals.cycles import FS, crank_angle
 from labrig.analysis.signals.impact_band import _noise_from_hp, highpass, highpass_many
@@ -293,11 +296,6 @@ def test_the_analysis_does_not_depend_on_the_kernel_or_the_threads(monkeypatch, 
 def test_impacts_are_dated_as_in_one_thread_whichever_thread_lags(monkeypatch, lossy_session, slow):
     """The detector runs up to a chunk ahead of the revolution reductions, or behind them: slowed on purpose
     (a sleep per chunk on one side), each order happens, and the impacts are dated as on one thread."""
-    import threading
-    import time
-
-    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
-
     params = PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
     plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=1 << 14))
     events, lock = [], threading.Lock()
@@ -333,11 +331,6 @@ def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_s
     segment's impacts is slowed, the emitting one is not, and a slow reduction lets both finish. The crank
     buffers kept for the newer one's impacts must follow the mark the detector had when it emitted the older
     ones, not its mark now (which would forget buffers the newer impacts need: that version fails here)."""
-    import threading
-    import time
-
-    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
-
     chunk = 1 << 13
     params = PipelineParams(model_comparison=False, impacts_only=True, cycle_profiles=False)
     plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=chunk))
@@ -380,11 +373,6 @@ def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_s
 def test_a_failed_pass_searches_no_queued_chunk(monkeypatch, lossy_session):
     """A failure in the reductions ends the pass: the chunk queued for the detector is not searched after it
     (slow searches keep one queued), and no thread is left."""
-    import threading
-    import time
-
-    from labrig.analysis.pipeline.streaming import ImpactCollector, RevolutionAccumulator
-
     calls = {"detect": 0, "append": 0}
     detect, append = ImpactCollector.detect, RevolutionAccumulator.append
 

@@ -243,15 +243,11 @@ class ImpactCollector:
         self.parts = _Columns()  # the dated impacts (IMPACT_COLUMNS)
         self.cranks: list[tuple[int, int, CrankAngle]] = []  # recent crank angles and the range each is final for
 
-    def push(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray) -> None:
-        """Feed one chunk (the detector masks the gap samples and a guard band beside them itself)."""
-        self.keep(self.detect(accel, baseline, gap_mask)[0])
-
     def detect(self, accel: np.ndarray, baseline: np.ndarray | None, gap_mask: np.ndarray
                ) -> tuple[ImpactTable, int]:
-        """The detector on one chunk: the impacts that became final, and the sample up to which it has emitted
-        them (taken with them, on the detector's thread: the impacts may be dated while it searches the next
-        chunk, see :meth:`date`)."""
+        """The detector on one chunk (it masks the gap samples and a guard band beside them itself): the impacts
+        that became final, and the sample up to which it has emitted them (taken with them, on the detector's
+        thread: the impacts may be dated while it searches the next chunk, see :meth:`date`)."""
         return self.stream.push(accel, baseline, gap_mask), self.stream.emitted_up_to
 
     def close(self) -> None:
