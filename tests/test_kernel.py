@@ -145,6 +145,38 @@ def test_two_signals_filtered_together_are_each_filtered_alone(monkeypatch):
 
 
 @compiled_only
+def test_several_signals_interpolated_at_once_are_np_interp():
+    """Each signal as np.interp gives it: points below, at and above the grid, exactly on grid points, NaN
+    points and NaN values, decreasing stretches of points, 1 to 8 signals; a grid that is not strictly increasing
+    or not finite goes to np.interp itself."""
+    rng = np.random.default_rng(21)
+    for trial in range(60):
+        n = int(rng.integers(2, 3000))
+        xp = np.cumsum(rng.uniform(1e-3, 1.0, n)) + rng.normal(0.0, 100.0)
+        x = np.sort(rng.uniform(xp[0] - 5.0, xp[-1] + 5.0, int(rng.integers(1, 5000))))
+        x[rng.random(x.size) < 0.05] = xp[rng.integers(0, n, 1)]  # exactly on grid points
+        if trial % 3 == 0:
+            x = x[::-1] if trial % 2 else rng.permutation(x)  # not increasing: the search starts over
+        if trial % 5 == 0:
+            x[rng.integers(0, x.size)] = np.nan
+        fps = [rng.normal(0.0, 10.0, n) for _ in range(int(rng.integers(1, 9)))]
+        if trial % 4 == 0:
+            fps[0][rng.integers(0, n)] = np.nan
+            fps[-1][rng.integers(0, n)] = np.inf
+            k = int(rng.integers(0, n - 1))
+            fps[-1][k:k + 2] = np.inf  # inf - inf: NaN both ways, then the equal values themselves
+        got = kernel.interp_many(x, xp, fps)
+        for g, fp in zip(got, fps):
+            np.testing.assert_array_equal(g, np.interp(x, xp, fp), err_msg=str(trial))
+            assert np.array_equal(np.signbit(g), np.signbit(np.interp(x, xp, fp))), trial
+    grid = np.array([0.0, 1.0, 1.0, 2.0])  # not strictly increasing: np.interp's own choice of interval
+    for bad in (grid, np.array([0.0, np.nan, 2.0, 3.0])):
+        x = np.linspace(-1.0, 4.0, 41)
+        fp = np.array([0.0, 5.0, 7.0, 9.0])
+        np.testing.assert_array_equal(kernel.interp_many(x, bad, [fp])[0], np.interp(x, bad, fp))
+
+
+@compiled_only
 def test_speed_weighted_crank_angle_is_the_numpy_path(monkeypatch):
     rng = np.random.default_rng(4)
     for trial in range(30):

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from labrig.analysis.pipeline.params import PROFILE_CHANNELS, PipelineParams
+from labrig.analysis.signals import kernel
 from labrig.analysis.signals.cycles import TWO_PI, CrankAngle, crank_angle, crank_angle_at, per_revolution_reduce
 from labrig.analysis.signals.impacts import IMPACT_COLUMNS, ImpactParams, ImpactStream, ImpactTable, annotate_impacts
 from labrig.analysis.signals.strain import BridgeConfig, strain_per_revolution, tare, volts_to_microstrain
@@ -59,7 +60,8 @@ def _rev_matrices(signals: dict[str, np.ndarray], crank: CrankAngle, n_bins: int
     grid = np.arange(n_bins) / n_bins
     targets = (crank.index_angle_rad + TWO_PI * (revolutions[:, None] + grid[None, :])).ravel()
     shape = (revolutions.size, n_bins)
-    return {k: np.interp(targets, crank.angle_rad, x).reshape(shape) for k, x in signals.items()}
+    curves = kernel.interp_many(targets, crank.angle_rad, list(signals.values()))  # np.interp of each
+    return {k: v.reshape(shape) for k, v in zip(signals, curves)}
 
 
 def _rails(spec) -> tuple[float, float] | None:

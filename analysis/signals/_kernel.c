@@ -17,6 +17,7 @@
  *   burst_peaks,     impact_episodes' burst peaks and episode onsets, each window walked per burst instead of
  *   episode_onsets   gathered into a bursts x longest-window matrix
  *   speed_angle      cycles.crank_angle's speed-weighted crank angle and revolution of every sample
+ *   interp_many      np.interp of several signals at the same points (the cycle profiles' crank-angle grid)
  *
  * Arrays come in as buffers (numpy arrays, C-contiguous; float64 / intp / uint8 as named), outputs are
  * buffers the caller allocates. No numpy headers: the module builds with the Python headers alone. The loops
@@ -30,6 +31,7 @@ static PyMethodDef methods[] = {
     {"local_peaks", k_local_peaks, METH_VARARGS, "local_peaks(x, hmin, h_low, out) -> m: local maxima with x >= hmin"},
     {"select_distance", k_select_distance, METH_VARARGS, "select_distance(peaks, order, distance, keep)"},
     {"speed_angle", k_speed_angle, METH_VARARGS, "speed_angle(...) -> status: speed-weighted crank angle"},
+    {"interp_many", k_interp_many, METH_VARARGS, "interp_many(x, xp, fps, outs) -> done: np.interp of several fp on one grid"},
     {"noise_floor", k_noise_floor, METH_VARARGS, "noise_floor(hp, mag, half, half_rms, subsample) -> sigma"},
     {"window_max", k_window_max, METH_VARARGS, "window_max(values, lo, hi, absolute, out)"},
     {"burst_peaks", k_burst_peaks, METH_VARARGS, "burst_peaks(mag, onset, env_peak, half, out)"},

@@ -64,6 +64,7 @@ static inline double floor_fast(double t) {
 }
 
 PyObject *k_filtfilt(PyObject *self, PyObject *args);
+PyObject *k_interp_many(PyObject *self, PyObject *args);
 PyObject *k_envelope(PyObject *self, PyObject *args);
 PyObject *k_noise_floor(PyObject *self, PyObject *args);
 PyObject *k_local_peaks(PyObject *self, PyObject *args);

@@ -148,3 +148,81 @@ done:
     PyBuffer_Release(&rb);
     return ret;
 }
+
+#define INTERP_MAX_SIGNALS 8
+
+/* interp_many(x, xp, (fp, ...), (out, ...)) -> done: out[k] = np.interp(x, xp, fp[k]) for up to 8 signals on one
+ * grid (numpy's arr_interp, the same operations: fp[0] below xp[0], fp[-1] above xp[-1] and at it, fp[j] at
+ * xp[j] exactly, else slope * (x - xp[j]) + fp[j] with the slope (fp[j+1] - fp[j]) / (xp[j+1] - xp[j]) and
+ * numpy's retry from the right on NaN); the interval of each x is found once for all the signals. Returns 0
+ * (nothing written) unless xp has 2 or more finite, strictly increasing values: then every search finds the
+ * interval numpy's does, and the caller takes np.interp otherwise. */
+PyObject *k_interp_many(PyObject *self, PyObject *args) {
+    Py_buffer xb = {0}, pb = {0}, fb[INTERP_MAX_SIGNALS], ob[INTERP_MAX_SIGNALS];
+    PyObject *fps, *outs, *ret = NULL;
+    Py_ssize_t nf = 0, no = 0;
+    if (!PyArg_ParseTuple(args, "y*y*O!O!", &xb, &pb, &PyTuple_Type, &fps, &PyTuple_Type, &outs)) return NULL;
+    const Py_ssize_t m = PyTuple_GET_SIZE(fps), n = pb.len / 8, nx = xb.len / 8;
+    if (m < 1 || m > INTERP_MAX_SIGNALS || PyTuple_GET_SIZE(outs) != m || !need(&xb, 8, "x") || !need(&pb, 8, "xp")) {
+        if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "interp_many: 1 to 8 signals, one out each");
+        goto done;
+    }
+    for (; nf < m; nf++) {
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(fps, nf), &fb[nf], PyBUF_SIMPLE) < 0) goto done;
+        if (fb[nf].len != pb.len) { nf++; PyErr_SetString(PyExc_ValueError, "interp_many: each fp as long as xp"); goto done; }
+    }
+    for (; no < m; no++) {
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(outs, no), &ob[no], PyBUF_WRITABLE) < 0) goto done;
+        if (ob[no].len != xb.len) { no++; PyErr_SetString(PyExc_ValueError, "interp_many: each out as long as x"); goto done; }
+    }
+    {
+        const double *x = (const double *)xb.buf, *xp = (const double *)pb.buf;
+        const double *fp[INTERP_MAX_SIGNALS];
+        double *out[INTERP_MAX_SIGNALS];
+        for (Py_ssize_t k = 0; k < m; k++) { fp[k] = (const double *)fb[k].buf; out[k] = (double *)ob[k].buf; }
+        int ok = n >= 2;
+        Py_BEGIN_ALLOW_THREADS
+        for (Py_ssize_t i = 0; i < n && ok; i++) ok = isfinite(xp[i]) && (i == 0 || xp[i] > xp[i - 1]);
+        if (ok) {
+            Py_ssize_t j = 0;
+            for (Py_ssize_t i = 0; i < nx; i++) {
+                const double v = x[i];
+                if (v != v) { for (Py_ssize_t k = 0; k < m; k++) out[k][i] = v; continue; }
+                if (v < xp[0]) { for (Py_ssize_t k = 0; k < m; k++) out[k][i] = fp[k][0]; j = 0; continue; }
+                if (v >= xp[n - 1]) { for (Py_ssize_t k = 0; k < m; k++) out[k][i] = fp[k][n - 1]; continue; }
+                /* the j with xp[j] <= v < xp[j + 1]: a few steps from the last one (x mostly increasing), else a
+                 * binary search */
+                if (v < xp[j]) j = 0;
+                Py_ssize_t steps = 0;
+                while (xp[j + 1] <= v && steps < 8) { j++; steps++; }
+                if (xp[j + 1] <= v) {
+                    Py_ssize_t lo = j, hi = n - 1;  /* xp[lo] <= v < xp[hi] */
+                    while (hi - lo > 1) {
+                        const Py_ssize_t mid = lo + (hi - lo) / 2;
+                        if (xp[mid] <= v) lo = mid; else hi = mid;
+                    }
+                    j = lo;
+                }
+                if (xp[j] == v) { for (Py_ssize_t k = 0; k < m; k++) out[k][i] = fp[k][j]; continue; }
+                const double dxj = v - xp[j], dxn = v - xp[j + 1], h = xp[j + 1] - xp[j];
+                for (Py_ssize_t k = 0; k < m; k++) {
+                    const double slope = (fp[k][j + 1] - fp[k][j]) / h;
+                    double r = slope * dxj + fp[k][j];
+                    if (r != r) {
+                        r = slope * dxn + fp[k][j + 1];
+                        if (r != r && fp[k][j] == fp[k][j + 1]) r = fp[k][j];
+                    }
+                    out[k][i] = r;
+                }
+            }
+        }
+        Py_END_ALLOW_THREADS
+        ret = PyLong_FromLong(ok);
+    }
+done:
+    for (Py_ssize_t k = 0; k < nf; k++) PyBuffer_Release(&fb[k]);
+    for (Py_ssize_t k = 0; k < no; k++) PyBuffer_Release(&ob[k]);
+    PyBuffer_Release(&xb);
+    PyBuffer_Release(&pb);
+    return ret;
+}

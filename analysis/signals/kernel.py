@@ -15,6 +15,8 @@ The compiled path wins by doing in one pass what numpy does in several, and only
   instead of on every local maximum of the envelope;
 * :func:`speed_angle` is the speed-weighted crank angle and revolution of every sample in two passes (numpy: a
   dozen);
+* :func:`interp_many` is ``np.interp`` of several signals at the same points, each point's interval found once
+  (the cycle profiles resample four channels on one crank-angle grid);
 * :func:`group_episodes` groups the bursts into episodes in one walk (numpy: a dozen array steps per segment);
 * :func:`episode_onsets` and :func:`burst_peaks` walk each burst's windows, where numpy gathered a bursts x
   longest-window matrix;
@@ -137,6 +139,28 @@ def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, puls
                             np.ascontiguousarray(pulse_angle, dtype=np.float64), float(index_angle_rad), TWO_PI,
                             int(rev_max), angle, revolution)
     return NOT_POSITIVE if status == 2 else ((angle, revolution) if status == 1 else None)
+
+
+def interp_many(x: np.ndarray, xp: np.ndarray, fps: list[np.ndarray]) -> list[np.ndarray]:
+    """``[np.interp(x, xp, fp) for fp in fps]``, bit for bit, the interval of each ``x`` found once for all the
+    signals (compiled; numpy's own ``np.interp`` when the kernel is not built, for more than 8 signals, or
+    unless ``xp`` is finite and strictly increasing, as a crank angle is).
+
+    Examples
+    --------
+    >>> xp = np.array([0.0, 1.0, 3.0])
+    >>> [v.tolist() for v in interp_many(np.array([-1.0, 0.5, 1.0, 2.0, 5.0]), xp, [xp * 2, -xp])]
+    [[0.0, 1.0, 2.0, 4.0, 6.0], [-0.0, -0.5, -1.0, -2.0, -3.0]]
+    """
+    if _on() and 1 <= len(fps) <= 8:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        xp = np.ascontiguousarray(xp, dtype=np.float64)
+        fps = [np.ascontiguousarray(fp, dtype=np.float64) for fp in fps]
+        if all(fp.shape == xp.shape for fp in fps) and x.ndim == 1 and xp.ndim == 1:
+            out = [np.empty(x.size) for _ in fps]
+            if _k.interp_many(x, xp, tuple(fps), tuple(out)):
+                return out
+    return [np.interp(x, xp, fp) for fp in fps]
 
 
 #: :func:`speed_angle`'s answer when a speed is not positive
