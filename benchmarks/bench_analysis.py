@@ -30,9 +30,9 @@ Usage::
     .venv/bin/python benchmarks/bench_analysis.py --session /tmp/s0.1h.h5 /tmp/hour.h5 --repeats 1   # ratio + RSS per length
 
 No assertions: it prints figures. Measured figures, before / after each change: docs/analysis.md §6 (latest,
-2026-12-18, second stop, 1 h session: detector alone 0.78-0.79 of the minimal pipeline, ``impacts`` mode
-0.60-0.61 on two threads (the default; 0.58-0.63 at 3 h) and 0.44 on one, default 0.21; peak RSS 256-257 MB
-at 1 h, 238-240 MB at 0.1 h, 281-292 MB at 3 h - the growth with the length is the result tables).
+2026-12-18, second stop, 1 h session: detector alone 0.80-0.81 of the minimal pipeline, ``impacts`` mode
+0.59-0.62 on two threads (the default; 0.59-0.65 at 3 h) and 0.47 on one, default 0.25-0.27; peak RSS 253-258 MB
+at 1 h, 239-242 MB at 0.1 h, 282-291 MB at 3 h - the growth with the length is the result tables).
 """
 from __future__ import annotations
 
