@@ -169,6 +169,16 @@ def test_several_signals_interpolated_at_once_are_np_interp():
         for g, fp in zip(got, fps):
             np.testing.assert_array_equal(g, np.interp(x, xp, fp), err_msg=str(trial))
             assert np.array_equal(np.signbit(g), np.signbit(np.interp(x, xp, fp))), trial
+    xp, fp = np.array([0.0, 1.0, 2.0]), np.array([0.0, 2.0, 4.0])
+    for x, f in ((0.5, fp), (np.array([0.5]), fp + 1j), (np.array([0.5]), fp.astype(object))):
+        try:  # what np.interp gives or raises for a scalar point, complex or object values: the same
+            want = np.interp(x, xp, f)
+        except TypeError:
+            with pytest.raises(TypeError):
+                kernel.interp_many(x, xp, [f])
+        else:
+            got = kernel.interp_many(x, xp, (v for v in [f]))[0]
+            assert type(got) is type(want) and np.array_equal(got, want)
     grid = np.array([0.0, 1.0, 1.0, 2.0])  # not strictly increasing: np.interp's own choice of interval
     for bad in (grid, np.array([0.0, np.nan, 2.0, 3.0])):
         x = np.linspace(-1.0, 4.0, 41)

@@ -143,8 +143,9 @@ def speed_angle(speed_rpm: np.ndarray, fs: float, pulses_local: np.ndarray, puls
 
 def interp_many(x: np.ndarray, xp: np.ndarray, fps: list[np.ndarray]) -> list[np.ndarray]:
     """``[np.interp(x, xp, fp) for fp in fps]``, bit for bit, the interval of each ``x`` found once for all the
-    signals (compiled; numpy's own ``np.interp`` when the kernel is not built, for more than 8 signals, or
-    unless ``xp`` is finite and strictly increasing, as a crank angle is).
+    signals (compiled; numpy's own ``np.interp`` when the kernel is not built, for more than 8 signals, for
+    anything but real 1-D arrays of one length, or unless ``xp`` is finite and strictly increasing, as a crank
+    angle is).
 
     Examples
     --------
@@ -152,14 +153,15 @@ def interp_many(x: np.ndarray, xp: np.ndarray, fps: list[np.ndarray]) -> list[np
     >>> [v.tolist() for v in interp_many(np.array([-1.0, 0.5, 1.0, 2.0, 5.0]), xp, [xp * 2, -xp])]
     [[0.0, 1.0, 2.0, 4.0, 6.0], [-0.0, -0.5, -1.0, -2.0, -3.0]]
     """
-    if _on() and 1 <= len(fps) <= 8:
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        xp = np.ascontiguousarray(xp, dtype=np.float64)
-        fps = [np.ascontiguousarray(fp, dtype=np.float64) for fp in fps]
-        if all(fp.shape == xp.shape for fp in fps) and x.ndim == 1 and xp.ndim == 1:
-            out = [np.empty(x.size) for _ in fps]
-            if _k.interp_many(x, xp, tuple(fps), tuple(out)):
-                return out
+    fps = list(fps)
+    arrays = [np.asarray(a) for a in (x, xp, *fps)]
+    # real 1-D arrays that become float64 without loss (np.interp's own cast), else np.interp with its errors
+    plain = all(a.ndim == 1 and np.can_cast(a.dtype, np.float64) for a in arrays)
+    if _on() and 1 <= len(fps) <= 8 and plain and all(a.size == arrays[1].size for a in arrays[2:]):
+        x, xp, *fps = (np.ascontiguousarray(a, dtype=np.float64) for a in arrays)
+        out = [np.empty(x.size) for _ in fps]
+        if _k.interp_many(x, xp, tuple(fps), tuple(out)):
+            return out
     return [np.interp(x, xp, fp) for fp in fps]
 
 
