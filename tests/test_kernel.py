@@ -378,7 +378,7 @@ def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_s
     plain = _digest(analyse_session(lossy_session, params=params, threads=1, chunk_samples=chunk))
     lock = threading.Lock()
     state = {"pushed": 0, "finished": 0, "dated": 0, "slowed": 0, "two_finished": 0}
-    detect, append, date = ImpactCollector.detect, RevolutionAccumulator.append, RevolutionAccumulator.date_impacts
+    detect, append, date = ImpactCollector.detect, RevolutionAccumulator.append, ImpactCollector.date
 
     def next_one_emits(stream) -> bool:
         """The next push (``chunk`` more samples) completes a segment and its right context."""
@@ -407,7 +407,7 @@ def test_an_impact_is_dated_with_the_mark_of_its_own_search(monkeypatch, lossy_s
 
     monkeypatch.setattr(ImpactCollector, "detect", uneven_detect)
     monkeypatch.setattr(RevolutionAccumulator, "append", slow_append)
-    monkeypatch.setattr(RevolutionAccumulator, "date_impacts", counted_date)
+    monkeypatch.setattr(ImpactCollector, "date", counted_date)
     assert _digest(analyse_session(lossy_session, params=params, threads=2, chunk_samples=chunk)) == plain
     assert state["slowed"] >= 2 and state["two_finished"] >= 2, state
 

@@ -122,7 +122,7 @@ def _analyse(reader, chunk_samples: int | None, p: PipelineParams, threads: int)
     finally:
         collector.stream.close()  # its threads, also when the pass stopped early
     acc.process(final=True)
-    acc.date_impacts()
+    collector.date()
 
     edge = int(round(p.edge_guard_s * fs))
     transients, n_edge_dropped = drop_edges(collector.table(pulses, fs), n_total, edge)
@@ -176,7 +176,7 @@ def _pass(source: ChunkReader, collector: ImpactCollector, acc: RevolutionAccumu
                 while searching and (len(searching) > 1 or searching[0].done() or chunk is None):
                     found, emitted_up_to = searching.popleft().result()
                     collector.keep(found)
-                    acc.date_impacts(emitted_up_to)
+                    collector.date(emitted_up_to)
         finally:  # a failure: no search of a chunk still waiting in the queue
             for queued in searching:
                 queued.cancel()

@@ -420,8 +420,6 @@ class RevolutionAccumulator:
         self.kept_rev: list[np.ndarray] = []
         self.angle_mode = {"speed": 0, "linear": 0}
         self.n_rev_seen = 0
-        #: the crank angles of the buffers processed, to date the impacts with (:meth:`date_impacts`)
-        self.to_date: list[tuple[CrankAngle, int | None]] = []
 
     def append(self, data: dict[str, np.ndarray], gap_mask: np.ndarray) -> None:
         """Add one chunk (gap samples bridged) and process the revolutions it completes."""
@@ -438,7 +436,7 @@ class RevolutionAccumulator:
             return  # wait for a whole revolution
         crank = self._crank(b0, b1, inside)
         last_pulse = int(inside[-1]) if inside.size else b0
-        self.to_date.append((crank, None if final else last_pulse))
+        self.impacts.add_crank(crank, None if final else last_pulse)  # dated by ImpactCollector.date
         if inside.size >= 2:
             self._revolutions(crank, inside)
         if not final:
@@ -446,15 +444,6 @@ class RevolutionAccumulator:
             self.buf = {k: v[cut:] for k, v in self.buf.items()}
             self.buf_gap = self.buf_gap[cut:]
             self.buf_start = last_pulse
-
-    def date_impacts(self, emitted_up_to: int | None = None) -> None:
-        """Date the impacts found so far with the crank angles of the buffers processed up to now (each
-        impact once the detector and this accumulator have both seen its samples: the impacts are dated as in
-        one thread). ``emitted_up_to``: :meth:`ImpactCollector.date`."""
-        for crank, upto in self.to_date:
-            self.impacts.add_crank(crank, upto)
-        self.to_date.clear()
-        self.impacts.date(emitted_up_to)
 
     def _crank(self, b0: int, b1: int, inside: np.ndarray) -> CrankAngle:
         # gap samples are bridged linearly (the tachometer too), so the speed-weighted angle holds across them
